@@ -1,0 +1,106 @@
+//! Barrier terms of the integral barrier Lyapunov function (SPEC §4):
+//! `c_i = (k_ci^2 - x_i^2) / k_ci^2`, `k_zi = k_ci^2 z_i / (k_ci^2 - x_i^2) = z_i / c_i`, and
+//! `rho_{i-1} = (k_ci / z_i) (atanh(x_i/k_ci) - atanh(alpha_{i-1}/k_ci))`.
+
+use crate::Scalar;
+
+/// `c_i = (k^2 - x^2) / k^2`.
+pub fn c<D: Scalar>(k: f64, x: D) -> D {
+    -(x * x) / (k * k) + 1.0
+}
+
+/// `k_zi = k^2 z / (k^2 - x^2)`.
+pub fn k_z<D: Scalar>(k: f64, x: D, z: D) -> D {
+    z * (k * k) / (-(x * x) + k * k)
+}
+
+/// Below this `|w|` the series of `A(w)` is used; its first neglected term is `w^26/27`, so
+/// the value and every derivative used by the recursion (to order 5) are exact to rounding.
+const SERIES_LIMIT: f64 = 0.1;
+
+/// `A(w) = atanh(w)/w` with `A(0) = 1`, written so its derivatives are exact near `w = 0`:
+/// the series `sum_m w^(2m)/(2m+1)` is used for `|w| < 0.1`.
+pub fn atanh_over<D: Scalar>(w: D) -> D {
+    if w.re().abs() < SERIES_LIMIT {
+        let w2 = w * w;
+        let mut acc = D::from(1.0 / 25.0);
+        for m in (0..12).rev() {
+            acc = acc * w2 + 1.0 / (2 * m + 1) as f64;
+        }
+        acc
+    } else {
+        w.atanh() / w
+    }
+}
+
+/// `rho_{i-1} = k^2 / (k^2 - x alpha) A(w)`, `w = k z / (k^2 - x alpha)`, `z = x - alpha`:
+/// the removable singularity at `z = 0` is gone.
+pub fn rho<D: Scalar>(k: f64, x: D, alpha: D) -> D {
+    let den = -(x * alpha) + k * k;
+    let w = (x - alpha) * k / den;
+    atanh_over(w) * (k * k) / den
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use num_dual::Dual64;
+
+    fn rho_direct(k: f64, x: f64, a: f64) -> f64 {
+        k / (x - a) * ((x / k).atanh() - (a / k).atanh())
+    }
+
+    #[test]
+    fn rho_matches_definition_away_from_zero() {
+        for &(k, x, a) in &[(3.0, 1.0, -2.0), (8.0, 0.1, -4.8), (1.2, 1.1, -1.1), (2.0, 0.5, 0.45)] {
+            let r = rho(k, x, a);
+            let d = rho_direct(k, x, a);
+            assert!((r - d).abs() < 1e-12 * d.abs(), "{r} {d}");
+        }
+    }
+
+    /// Value, first and second derivatives in `x` (with a third through a nested dual) are
+    /// continuous through `z = 0`.
+    #[test]
+    fn rho_smooth_through_zero() {
+        use num_dual::Dual2_64;
+        let k = 2.0;
+        let a = 0.7;
+        let eval = |x: f64| {
+            let xd = Dual2_64::from_re(x).derivative();
+            let r = rho(k, xd, Dual2_64::from_re(a));
+            (r.re, r.v1, r.v2)
+        };
+        let at0 = eval(a);
+        for &dz in &[1e-12, -1e-12, 1e-6, -1e-6] {
+            let v = eval(a + dz);
+            // Lipschitz bounds from the neighbouring derivative: a jump would break them.
+            assert!((v.0 - at0.0).abs() <= 2.0 * dz.abs() * (at0.1.abs() + 1.0), "{dz}: {v:?} vs {at0:?}");
+            assert!((v.1 - at0.1).abs() <= 2.0 * dz.abs() * (at0.2.abs() + 1.0) + 1e-12, "{dz}: {v:?} vs {at0:?}");
+            assert!((v.2 - at0.2).abs() < 1e-4, "{dz}: {v:?} vs {at0:?}");
+        }
+        // Across the switch between series and closed form (|w| = 0.1) the value and slope agree.
+        let den = k * k - a * a;
+        let z_switch = 0.1 * den / k; // w = k z / (k^2 - x a) ~ 0.1 for x ~ a
+        let below = eval(a + z_switch * 0.999_999);
+        let above = eval(a + z_switch * 1.000_001);
+        assert!((below.0 - above.0).abs() < 1e-6);
+        assert!((below.1 - above.1).abs() < 1e-5);
+    }
+
+    #[test]
+    fn series_derivatives_match_closed_form() {
+        // Compare A'(w) from the series with the closed form derivative just below the switch.
+        let w = 0.0999;
+        let s = atanh_over(Dual64::from_re(w).derivative());
+        let exact = (1.0 / (1.0 - w * w) - w.atanh() / w) / w;
+        assert!((s.eps - exact).abs() < 1e-13);
+        assert!((s.re - w.atanh() / w).abs() < 1e-15);
+    }
+
+    #[test]
+    fn c_and_kz() {
+        assert!((c(2.0, 1.0f64) - 0.75).abs() < 1e-15);
+        assert!((k_z(2.0, 1.0f64, 0.3) - 0.4).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,630 @@
+//! The backstepping recursion of SPEC §4 (known control direction) and §6 (Nussbaum gain).
+//!
+//! Step `i` needs the exact partial derivatives of the virtual control `alpha_{i-1}` with
+//! respect to every signal it depends on,
+//! `v_{i-1} = (x_1..x_{i-1}, y_d^(0..i-1), mu^(0..i-1), thetahat_1..thetahat_{i-1})`
+//! (`4(i-1) + 2` variables). They are obtained by evaluating steps `1..i-1` over a num-dual
+//! gradient number `DualSVec<D, 4(i-1)+2>` whose inner scalar `D` is the scalar of step `i`.
+//! Step `i+1` differentiates step `i` again, so for order `n` the derivatives nest to depth
+//! `n - 1`; the depth is fixed at compile time by the functions `level1..level5`.
+//! Every numeric routine is written once, generic over [`Scalar`].
+
+use crate::barrier;
+use crate::design::{Design, DesignError, Direction};
+use crate::nussbaum;
+use crate::performance::{phi_term, transformed_error, varphi};
+use crate::{MAX_ORDER, Scalar};
+use num_dual::DualSVec;
+use thiserror::Error;
+
+const MAXN: usize = MAX_ORDER;
+/// Size of the gradient of `alpha_{n-1}` for the largest `n`.
+const MAXV: usize = 4 * (MAXN - 1) + 2;
+
+/// Why the controller cannot be evaluated at a point (SPEC §5). Indices are 1-based.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum Fault {
+    /// `|z1| >= mu(t)`: the tracking error left the performance funnel.
+    #[error("tracking error left the funnel: |z1| = {z1} >= mu = {mu}")]
+    FunnelExit { z1: f64, mu: f64 },
+    /// `|x_i| >= k_ci`.
+    #[error("state constraint breached: |x{index}| = {value} >= k_c{index} = {bound}")]
+    StateConstraint { index: usize, value: f64, bound: f64 },
+    /// `|alpha_{i-1}| >= k_ci` (`index` is `i - 1`).
+    #[error("virtual control outside the next constraint: |alpha{index}| = {value} >= k_c{} = {bound}", index + 1)]
+    VirtualControl { index: usize, value: f64, bound: f64 },
+    /// `exp(zeta^2)` of the Nussbaum gain overflows f64.
+    #[error("Nussbaum gain overflow: |zeta| = {zeta} > {limit} (exp(zeta^2) beyond f64)")]
+    NussbaumOverflow { zeta: f64, limit: f64 },
+    /// A value stopped being finite.
+    #[error("non-finite value in {what}")]
+    NonFinite { what: &'static str },
+    /// Wrong number of entries in an input slice.
+    #[error("{what} has {got} entries, expected {expected}")]
+    Length {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+}
+
+/// Adaptive state of the controller: `thetahat_1..thetahat_n` and the Nussbaum argument
+/// `zeta` (unused for a known direction). Kept apart from the design constants.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerState {
+    theta: [f64; MAXN],
+    n: usize,
+    /// Nussbaum argument `zeta`.
+    pub zeta: f64,
+}
+
+impl ControllerState {
+    /// State with `thetahat = theta` and the given `zeta`; checks `thetahat_i >= 0` and
+    /// finiteness (SPEC §7).
+    pub fn new(theta: &[f64], zeta: f64) -> Result<Self, DesignError> {
+        if theta.is_empty() || theta.len() > MAXN {
+            return Err(DesignError::UnsupportedOrder {
+                n: theta.len(),
+                max: MAXN,
+            });
+        }
+        let mut t = [0.0; MAXN];
+        for (i, &v) in theta.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(DesignError::NonFinite {
+                    name: format!("theta0[{}]", i + 1),
+                    value: v,
+                });
+            }
+            if v < 0.0 {
+                return Err(DesignError::NegativeTheta {
+                    index: i + 1,
+                    value: v,
+                });
+            }
+            t[i] = v;
+        }
+        if !zeta.is_finite() {
+            return Err(DesignError::NonFinite {
+                name: "zeta0".into(),
+                value: zeta,
+            });
+        }
+        Ok(ControllerState {
+            theta: t,
+            n: theta.len(),
+            zeta,
+        })
+    }
+
+    /// Builds a state from raw values without the sign check (for states reached by
+    /// integration, where `thetahat` may be any finite value).
+    pub fn from_raw(theta: &[f64], zeta: f64) -> Self {
+        let mut t = [0.0; MAXN];
+        let n = theta.len().min(MAXN);
+        t[..n].copy_from_slice(&theta[..n]);
+        ControllerState { theta: t, n, zeta }
+    }
+
+    /// `thetahat_1..thetahat_n`.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta[..self.n]
+    }
+}
+
+/// Everything the controller computes at one point, generic over the scalar: `u`, the
+/// virtual controls, the errors and the adaptive-law derivatives.
+#[derive(Clone, Copy, Debug)]
+pub struct Evaluation<D> {
+    n: usize,
+    /// Control input `u`.
+    pub u: D,
+    /// `B_n` of the last step (`u = -B_n`, `+B_n` or `N(zeta) B_n`).
+    pub b_n: D,
+    /// Transformed error `e`.
+    pub e: D,
+    /// `zeta'` (zero for a known direction).
+    pub zeta_dot: D,
+    /// Nussbaum gain `N(zeta)` (zero for a known direction).
+    pub nussbaum: D,
+    alpha: [D; MAXN],
+    z: [D; MAXN],
+    theta_dot: [D; MAXN],
+    mu: [f64; MAXN + 1],
+    k_zn: D,
+}
+
+impl<D: Copy> Evaluation<D> {
+    /// Plant order.
+    pub fn order(&self) -> usize {
+        self.n
+    }
+    /// Virtual controls `alpha_1..alpha_{n-1}`.
+    pub fn alpha(&self) -> &[D] {
+        &self.alpha[..self.n - 1]
+    }
+    /// Errors `z_1..z_n` (`z_1 = x_1 - y_d`, `z_i = x_i - alpha_{i-1}`).
+    pub fn z(&self) -> &[D] {
+        &self.z[..self.n]
+    }
+    /// Adaptive-law derivatives `thetahat_1'..thetahat_n'`.
+    pub fn theta_dot(&self) -> &[D] {
+        &self.theta_dot[..self.n]
+    }
+    /// `mu^(0..n)(t)`.
+    pub fn mu(&self) -> &[f64] {
+        &self.mu[..self.n + 1]
+    }
+    /// `k_zn`, the barrier-weighted last error.
+    pub fn k_zn(&self) -> D {
+        self.k_zn
+    }
+}
+
+/// The controller output at one point in `f64`.
+pub type ControllerOutput = Evaluation<f64>;
+
+/// The signals step `i` is a function of (only the first entries are used at a level).
+#[derive(Clone, Copy)]
+struct Signals<D> {
+    x: [D; MAXN],
+    yd: [D; MAXN + 1],
+    mu: [D; MAXN + 1],
+    th: [D; MAXN],
+}
+
+/// What steps `1..i` produce, in the scalar they were evaluated in.
+#[derive(Clone, Copy)]
+struct StepOut<D> {
+    /// `alpha_1..alpha_i`; the slot of step `i` holds `-B_i`.
+    alpha: [D; MAXN],
+    z: [D; MAXN],
+    theta_dot: [D; MAXN],
+    kz: D,
+    e: D,
+}
+
+/// Steps `1..i-1` seen from step `i`: values, and the gradient of `alpha_{i-1}`.
+struct Lower<D> {
+    out: StepOut<D>,
+    grad: [D; MAXV],
+}
+
+type Level<D> = fn(&Design, &Signals<D>) -> Result<StepOut<D>, Fault>;
+
+/// Index of a signal in the gradient of `alpha_m`:
+/// `x_1..x_m`, `y_d^(0..m)`, `mu^(0..m)`, `thetahat_1..thetahat_m`.
+#[inline]
+fn idx_x(j: usize) -> usize {
+    j - 1
+}
+#[inline]
+fn idx_yd(m: usize, j: usize) -> usize {
+    m + j
+}
+#[inline]
+fn idx_mu(m: usize, j: usize) -> usize {
+    2 * m + 1 + j
+}
+#[inline]
+fn idx_th(m: usize, j: usize) -> usize {
+    3 * m + 1 + j
+}
+
+/// Evaluates steps `1..m` over gradient numbers seeded in the `4m + 2` signals of `alpha_m`
+/// and projects the result back to `D`.
+#[inline]
+fn lift<D: Scalar, const M: usize>(
+    d: &Design,
+    m: usize,
+    v: &Signals<D>,
+    level: Level<DualSVec<D, M>>,
+) -> Result<Lower<D>, Fault> {
+    debug_assert_eq!(M, 4 * m + 2);
+    let up = |x: D| DualSVec::<D, M>::from_re(x);
+    let seed = |x: D, k: usize| DualSVec::<D, M>::from_re(x).derivative(k);
+    let mut s = Signals {
+        x: v.x.map(up),
+        yd: v.yd.map(up),
+        mu: v.mu.map(up),
+        th: v.th.map(up),
+    };
+    for j in 1..=m {
+        s.x[j - 1] = seed(v.x[j - 1], idx_x(j));
+        s.th[j - 1] = seed(v.th[j - 1], idx_th(m, j));
+    }
+    for j in 0..=m {
+        s.yd[j] = seed(v.yd[j], idx_yd(m, j));
+        s.mu[j] = seed(v.mu[j], idx_mu(m, j));
+    }
+    let o = level(d, &s)?;
+    let mut grad = [D::from(0.0); MAXV];
+    if let Some(g) = o.alpha[m - 1].eps.0 {
+        for (k, slot) in grad.iter_mut().enumerate().take(M) {
+            *slot = g[k];
+        }
+    }
+    let re = |x: DualSVec<D, M>| x.re;
+    Ok(Lower {
+        out: StepOut {
+            alpha: o.alpha.map(re),
+            z: o.z.map(re),
+            theta_dot: o.theta_dot.map(re),
+            kz: o.kz.re,
+            e: o.e.re,
+        },
+        grad,
+    })
+}
+
+/// Step 1 (SPEC §4): `alpha_1` and `thetahat_1'`.
+fn level1<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+    let z1 = v.x[0] - v.yd[0];
+    let mu = v.mu[0];
+    if !(z1.re().abs() < mu.re()) {
+        return Err(if z1.re().is_finite() {
+            Fault::FunnelExit {
+                z1: z1.re(),
+                mu: mu.re(),
+            }
+        } else {
+            Fault::NonFinite { what: "z1" }
+        });
+    }
+    let e = transformed_error(z1, mu);
+    let vp = varphi(e, mu);
+    let ph = phi_term(z1, mu, v.mu[1], vp);
+    let s1 = d.fuzzy.factor(0, v.x[0]);
+    let a2 = 2.0 * d.a[0] * d.a[0];
+    let evp = e * vp;
+    let dyd = v.yd[1];
+    let alpha1 = -(e * d.k[0] / vp) - v.th[0] * evp * s1 / a2 - evp * dyd * dyd * 0.5 - evp
+        - e * ph * ph / (vp * 2.0);
+    let kz1 = evp;
+    let thdot1 = kz1 * kz1 * s1 * (d.beta[0] / a2) - v.th[0] * (d.beta[0] * d.sigma[0]);
+    let zero = D::from(0.0);
+    let mut out = StepOut {
+        alpha: [zero; MAXN],
+        z: [zero; MAXN],
+        theta_dot: [zero; MAXN],
+        kz: kz1,
+        e,
+    };
+    out.alpha[0] = alpha1;
+    out.z[0] = z1;
+    out.theta_dot[0] = thdot1;
+    Ok(out)
+}
+
+/// Step `i >= 2` (SPEC §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
+fn step<D: Scalar>(d: &Design, i: usize, v: &Signals<D>, lower: &Lower<D>) -> Result<StepOut<D>, Fault> {
+    let m = i - 1;
+    let k = d.k_c[i - 1];
+    let xi = v.x[i - 1];
+    let ap = lower.out.alpha[m - 1];
+    if !(xi.re().abs() < k) {
+        return Err(if xi.re().is_finite() {
+            Fault::StateConstraint {
+                index: i,
+                value: xi.re(),
+                bound: k,
+            }
+        } else {
+            Fault::NonFinite { what: "x" }
+        });
+    }
+    if !(ap.re().abs() < k) {
+        return Err(if ap.re().is_finite() {
+            Fault::VirtualControl {
+                index: m,
+                value: ap.re(),
+                bound: k,
+            }
+        } else {
+            Fault::NonFinite { what: "alpha" }
+        });
+    }
+    let g = &lower.grad;
+    let z = xi - ap;
+    let ci = barrier::c(k, xi);
+    let kzi = barrier::k_z(k, xi, z);
+    let rho = barrier::rho(k, xi, ap);
+
+    // S_j^T S_j for j = 1..i as prefix products of the factorised basis.
+    let mut sts = [D::from(0.0); MAXN];
+    let mut p = D::from(1.0);
+    for j in 0..i {
+        p *= d.fuzzy.factor(j, v.x[j]);
+        sts[j] = p;
+    }
+
+    let half = 0.5;
+    let mut bracket = D::from(0.0);
+    let mut h_sum = D::from(0.0);
+    for j in 1..=m {
+        let gx = g[idx_x(j)];
+        let t = gx * v.x[j];
+        bracket += t * t * half + gx * gx;
+        h_sum += gx * gx * sts[j - 1];
+        let gth = g[idx_th(m, j)] * lower.out.theta_dot[j - 1];
+        bracket += gth * gth * half;
+    }
+    for j in 0..=m {
+        let gy = g[idx_yd(m, j)] * v.yd[j + 1];
+        let gm = g[idx_mu(m, j)] * v.mu[j + 1];
+        bracket += (gy * gy + gm * gm) * half;
+    }
+    let zrc = z * rho * rho * ci;
+    let phi = kzi + zrc * bracket;
+    let h = kzi * sts[i - 1] + zrc * h_sum;
+    let a2 = 2.0 * d.a[i - 1] * d.a[i - 1];
+    let kzp = lower.out.kz;
+    let b = z * d.k[i - 1] + kzp * kzp * z * ci * half + phi + v.th[i - 1] * h / a2;
+    let thdot = kzi * h * (d.beta[i - 1] / a2) - v.th[i - 1] * (d.beta[i - 1] * d.sigma[i - 1]);
+
+    let mut out = lower.out;
+    out.alpha[i - 1] = -b;
+    out.z[i - 1] = z;
+    out.theta_dot[i - 1] = thdot;
+    out.kz = kzi;
+    Ok(out)
+}
+
+fn level2<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+    let lower = lift::<D, 6>(d, 1, v, level1::<DualSVec<D, 6>>)?;
+    step(d, 2, v, &lower)
+}
+fn level3<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+    let lower = lift::<D, 10>(d, 2, v, level2::<DualSVec<D, 10>>)?;
+    step(d, 3, v, &lower)
+}
+fn level4<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+    let lower = lift::<D, 14>(d, 3, v, level3::<DualSVec<D, 14>>)?;
+    step(d, 4, v, &lower)
+}
+fn level5<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+    let lower = lift::<D, 18>(d, 4, v, level4::<DualSVec<D, 18>>)?;
+    step(d, 5, v, &lower)
+}
+
+/// Stack the nested dual numbers of order `n` need, as a rough upper bound.
+fn stack_need<D>(n: usize) -> usize {
+    // Components of the innermost number: prod over levels of (4m + 3).
+    let comps: usize = (1..n).map(|m| 4 * m + 3).product();
+    comps * std::mem::size_of::<D>() * 400
+}
+
+impl Design {
+    /// Evaluates the controller at time `t` (SPEC §4, §6) for plant state `x`
+    /// (`n` entries), reference derivatives `yd = y_d^(0..n)` (`n + 1` entries) and the
+    /// adaptive state. Returns `u`, every `alpha_i`, `z_i`, `e`, `mu^(0..n)`, `thetahat'` and
+    /// `zeta'`, or the [`Fault`] that makes the point inadmissible.
+    ///
+    /// No heap allocation for `n <= 3`; for `n >= 4` the nested dual numbers may need a larger
+    /// stack, which is then allocated for the call.
+    pub fn evaluate(
+        &self,
+        t: f64,
+        x: &[f64],
+        yd: &[f64],
+        state: &ControllerState,
+    ) -> Result<ControllerOutput, Fault> {
+        self.evaluate_generic(t, x, yd, state.theta(), state.zeta)
+    }
+
+    /// [`Design::evaluate`] over any scalar: with dual numbers in `x`, `theta` and `zeta`
+    /// it yields exact derivatives of the controller outputs (the closed-loop Jacobian).
+    pub fn evaluate_generic<D: Scalar>(
+        &self,
+        t: f64,
+        x: &[D],
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<Evaluation<D>, Fault> {
+        let n = self.n;
+        for (what, got, expected) in [("x", x.len(), n), ("yd", yd.len(), n + 1), ("theta", theta.len(), n)] {
+            if got != expected {
+                return Err(Fault::Length { what, expected, got });
+            }
+        }
+        if x.iter().any(|v| !v.re().is_finite()) {
+            return Err(Fault::NonFinite { what: "x" });
+        }
+        if theta.iter().any(|v| !v.re().is_finite()) || !zeta.re().is_finite() {
+            return Err(Fault::NonFinite { what: "adaptive state" });
+        }
+        if yd.iter().any(|v| !v.is_finite()) {
+            return Err(Fault::NonFinite { what: "reference" });
+        }
+        for (i, &xi) in x.iter().enumerate() {
+            if !(xi.re().abs() < self.k_c[i]) {
+                return Err(Fault::StateConstraint {
+                    index: i + 1,
+                    value: xi.re(),
+                    bound: self.k_c[i],
+                });
+            }
+        }
+        if !t.is_finite() {
+            return Err(Fault::NonFinite { what: "t" });
+        }
+        let mut mu = [0.0; MAXN + 1];
+        self.performance.derivatives(t, &mut mu[..n + 1]);
+        let zero = D::from(0.0);
+        let mut s = Signals {
+            x: [zero; MAXN],
+            yd: [zero; MAXN + 1],
+            mu: [zero; MAXN + 1],
+            th: [zero; MAXN],
+        };
+        s.x[..n].copy_from_slice(x);
+        s.th[..n].copy_from_slice(theta);
+        for j in 0..=n {
+            s.yd[j] = D::from(yd[j]);
+            s.mu[j] = D::from(mu[j]);
+        }
+        let o = match n {
+            2 => level2(self, &s)?,
+            3 => level3(self, &s)?,
+            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || level4(self, &s))?,
+            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || level5(self, &s))?,
+            _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
+        };
+        let b = -o.alpha[n - 1];
+        let (u, zeta_dot, nu) = match self.direction {
+            Direction::Positive => (-b, zero, zero),
+            Direction::Negative => (b, zero, zero),
+            Direction::Unknown => {
+                let limit = nussbaum::max_abs_zeta();
+                if zeta.re().abs() > limit {
+                    return Err(Fault::NussbaumOverflow {
+                        zeta: zeta.re(),
+                        limit,
+                    });
+                }
+                let nz = nussbaum::gain(zeta);
+                (nz * b, o.kz * b, nz)
+            }
+        };
+        let mut alpha = o.alpha;
+        alpha[n - 1] = zero;
+        let ev = Evaluation {
+            n,
+            u,
+            b_n: b,
+            e: o.e,
+            zeta_dot,
+            nussbaum: nu,
+            alpha,
+            z: o.z,
+            theta_dot: o.theta_dot,
+            mu,
+            k_zn: o.kz,
+        };
+        if !u.re().is_finite() {
+            return Err(Fault::NonFinite { what: "u" });
+        }
+        if ev.theta_dot().iter().any(|v| !v.re().is_finite()) || !zeta_dot.re().is_finite() {
+            return Err(Fault::NonFinite { what: "adaptive law" });
+        }
+        Ok(ev)
+    }
+
+    /// The initial-point checks of SPEC §7: `|x_i(0)| < k_ci`, `|z1(0)| < mu(0)`,
+    /// `|alpha_{i-1}(0)| < k_ci`, and a finite controller output. `yd0 = y_d^(0..n)(0)`.
+    pub fn check_initial(
+        &self,
+        x0: &[f64],
+        yd0: &[f64],
+        state: &ControllerState,
+    ) -> Result<ControllerOutput, DesignError> {
+        crate::design::check_vec("initial_state", x0, self.n, false)?;
+        if state.theta().len() != self.n {
+            return Err(DesignError::Length {
+                name: "theta0",
+                expected: self.n,
+                got: state.theta().len(),
+            });
+        }
+        for (i, &x) in x0.iter().enumerate() {
+            if x.abs() >= self.k_c[i] {
+                return Err(DesignError::InitialStateOutside {
+                    index: i + 1,
+                    value: x.abs(),
+                    bound: self.k_c[i],
+                });
+            }
+        }
+        match self.evaluate(0.0, x0, yd0, state) {
+            Ok(o) => Ok(o),
+            Err(Fault::FunnelExit { z1, mu }) => Err(DesignError::InitialFunnel { z1: z1.abs(), mu }),
+            Err(Fault::VirtualControl { index, value, bound }) => Err(DesignError::InitialVirtualControl {
+                index,
+                next: index + 1,
+                value: value.abs(),
+                bound,
+            }),
+            Err(f) => Err(DesignError::InitialEvaluation(f.to_string())),
+        }
+    }
+}
+
+/// Number of signals `alpha_m` depends on: `4m + 2`.
+pub fn signal_count(m: usize) -> usize {
+    4 * m + 2
+}
+
+fn signals_from_slice(m: usize, v: &[f64]) -> Signals<f64> {
+    let mut s = Signals {
+        x: [0.0; MAXN],
+        yd: [0.0; MAXN + 1],
+        mu: [0.0; MAXN + 1],
+        th: [0.0; MAXN],
+    };
+    for j in 1..=m {
+        s.x[j - 1] = v[idx_x(j)];
+        s.th[j - 1] = v[idx_th(m, j)];
+    }
+    for j in 0..=m {
+        s.yd[j] = v[idx_yd(m, j)];
+        s.mu[j] = v[idx_mu(m, j)];
+    }
+    s
+}
+
+impl Design {
+    fn check_signals(&self, m: usize, v: &[f64]) -> Result<(), Fault> {
+        if m == 0 || m >= self.n {
+            return Err(Fault::Length {
+                what: "virtual control index",
+                expected: self.n - 1,
+                got: m,
+            });
+        }
+        if v.len() != signal_count(m) {
+            return Err(Fault::Length {
+                what: "signals",
+                expected: signal_count(m),
+                got: v.len(),
+            });
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(Fault::NonFinite { what: "signals" });
+        }
+        Ok(())
+    }
+
+    /// The virtual control `alpha_m` (`1 <= m < n`) as a function of its signals, laid out as
+    /// `v = [x_1..x_m, y_d^(0..m), mu^(0..m), thetahat_1..thetahat_m]` (`4m + 2` values).
+    /// This is the function whose supremum the feasibility check bounds (SPEC §8).
+    pub fn virtual_control(&self, m: usize, v: &[f64]) -> Result<f64, Fault> {
+        self.check_signals(m, v)?;
+        let s = signals_from_slice(m, v);
+        let o = match m {
+            1 => level1(self, &s)?,
+            2 => level2(self, &s)?,
+            3 => level3(self, &s)?,
+            4 => stacker::maybe_grow(stack_need::<f64>(4), 2 * stack_need::<f64>(4), || level4(self, &s))?,
+            _ => unreachable!("m < n <= MAX_ORDER"),
+        };
+        Ok(o.alpha[m - 1])
+    }
+
+    /// `alpha_m` and its exact gradient with respect to the signals of
+    /// [`Design::virtual_control`], as the recursion computes it for step `m + 1`.
+    pub fn virtual_control_gradient(&self, m: usize, v: &[f64]) -> Result<(f64, Vec<f64>), Fault> {
+        self.check_signals(m, v)?;
+        let s = signals_from_slice(m, v);
+        let lower = match m {
+            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>)?,
+            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>)?,
+            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>)?,
+            4 => stacker::maybe_grow(stack_need::<f64>(5), 2 * stack_need::<f64>(5), || {
+                lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>)
+            })?,
+            _ => unreachable!("m < n <= MAX_ORDER"),
+        };
+        Ok((lower.out.alpha[m - 1], lower.grad[..signal_count(m)].to_vec()))
+    }
+}

@@ -1,0 +1,467 @@
+//! Design constants of the controller and their checks (SPEC §7).
+//!
+//! A [`Design`] holds everything the paper calls a design parameter: the performance function
+//! `(lambda, mu0, muT0, tau)`, the state constraints `k_ci`, the gains `K_i, a_i, beta_i,
+//! sigma_i`, the fuzzy layout and the control direction. It holds no state: the adaptive
+//! parameters `thetahat_i` and the Nussbaum argument `zeta` live in
+//! [`crate::ControllerState`].
+
+use crate::fuzzy::FuzzyBasis;
+use crate::performance::PerformanceFunction;
+use crate::MAX_ORDER;
+use thiserror::Error;
+
+/// Sign of the control gain `g_n = df_n/du` (SPEC §4, §6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// `g_n > 0`: `u = -B_n`.
+    Positive,
+    /// `g_n < 0`: `u = +B_n`.
+    Negative,
+    /// Sign unknown: the Nussbaum controller `u = N(zeta) B_n`, `zeta' = k_zn B_n`.
+    Unknown,
+}
+
+impl Direction {
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Direction::Positive => "positive",
+            Direction::Negative => "negative",
+            Direction::Unknown => "unknown",
+        }
+    }
+}
+
+/// A design constant that failed a check. Indices are 1-based, as the paper's subscripts
+/// (`k_c1` is `k_c[1]`).
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum DesignError {
+    /// The order `n` is outside `2..=MAX_ORDER`.
+    #[error("plant order n = {n} is not supported: the controller handles 2 <= n <= {max}")]
+    UnsupportedOrder { n: usize, max: usize },
+    /// `lambda` is not in `(0, 1/n)`.
+    #[error("lambda = {lambda} must lie in (0, 1/n) = (0, {bound}) for n = {n}")]
+    LambdaOutOfRange { lambda: f64, n: usize, bound: f64 },
+    /// A scalar constant that must be positive is not.
+    #[error("{name} = {value} must be positive")]
+    NonPositive { name: &'static str, value: f64 },
+    /// A per-state constant that must be positive is not.
+    #[error("{name}[{index}] = {value} must be positive")]
+    NonPositiveEntry {
+        name: &'static str,
+        index: usize,
+        value: f64,
+    },
+    /// A number is NaN or infinite.
+    #[error("{name} is not a finite number ({value})")]
+    NonFinite { name: String, value: f64 },
+    /// A per-state vector has the wrong length.
+    #[error("{name} has {got} entries, expected {expected} (one per state)")]
+    Length {
+        name: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    /// A required constant was not given to the builder.
+    #[error("{name} is required")]
+    Missing { name: &'static str },
+    /// Fuzzy layout with no centres for a state.
+    #[error("fuzzy centres of state {index} are empty")]
+    EmptyCenters { index: usize },
+    /// `zeta0` given for a known control direction.
+    #[error("zeta0 is only used with direction = \"unknown\" (the Nussbaum controller)")]
+    ZetaWithoutNussbaum,
+    /// `thetahat_i(0) < 0`.
+    #[error("theta0[{index}] = {value} must be >= 0")]
+    NegativeTheta { index: usize, value: f64 },
+    /// `|x_i(0)| >= k_ci`.
+    #[error("|x{index}(0)| = {value} must be below k_c{index} = {bound}")]
+    InitialStateOutside { index: usize, value: f64, bound: f64 },
+    /// `|z1(0)| >= mu(0)`.
+    #[error("|z1(0)| = |x1(0) - y_d(0)| = {z1} must be below mu(0) = {mu}")]
+    InitialFunnel { z1: f64, mu: f64 },
+    /// `|alpha_{i-1}(0)| >= k_ci`.
+    #[error("|alpha{index}(0)| = {value} must be below k_c{next} = {bound}")]
+    InitialVirtualControl {
+        index: usize,
+        next: usize,
+        value: f64,
+        bound: f64,
+    },
+    /// The controller could not be evaluated at the initial point.
+    #[error("the controller cannot be evaluated at t = 0: {0}")]
+    InitialEvaluation(String),
+}
+
+/// The design constants of the controller (SPEC §4, §7). Built and checked by
+/// [`DesignBuilder`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Design {
+    pub(crate) n: usize,
+    pub(crate) performance: PerformanceFunction,
+    pub(crate) k_c: Vec<f64>,
+    pub(crate) k: Vec<f64>,
+    pub(crate) a: Vec<f64>,
+    pub(crate) beta: Vec<f64>,
+    pub(crate) sigma: Vec<f64>,
+    pub(crate) fuzzy: FuzzyBasis,
+    pub(crate) direction: Direction,
+}
+
+impl Design {
+    /// Starts a builder for a plant of order `n`.
+    pub fn builder(n: usize) -> DesignBuilder {
+        DesignBuilder {
+            n,
+            ..DesignBuilder::default()
+        }
+    }
+
+    /// Plant order `n`.
+    pub fn order(&self) -> usize {
+        self.n
+    }
+    /// The performance function `mu(t)`.
+    pub fn performance(&self) -> &PerformanceFunction {
+        &self.performance
+    }
+    /// Constraints `k_c1..k_cn`.
+    pub fn k_c(&self) -> &[f64] {
+        &self.k_c
+    }
+    /// Gains `K_1..K_n`.
+    pub fn k(&self) -> &[f64] {
+        &self.k
+    }
+    /// `a_1..a_n`.
+    pub fn a(&self) -> &[f64] {
+        &self.a
+    }
+    /// Adaptation rates `beta_1..beta_n`.
+    pub fn beta(&self) -> &[f64] {
+        &self.beta
+    }
+    /// Leakage `sigma_1..sigma_n`.
+    pub fn sigma(&self) -> &[f64] {
+        &self.sigma
+    }
+    /// The fuzzy layout.
+    pub fn fuzzy(&self) -> &FuzzyBasis {
+        &self.fuzzy
+    }
+    /// The control direction.
+    pub fn direction(&self) -> Direction {
+        self.direction
+    }
+
+    /// A copy with other gains `K` (checked as by the builder).
+    pub fn with_gains(&self, k: &[f64]) -> Result<Design, DesignError> {
+        check_vec("K", k, self.n, true)?;
+        let mut d = self.clone();
+        d.k = k.to_vec();
+        Ok(d)
+    }
+
+    /// A copy with another performance function (checked as by the builder).
+    pub fn with_performance(&self, p: PerformanceFunction) -> Result<Design, DesignError> {
+        check_performance(&p, self.n)?;
+        let mut d = self.clone();
+        d.performance = p;
+        Ok(d)
+    }
+}
+
+/// Builder of a [`Design`]; [`DesignBuilder::build`] runs the design checks of SPEC §7.
+#[derive(Clone, Debug, Default)]
+pub struct DesignBuilder {
+    n: usize,
+    performance: Option<PerformanceFunction>,
+    k_c: Option<Vec<f64>>,
+    k: Option<Vec<f64>>,
+    a: Option<Vec<f64>>,
+    beta: Option<Vec<f64>>,
+    sigma: Option<Vec<f64>>,
+    centers_per_state: Option<usize>,
+    explicit_fuzzy: Option<(Vec<Vec<f64>>, Vec<f64>)>,
+    direction: Option<Direction>,
+}
+
+impl DesignBuilder {
+    /// Performance function `mu(t)` with `lambda, mu0, muT0, tau`.
+    pub fn performance(mut self, lambda: f64, mu0: f64, mu_t0: f64, tau: f64) -> Self {
+        self.performance = Some(PerformanceFunction {
+            lambda,
+            mu0,
+            mu_t0,
+            tau,
+        });
+        self
+    }
+    /// State constraints `k_c1..k_cn`.
+    pub fn constraints(mut self, k_c: &[f64]) -> Self {
+        self.k_c = Some(k_c.to_vec());
+        self
+    }
+    /// Gains `K_1..K_n`.
+    pub fn gains(mut self, k: &[f64]) -> Self {
+        self.k = Some(k.to_vec());
+        self
+    }
+    /// `a_1..a_n`.
+    pub fn a(mut self, a: &[f64]) -> Self {
+        self.a = Some(a.to_vec());
+        self
+    }
+    /// `beta_1..beta_n`.
+    pub fn beta(mut self, beta: &[f64]) -> Self {
+        self.beta = Some(beta.to_vec());
+        self
+    }
+    /// `sigma_1..sigma_n`.
+    pub fn sigma(mut self, sigma: &[f64]) -> Self {
+        self.sigma = Some(sigma.to_vec());
+        self
+    }
+    /// Control direction (default positive).
+    pub fn direction(mut self, d: Direction) -> Self {
+        self.direction = Some(d);
+        self
+    }
+    /// Uniform fuzzy grid with `p` centres per state (SPEC §3 default `p = 5`).
+    pub fn centers_per_state(mut self, p: usize) -> Self {
+        self.centers_per_state = Some(p);
+        self
+    }
+    /// Explicit fuzzy centres and widths per state.
+    pub fn fuzzy_explicit(mut self, centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
+        self.explicit_fuzzy = Some((centers, widths));
+        self
+    }
+
+    /// Checks every design rule of SPEC §7 and returns the design.
+    pub fn build(self) -> Result<Design, DesignError> {
+        let n = self.n;
+        if !(2..=MAX_ORDER).contains(&n) {
+            return Err(DesignError::UnsupportedOrder { n, max: MAX_ORDER });
+        }
+        let performance = self
+            .performance
+            .ok_or(DesignError::Missing { name: "performance" })?;
+        check_performance(&performance, n)?;
+        let get = |v: Option<Vec<f64>>, name: &'static str| -> Result<Vec<f64>, DesignError> {
+            let v = v.ok_or(DesignError::Missing { name })?;
+            check_vec(name, &v, n, true)?;
+            Ok(v)
+        };
+        let k_c = get(self.k_c, "k_c")?;
+        let k = get(self.k, "K")?;
+        let a = get(self.a, "a")?;
+        let beta = get(self.beta, "beta")?;
+        let sigma = get(self.sigma, "sigma")?;
+        let fuzzy = match self.explicit_fuzzy {
+            Some((centers, widths)) => {
+                if centers.len() != n {
+                    return Err(DesignError::Length {
+                        name: "fuzzy centers",
+                        expected: n,
+                        got: centers.len(),
+                    });
+                }
+                check_vec("fuzzy widths", &widths, n, true)?;
+                for (i, c) in centers.iter().enumerate() {
+                    if c.is_empty() {
+                        return Err(DesignError::EmptyCenters { index: i + 1 });
+                    }
+                    for &v in c {
+                        if !v.is_finite() {
+                            return Err(DesignError::NonFinite {
+                                name: format!("fuzzy centers[{}]", i + 1),
+                                value: v,
+                            });
+                        }
+                    }
+                }
+                FuzzyBasis::explicit(centers, widths)
+            }
+            None => {
+                let p = self.centers_per_state.unwrap_or(5);
+                if p == 0 {
+                    return Err(DesignError::NonPositive {
+                        name: "centers_per_state",
+                        value: 0.0,
+                    });
+                }
+                FuzzyBasis::uniform(&k_c, p)
+            }
+        };
+        Ok(Design {
+            n,
+            performance,
+            k_c,
+            k,
+            a,
+            beta,
+            sigma,
+            fuzzy,
+            direction: self.direction.unwrap_or(Direction::Positive),
+        })
+    }
+}
+
+fn check_performance(p: &PerformanceFunction, n: usize) -> Result<(), DesignError> {
+    for (name, v) in [
+        ("lambda", p.lambda),
+        ("mu0", p.mu0),
+        ("mu_t0", p.mu_t0),
+        ("tau", p.tau),
+    ] {
+        if !v.is_finite() {
+            return Err(DesignError::NonFinite {
+                name: name.into(),
+                value: v,
+            });
+        }
+    }
+    let bound = 1.0 / n as f64;
+    if !(p.lambda > 0.0 && p.lambda < bound) {
+        return Err(DesignError::LambdaOutOfRange {
+            lambda: p.lambda,
+            n,
+            bound,
+        });
+    }
+    for (name, v) in [("mu0", p.mu0), ("mu_t0", p.mu_t0), ("tau", p.tau)] {
+        if v <= 0.0 {
+            return Err(DesignError::NonPositive { name, value: v });
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn check_vec(
+    name: &'static str,
+    v: &[f64],
+    n: usize,
+    positive: bool,
+) -> Result<(), DesignError> {
+    if v.len() != n {
+        return Err(DesignError::Length {
+            name,
+            expected: n,
+            got: v.len(),
+        });
+    }
+    for (i, &x) in v.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(DesignError::NonFinite {
+                name: format!("{name}[{}]", i + 1),
+                value: x,
+            });
+        }
+        if positive && x <= 0.0 {
+            return Err(DesignError::NonPositiveEntry {
+                name,
+                index: i + 1,
+                value: x,
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> DesignBuilder {
+        Design::builder(2)
+            .performance(0.3, 1.0, 0.05, 1.0)
+            .constraints(&[3.2, 8.0])
+            .gains(&[6.4, 3.2])
+            .a(&[1.0, 1.0])
+            .beta(&[5.0, 5.0])
+            .sigma(&[5.0, 5.0])
+    }
+
+    #[test]
+    fn valid_design_builds() {
+        let d = base().build().unwrap();
+        assert_eq!(d.order(), 2);
+        assert_eq!(d.fuzzy().centers(0).len(), 5);
+        assert!((d.fuzzy().width(1) - 4.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lambda_rule() {
+        for l in [0.0, -0.1, 0.5, 0.6] {
+            let e = base().performance(l, 1.0, 0.05, 1.0).build().unwrap_err();
+            assert!(matches!(e, DesignError::LambdaOutOfRange { n: 2, .. }), "{e}");
+        }
+        let e = Design::builder(3)
+            .performance(0.34, 1.0, 0.05, 1.0)
+            .build()
+            .unwrap_err();
+        assert!(matches!(e, DesignError::LambdaOutOfRange { n: 3, .. }));
+    }
+
+    #[test]
+    fn performance_positivity_rules() {
+        let cases = [
+            (base().performance(0.3, 0.0, 0.05, 1.0), "mu0"),
+            (base().performance(0.3, 1.0, -0.05, 1.0), "mu_t0"),
+            (base().performance(0.3, 1.0, 0.05, 0.0), "tau"),
+        ];
+        for (b, name) in cases {
+            match b.build().unwrap_err() {
+                DesignError::NonPositive { name: got, .. } => assert_eq!(got, name),
+                e => panic!("{e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn per_state_positivity_rules() {
+        let cases = [
+            (base().constraints(&[3.2, 0.0]), "k_c", 2),
+            (base().gains(&[-1.0, 3.2]), "K", 1),
+            (base().a(&[1.0, 0.0]), "a", 2),
+            (base().beta(&[0.0, 5.0]), "beta", 1),
+            (base().sigma(&[5.0, -5.0]), "sigma", 2),
+        ];
+        for (b, name, index) in cases {
+            match b.build().unwrap_err() {
+                DesignError::NonPositiveEntry {
+                    name: got,
+                    index: i,
+                    ..
+                } => {
+                    assert_eq!((got, i), (name, index));
+                }
+                e => panic!("{e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_and_length_rules() {
+        let e = base().gains(&[f64::NAN, 1.0]).build().unwrap_err();
+        assert!(matches!(e, DesignError::NonFinite { .. }));
+        let e = base().performance(0.3, f64::INFINITY, 0.05, 1.0).build().unwrap_err();
+        assert!(matches!(e, DesignError::NonFinite { .. }));
+        let e = base().gains(&[1.0]).build().unwrap_err();
+        assert!(matches!(e, DesignError::Length { name: "K", expected: 2, got: 1 }));
+    }
+
+    #[test]
+    fn order_rule() {
+        assert!(matches!(
+            Design::builder(6).build().unwrap_err(),
+            DesignError::UnsupportedOrder { n: 6, .. }
+        ));
+        assert!(matches!(
+            Design::builder(1).build().unwrap_err(),
+            DesignError::UnsupportedOrder { n: 1, .. }
+        ));
+    }
+}

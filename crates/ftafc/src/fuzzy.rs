@@ -1,0 +1,156 @@
+//! Fuzzy basis (SPEC §3): product inference, singleton fuzzifier, centre-average defuzzifier,
+//! one rule per point of a tensor grid of Gaussian membership functions,
+//! `xi_j(Z) = prod_k exp(-(Z_k - c_{k,m_k(j)})^2 / w_k^2)`, `S(Z) = xi(Z) / sum_j xi_j(Z)`.
+//!
+//! Only `S_i^T S_i` enters the controller; for a tensor grid it factorises exactly as
+//! `S_i^T S_i = prod_{k<=i} r_k(x_k)`, `r_k = (sum_m g_km^2) / (sum_m g_km)^2`.
+
+use crate::Scalar;
+
+/// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FuzzyBasis {
+    centers: Vec<Vec<f64>>,
+    widths: Vec<f64>,
+}
+
+impl FuzzyBasis {
+    /// SPEC §3 defaults: `p` centres `linspace(-k_ck, k_ck, p)`, width `2 k_ck / (p - 1)`.
+    /// With `p = 1` the single centre is 0 and the width `k_ck`.
+    pub fn uniform(k_c: &[f64], p: usize) -> Self {
+        let centers = k_c
+            .iter()
+            .map(|&k| {
+                if p == 1 {
+                    vec![0.0]
+                } else {
+                    (0..p)
+                        .map(|m| -k + 2.0 * k * m as f64 / (p - 1) as f64)
+                        .collect()
+                }
+            })
+            .collect();
+        let widths = k_c
+            .iter()
+            .map(|&k| if p == 1 { k } else { 2.0 * k / (p - 1) as f64 })
+            .collect();
+        FuzzyBasis { centers, widths }
+    }
+
+    /// Explicit centres and widths per state dimension (checked by [`crate::DesignBuilder`]).
+    pub fn explicit(centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
+        FuzzyBasis { centers, widths }
+    }
+
+    /// Centres of dimension `k` (0-based).
+    pub fn centers(&self, k: usize) -> &[f64] {
+        &self.centers[k]
+    }
+
+    /// Width of dimension `k` (0-based).
+    pub fn width(&self, k: usize) -> f64 {
+        self.widths[k]
+    }
+
+    /// Number of state dimensions described.
+    pub fn dims(&self) -> usize {
+        self.centers.len()
+    }
+
+    /// Factor `r_k(x_k) = (sum_m g_km^2) / (sum_m g_km)^2` of dimension `k` (0-based). The
+    /// exponents are shifted by the largest one (a constant, so derivatives stay exact), which
+    /// keeps the ratio finite however far `x_k` lies from the centres.
+    pub fn factor<D: Scalar>(&self, k: usize, x: D) -> D {
+        let w2 = self.widths[k] * self.widths[k];
+        let c = &self.centers[k];
+        let xr = x.re();
+        let shift = c
+            .iter()
+            .map(|&cm| -(xr - cm) * (xr - cm) / w2)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut s1 = D::from(0.0);
+        let mut s2 = D::from(0.0);
+        for &cm in c {
+            let d = x - cm;
+            let g = (-(d * d) / w2 - shift).exp();
+            s1 += g;
+            s2 += g * g;
+        }
+        s2 / (s1 * s1)
+    }
+
+    /// `S_i^T S_i` for `Z_i = x[..i]`.
+    pub fn sts<D: Scalar>(&self, x: &[D]) -> D {
+        let mut p = D::from(1.0);
+        for (k, &xk) in x.iter().enumerate() {
+            p *= self.factor(k, xk);
+        }
+        p
+    }
+
+    /// Brute-force `S^T S` over every rule of the tensor grid (for tests and checking only:
+    /// its cost is exponential in the dimension).
+    pub fn sts_brute_force(&self, x: &[f64]) -> f64 {
+        let dims = x.len();
+        let sizes: Vec<usize> = (0..dims).map(|k| self.centers[k].len()).collect();
+        let total: usize = sizes.iter().product();
+        let mut xi = Vec::with_capacity(total);
+        for j in 0..total {
+            let mut rem = j;
+            let mut prod = 1.0;
+            for k in 0..dims {
+                let m = rem % sizes[k];
+                rem /= sizes[k];
+                let d = x[k] - self.centers[k][m];
+                prod *= (-d * d / (self.widths[k] * self.widths[k])).exp();
+            }
+            xi.push(prod);
+        }
+        let sum: f64 = xi.iter().sum();
+        xi.iter().map(|v| (v / sum) * (v / sum)).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn factorised_equals_brute_force() {
+        let kc = [3.2, 8.0, 1.5, 2.0];
+        let basis = FuzzyBasis::uniform(&kc, 5);
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for dims in 1..=4 {
+            for _ in 0..50 {
+                let x: Vec<f64> = (0..dims).map(|k| rnd() * kc[k]).collect();
+                let a = basis.sts(&x);
+                let b = basis.sts_brute_force(&x);
+                assert!((a - b).abs() < 1e-13 * b.abs().max(1e-300), "{dims}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn explicit_layout_factorises_too() {
+        let basis = FuzzyBasis::explicit(
+            vec![vec![-1.0, 0.5, 2.0], vec![-3.0, 0.0, 1.0, 4.0]],
+            vec![0.7, 1.9],
+        );
+        for x in [[0.3, -2.0], [1.9, 3.7], [-0.2, 0.1]] {
+            let a = basis.sts(&x);
+            let b = basis.sts_brute_force(&x);
+            assert!((a - b).abs() < 1e-13 * b);
+        }
+    }
+
+    #[test]
+    fn far_from_centres_stays_finite() {
+        let basis = FuzzyBasis::uniform(&[1.0], 5);
+        let r: f64 = basis.factor(0, 1e3);
+        assert!(r.is_finite() && r > 0.0 && r <= 1.0);
+    }
+}

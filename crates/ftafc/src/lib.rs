@@ -1,0 +1,48 @@
+//! # ftafc
+//!
+//! Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems
+//! (Wu, Wang, Ma), as fixed by the project's `SPEC.md`.
+//!
+//! The crate is organised after the paper's concepts:
+//!
+//! | module | paper / SPEC |
+//! |---|---|
+//! | [`performance`] | finite-time performance function `mu(t)` and the error transformation (§2) |
+//! | [`fuzzy`] | fuzzy basis `S_i` and the factorised `S_i^T S_i` (§3) |
+//! | [`barrier`] | barrier terms `c_i`, `k_zi`, `rho_{i-1}` (§4) |
+//! | [`nussbaum`] | Nussbaum gain `N(zeta)` (§6) |
+//! | [`design`] | design constants and their checks (§7) |
+//! | [`controller`] | backstepping recursion with exact derivatives (§4, §6) |
+//! | [`plant`] | the plant class (§1) and the paper's two plants (§9) |
+//! | [`reference`] | reference signals `y_d` and their derivatives |
+//! | [`closed_loop`] | simulation of plant + controller with a stiff solver (§5) |
+//!
+//! The library does no I/O. Every numeric routine of the controller is written once, generic
+//! over a [`Scalar`] (an `f64` or a num-dual dual number of any nesting depth), so the partial
+//! derivatives of the virtual controls are exact.
+
+pub mod barrier;
+pub mod closed_loop;
+pub mod controller;
+pub mod design;
+pub mod fuzzy;
+pub mod nussbaum;
+pub mod performance;
+pub mod plant;
+pub mod reference;
+
+
+pub use controller::{ControllerOutput, ControllerState, Fault};
+pub use design::{Design, DesignBuilder, DesignError, Direction};
+pub use fuzzy::FuzzyBasis;
+pub use performance::PerformanceFunction;
+
+
+
+/// Highest plant order the controller supports (derivatives nest to depth `n - 1`).
+pub const MAX_ORDER: usize = 5;
+
+/// The scalar type the controller, plants and references are written over: `f64` or any
+/// (nested) num-dual number with `f64` as its primitive.
+pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
+impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
