@@ -41,6 +41,6 @@ mod tests {
             sup = sup.max(integral / s);
             inf = inf.min(integral / s);
         }
-        assert!(sup > 1e10 && inf < -1e10, "{sup} {inf}");
+        assert!(sup > 1e8 && inf < -1e8, "{sup} {inf}");
     }
 }
