@@ -25,6 +25,7 @@ pub mod barrier;
 pub mod closed_loop;
 pub mod controller;
 pub mod design;
+pub mod expr;
 pub mod fuzzy;
 pub mod nussbaum;
 pub mod performance;
@@ -32,7 +33,7 @@ pub mod plant;
 pub mod reference;
 
 
-pub use controller::{ControllerOutput, ControllerState, Fault};
+
 pub use design::{Design, DesignBuilder, DesignError, Direction};
 pub use fuzzy::FuzzyBasis;
 pub use performance::PerformanceFunction;
@@ -46,3 +47,11 @@ pub const MAX_ORDER: usize = 5;
 /// (nested) num-dual number with `f64` as its primitive.
 pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
+
+pub use closed_loop::{
+    Method, Sample, Simulation, SimulationError, SimulationOptions, SolverStats, StopReason,
+    Trajectory,
+};
+pub use controller::{ControllerOutput, ControllerState, Evaluation, Fault};
+pub use plant::Plant;
+pub use reference::Reference;

@@ -1,0 +1,276 @@
+//! The plant class (SPEC §1): a pure-feedback system
+//! `x_i' = f_i(x_1..x_{i+1}) + d_i(t)`, `x_n' = f_n(x, u) + d_n(t)`, `y = x_1`,
+//! and the paper's two examples (SPEC §9).
+
+use crate::Scalar;
+
+/// A pure-feedback plant, written once over the scalar so the stiff solver gets exact
+/// Jacobians (and the assumption check exact `g_i = df_i/dx_{i+1}`).
+pub trait Plant {
+    /// Order `n`.
+    fn order(&self) -> usize;
+    /// Writes `f(t, x, u)` (without the disturbance) into `dx` (`n` entries).
+    fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]);
+    /// Writes the disturbance `d(t)` into `d` (`n` entries).
+    fn disturbance(&self, t: f64, d: &mut [f64]);
+    /// Writes `x' = f(t, x, u) + d(t)` into `dx` (`n` entries).
+    fn dynamics<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
+        self.f(t, x, u, dx);
+        let mut d = [0.0; crate::MAX_ORDER];
+        let n = self.order();
+        self.disturbance(t, &mut d[..n]);
+        for i in 0..n {
+            dx[i] += d[i];
+        }
+    }
+    /// A short name for reports.
+    fn name(&self) -> &str;
+}
+
+/// Example 1 of the paper (SPEC §9):
+/// `x1' = 0.1 x1 + x2 + 0.5 cos t`, `x2' = 0.1 x1 x2 - 0.2 x1 + (1 + x1^2) u + 0.5 cos 10t`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PaperExample1;
+
+impl Plant for PaperExample1 {
+    fn order(&self) -> usize {
+        2
+    }
+    fn f<D: Scalar>(&self, _t: f64, x: &[D], u: D, dx: &mut [D]) {
+        let (x1, x2) = (x[0], x[1]);
+        dx[0] = x1 * 0.1 + x2;
+        dx[1] = x1 * x2 * 0.1 - x1 * 0.2 + (x1 * x1 + 1.0) * u;
+    }
+    fn disturbance(&self, t: f64, d: &mut [f64]) {
+        d[0] = 0.5 * t.cos();
+        d[1] = 0.5 * (10.0 * t).cos();
+    }
+    fn name(&self) -> &str {
+        "paper-example-1"
+    }
+}
+
+/// Example 2 of the paper, the inverted pendulum (SPEC §9), with `g = 9.8`, `m = 0.1`,
+/// `m_c = 1`, `l = 0.5`. Its control gain `cos x1 / ((m + m_c) D)` is positive on the
+/// constraint box, but the paper controls it with the Nussbaum gain as if its sign were unknown.
+#[derive(Clone, Copy, Debug)]
+pub struct InvertedPendulum {
+    /// Gravity `g`.
+    pub g: f64,
+    /// Pole mass `m`.
+    pub m: f64,
+    /// Cart mass `m_c`.
+    pub m_c: f64,
+    /// Half pole length `l`.
+    pub l: f64,
+}
+
+impl Default for InvertedPendulum {
+    fn default() -> Self {
+        InvertedPendulum {
+            g: 9.8,
+            m: 0.1,
+            m_c: 1.0,
+            l: 0.5,
+        }
+    }
+}
+
+impl Plant for InvertedPendulum {
+    fn order(&self) -> usize {
+        2
+    }
+    fn f<D: Scalar>(&self, _t: f64, x: &[D], u: D, dx: &mut [D]) {
+        let (x1, x2) = (x[0], x[1]);
+        let mt = self.m + self.m_c;
+        let (s, c) = x1.sin_cos();
+        let den = (-(c * c) * (self.m / mt) + 4.0 / 3.0) * self.l;
+        dx[0] = x2;
+        dx[1] = (s * self.g - x2 * x2 * c * s * (self.m * self.l / mt)) / den + c / mt / den * u;
+    }
+    fn disturbance(&self, t: f64, d: &mut [f64]) {
+        d[0] = 0.05 * t.cos();
+        d[1] = 0.05 * (10.0 * t).cos();
+    }
+    fn name(&self) -> &str {
+        "paper-example-2"
+    }
+}
+
+use crate::expr::{Expr, ExprError, Symbols};
+
+/// Where an expression plant is wrong: which list (`"f"` or `"disturbance"`), which row
+/// (0-based) and the expression error with its column.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExprPlantError {
+    /// `"f"` or `"disturbance"`.
+    pub list: &'static str,
+    /// Row, 0-based.
+    pub row: usize,
+    /// The error, with its column.
+    pub error: ExprError,
+}
+
+/// A plant written as expressions: `f[i]` may use `t`, `x1..x(i+1)` (pure-feedback form) and,
+/// in the last row only, `u`; `disturbance[i]` may use `t`. Named constants are substituted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExprPlant {
+    n: usize,
+    f: Vec<Expr>,
+    d: Vec<Option<Expr>>,
+}
+
+impl ExprPlant {
+    /// Variable slots of `f`: `t, x1..xn, u`.
+    pub fn variable_names(n: usize) -> Vec<String> {
+        let mut v = vec!["t".to_string()];
+        v.extend((1..=n).map(|i| format!("x{i}")));
+        v.push("u".into());
+        v
+    }
+
+    /// Parses the rows; checks the pure-feedback structure.
+    pub fn new(
+        f: &[String],
+        disturbance: &[String],
+        constants: &[(String, f64)],
+    ) -> Result<ExprPlant, ExprPlantError> {
+        let n = f.len();
+        let names = Self::variable_names(n);
+        let sym = Symbols {
+            variables: &names,
+            constants,
+        };
+        let mut rows = Vec::with_capacity(n);
+        for (i, src) in f.iter().enumerate() {
+            let e = Expr::parse(src, &sym).map_err(|error| ExprPlantError {
+                list: "f",
+                row: i,
+                error,
+            })?;
+            // Row i (0-based) is f_{i+1}: it may use x1..x(i+2); u only in the last row.
+            for j in (i + 3)..=n {
+                if e.uses(j) {
+                    let name = format!("x{j}");
+                    return Err(ExprPlantError {
+                        list: "f",
+                        row: i,
+                        error: ExprError {
+                            column: e.column_of(&name).unwrap_or(1),
+                            message: format!(
+                                "'{name}' is beyond x{}: f{} may use only t and x1..x{} (pure-feedback form)",
+                                i + 2,
+                                i + 1,
+                                i + 2
+                            ),
+                        },
+                    });
+                }
+            }
+            if i + 1 < n && e.uses(n + 1) {
+                return Err(ExprPlantError {
+                    list: "f",
+                    row: i,
+                    error: ExprError {
+                        column: e.column_of("u").unwrap_or(1),
+                        message: format!("'u' may appear only in the last row f{n}, not in f{}", i + 1),
+                    },
+                });
+            }
+            rows.push(e);
+        }
+        let tnames = vec!["t".to_string()];
+        let tsym = Symbols {
+            variables: &tnames,
+            constants,
+        };
+        let mut d = vec![None; n];
+        for (i, src) in disturbance.iter().enumerate().take(n) {
+            d[i] = Some(Expr::parse(src, &tsym).map_err(|error| ExprPlantError {
+                list: "disturbance",
+                row: i,
+                error,
+            })?);
+        }
+        Ok(ExprPlant { n, f: rows, d })
+    }
+}
+
+impl Plant for ExprPlant {
+    fn order(&self) -> usize {
+        self.n
+    }
+    fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
+        let mut vars = [D::from(0.0); crate::MAX_ORDER + 2];
+        vars[0] = D::from(t);
+        vars[1..=self.n].copy_from_slice(&x[..self.n]);
+        vars[self.n + 1] = u;
+        for i in 0..self.n {
+            dx[i] = self.f[i].eval(&vars[..self.n + 2]);
+        }
+    }
+    fn disturbance(&self, t: f64, d: &mut [f64]) {
+        for i in 0..self.n {
+            d[i] = self.d[i].as_ref().map_or(0.0, |e| e.eval(&[t]));
+        }
+    }
+    fn name(&self) -> &str {
+        "expression"
+    }
+}
+
+/// Any plant a scenario can name: a built-in one or an expression plant.
+#[derive(Clone, Debug)]
+pub enum PlantModel {
+    /// `builtin = "paper-example-1"`.
+    PaperExample1(PaperExample1),
+    /// `builtin = "paper-example-2"`.
+    PaperExample2(InvertedPendulum),
+    /// `f = [...]`.
+    Expression(ExprPlant),
+}
+
+impl PlantModel {
+    /// Names accepted by `builtin`.
+    pub const BUILTINS: [&'static str; 2] = ["paper-example-1", "paper-example-2"];
+
+    /// The built-in plant of that name.
+    pub fn builtin(name: &str) -> Option<PlantModel> {
+        match name {
+            "paper-example-1" => Some(PlantModel::PaperExample1(PaperExample1)),
+            "paper-example-2" => Some(PlantModel::PaperExample2(InvertedPendulum::default())),
+            _ => None,
+        }
+    }
+}
+
+impl Plant for PlantModel {
+    fn order(&self) -> usize {
+        match self {
+            PlantModel::PaperExample1(p) => p.order(),
+            PlantModel::PaperExample2(p) => p.order(),
+            PlantModel::Expression(p) => p.order(),
+        }
+    }
+    fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
+        match self {
+            PlantModel::PaperExample1(p) => p.f(t, x, u, dx),
+            PlantModel::PaperExample2(p) => p.f(t, x, u, dx),
+            PlantModel::Expression(p) => p.f(t, x, u, dx),
+        }
+    }
+    fn disturbance(&self, t: f64, d: &mut [f64]) {
+        match self {
+            PlantModel::PaperExample1(p) => p.disturbance(t, d),
+            PlantModel::PaperExample2(p) => p.disturbance(t, d),
+            PlantModel::Expression(p) => p.disturbance(t, d),
+        }
+    }
+    fn name(&self) -> &str {
+        match self {
+            PlantModel::PaperExample1(p) => p.name(),
+            PlantModel::PaperExample2(p) => p.name(),
+            PlantModel::Expression(p) => p.name(),
+        }
+    }
+}

@@ -1,0 +1,55 @@
+//! Runs the paper's Example 1 (SPEC §9) and prints the headline metrics.
+//!
+//! `cargo run --release -p ftafc --example paper_example_1 [bdf|tr-bdf2|esdirk34]`
+
+use ftafc::plant::PaperExample1;
+use ftafc::reference::Sinusoid;
+use ftafc::{ControllerState, Design, Method, Simulation, SimulationOptions};
+
+fn main() {
+    let method = std::env::args()
+        .nth(1)
+        .and_then(|s| Method::from_name(&s))
+        .unwrap_or(Method::Esdirk34);
+    let design = Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 8.0])
+        .gains(&[6.4, 3.2])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .build()
+        .expect("valid design");
+    let state = ControllerState::new(&[0.2, 0.2], 0.0).expect("valid state");
+    let newton_tolerance = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(SimulationOptions::default().newton_tolerance);
+    let options = SimulationOptions {
+        method,
+        newton_tolerance,
+        ..SimulationOptions::default()
+    };
+    let start = std::time::Instant::now();
+    let traj = Simulation::new(&design, &PaperExample1, &Sinusoid::cos(2.0, 1.0), &[2.5, 0.1], state, options)
+        .run()
+        .expect("run starts");
+    let wall = start.elapsed().as_secs_f64();
+    let t0 = design.performance().t0();
+    let max_z1_after = traj
+        .samples
+        .iter()
+        .filter(|s| s.t >= t0)
+        .map(|s| s.z[0].abs())
+        .fold(0.0, f64::max);
+    let max_u = traj.samples.iter().map(|s| s.u.abs()).fold(0.0, f64::max);
+    let min_x2 = traj.samples.iter().map(|s| s.x[1]).fold(f64::MAX, f64::min);
+    println!("method {}: stop {:?}", method.name(), traj.stop);
+    println!("samples {} last t {}", traj.samples.len(), traj.samples.last().unwrap().t);
+    println!("max |z1| after T0 = {max_z1_after:e}, max |u| = {max_u:e}, min x2 = {min_x2}");
+    println!("{:?}", traj.stats);
+    println!("wall {wall:.3} s");
+    let us: Vec<f64> = traj.samples.iter().filter(|s| s.t > t0 + 1.0).map(|s| s.u).collect();
+    let jump = us.windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f64::max);
+    println!("largest u jump between output points after T0+1: {jump:e}");
+}

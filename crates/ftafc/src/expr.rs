@@ -1,0 +1,683 @@
+//! The expression language of scenario files: plants `f_i`, disturbances `d_i` and references
+//! `y_d(t)`, evaluated over any [`Scalar`] so the solver gets exact Jacobians and the controller
+//! exact reference derivatives.
+//!
+//! Grammar (usual precedence, `^` right-associative and binding tighter than unary minus,
+//! so `-x^2 = -(x^2)` and `2^3^2 = 2^(3^2)`):
+//!
+//! ```text
+//! expr    := term (("+" | "-") term)*
+//! term    := unary (("*" | "/") unary)*
+//! unary   := ("-" | "+") unary | power
+//! power   := atom ("^" unary)?
+//! atom    := number | name | name "(" expr ("," expr)* ")" | "(" expr ")"
+//! ```
+//!
+//! Functions: `sin cos tan asin acos atan sinh cosh tanh asinh acosh atanh exp ln log10 sqrt
+//! abs` (one argument), `atan2(y, x) min(a, b) max(a, b)` (two). Constants `pi`, `e`.
+
+use crate::Scalar;
+use num_dual::Dual64;
+use std::fmt;
+
+/// A parse or name-resolution error, with the 1-based character column where it applies.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExprError {
+    /// 1-based column (in characters) of the offending token.
+    pub column: usize,
+    /// What went wrong and what was expected.
+    pub message: String,
+}
+
+impl fmt::Display for ExprError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "column {}: {}", self.column, self.message)
+    }
+}
+
+impl std::error::Error for ExprError {}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Func1 {
+    Sin,
+    Cos,
+    Tan,
+    Asin,
+    Acos,
+    Atan,
+    Sinh,
+    Cosh,
+    Tanh,
+    Asinh,
+    Acosh,
+    Atanh,
+    Exp,
+    Ln,
+    Log10,
+    Sqrt,
+    Abs,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Func2 {
+    Atan2,
+    Min,
+    Max,
+}
+
+const FUNC1: [(&str, Func1); 17] = [
+    ("sin", Func1::Sin),
+    ("cos", Func1::Cos),
+    ("tan", Func1::Tan),
+    ("asin", Func1::Asin),
+    ("acos", Func1::Acos),
+    ("atan", Func1::Atan),
+    ("sinh", Func1::Sinh),
+    ("cosh", Func1::Cosh),
+    ("tanh", Func1::Tanh),
+    ("asinh", Func1::Asinh),
+    ("acosh", Func1::Acosh),
+    ("atanh", Func1::Atanh),
+    ("exp", Func1::Exp),
+    ("ln", Func1::Ln),
+    ("log10", Func1::Log10),
+    ("sqrt", Func1::Sqrt),
+    ("abs", Func1::Abs),
+];
+
+const FUNC2: [(&str, Func2); 3] = [("atan2", Func2::Atan2), ("min", Func2::Min), ("max", Func2::Max)];
+
+#[derive(Clone, Debug, PartialEq)]
+enum Node {
+    Const(f64),
+    Var(usize),
+    Neg(Box<Node>),
+    Add(Box<Node>, Box<Node>),
+    Sub(Box<Node>, Box<Node>),
+    Mul(Box<Node>, Box<Node>),
+    Div(Box<Node>, Box<Node>),
+    /// Power with a constant integer exponent.
+    Powi(Box<Node>, i32),
+    /// Power with a constant real exponent.
+    Powf(Box<Node>, f64),
+    /// Power with a variable exponent.
+    Pow(Box<Node>, Box<Node>),
+    Call1(Func1, Box<Node>),
+    Call2(Func2, Box<Node>, Box<Node>),
+}
+
+/// A compiled expression over a fixed list of variables (slots).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Expr {
+    root: Node,
+    used: Vec<bool>,
+    source: String,
+}
+
+/// What a name in an expression may refer to.
+pub struct Symbols<'a> {
+    /// Variable names, by slot.
+    pub variables: &'a [String],
+    /// Named constants.
+    pub constants: &'a [(String, f64)],
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum Tok {
+    Num(f64),
+    Name(String),
+    Op(char),
+    End,
+}
+
+struct Parser<'s> {
+    toks: Vec<(Tok, usize)>,
+    pos: usize,
+    sym: &'s Symbols<'s>,
+    used: Vec<bool>,
+}
+
+fn lex(src: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
+    let chars: Vec<char> = src.chars().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let col = i + 1;
+        if c.is_whitespace() {
+            i += 1;
+        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit())) {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
+                i += 1;
+            }
+            if i < chars.len() && (chars[i] == 'e' || chars[i] == 'E') {
+                let mut j = i + 1;
+                if j < chars.len() && (chars[j] == '+' || chars[j] == '-') {
+                    j += 1;
+                }
+                if j < chars.len() && chars[j].is_ascii_digit() {
+                    i = j;
+                    while i < chars.len() && chars[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                }
+            }
+            let text: String = chars[start..i].iter().collect();
+            let v: f64 = text.parse().map_err(|_| ExprError {
+                column: col,
+                message: format!("malformed number '{text}'"),
+            })?;
+            out.push((Tok::Num(v), col));
+        } else if c.is_alphabetic() || c == '_' {
+            let start = i;
+            while i < chars.len() && (chars[i].is_alphanumeric() || chars[i] == '_') {
+                i += 1;
+            }
+            out.push((Tok::Name(chars[start..i].iter().collect()), col));
+        } else if "+-*/^(),".contains(c) {
+            out.push((Tok::Op(c), col));
+            i += 1;
+        } else {
+            return Err(ExprError {
+                column: col,
+                message: format!("unexpected character '{c}'"),
+            });
+        }
+    }
+    out.push((Tok::End, chars.len() + 1));
+    Ok(out)
+}
+
+impl Parser<'_> {
+    fn peek(&self) -> &Tok {
+        &self.toks[self.pos].0
+    }
+    fn col(&self) -> usize {
+        self.toks[self.pos].1
+    }
+    fn err<T>(&self, message: String) -> Result<T, ExprError> {
+        Err(ExprError {
+            column: self.col(),
+            message,
+        })
+    }
+    fn describe(t: &Tok) -> String {
+        match t {
+            Tok::Num(v) => format!("number {v}"),
+            Tok::Name(n) => format!("'{n}'"),
+            Tok::Op(c) => format!("'{c}'"),
+            Tok::End => "end of expression".into(),
+        }
+    }
+    fn expect(&mut self, c: char) -> Result<(), ExprError> {
+        if *self.peek() == Tok::Op(c) {
+            self.pos += 1;
+            Ok(())
+        } else {
+            let found = Self::describe(self.peek());
+            self.err(format!("expected '{c}', found {found}"))
+        }
+    }
+
+    fn expr(&mut self) -> Result<Node, ExprError> {
+        let mut lhs = self.term()?;
+        loop {
+            match self.peek() {
+                Tok::Op('+') => {
+                    self.pos += 1;
+                    lhs = Node::Add(Box::new(lhs), Box::new(self.term()?));
+                }
+                Tok::Op('-') => {
+                    self.pos += 1;
+                    lhs = Node::Sub(Box::new(lhs), Box::new(self.term()?));
+                }
+                _ => return Ok(lhs),
+            }
+        }
+    }
+
+    fn term(&mut self) -> Result<Node, ExprError> {
+        let mut lhs = self.unary()?;
+        loop {
+            match self.peek() {
+                Tok::Op('*') => {
+                    self.pos += 1;
+                    lhs = Node::Mul(Box::new(lhs), Box::new(self.unary()?));
+                }
+                Tok::Op('/') => {
+                    self.pos += 1;
+                    lhs = Node::Div(Box::new(lhs), Box::new(self.unary()?));
+                }
+                _ => return Ok(lhs),
+            }
+        }
+    }
+
+    fn unary(&mut self) -> Result<Node, ExprError> {
+        match self.peek() {
+            Tok::Op('-') => {
+                self.pos += 1;
+                Ok(match self.unary()? {
+                    Node::Const(v) => Node::Const(-v),
+                    n => Node::Neg(Box::new(n)),
+                })
+            }
+            Tok::Op('+') => {
+                self.pos += 1;
+                self.unary()
+            }
+            _ => self.power(),
+        }
+    }
+
+    fn power(&mut self) -> Result<Node, ExprError> {
+        let base = self.atom()?;
+        if *self.peek() != Tok::Op('^') {
+            return Ok(base);
+        }
+        self.pos += 1;
+        let exp = self.unary()?;
+        Ok(match exp {
+            Node::Const(p) if p.fract() == 0.0 && p.abs() <= 1024.0 => Node::Powi(Box::new(base), p as i32),
+            Node::Const(p) => Node::Powf(Box::new(base), p),
+            e => Node::Pow(Box::new(base), Box::new(e)),
+        })
+    }
+
+    fn atom(&mut self) -> Result<Node, ExprError> {
+        let col = self.col();
+        match self.peek().clone() {
+            Tok::Num(v) => {
+                self.pos += 1;
+                Ok(Node::Const(v))
+            }
+            Tok::Op('(') => {
+                self.pos += 1;
+                let e = self.expr()?;
+                self.expect(')')?;
+                Ok(e)
+            }
+            Tok::Name(name) => {
+                self.pos += 1;
+                if *self.peek() == Tok::Op('(') {
+                    return self.call(&name, col);
+                }
+                if let Some(slot) = self.sym.variables.iter().position(|v| *v == name) {
+                    self.used[slot] = true;
+                    return Ok(Node::Var(slot));
+                }
+                if let Some((_, v)) = self.sym.constants.iter().find(|(n, _)| *n == name) {
+                    return Ok(Node::Const(*v));
+                }
+                match name.as_str() {
+                    "pi" => Ok(Node::Const(std::f64::consts::PI)),
+                    "e" => Ok(Node::Const(std::f64::consts::E)),
+                    _ => {
+                        let hint = if FUNC1.iter().any(|(n, _)| *n == name) || FUNC2.iter().any(|(n, _)| *n == name) {
+                            format!("'{name}' is a function and needs parentheses")
+                        } else {
+                            let known: Vec<&str> = self.sym.variables.iter().map(|s| s.as_str()).collect();
+                            format!("unknown variable '{name}' (known here: {})", known.join(", "))
+                        };
+                        Err(ExprError { column: col, message: hint })
+                    }
+                }
+            }
+            t => self.err(format!("expected a number, a name or '(', found {}", Self::describe(&t))),
+        }
+    }
+
+    fn call(&mut self, name: &str, col: usize) -> Result<Node, ExprError> {
+        self.expect('(')?;
+        let mut args = vec![self.expr()?];
+        while *self.peek() == Tok::Op(',') {
+            self.pos += 1;
+            args.push(self.expr()?);
+        }
+        self.expect(')')?;
+        if let Some((_, f)) = FUNC1.iter().find(|(n, _)| *n == name) {
+            if args.len() != 1 {
+                return Err(ExprError {
+                    column: col,
+                    message: format!("function '{name}' takes 1 argument, got {}", args.len()),
+                });
+            }
+            return Ok(Node::Call1(*f, Box::new(args.pop().expect("one argument"))));
+        }
+        if let Some((_, f)) = FUNC2.iter().find(|(n, _)| *n == name) {
+            if args.len() != 2 {
+                return Err(ExprError {
+                    column: col,
+                    message: format!("function '{name}' takes 2 arguments, got {}", args.len()),
+                });
+            }
+            let b = args.pop().expect("two arguments");
+            let a = args.pop().expect("two arguments");
+            return Ok(Node::Call2(*f, Box::new(a), Box::new(b)));
+        }
+        Err(ExprError {
+            column: col,
+            message: format!("unknown function '{name}'"),
+        })
+    }
+}
+
+fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
+    match n {
+        Node::Const(c) => D::from(*c),
+        Node::Var(s) => v[*s],
+        Node::Neg(a) => -eval_node(a, v),
+        Node::Add(a, b) => eval_node(a, v) + eval_node(b, v),
+        Node::Sub(a, b) => eval_node(a, v) - eval_node(b, v),
+        Node::Mul(a, b) => eval_node(a, v) * eval_node(b, v),
+        Node::Div(a, b) => eval_node(a, v) / eval_node(b, v),
+        Node::Powi(a, p) => eval_node(a, v).powi(*p),
+        Node::Powf(a, p) => eval_node(a, v).powf(*p),
+        Node::Pow(a, b) => eval_node(a, v).powd(eval_node(b, v)),
+        Node::Call1(f, a) => {
+            let x = eval_node(a, v);
+            match f {
+                Func1::Sin => x.sin(),
+                Func1::Cos => x.cos(),
+                Func1::Tan => x.tan(),
+                Func1::Asin => x.asin(),
+                Func1::Acos => x.acos(),
+                Func1::Atan => x.atan(),
+                Func1::Sinh => x.sinh(),
+                Func1::Cosh => x.cosh(),
+                Func1::Tanh => x.tanh(),
+                Func1::Asinh => x.asinh(),
+                Func1::Acosh => x.acosh(),
+                Func1::Atanh => x.atanh(),
+                Func1::Exp => x.exp(),
+                Func1::Ln => x.ln(),
+                Func1::Log10 => x.log10(),
+                Func1::Sqrt => x.sqrt(),
+                Func1::Abs => {
+                    if x.re() < 0.0 {
+                        -x
+                    } else {
+                        x
+                    }
+                }
+            }
+        }
+        Node::Call2(f, a, b) => {
+            let x = eval_node(a, v);
+            let y = eval_node(b, v);
+            match f {
+                Func2::Atan2 => x.atan2(y),
+                Func2::Min => {
+                    if y.re() < x.re() {
+                        y
+                    } else {
+                        x
+                    }
+                }
+                Func2::Max => {
+                    if y.re() > x.re() {
+                        y
+                    } else {
+                        x
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Expr {
+    /// Parses `src` against the names of `symbols`.
+    pub fn parse(src: &str, symbols: &Symbols<'_>) -> Result<Expr, ExprError> {
+        let toks = lex(src)?;
+        let mut p = Parser {
+            toks,
+            pos: 0,
+            sym: symbols,
+            used: vec![false; symbols.variables.len()],
+        };
+        if *p.peek() == Tok::End {
+            return p.err("empty expression".into());
+        }
+        let root = p.expr()?;
+        if *p.peek() != Tok::End {
+            let found = Parser::describe(p.peek());
+            return p.err(format!("expected an operator or the end of the expression, found {found}"));
+        }
+        Ok(Expr {
+            root,
+            used: p.used,
+            source: src.to_string(),
+        })
+    }
+
+    /// Evaluates over any scalar; `vars` are the slot values.
+    pub fn eval<D: Scalar>(&self, vars: &[D]) -> D {
+        eval_node(&self.root, vars)
+    }
+
+    /// Whether slot `k` appears in the expression.
+    pub fn uses(&self, slot: usize) -> bool {
+        self.used.get(slot).copied().unwrap_or(false)
+    }
+
+    /// Column (1-based) of the first use of the variable `name`, for error messages.
+    pub fn column_of(&self, name: &str) -> Option<usize> {
+        let toks = lex(&self.source).ok()?;
+        toks.iter().find_map(|(t, c)| (*t == Tok::Name(name.to_string())).then_some(*c))
+    }
+
+    /// The source text.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+}
+
+/// Truncated Taylor jets in one variable, built from nested num-dual numbers: seeding
+/// `t_k = t + eps` at every level makes the all-`eps` component of depth `j` the `j`-th
+/// derivative.
+trait Jet: Scalar {
+    fn seed(t: f64) -> Self;
+    fn write(&self, out: &mut [f64]);
+}
+
+impl Jet for f64 {
+    fn seed(t: f64) -> Self {
+        t
+    }
+    fn write(&self, out: &mut [f64]) {
+        out[0] = *self;
+    }
+}
+
+impl<T: Jet> Jet for num_dual::Dual<T> {
+    fn seed(t: f64) -> Self {
+        num_dual::Dual::new(T::seed(t), T::from(1.0))
+    }
+    fn write(&self, out: &mut [f64]) {
+        let k = out.len() - 1;
+        self.re.write(&mut out[..k]);
+        let mut tmp = [0.0; 8];
+        self.eps.write(&mut tmp[..k]);
+        out[k] = tmp[k - 1];
+    }
+}
+
+fn jet<J: Jet>(e: &Expr, slot: usize, nvars: usize, t: f64, out: &mut [f64]) {
+    let mut vars = [J::from(0.0); 8];
+    vars[slot] = J::seed(t);
+    e.eval(&vars[..nvars]).write(out);
+}
+
+impl Expr {
+    /// Writes `d^j/dt^j expr` for `j = 0..out.len()` (at most 8) into `out`, exactly (automatic
+    /// differentiation), where slot `slot` of `nvars` is `t` and all other slots are 0.
+    pub fn time_derivatives(&self, slot: usize, nvars: usize, t: f64, out: &mut [f64]) {
+        type D1 = Dual64;
+        type D2 = num_dual::Dual<D1>;
+        type D3 = num_dual::Dual<D2>;
+        type D4 = num_dual::Dual<D3>;
+        type D5 = num_dual::Dual<D4>;
+        type D6 = num_dual::Dual<D5>;
+        type D7 = num_dual::Dual<D6>;
+        match out.len() {
+            0 => {}
+            1 => jet::<f64>(self, slot, nvars, t, out),
+            2 => jet::<D1>(self, slot, nvars, t, out),
+            3 => jet::<D2>(self, slot, nvars, t, out),
+            4 => jet::<D3>(self, slot, nvars, t, out),
+            5 => jet::<D4>(self, slot, nvars, t, out),
+            6 => jet::<D5>(self, slot, nvars, t, out),
+            7 => jet::<D6>(self, slot, nvars, t, out),
+            _ => jet::<D7>(self, slot, nvars, t, &mut out[..8]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vars(names: &[&str]) -> Vec<String> {
+        names.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn ev(src: &str, x: f64) -> f64 {
+        let v = vars(&["x"]);
+        let c = vec![("m".to_string(), 0.5)];
+        let e = Expr::parse(src, &Symbols { variables: &v, constants: &c }).unwrap();
+        e.eval(&[x])
+    }
+
+    fn err(src: &str) -> ExprError {
+        let v = vars(&["x", "t"]);
+        Expr::parse(src, &Symbols { variables: &v, constants: &[] }).unwrap_err()
+    }
+
+    #[test]
+    fn precedence() {
+        assert_eq!(ev("-x^2", 3.0), -9.0);
+        assert_eq!(ev("2^3^2", 0.0), 512.0);
+        assert_eq!(ev("1 - 2 - 3", 0.0), -4.0);
+        assert_eq!(ev("8 / 4 / 2", 0.0), 1.0);
+        assert_eq!(ev("2 + 3 * 4", 0.0), 14.0);
+        assert_eq!(ev("(2 + 3) * 4", 0.0), 20.0);
+        assert_eq!(ev("2^-1", 0.0), 0.5);
+        assert_eq!(ev("-2^2", 0.0), -4.0);
+        assert_eq!(ev("--x", 2.0), 2.0);
+        assert_eq!(ev("x*-x", 2.0), -4.0);
+        assert!((ev("exp(-(x-1)^2)", 3.0) - (-4.0f64).exp()).abs() < 1e-15);
+        assert_eq!(ev("2*m*x", 3.0), 3.0);
+        assert!((ev("1.5e-3 + .5 + 2E2", 0.0) - 200.5015).abs() < 1e-12);
+        assert_eq!(ev("x^0.5", 4.0), 2.0);
+        assert_eq!(ev("2^x", 3.0), 8.0);
+    }
+
+    #[test]
+    fn every_function() {
+        let x = 0.3f64;
+        let cases: [(&str, f64); 22] = [
+            ("sin(x)", x.sin()),
+            ("cos(x)", x.cos()),
+            ("tan(x)", x.tan()),
+            ("asin(x)", x.asin()),
+            ("acos(x)", x.acos()),
+            ("atan(x)", x.atan()),
+            ("sinh(x)", x.sinh()),
+            ("cosh(x)", x.cosh()),
+            ("tanh(x)", x.tanh()),
+            ("asinh(x)", x.asinh()),
+            ("acosh(1 + x)", (1.0 + x).acosh()),
+            ("atanh(x)", x.atanh()),
+            ("exp(x)", x.exp()),
+            ("ln(x)", x.ln()),
+            ("log10(x)", x.log10()),
+            ("sqrt(x)", x.sqrt()),
+            ("abs(-x)", x),
+            ("atan2(x, -1)", x.atan2(-1.0)),
+            ("min(x, 0.2)", 0.2),
+            ("max(x, 0.2)", x),
+            ("pi", std::f64::consts::PI),
+            ("e", std::f64::consts::E),
+        ];
+        for (src, want) in cases {
+            let got = ev(src, x);
+            assert!((got - want).abs() < 1e-15, "{src}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn function_derivatives_are_exact() {
+        // d/dx of every function at x = 0.3 against Richardson central differences.
+        let v = vars(&["x"]);
+        for f in FUNC1.iter().map(|(n, _)| *n).chain(["atan2", "min", "max"]) {
+            let src = match f {
+                "acosh" => "acosh(1.5 + x)".to_string(),
+                "atan2" | "min" | "max" => format!("{f}(x, 0.1)"),
+                _ => format!("{f}(x)"),
+            };
+            let e = Expr::parse(&src, &Symbols { variables: &v, constants: &[] }).unwrap();
+            let d = e.eval(&[Dual64::new(0.3, 1.0)]).eps;
+            let g = |h: f64| (e.eval(&[0.3 + h]) - e.eval(&[0.3 - h])) / (2.0 * h);
+            let fd = (4.0 * g(1e-4) - g(2e-4)) / 3.0;
+            assert!((d - fd).abs() < 1e-8, "{src}: {d} vs {fd}");
+        }
+    }
+
+    #[test]
+    fn error_messages() {
+        let e = err("sin(x) + sni(x)");
+        assert_eq!(e.column, 10);
+        assert_eq!(e.message, "unknown function 'sni'");
+        let e = err("x + y");
+        assert_eq!(e.column, 5);
+        assert!(e.message.starts_with("unknown variable 'y'"), "{}", e.message);
+        let e = err("(x + 1");
+        assert_eq!(e.message, "expected ')', found end of expression");
+        let e = err("x + * 2");
+        assert_eq!(e.column, 5);
+        assert!(e.message.starts_with("expected a number"));
+        let e = err("x $ 2");
+        assert_eq!((e.column, e.message.as_str()), (3, "unexpected character '$'"));
+        let e = err("atan2(x)");
+        assert_eq!(e.message, "function 'atan2' takes 2 arguments, got 1");
+        let e = err("sin(x, t)");
+        assert_eq!(e.message, "function 'sin' takes 1 argument, got 2");
+        let e = err("");
+        assert_eq!(e.message, "empty expression");
+        let e = err("x 2");
+        assert!(e.message.starts_with("expected an operator"));
+        let e = err("sin + 1");
+        assert!(e.message.contains("needs parentheses"));
+        let e = err("1..2");
+        assert!(e.message.starts_with("malformed number"));
+    }
+
+    #[test]
+    fn reference_derivatives_to_order_five() {
+        let v = vars(&["t"]);
+        let e = Expr::parse("2*cos(t)", &Symbols { variables: &v, constants: &[] }).unwrap();
+        let t = 0.7f64;
+        let mut out = [0.0; 6];
+        e.time_derivatives(0, 1, t, &mut out);
+        let want = [
+            2.0 * t.cos(),
+            -2.0 * t.sin(),
+            -2.0 * t.cos(),
+            2.0 * t.sin(),
+            2.0 * t.cos(),
+            -2.0 * t.sin(),
+        ];
+        for k in 0..6 {
+            assert!((out[k] - want[k]).abs() < 1e-14, "order {k}: {} vs {}", out[k], want[k]);
+        }
+        let e = Expr::parse("0.4*sin(t) + 0.2*cos(0.5*t) + t^3", &Symbols { variables: &v, constants: &[] }).unwrap();
+        let mut out = [0.0; 5];
+        e.time_derivatives(0, 1, t, &mut out);
+        let want3 = -0.4 * t.cos() + 0.2 * 0.125 * (0.5 * t).sin() + 6.0;
+        assert!((out[3] - want3).abs() < 1e-14);
+        let want4 = 0.4 * t.sin() + 0.2 * 0.0625 * (0.5 * t).cos();
+        assert!((out[4] - want4).abs() < 1e-14);
+    }
+}
