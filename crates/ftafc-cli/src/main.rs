@@ -1,1 +1,303 @@
-fn main(){}
+//! `ftafc`: the command line of the ftafc library. It parses scenario files, runs the closed
+//! loop, prints, writes files and draws; the mathematics lives in the library.
+
+mod figures;
+mod report;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use ftafc::scenario::{self, Scenario, Status};
+use ftafc::{ControllerState, Simulation, Trajectory};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+const EXAMPLE_1: &str = include_str!("../../../examples/paper-example-1.toml");
+const EXAMPLE_2: &str = include_str!("../../../examples/paper-example-2.toml");
+
+/// Exit code of a run stopped by a safety condition (outputs still written).
+const EXIT_STOPPED: u8 = 3;
+/// Exit code of bad input or a failed check.
+const EXIT_BAD: u8 = 2;
+
+#[derive(Parser)]
+#[command(name = "ftafc", version, about = "Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a scenario: writes DIR/trajectory.csv, DIR/summary.json and DIR/figures/.
+    Run {
+        /// Scenario file (TOML).
+        file: PathBuf,
+        /// Output folder (default: out/<file stem>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run both examples of the paper (built in) with all eleven figures.
+    Reproduce {
+        /// Output folder (default: out).
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+    /// Evaluate the controller at one point and print JSON.
+    Eval {
+        /// Scenario file (TOML).
+        file: PathBuf,
+        /// Time t.
+        #[arg(long, allow_hyphen_values = true)]
+        t: f64,
+        /// Plant state x1,x2,...
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+        x: Vec<f64>,
+        /// Adaptive parameters thetahat1,... (default: the scenario's theta0).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        theta: Option<Vec<f64>>,
+        /// Nussbaum argument zeta (default: the scenario's zeta0).
+        #[arg(long, allow_hyphen_values = true)]
+        zeta: Option<f64>,
+    },
+    /// The checks of SPEC §7, one line each: pass / warn / fail.
+    Check {
+        /// Scenario file (TOML).
+        file: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli.command) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(EXIT_BAD)
+        }
+    }
+}
+
+fn dispatch(cmd: Command) -> Result<u8> {
+    match cmd {
+        Command::Run { file, out } => {
+            let scn = load(&file)?;
+            let stem = file.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+            let out = out.unwrap_or_else(|| Path::new("out").join(stem));
+            let names: Vec<(&str, String)> = figure_kinds().iter().map(|k| (*k, k.to_string())).collect();
+            let (traj, _) = run_to(&scn, &out, &names)?;
+            print_run(&scn, &traj, &out);
+            Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
+        }
+        Command::Reproduce { out } => reproduce(&out),
+        Command::Eval { file, t, x, theta, zeta } => eval(&file, t, &x, theta, zeta),
+        Command::Check { file } => check(&file),
+    }
+}
+
+fn read(file: &Path) -> Result<String> {
+    std::fs::read_to_string(file).with_context(|| format!("cannot read scenario file {}", file.display()))
+}
+
+fn load(file: &Path) -> Result<Scenario> {
+    let text = read(file)?;
+    Ok(scenario::load(&text, &file.display().to_string())?)
+}
+
+fn figure_kinds() -> [&'static str; 6] {
+    [
+        "tracking_error",
+        "transformed_error",
+        "states",
+        "adaptive_parameters",
+        "nussbaum_argument",
+        "virtual_control_and_input",
+    ]
+}
+
+fn interrupt_flag() -> Arc<AtomicBool> {
+    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    FLAG.get_or_init(|| {
+        let f = Arc::new(AtomicBool::new(false));
+        let g = f.clone();
+        // Without a handler (e.g. another one is installed) Ctrl-C simply ends the process;
+        // the atomic writes still leave no half-written file.
+        let _ = ctrlc::set_handler(move || g.store(true, Ordering::Relaxed));
+        f
+    })
+    .clone()
+}
+
+/// Runs a scenario and writes its outputs into `out`; figure kinds map to file names.
+fn run_to(scn: &Scenario, out: &Path, names: &[(&str, String)]) -> Result<(Trajectory, serde_json::Value)> {
+    let mut options = scn.options.clone();
+    options.interrupt = Some(interrupt_flag());
+    let start = std::time::Instant::now();
+    let traj = Simulation::new(&scn.design, &scn.plant, &scn.reference, &scn.x0, scn.state0, options)
+        .run()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let wall = start.elapsed().as_secs_f64();
+    let figdir = out.join("figures");
+    std::fs::create_dir_all(&figdir).with_context(|| format!("cannot create {}", figdir.display()))?;
+    report::write_atomic(&out.join("trajectory.csv"), report::csv(&traj).as_bytes())?;
+    let summary = report::summary(scn, &traj, wall, serde_json::Map::new());
+    let text = serde_json::to_string_pretty(&summary)? + "\n";
+    report::write_atomic(&out.join("summary.json"), text.as_bytes())?;
+    if !traj.samples.is_empty() {
+        for (kind, fig) in figures::figures(&traj, &scn.name, None) {
+            if let Some((_, file)) = names.iter().find(|(k, _)| *k == kind) {
+                figures::write(&fig, &figdir.join(file))?;
+            }
+        }
+    }
+    Ok((traj, summary))
+}
+
+fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
+    let m = traj.metrics();
+    match &traj.stop {
+        None => println!("{}: completed t = {} s", scn.name, traj.options.t_end),
+        Some(r) => println!("{}: STOPPED: {r}", scn.name),
+    }
+    println!(
+        "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {} (max |z1| = {})",
+        yes(m.funnel_held),
+        m.mu_t0,
+        m.t0,
+        yes(m.settled),
+        m.max_abs_z1_after_t0.map_or("n/a".into(), |v| format!("{v:.3e}"))
+    );
+    let margins: Vec<String> = m.constraint_margin.iter().enumerate().map(|(i, v)| format!("x{}: {v:.4}", i + 1)).collect();
+    println!("  constraint margins k_ci - max|x_i|: {}", margins.join(", "));
+    println!(
+        "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
+        m.max_abs_u, traj.stats.steps, traj.stats.rhs_evaluations, traj.stats.jacobian_evaluations
+    );
+    println!("  wrote {}", out.display());
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "NO" }
+}
+
+fn reproduce(out: &Path) -> Result<u8> {
+    let cases = [
+        (EXAMPLE_1, "paper-example-1", ["fig01_tracking_error", "fig02_transformed_error", "fig03_states", "fig04_adaptive_parameters", "", "fig05_virtual_control_and_input"]),
+        (EXAMPLE_2, "paper-example-2", ["fig06_tracking_error", "fig07_transformed_error", "fig08_states", "fig09_adaptive_parameters", "fig10_nussbaum_argument", "fig11_virtual_control_and_input"]),
+    ];
+    let mut rows: Vec<(String, Vec<String>)> = Vec::new();
+    let mut code = 0;
+    for (col, (text, name, figs)) in cases.iter().enumerate() {
+        let scn = scenario::load(text, &format!("<built-in {name}.toml>"))?;
+        let names: Vec<(&str, String)> = figure_kinds()
+            .iter()
+            .zip(figs.iter())
+            .filter(|(_, f)| !f.is_empty())
+            .map(|(k, f)| (*k, f.to_string()))
+            .collect();
+        let dir = out.join(name);
+        let (traj, _) = run_to(&scn, &dir, &names)?;
+        print_run(&scn, &traj, &dir);
+        if !traj.completed() {
+            code = EXIT_STOPPED;
+        }
+        let m = traj.metrics();
+        let d = &scn.design;
+        let mut claims: Vec<(String, String)> = vec![
+            ("run completes to t_end".into(), yes(traj.completed()).into()),
+            ("|z1| < mu(t) for all t".into(), yes(m.funnel_held).into()),
+            (
+                format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", m.t0),
+                format!("{} (max {} vs {})", yes(m.settled), m.max_abs_z1_after_t0.map_or("n/a".into(), |v| format!("{v:.2e}")), d.performance().mu_t0),
+            ),
+        ];
+        for i in 0..d.order() {
+            let maxx = d.k_c()[i] - m.constraint_margin[i];
+            claims.push((format!("|x{}| < k_c{}", i + 1, i + 1), format!("{} (max {maxx:.3} < {})", yes(m.constraint_margin[i] > 0.0), d.k_c()[i])));
+        }
+        for i in 0..d.order() - 1 {
+            let maxa = d.k_c()[i + 1] - m.virtual_control_margin[i];
+            claims.push((format!("|alpha{}| < k_c{}", i + 1, i + 2), format!("{} (max {maxa:.3} < {})", yes(m.virtual_control_margin[i] > 0.0), d.k_c()[i + 1])));
+        }
+        claims.push(("u bounded: max |u| (after T0)".into(), format!("{:.3e} ({:.3e})", m.max_abs_u, m.max_abs_u_after_t0.unwrap_or(f64::NAN))));
+        for (k, (claim, val)) in claims.into_iter().enumerate() {
+            if col == 0 {
+                rows.push((claim, vec![val]));
+            } else if let Some(r) = rows.get_mut(k) {
+                r.1.push(val);
+            } else {
+                rows.push((claim, vec!["".into(), val]));
+            }
+        }
+    }
+    println!();
+    println!("{:<42} {:<34} {}", "paper's claim", "Example 1 (measured)", "Example 2 (measured)");
+    println!("{}", "-".repeat(110));
+    for (claim, vals) in rows {
+        println!("{:<42} {:<34} {}", claim, vals.first().cloned().unwrap_or_default(), vals.get(1).cloned().unwrap_or_default());
+    }
+    Ok(code)
+}
+
+fn eval(file: &Path, t: f64, x: &[f64], theta: Option<Vec<f64>>, zeta: Option<f64>) -> Result<u8> {
+    let scn = load(file)?;
+    let n = scn.design.order();
+    if x.len() != n {
+        bail!("--x has {} values, expected n = {n}", x.len());
+    }
+    let theta = theta.unwrap_or_else(|| scn.state0.theta().to_vec());
+    if theta.len() != n {
+        bail!("--theta has {} values, expected n = {n}", theta.len());
+    }
+    if !t.is_finite() || x.iter().chain(&theta).any(|v| !v.is_finite()) {
+        bail!("--t, --x and --theta must be finite numbers");
+    }
+    let zeta = zeta.unwrap_or(scn.state0.zeta);
+    let st = ControllerState::from_raw(&theta, zeta);
+    let mut yd = vec![0.0; n + 1];
+    ftafc::Reference::derivatives(&scn.reference, t, &mut yd);
+    let o = scn
+        .design
+        .evaluate(t, x, &yd, &st)
+        .map_err(|f| anyhow::anyhow!("the controller cannot be evaluated at t = {t}: {f}"))?;
+    let v = json!({
+        "t": t,
+        "u": o.u,
+        "alpha": o.alpha(),
+        "z": o.z(),
+        "e": o.e,
+        "mu": o.mu()[0],
+        "mu_derivatives": o.mu(),
+        "yd_derivatives": yd,
+        "theta_dot": o.theta_dot(),
+        "zeta_dot": o.zeta_dot,
+    });
+    println!("{}", serde_json::to_string_pretty(&v)?);
+    Ok(0)
+}
+
+fn check(file: &Path) -> Result<u8> {
+    let text = read(file)?;
+    let name = file.display().to_string();
+    let parsed = match scenario::parse(&text, &name) {
+        Ok(p) => p,
+        Err(e) => {
+            println!("fail  {:<18} {e}", "parse");
+            return Ok(EXIT_BAD);
+        }
+    };
+    let lines = scenario::rules(&parsed);
+    let mut code = 0;
+    for l in &lines {
+        let at = l.location.map_or(String::new(), |(line, col)| format!("{name}:{line}:{col}: "));
+        let key = if l.key.is_empty() { String::new() } else { format!("{}: ", l.key) };
+        let loc = if l.status == Status::Pass { String::new() } else { at };
+        println!("{:<5} {:<18} {loc}{key}{}", l.status.name(), l.rule, l.message);
+        if l.status == Status::Fail {
+            code = EXIT_BAD;
+        }
+    }
+    Ok(code)
+}

@@ -7,6 +7,7 @@ use ftafc::reference::Sinusoid;
 use ftafc::{ControllerState, Design, Method, Simulation, SimulationOptions};
 
 fn main() {
+    env_logger::init();
     let method = std::env::args()
         .nth(1)
         .and_then(|s| Method::from_name(&s))

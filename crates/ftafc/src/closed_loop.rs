@@ -10,6 +10,7 @@ use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::design::{Design, DesignError, Direction};
 use crate::plant::Plant;
 use crate::reference::Reference;
+use crate::radau::{Radau, RadauError, System};
 use crate::{MAX_ORDER, Scalar};
 use diffsol::{
     NalgebraLU, NalgebraMat, OdeBuilder, OdeEquationsImplicit, OdeSolverMethod,
@@ -26,6 +27,8 @@ const MAXN: usize = MAX_ORDER;
 /// The implicit integration method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
+    /// Radau IIA of order 5 with full Newton (this crate's [`crate::radau`] module; default).
+    Radau5,
     /// diffsol's variable-order BDF (orders 1-5).
     Bdf,
     /// diffsol's TR-BDF2 (L-stable, order 2 SDIRK).
@@ -38,6 +41,7 @@ impl Method {
     /// Name used in scenario files.
     pub fn name(self) -> &'static str {
         match self {
+            Method::Radau5 => "radau5",
             Method::Bdf => "bdf",
             Method::TrBdf2 => "tr-bdf2",
             Method::Esdirk34 => "esdirk34",
@@ -46,6 +50,7 @@ impl Method {
     /// Parses a scenario-file name.
     pub fn from_name(s: &str) -> Option<Method> {
         match s {
+            "radau5" => Some(Method::Radau5),
             "bdf" => Some(Method::Bdf),
             "tr-bdf2" => Some(Method::TrBdf2),
             "esdirk34" => Some(Method::Esdirk34),
@@ -85,7 +90,7 @@ impl Default for SimulationOptions {
             atol: 1e-8,
             max_steps: 2_000_000,
             newton_tolerance: 0.01,
-            method: Method::Bdf,
+            method: Method::Radau5,
             interrupt: None,
         }
     }
@@ -299,8 +304,9 @@ pub struct Simulation<'a, P: Plant, R: Reference> {
     options: SimulationOptions,
 }
 
-/// Controller and plant at one state of the loop, over any scalar.
-struct Loop<'a, P: Plant, R: Reference> {
+/// Controller and plant at one state of the loop, over any scalar: the closed-loop
+/// right-hand side `y' = F(t, y)`, `y = [x, thetahat, (zeta)]`, and its exact Jacobian.
+pub struct ClosedLoop<'a, P: Plant, R: Reference> {
     design: &'a Design,
     plant: &'a P,
     reference: &'a R,
@@ -308,8 +314,46 @@ struct Loop<'a, P: Plant, R: Reference> {
     nussbaum: bool,
 }
 
-impl<P: Plant, R: Reference> Loop<'_, P, R> {
-    fn dim(&self) -> usize {
+type Loop<'a, P, R> = ClosedLoop<'a, P, R>;
+
+impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
+    /// The loop of `design` around `plant` tracking `reference`.
+    pub fn new(design: &'a Design, plant: &'a P, reference: &'a R) -> Self {
+        ClosedLoop {
+            design,
+            plant,
+            reference,
+            n: design.order(),
+            nussbaum: design.direction() == Direction::Unknown,
+        }
+    }
+
+    /// Writes `F(t, y)` into `dy`; `Err` where the controller or the plant faults.
+    pub fn right_hand_side(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Fault> {
+        self.rhs(t, y, dy)
+    }
+
+    /// The exact Jacobian `dF/dy` at `(t, y)`, row-major (`dim x dim`), from forward-mode
+    /// dual numbers, one column per evaluation.
+    pub fn jacobian(&self, t: f64, y: &[f64]) -> Result<Vec<f64>, Fault> {
+        let m = self.dim();
+        let mut jac = vec![0.0; m * m];
+        let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
+        let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
+        for c in 0..m {
+            for k in 0..m {
+                yd[k] = Dual64::new(y[k], if k == c { 1.0 } else { 0.0 });
+            }
+            self.rhs(t, &yd[..m], &mut out[..m])?;
+            for r in 0..m {
+                jac[r * m + c] = out[r].eps;
+            }
+        }
+        Ok(jac)
+    }
+
+    /// Dimension of the closed-loop state: `2n`, plus one for `zeta`.
+    pub fn dim(&self) -> usize {
         2 * self.n + usize::from(self.nussbaum)
     }
 
@@ -337,6 +381,30 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
         }
         if dy.iter().any(|v| !v.re().is_finite()) {
             return Err(Fault::NonFinite { what: "plant dynamics" });
+        }
+        Ok(())
+    }
+
+    /// Sets `x_i = alpha_{i-1}(t1, out) + z_i(t0, y0)` for `i = 2..n` in `out`.
+    fn project(&self, t0: f64, y0: &[f64], t1: f64, out: &mut [f64]) -> Result<(), Fault> {
+        let n = self.n;
+        let ev = self.eval(t0, y0)?;
+        let mut mu = [0.0; MAXN + 1];
+        self.design.performance().derivatives(t1, &mut mu[..n + 1]);
+        let yd = self.yd(t1);
+        let mut v = [0.0; 4 * MAXN + 2];
+        for i in 2..=n {
+            let m = i - 1;
+            for j in 1..=m {
+                v[j - 1] = out[j - 1];
+                v[3 * m + 1 + j] = out[n + j - 1];
+            }
+            for j in 0..=m {
+                v[m + j] = yd[j];
+                v[2 * m + 1 + j] = mu[j];
+            }
+            let a = self.design.virtual_control(m, &v[..4 * m + 2])?;
+            out[i - 1] = a + ev.z()[i - 1];
         }
         Ok(())
     }
@@ -437,13 +505,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
     pub fn run(&self) -> Result<Trajectory, SimulationError> {
         self.check()?;
         let n = self.design.order();
-        let lp = Loop {
-            design: self.design,
-            plant: self.plant,
-            reference: self.reference,
-            n,
-            nussbaum: self.design.direction() == Direction::Unknown,
-        };
+        let lp = Loop::new(self.design, self.plant, self.reference);
         let dim = lp.dim();
         let mut y0 = vec![0.0; dim];
         y0[..n].copy_from_slice(&self.x0);
@@ -451,74 +513,23 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         if lp.nussbaum {
             y0[2 * n] = self.state0.zeta;
         }
-        let rhs_count = Cell::new(0usize);
-        let jvp_count = Cell::new(0usize);
-        let last_fault: RefCell<Option<(f64, Fault)>> = RefCell::new(None);
         let o = &self.options;
-        let y0c = y0.clone();
-        let lpr = &lp;
-        let mut problem = OdeBuilder::<NalgebraMat<f64>>::new()
-            .rtol(o.rtol)
-            .atol(vec![o.atol; dim])
-            .rhs_implicit(
-                |y: &[f64], _p: &[f64], t: f64, dy: &mut [f64]| {
-                    rhs_count.set(rhs_count.get() + 1);
-                    if let Err(f) = lpr.rhs(t, y, dy) {
-                        dy.fill(f64::NAN);
-                        *last_fault.borrow_mut() = Some((t, f));
-                    }
-                },
-                |y: &[f64], _p: &[f64], t: f64, v: &[f64], jv: &mut [f64]| {
-                    jvp_count.set(jvp_count.get() + 1);
-                    let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
-                    for k in 0..y.len() {
-                        yd[k] = Dual64::new(y[k], v[k]);
-                    }
-                    let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
-                    match lpr.rhs(t, &yd[..y.len()], &mut out[..y.len()]) {
-                        Ok(()) => {
-                            for k in 0..y.len() {
-                                jv[k] = out[k].eps;
-                            }
-                        }
-                        Err(_) => jv.fill(f64::NAN),
-                    }
-                },
-            )
-            .init(move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c), dim)
-            .build()
-            .map_err(|e| SimulationError::Setup(e.to_string()))?;
-        problem.ode_options.max_number_timesteps = o.max_steps;
-        problem.ode_options.nonlinear_solver_tolerance = o.newton_tolerance;
-        let result = match o.method {
-            Method::Bdf => {
-                let s = problem
-                    .bdf::<NalgebraLU<f64>>()
-                    .map_err(|e| SimulationError::Setup(e.to_string()))?;
-                drive(s, &lp, &y0, o, &last_fault)
-            }
-            Method::TrBdf2 => {
-                let s = problem
-                    .tr_bdf2::<NalgebraLU<f64>>()
-                    .map_err(|e| SimulationError::Setup(e.to_string()))?;
-                drive(s, &lp, &y0, o, &last_fault)
-            }
-            Method::Esdirk34 => {
-                let s = problem
-                    .esdirk34::<NalgebraLU<f64>>()
-                    .map_err(|e| SimulationError::Setup(e.to_string()))?;
-                drive(s, &lp, &y0, o, &last_fault)
-            }
+        let sys = Recording {
+            lp: &lp,
+            last_fault: RefCell::new(None),
+            rhs: Cell::new(0),
+            jvp: Cell::new(0),
         };
-        let (samples, stop, solver_stats) = result;
-        let stats = SolverStats {
-            steps: solver_stats.number_of_steps,
-            rhs_evaluations: rhs_count.get(),
-            jvp_evaluations: jvp_count.get(),
-            jacobian_evaluations: jvp_count.get() / dim,
-            linear_solver_setups: solver_stats.number_of_linear_solver_setups,
-            error_test_failures: solver_stats.number_of_error_test_failures,
-            newton_failures: solver_stats.number_of_nonlinear_solver_fails,
+        let (samples, stop, stats) = match o.method {
+            Method::Radau5 => {
+                let mut st = RadauStepper {
+                    radau: Radau::new(&y0, o.t_end, o.rtol, o.atol, o.newton_tolerance, o.max_steps),
+                    sys: &sys,
+                };
+                let (a, b) = drive(&mut st, &lp, &y0, o);
+                (a, b, st.stats())
+            }
+            method => self.run_diffsol(method, &sys, &y0)?,
         };
         let mut options = self.options.clone();
         options.interrupt = None;
@@ -532,28 +543,277 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             options,
         })
     }
+
+    fn run_diffsol(
+        &self,
+        method: Method,
+        sys: &Recording<'_, '_, P, R>,
+        y0: &[f64],
+    ) -> Result<(Vec<Sample>, Option<StopReason>, SolverStats), SimulationError> {
+        let o = &self.options;
+        let dim = y0.len();
+        let y0c = y0.to_vec();
+        let mut problem = OdeBuilder::<NalgebraMat<f64>>::new()
+            .rtol(o.rtol)
+            .atol(vec![o.atol; dim])
+            .rhs_implicit(
+                |y: &[f64], _p: &[f64], t: f64, dy: &mut [f64]| {
+                    if System::rhs(sys, t, y, dy).is_err() {
+                        dy.fill(f64::NAN);
+                    }
+                },
+                |y: &[f64], _p: &[f64], t: f64, v: &[f64], jv: &mut [f64]| {
+                    if sys.jvp(t, y, v, jv).is_err() {
+                        jv.fill(f64::NAN);
+                    }
+                },
+            )
+            .init(move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c), dim)
+            .build()
+            .map_err(|e| SimulationError::Setup(e.to_string()))?;
+        problem.ode_options.max_number_timesteps = o.max_steps;
+        problem.ode_options.nonlinear_solver_tolerance = o.newton_tolerance;
+        let setup = |e: diffsol::DiffsolError| SimulationError::Setup(e.to_string());
+        macro_rules! go {
+            ($solver:expr) => {{
+                let mut st = DiffsolStepper {
+                    solver: $solver.map_err(setup)?,
+                    sys,
+                    max_steps: o.max_steps,
+                    started: false,
+                    t_end: o.t_end,
+                    _eqn: std::marker::PhantomData,
+                };
+                let (a, b) = drive(&mut st, sys.lp, y0, o);
+                Ok((a, b, st.stats()))
+            }};
+        }
+        match method {
+            Method::Bdf => go!(problem.bdf::<NalgebraLU<f64>>()),
+            Method::TrBdf2 => go!(problem.tr_bdf2::<NalgebraLU<f64>>()),
+            Method::Esdirk34 => go!(problem.esdirk34::<NalgebraLU<f64>>()),
+            Method::Radau5 => unreachable!("handled by run"),
+        }
+    }
+}
+
+/// The loop as an ODE system for the integrators, recording why an evaluation failed.
+struct Recording<'l, 'a, P: Plant, R: Reference> {
+    lp: &'l Loop<'a, P, R>,
+    last_fault: RefCell<Option<(f64, Fault)>>,
+    rhs: Cell<usize>,
+    jvp: Cell<usize>,
+}
+
+impl<P: Plant, R: Reference> Recording<'_, '_, P, R> {
+    fn record(&self, t: f64, f: Fault) {
+        *self.last_fault.borrow_mut() = Some((t, f));
+    }
+
+    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), ()> {
+        self.jvp.set(self.jvp.get() + 1);
+        let m = y.len();
+        let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
+        for k in 0..m {
+            yd[k] = Dual64::new(y[k], v[k]);
+        }
+        let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
+        match self.lp.rhs(t, &yd[..m], &mut out[..m]) {
+            Ok(()) => {
+                for k in 0..m {
+                    jv[k] = out[k].eps;
+                }
+                Ok(())
+            }
+            Err(f) => {
+                self.record(t, f);
+                Err(())
+            }
+        }
+    }
+
+    /// The stop reason after the integrator gave up at `t_prev` with `message`.
+    fn failure(&self, t_prev: f64, message: String) -> StopReason {
+        match self.last_fault.borrow_mut().take() {
+            Some((tf, Fault::NonFinite { what })) => StopReason::NonFinite {
+                t: tf,
+                what: format!("{what} (solver: {message})"),
+            },
+            Some((tf, other)) => StopReason::from_fault(tf.max(t_prev), other),
+            None => StopReason::SolverFailure { t: t_prev, message },
+        }
+    }
+}
+
+impl<P: Plant, R: Reference> System for Recording<'_, '_, P, R> {
+    /// Explicit Euler for `x_1`, `thetahat`, `zeta`; `x_i = alpha_{i-1} + z_i` with the errors
+    /// `z_i` kept: the guess stays on the slow manifold of the fast errors.
+    fn guess(&self, t: f64, y0: &[f64], f0: &[f64], dt: f64, out: &mut [f64]) {
+        for k in 0..y0.len() {
+            out[k] = y0[k] + dt * f0[k];
+        }
+        let _ = self.lp.project(t, y0, t + dt, out);
+    }
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), ()> {
+        self.rhs.set(self.rhs.get() + 1);
+        self.lp.rhs(t, y, dy).map_err(|f| self.record(t, f))
+    }
+    fn jacobian(&self, t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), ()> {
+        let m = y.len();
+        let mut v = [0.0; 2 * MAXN + 1];
+        let mut col = [0.0; 2 * MAXN + 1];
+        for c in 0..m {
+            v[..m].fill(0.0);
+            v[c] = 1.0;
+            self.jvp(t, y, &v[..m], &mut col[..m])?;
+            for r in 0..m {
+                jac[r * m + c] = col[r];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What `drive` needs of an integrator: accepted steps, the state, dense output.
+trait Integrator {
+    /// One accepted step; `Ok(true)` when `t_end` is reached.
+    fn advance(&mut self) -> Result<bool, StopReason>;
+    fn time(&self) -> f64;
+    fn state(&self) -> Vec<f64>;
+    /// The state at `t` within the last step.
+    fn dense(&self, t: f64) -> Option<Vec<f64>>;
+    fn clear_fault(&self);
+    fn stats(&self) -> SolverStats;
+    /// Asks the integrator to land a step on `t` (an output time) if it can.
+    fn set_stop(&mut self, _t: f64) {}
+}
+
+struct RadauStepper<'s, 'l, 'a, P: Plant, R: Reference> {
+    radau: Radau,
+    sys: &'s Recording<'l, 'a, P, R>,
+}
+
+impl<P: Plant, R: Reference> Integrator for RadauStepper<'_, '_, '_, P, R> {
+    fn advance(&mut self) -> Result<bool, StopReason> {
+        let t_prev = self.radau.t;
+        self.radau.step(self.sys).map_err(|e| match e {
+            RadauError::StepLimit => StopReason::StepLimit {
+                t: t_prev,
+                steps: self.radau.stats.steps,
+            },
+            RadauError::StepSizeUnderflow { t, h } => {
+                self.sys.failure(t, format!("step size underflow (h = {h:e}) at t = {t}"))
+            }
+        })
+    }
+    fn time(&self) -> f64 {
+        self.radau.t
+    }
+    fn state(&self) -> Vec<f64> {
+        self.radau.y.clone()
+    }
+    fn dense(&self, t: f64) -> Option<Vec<f64>> {
+        self.radau.interpolate(t)
+    }
+    fn clear_fault(&self) {
+        self.sys.last_fault.borrow_mut().take();
+    }
+    fn set_stop(&mut self, t: f64) {
+        self.radau.t_stop = t;
+    }
+    fn stats(&self) -> SolverStats {
+        let s = self.radau.stats;
+        SolverStats {
+            steps: s.steps,
+            rhs_evaluations: self.sys.rhs.get(),
+            jvp_evaluations: self.sys.jvp.get(),
+            jacobian_evaluations: s.jacobians,
+            linear_solver_setups: s.lu,
+            error_test_failures: s.rejected,
+            newton_failures: s.newton_failures,
+        }
+    }
+}
+
+struct DiffsolStepper<'s, 'l, 'a, 'e, Eqn, S, P: Plant, R: Reference> {
+    solver: S,
+    sys: &'s Recording<'l, 'a, P, R>,
+    max_steps: usize,
+    started: bool,
+    t_end: f64,
+    _eqn: std::marker::PhantomData<&'e Eqn>,
+}
+
+impl<'e, Eqn, S, P: Plant, R: Reference> Integrator for DiffsolStepper<'_, '_, '_, 'e, Eqn, S, P, R>
+where
+    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'e,
+    S: OdeSolverMethod<'e, Eqn>,
+{
+    fn advance(&mut self) -> Result<bool, StopReason> {
+        let t_prev = self.solver.state().t;
+        if !self.started {
+            self.started = true;
+            self.solver.set_stop_time(self.t_end).map_err(|e| StopReason::SolverFailure {
+                t: 0.0,
+                message: e.to_string(),
+            })?;
+        }
+        match self.solver.step() {
+            Ok(OdeSolverStopReason::TstopReached) => Ok(true),
+            Ok(_) => Ok(false),
+            Err(e) => {
+                let steps = self.solver.get_statistics().number_of_steps;
+                Err(if steps >= self.max_steps {
+                    StopReason::StepLimit { t: t_prev, steps }
+                } else {
+                    self.sys.failure(t_prev, e.to_string())
+                })
+            }
+        }
+    }
+    fn time(&self) -> f64 {
+        self.solver.state().t
+    }
+    fn state(&self) -> Vec<f64> {
+        self.solver.state().y.clone_as_vec()
+    }
+    fn dense(&self, t: f64) -> Option<Vec<f64>> {
+        self.solver.interpolate(t).ok().map(|v| v.clone_as_vec())
+    }
+    fn clear_fault(&self) {
+        self.sys.last_fault.borrow_mut().take();
+    }
+    fn stats(&self) -> SolverStats {
+        let s = self.solver.get_statistics();
+        let dim = self.sys.lp.dim();
+        SolverStats {
+            steps: s.number_of_steps,
+            rhs_evaluations: self.sys.rhs.get(),
+            jvp_evaluations: self.sys.jvp.get(),
+            jacobian_evaluations: self.sys.jvp.get() / dim,
+            linear_solver_setups: s.number_of_linear_solver_setups,
+            error_test_failures: s.number_of_error_test_failures,
+            newton_failures: s.number_of_nonlinear_solver_fails,
+        }
+    }
 }
 
 /// Locates the first time in `(t_ok, t_bad]` where the loop faults, by bisection on the
-/// solver's interpolant (valid over the last step).
-fn locate<'a, Eqn, S, P: Plant, R: Reference>(
-    solver: &S,
+/// integrator's dense output (valid over the last step).
+fn locate<P: Plant, R: Reference>(
+    integ: &dyn Integrator,
     lp: &Loop<'_, P, R>,
     mut t_ok: f64,
     mut t_bad: f64,
     mut fault: Fault,
-) -> StopReason
-where
-    Eqn: OdeEquationsImplicit<T = f64> + 'a,
-    S: OdeSolverMethod<'a, Eqn>,
-{
+) -> StopReason {
     for _ in 0..60 {
         if t_bad - t_ok <= 1e-12 * t_bad.abs().max(1.0) {
             break;
         }
         let tm = 0.5 * (t_ok + t_bad);
-        let Ok(y) = solver.interpolate(tm) else { break };
-        match lp.sample(tm, &y.clone_as_vec()) {
+        let Some(y) = integ.dense(tm) else { break };
+        match lp.sample(tm, &y) {
             Ok(_) => t_ok = tm,
             Err(f) => {
                 t_bad = tm;
@@ -564,19 +824,14 @@ where
     StopReason::from_fault(t_bad, fault)
 }
 
-type DriveResult = (Vec<Sample>, Option<StopReason>, diffsol::ode_solver::OdeSolverStatistics);
-
-fn drive<'a, Eqn, S, P: Plant, R: Reference>(
-    mut solver: S,
+/// Steps the integrator to `t_end`, sampling the uniform output grid from its dense output
+/// and checking the admissible set after every step.
+fn drive<P: Plant, R: Reference>(
+    integ: &mut dyn Integrator,
     lp: &Loop<'_, P, R>,
     y0: &[f64],
     o: &SimulationOptions,
-    last_fault: &RefCell<Option<(f64, Fault)>>,
-) -> DriveResult
-where
-    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'a,
-    S: OdeSolverMethod<'a, Eqn>,
-{
+) -> (Vec<Sample>, Option<StopReason>) {
     let grid_len = (o.t_end / o.output_step + 1e-9).floor() as usize;
     let grid = |k: usize| -> f64 {
         if k > grid_len {
@@ -591,82 +846,42 @@ where
         grid_len
     };
     let mut samples = Vec::with_capacity(last_k + 1);
-    let stats = |s: &S| s.get_statistics().clone();
     match lp.sample(0.0, y0) {
         Ok(s) => samples.push(s),
-        Err(f) => {
-            let st = stats(&solver);
-            return (samples, Some(StopReason::from_fault(0.0, f)), st);
-        }
+        Err(f) => return (samples, Some(StopReason::from_fault(0.0, f))),
     }
     let mut next_k = 1;
-    if let Err(e) = solver.set_stop_time(o.t_end) {
-        let st = stats(&solver);
-        return (
-            samples,
-            Some(StopReason::SolverFailure {
-                t: 0.0,
-                message: e.to_string(),
-            }),
-            st,
-        );
-    }
     let mut t_prev = 0.0;
     loop {
         if let Some(flag) = &o.interrupt {
             if flag.load(Ordering::Relaxed) {
-                let st = stats(&solver);
-                return (samples, Some(StopReason::Interrupted { t: t_prev }), st);
+                return (samples, Some(StopReason::Interrupted { t: t_prev }));
             }
         }
-        let res = solver.step();
-        let st = solver.state();
-        let t_new = st.t;
-        let reached_end = match res {
-            Ok(OdeSolverStopReason::TstopReached) => true,
-            Ok(_) => false,
-            Err(e) => {
-                let steps = solver.get_statistics().number_of_steps;
-                let reason = if steps >= o.max_steps {
-                    StopReason::StepLimit { t: t_prev, steps }
-                } else if let Some((tf, f)) = last_fault.borrow_mut().take() {
-                    // The solver gave up because every trial step left the admissible set.
-                    match f {
-                        Fault::NonFinite { what } => StopReason::NonFinite {
-                            t: tf,
-                            what: format!("{what} (solver: {e})"),
-                        },
-                        other => StopReason::from_fault(tf.max(t_prev), other),
-                    }
-                } else {
-                    StopReason::SolverFailure {
-                        t: t_prev,
-                        message: e.to_string(),
-                    }
-                };
-                let s = stats(&solver);
-                return (samples, Some(reason), s);
-            }
+        if next_k <= last_k {
+            integ.set_stop(grid(next_k));
+        }
+        let reached_end = match integ.advance() {
+            Ok(done) => done,
+            Err(reason) => return (samples, Some(reason)),
         };
-        let y_new = st.y.clone_as_vec();
-        // Output grid points inside the step just taken.
+        let t_new = integ.time();
+        let y_new = integ.state();
         let mut t_ok = t_prev;
         while next_k <= last_k && grid(next_k) <= t_new {
             let tg = grid(next_k);
             let y = if tg == t_new {
                 y_new.clone()
             } else {
-                match solver.interpolate(tg) {
-                    Ok(v) => v.clone_as_vec(),
-                    Err(e) => {
-                        let s = stats(&solver);
+                match integ.dense(tg) {
+                    Some(v) => v,
+                    None => {
                         return (
                             samples,
                             Some(StopReason::SolverFailure {
                                 t: tg,
-                                message: e.to_string(),
+                                message: "no dense output".into(),
                             }),
-                            s,
                         );
                     }
                 }
@@ -674,24 +889,79 @@ where
             match lp.sample(tg, &y) {
                 Ok(s) => samples.push(s),
                 Err(f) => {
-                    let reason = locate(&solver, lp, t_ok, tg, f);
-                    let s = stats(&solver);
-                    return (samples, Some(reason), s);
+                    let reason = locate(integ, lp, t_ok, tg, f);
+                    return (samples, Some(reason));
                 }
             }
             t_ok = tg;
             next_k += 1;
         }
         if let Err(f) = lp.sample(t_new, &y_new) {
-            let reason = locate(&solver, lp, t_ok, t_new, f);
-            let s = stats(&solver);
-            return (samples, Some(reason), s);
+            let reason = locate(integ, lp, t_ok, t_new, f);
+            return (samples, Some(reason));
         }
-        last_fault.borrow_mut().take();
+        integ.clear_fault();
         if reached_end {
-            let s = stats(&solver);
-            return (samples, None, s);
+            return (samples, None);
         }
         t_prev = t_new;
+    }
+}
+
+/// Headline metrics of a run, backing the paper's claims.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Metrics {
+    /// Settling time `T0`.
+    pub t0: f64,
+    /// Final funnel width `muT0`.
+    pub mu_t0: f64,
+    /// `max |z1|` over samples with `t >= T0` (`None` if the run ended before `T0`).
+    pub max_abs_z1_after_t0: Option<f64>,
+    /// `|z1| <= muT0` at every sample with `t >= T0` (false if the run ended before `T0`).
+    pub settled: bool,
+    /// `|z1| < mu` at every sample, and the run did not stop on a funnel exit.
+    pub funnel_held: bool,
+    /// Per state, `k_ci - max |x_i|`.
+    pub constraint_margin: Vec<f64>,
+    /// Per virtual control, `k_c(i+1) - max |alpha_i|`.
+    pub virtual_control_margin: Vec<f64>,
+    /// `max |u|`.
+    pub max_abs_u: f64,
+    /// `max |u|` over `t >= T0`.
+    pub max_abs_u_after_t0: Option<f64>,
+}
+
+impl Trajectory {
+    /// The metrics of SPEC's claims over the samples computed.
+    pub fn metrics(&self) -> Metrics {
+        let d = &self.design;
+        let n = self.n;
+        let t0 = d.performance().t0();
+        let mu_t0 = d.performance().mu_t0;
+        let after: Vec<&Sample> = self.samples.iter().filter(|s| s.t >= t0).collect();
+        let max_after = |f: &dyn Fn(&Sample) -> f64| {
+            (!after.is_empty()).then(|| after.iter().map(|s| f(s)).fold(0.0, f64::max))
+        };
+        let max_abs_z1_after_t0 = max_after(&|s| s.z[0].abs());
+        let settled = max_abs_z1_after_t0.is_some_and(|m| m <= mu_t0);
+        let funnel_held = self.samples.iter().all(|s| s.z[0].abs() < s.mu)
+            && !matches!(self.stop, Some(StopReason::FunnelExit { .. }));
+        let constraint_margin = (0..n)
+            .map(|i| d.k_c()[i] - self.samples.iter().map(|s| s.x[i].abs()).fold(0.0, f64::max))
+            .collect();
+        let virtual_control_margin = (0..n - 1)
+            .map(|i| d.k_c()[i + 1] - self.samples.iter().map(|s| s.alpha[i].abs()).fold(0.0, f64::max))
+            .collect();
+        Metrics {
+            t0,
+            mu_t0,
+            max_abs_z1_after_t0,
+            settled,
+            funnel_held,
+            constraint_margin,
+            virtual_control_margin,
+            max_abs_u: self.samples.iter().map(|s| s.u.abs()).fold(0.0, f64::max),
+            max_abs_u_after_t0: max_after(&|s| s.u.abs()),
+        }
     }
 }

@@ -30,7 +30,9 @@ pub mod fuzzy;
 pub mod nussbaum;
 pub mod performance;
 pub mod plant;
+mod radau;
 pub mod reference;
+pub mod scenario;
 
 
 
@@ -49,7 +51,7 @@ pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
 pub use closed_loop::{
-    Method, Sample, Simulation, SimulationError, SimulationOptions, SolverStats, StopReason,
+    ClosedLoop, Method, Metrics, Sample, Simulation, SimulationError, SimulationOptions, SolverStats, StopReason,
     Trajectory,
 };
 pub use controller::{ControllerOutput, ControllerState, Evaluation, Fault};

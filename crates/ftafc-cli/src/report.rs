@@ -1,0 +1,154 @@
+//! Output files: `trajectory.csv`, `summary.json`, written atomically (a temporary file in the
+//! same folder, then a rename), so an interrupted run never leaves a half-written file.
+
+use anyhow::{Context, Result};
+use ftafc::scenario::{PlantSource, Scenario};
+use ftafc::{Direction, Trajectory};
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+/// `.NAME.tmp` beside `path`.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map_or("out".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.tmp"))
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temp_path(path);
+    let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    f.write_all(bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.sync_all().ok();
+    drop(f);
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// The CSV columns: `t, x1..xn, yd, z1, mu, e, alpha1..alpha{n-1}, z2..zn, u, theta1..thetan`,
+/// then `zeta, N` for the Nussbaum controller.
+pub fn csv_header(n: usize, nussbaum: bool) -> Vec<String> {
+    let mut h = vec!["t".to_string()];
+    h.extend((1..=n).map(|i| format!("x{i}")));
+    h.extend(["yd", "z1", "mu", "e"].map(String::from));
+    h.extend((1..n).map(|i| format!("alpha{i}")));
+    h.extend((2..=n).map(|i| format!("z{i}")));
+    h.push("u".into());
+    h.extend((1..=n).map(|i| format!("theta{i}")));
+    if nussbaum {
+        h.push("zeta".into());
+        h.push("N".into());
+    }
+    h
+}
+
+/// The trajectory as CSV text, every number in its shortest round-trip form (full precision).
+pub fn csv(traj: &Trajectory) -> String {
+    let n = traj.n;
+    let mut out = csv_header(n, traj.nussbaum).join(",");
+    out.push('\n');
+    for s in &traj.samples {
+        let mut row: Vec<f64> = vec![s.t];
+        row.extend_from_slice(&s.x[..n]);
+        row.extend([s.yd, s.z[0], s.mu, s.e]);
+        row.extend_from_slice(&s.alpha[..n - 1]);
+        row.extend_from_slice(&s.z[1..n]);
+        row.push(s.u);
+        row.extend_from_slice(&s.theta[..n]);
+        if traj.nussbaum {
+            row.push(s.zeta);
+            row.push(s.nussbaum);
+        }
+        for (i, v) in row.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            let _ = write!(out, "{v:?}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// The parameters a run used, as JSON (for `summary.json`).
+pub fn parameters(s: &Scenario) -> Value {
+    let d = &s.design;
+    let p = d.performance();
+    let plant = match &s.plant_source {
+        PlantSource::Builtin(b) => json!({ "builtin": b }),
+        PlantSource::Expressions { f, disturbance } => json!({
+            "f": f,
+            "disturbance": disturbance,
+            "constants": s.constants.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        }),
+    };
+    let fuzzy: Vec<Value> = (0..d.order())
+        .map(|k| json!({ "centers": d.fuzzy().centers(k), "width": d.fuzzy().width(k) }))
+        .collect();
+    json!({
+        "n": d.order(),
+        "plant": plant,
+        "initial_state": s.x0,
+        "reference": { "y": s.reference_source },
+        "constraints": { "k": d.k_c() },
+        "performance": { "lambda": p.lambda, "mu0": p.mu0, "mu_t0": p.mu_t0, "tau": p.tau },
+        "controller": {
+            "direction": d.direction().name(),
+            "k": d.k(), "a": d.a(), "beta": d.beta(), "sigma": d.sigma(),
+            "theta0": s.state0.theta(),
+            "zeta0": if d.direction() == Direction::Unknown { json!(s.state0.zeta) } else { Value::Null },
+            "fuzzy": fuzzy,
+        },
+        "simulation": {
+            "t_end": s.options.t_end, "output_step": s.options.output_step,
+            "rtol": s.options.rtol, "atol": s.options.atol,
+            "method": s.options.method.name(), "newton_tolerance": s.options.newton_tolerance,
+            "max_steps": s.options.max_steps,
+        },
+    })
+}
+
+/// JSON numbers must be finite; anything else becomes null.
+pub fn num(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+/// `summary.json`.
+pub fn summary(s: &Scenario, traj: &Trajectory, wall: f64, extra: serde_json::Map<String, Value>) -> Value {
+    let m = traj.metrics();
+    let stop = match &traj.stop {
+        None => Value::Null,
+        Some(r) => json!({ "kind": r.kind(), "t": num(r.t()), "index": r.index(), "message": r.to_string() }),
+    };
+    let mut v = json!({
+        "scenario": s.name,
+        "status": if traj.completed() { "completed" } else { "stopped" },
+        "stop_reason": stop,
+        "T0": num(m.t0),
+        "mu_t0": num(m.mu_t0),
+        "max_abs_z1_after_T0": m.max_abs_z1_after_t0.map_or(Value::Null, num),
+        "settled": m.settled,
+        "funnel_held": m.funnel_held,
+        "constraint_margin": m.constraint_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
+        "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
+        "max_abs_u": num(m.max_abs_u),
+        "max_abs_u_after_T0": m.max_abs_u_after_t0.map_or(Value::Null, num),
+        "samples": traj.samples.len(),
+        "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
+        "steps": traj.stats.steps,
+        "rhs_evaluations": traj.stats.rhs_evaluations,
+        "jacobian_evaluations": traj.stats.jacobian_evaluations,
+        "jvp_evaluations": traj.stats.jvp_evaluations,
+        "linear_solver_setups": traj.stats.linear_solver_setups,
+        "error_test_failures": traj.stats.error_test_failures,
+        "newton_failures": traj.stats.newton_failures,
+        "wall_time_s": wall,
+        "ftafc_version": env!("CARGO_PKG_VERSION"),
+        "parameters": parameters(s),
+    });
+    if let Value::Object(map) = &mut v {
+        map.extend(extra);
+    }
+    v
+}

@@ -1,0 +1,851 @@
+//! Scenario files (TOML): plant, reference, constraints, performance function, controller
+//! and simulation settings. Every error names the file, the key path, the line and the
+//! column, and says what was expected. The format is documented in `docs/scenario.md`.
+//!
+//! Loading has two phases: [`parse`] reads the file into typed values (types, lengths,
+//! expressions), then [`rules`] applies the checks of SPEC §7, each as one [`CheckLine`];
+//! [`load`] does both and fails on the first failed rule.
+
+use crate::closed_loop::{Method, SimulationOptions};
+use crate::controller::ControllerState;
+use crate::design::{Design, Direction};
+use crate::plant::{ExprPlant, Plant, PlantModel};
+use crate::reference::{ExprReference, Reference, ReferenceModel, sup_derivatives};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::ops::Range;
+use thiserror::Error;
+use toml::Spanned;
+
+/// A scenario error at a place in a file.
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("{file}:{line}:{column}: {key}: {message}")]
+pub struct ScenarioError {
+    /// File name as given.
+    pub file: String,
+    /// Key path (`controller.k[2]`); empty for a syntax error outside any key.
+    pub key: String,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column (characters).
+    pub column: usize,
+    /// What is wrong and what was expected.
+    pub message: String,
+}
+
+type SNum = Spanned<f64>;
+type SVec = Spanned<Vec<Spanned<f64>>>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Raw {
+    name: Option<Spanned<String>>,
+    plant: Spanned<RawPlant>,
+    reference: Spanned<RawReference>,
+    constraints: Spanned<RawConstraints>,
+    performance: Spanned<RawPerformance>,
+    controller: Spanned<RawController>,
+    simulation: Option<RawSimulation>,
+    check: Option<RawCheck>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlant {
+    builtin: Option<Spanned<String>>,
+    f: Option<Spanned<Vec<Spanned<String>>>>,
+    disturbance: Option<Spanned<Vec<Spanned<String>>>>,
+    constants: Option<Spanned<BTreeMap<String, SNum>>>,
+    initial_state: SVec,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReference {
+    y: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConstraints {
+    k: SVec,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPerformance {
+    lambda: SNum,
+    mu0: SNum,
+    mu_t0: SNum,
+    tau: SNum,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawController {
+    direction: Option<Spanned<String>>,
+    k: SVec,
+    a: SVec,
+    beta: SVec,
+    sigma: SVec,
+    theta0: SVec,
+    zeta0: Option<SNum>,
+    fuzzy: Option<Spanned<RawFuzzy>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFuzzy {
+    centers_per_state: Option<Spanned<i64>>,
+    centers: Option<Spanned<Vec<Vec<f64>>>>,
+    widths: Option<SVec>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSimulation {
+    t_end: Option<SNum>,
+    output_step: Option<SNum>,
+    rtol: Option<SNum>,
+    atol: Option<SNum>,
+    max_steps: Option<Spanned<i64>>,
+    method: Option<Spanned<String>>,
+    newton_tolerance: Option<SNum>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCheck {
+    u_range: Option<SVec>,
+}
+
+/// A value with the place it came from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Located<T> {
+    /// The value.
+    pub value: T,
+    /// Key path.
+    pub key: String,
+    /// Byte range in the file.
+    pub span: Range<usize>,
+}
+
+/// How the plant was given (kept for reports and `--apply`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlantSource {
+    /// `builtin = "..."`.
+    Builtin(String),
+    /// `f = [...]`, `disturbance = [...]`, `constants = {...}`.
+    Expressions {
+        /// `f`.
+        f: Vec<String>,
+        /// `disturbance` (empty = none).
+        disturbance: Vec<String>,
+    },
+}
+
+/// A scenario after the first phase: typed, lengths checked, expressions parsed, but the
+/// rules of SPEC §7 not yet applied.
+#[derive(Clone, Debug)]
+pub struct Parsed {
+    file: String,
+    text: String,
+    /// Scenario name.
+    pub name: String,
+    /// Order `n`.
+    pub n: usize,
+    /// The plant.
+    pub plant: PlantModel,
+    /// How the plant was given.
+    pub plant_source: PlantSource,
+    /// Named constants.
+    pub constants: Vec<(String, f64)>,
+    /// The reference.
+    pub reference: ReferenceModel,
+    /// Source of the reference.
+    pub reference_source: String,
+    initial_state: Vec<Located<f64>>,
+    k_c: Vec<Located<f64>>,
+    lambda: Located<f64>,
+    mu0: Located<f64>,
+    mu_t0: Located<f64>,
+    tau: Located<f64>,
+    direction: Direction,
+    gains: [Vec<Located<f64>>; 4],
+    theta0: Vec<Located<f64>>,
+    zeta0: Option<Located<f64>>,
+    fuzzy: FuzzyChoice,
+    /// Simulation settings.
+    pub options: SimulationOptions,
+    /// `check.u_range`.
+    pub u_range: Option<[f64; 2]>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum FuzzyChoice {
+    Uniform(usize),
+    Explicit(Vec<Vec<f64>>, Vec<f64>),
+}
+
+/// A scenario ready to run.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// Scenario name.
+    pub name: String,
+    /// The plant.
+    pub plant: PlantModel,
+    /// How the plant was given.
+    pub plant_source: PlantSource,
+    /// Named constants.
+    pub constants: Vec<(String, f64)>,
+    /// The reference.
+    pub reference: ReferenceModel,
+    /// Source of the reference expression.
+    pub reference_source: String,
+    /// The checked design.
+    pub design: Design,
+    /// `x(0)`.
+    pub x0: Vec<f64>,
+    /// `thetahat(0)`, `zeta(0)`.
+    pub state0: ControllerState,
+    /// Simulation settings.
+    pub options: SimulationOptions,
+    /// `check.u_range`.
+    pub u_range: Option<[f64; 2]>,
+}
+
+/// 1-based line and column (in characters) of byte `offset` of `text`.
+pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// The key path at byte `offset`: the enclosing `[table]` header and the key of that line.
+fn key_at(text: &str, offset: usize) -> String {
+    let offset = offset.min(text.len());
+    let line_start = text[..offset].rfind('\n').map_or(0, |p| p + 1);
+    let line_end = text[offset..].find('\n').map_or(text.len(), |p| offset + p);
+    let line = &text[line_start..line_end];
+    let mut header = String::new();
+    for l in text[..line_start].lines().rev() {
+        let l = l.trim();
+        if l.starts_with('[') {
+            header = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+            break;
+        }
+    }
+    let trimmed = line.trim();
+    if trimmed.starts_with('[') {
+        return trimmed.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+    }
+    let key = trimmed
+        .split_once('=')
+        .map(|(k, _)| k.trim().trim_matches('"').to_string())
+        .filter(|k| !k.is_empty() && !k.contains(' '));
+    match (header.is_empty(), key) {
+        (true, Some(k)) => k,
+        (false, Some(k)) => format!("{header}.{k}"),
+        (_, None) => header,
+    }
+}
+
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, key: impl Into<String>, span: &Range<usize>, message: impl Into<String>) -> ScenarioError {
+        let (line, column) = line_col(self.text, span.start);
+        ScenarioError {
+            file: self.file.to_string(),
+            key: key.into(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+
+    fn vec(&self, key: &str, v: &SVec, n: usize, from: &str) -> Result<Vec<Located<f64>>, ScenarioError> {
+        if v.get_ref().len() != n {
+            return Err(self.err(
+                key,
+                &v.span(),
+                format!(
+                    "has {} entries, expected {n} (one per state; n = {n} from {from})",
+                    v.get_ref().len()
+                ),
+            ));
+        }
+        Ok(v.get_ref()
+            .iter()
+            .enumerate()
+            .map(|(i, x)| Located {
+                value: *x.get_ref(),
+                key: format!("{key}[{}]", i + 1),
+                span: x.span(),
+            })
+            .collect())
+    }
+
+    fn num(&self, key: &str, v: &SNum) -> Located<f64> {
+        Located {
+            value: *v.get_ref(),
+            key: key.to_string(),
+            span: v.span(),
+        }
+    }
+
+    fn finite_positive(&self, key: &str, v: &SNum) -> Result<f64, ScenarioError> {
+        let x = *v.get_ref();
+        if !x.is_finite() || x <= 0.0 {
+            return Err(self.err(key, &v.span(), format!("must be a positive finite number, got {x}")));
+        }
+        Ok(x)
+    }
+}
+
+/// Phase one: reads `text` (named `file` in messages) into typed values.
+pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
+    let cx = Ctx { file, text };
+    let raw: Raw = toml::from_str(text).map_err(|e| {
+        let span = e.span().unwrap_or(0..0);
+        let mut key = key_at(text, span.start);
+        let msg = e.message().trim().to_string();
+        if let Some(rest) = msg.strip_prefix("missing field `") {
+            if let Some(field) = rest.split('`').next() {
+                key = if key.is_empty() { field.to_string() } else { format!("{key}.{field}") };
+            }
+        }
+        cx.err(key, &span, msg)
+    })?;
+    let name = raw
+        .name
+        .as_ref()
+        .map(|s| s.get_ref().clone())
+        .unwrap_or_else(|| {
+            std::path::Path::new(file)
+                .file_stem()
+                .map_or("scenario".into(), |s| s.to_string_lossy().into_owned())
+        });
+
+    let plant_raw = raw.plant.get_ref();
+    let constants: Vec<(String, f64)> = match &plant_raw.constants {
+        None => Vec::new(),
+        Some(c) => {
+            let mut out = Vec::new();
+            for (k, v) in c.get_ref() {
+                let key = format!("plant.constants.{k}");
+                if !v.get_ref().is_finite() {
+                    return Err(cx.err(key, &v.span(), format!("must be a finite number, got {}", v.get_ref())));
+                }
+                let reserved = ExprPlant::variable_names(crate::MAX_ORDER)
+                    .iter()
+                    .any(|n| n == k)
+                    || k == "pi"
+                    || k == "e";
+                if reserved {
+                    return Err(cx.err(key, &v.span(), format!("'{k}' is reserved (a variable or built-in constant)")));
+                }
+                out.push((k.clone(), *v.get_ref()));
+            }
+            out
+        }
+    };
+    let (plant, plant_source, n, from) = match (&plant_raw.builtin, &plant_raw.f) {
+        (Some(_), Some(f)) => {
+            return Err(cx.err("plant.f", &f.span(), "plant.builtin and plant.f are mutually exclusive: give one"));
+        }
+        (None, None) => {
+            return Err(cx.err(
+                "plant",
+                &raw.plant.span(),
+                "needs either builtin = \"paper-example-1\" | \"paper-example-2\" or f = [...]",
+            ));
+        }
+        (Some(b), None) => {
+            let Some(p) = PlantModel::builtin(b.get_ref()) else {
+                return Err(cx.err(
+                    "plant.builtin",
+                    &b.span(),
+                    format!(
+                        "unknown built-in plant '{}', expected one of: {}",
+                        b.get_ref(),
+                        PlantModel::BUILTINS.join(", ")
+                    ),
+                ));
+            };
+            if let Some(d) = &plant_raw.disturbance {
+                return Err(cx.err(
+                    "plant.disturbance",
+                    &d.span(),
+                    "a built-in plant has its own disturbance; use f = [...] to give another",
+                ));
+            }
+            let n = p.order();
+            (p, PlantSource::Builtin(b.get_ref().clone()), n, "plant.builtin".to_string())
+        }
+        (None, Some(f)) => {
+            let rows: Vec<String> = f.get_ref().iter().map(|s| s.get_ref().clone()).collect();
+            let n = rows.len();
+            if !(2..=crate::MAX_ORDER).contains(&n) {
+                return Err(cx.err(
+                    "plant.f",
+                    &f.span(),
+                    format!("has {n} rows; the controller handles orders 2..={}", crate::MAX_ORDER),
+                ));
+            }
+            let dist: Vec<String> = match &plant_raw.disturbance {
+                None => Vec::new(),
+                Some(d) => {
+                    if d.get_ref().len() != n {
+                        return Err(cx.err(
+                            "plant.disturbance",
+                            &d.span(),
+                            format!("has {} entries, expected {n} (one per row of plant.f)", d.get_ref().len()),
+                        ));
+                    }
+                    d.get_ref().iter().map(|s| s.get_ref().clone()).collect()
+                }
+            };
+            let p = ExprPlant::new(&rows, &dist, &constants).map_err(|e| {
+                let list = if e.list == "f" { f } else { plant_raw.disturbance.as_ref().expect("parsed") };
+                let item = &list.get_ref()[e.row];
+                // Column inside the string: the string starts one character after its quote.
+                let (line, col) = line_col(text, item.span().start);
+                ScenarioError {
+                    file: file.to_string(),
+                    key: format!("plant.{}[{}]", e.list, e.row + 1),
+                    line,
+                    column: col + e.error.column,
+                    message: format!("column {} of the expression: {}", e.error.column, e.error.message),
+                }
+            })?;
+            (
+                PlantModel::Expression(p),
+                PlantSource::Expressions { f: rows, disturbance: dist },
+                n,
+                "plant.f".to_string(),
+            )
+        }
+    };
+
+    let yraw = &raw.reference.get_ref().y;
+    let reference = ExprReference::new(yraw.get_ref(), &constants).map_err(|e| {
+        let (line, col) = line_col(text, yraw.span().start);
+        ScenarioError {
+            file: file.to_string(),
+            key: "reference.y".into(),
+            line,
+            column: col + e.column,
+            message: format!("column {} of the expression: {}", e.column, e.message),
+        }
+    })?;
+
+    let initial_state = cx.vec("plant.initial_state", &plant_raw.initial_state, n, &from)?;
+    let k_c = cx.vec("constraints.k", &raw.constraints.get_ref().k, n, &from)?;
+    let perf = raw.performance.get_ref();
+    let c = raw.controller.get_ref();
+    let direction = match &c.direction {
+        None => Direction::Positive,
+        Some(d) => match d.get_ref().as_str() {
+            "positive" => Direction::Positive,
+            "negative" => Direction::Negative,
+            "unknown" => Direction::Unknown,
+            other => {
+                return Err(cx.err(
+                    "controller.direction",
+                    &d.span(),
+                    format!("unknown direction '{other}', expected \"positive\", \"negative\" or \"unknown\""),
+                ));
+            }
+        },
+    };
+    let gains = [
+        cx.vec("controller.k", &c.k, n, &from)?,
+        cx.vec("controller.a", &c.a, n, &from)?,
+        cx.vec("controller.beta", &c.beta, n, &from)?,
+        cx.vec("controller.sigma", &c.sigma, n, &from)?,
+    ];
+    let theta0 = cx.vec("controller.theta0", &c.theta0, n, &from)?;
+    let zeta0 = match (&c.zeta0, direction) {
+        (Some(z), Direction::Unknown) => Some(cx.num("controller.zeta0", z)),
+        (Some(z), _) => {
+            return Err(cx.err(
+                "controller.zeta0",
+                &z.span(),
+                "zeta0 is only used with direction = \"unknown\" (the Nussbaum controller); remove it or set the direction",
+            ));
+        }
+        (None, _) => None,
+    };
+    let fuzzy = match &c.fuzzy {
+        None => FuzzyChoice::Uniform(5),
+        Some(fz) => {
+            let fz_ref = fz.get_ref();
+            match (&fz_ref.centers_per_state, &fz_ref.centers, &fz_ref.widths) {
+                (Some(p), None, None) => {
+                    let v = *p.get_ref();
+                    if !(1..=100).contains(&v) {
+                        return Err(cx.err(
+                            "controller.fuzzy.centers_per_state",
+                            &p.span(),
+                            format!("must be an integer from 1 to 100, got {v}"),
+                        ));
+                    }
+                    FuzzyChoice::Uniform(v as usize)
+                }
+                (None, None, None) => FuzzyChoice::Uniform(5),
+                (None, Some(centers), Some(widths)) => {
+                    let cs = centers.get_ref();
+                    if cs.len() != n {
+                        return Err(cx.err(
+                            "controller.fuzzy.centers",
+                            &centers.span(),
+                            format!("has {} rows, expected {n} (one list of centres per state)", cs.len()),
+                        ));
+                    }
+                    for (i, row) in cs.iter().enumerate() {
+                        if row.is_empty() || row.iter().any(|v| !v.is_finite()) {
+                            return Err(cx.err(
+                                format!("controller.fuzzy.centers[{}]", i + 1),
+                                &centers.span(),
+                                "must be a non-empty list of finite numbers",
+                            ));
+                        }
+                    }
+                    let w = cx.vec("controller.fuzzy.widths", widths, n, &from)?;
+                    for l in &w {
+                        if !(l.value.is_finite() && l.value > 0.0) {
+                            return Err(cx.err(&l.key, &l.span, format!("must be a positive finite number, got {}", l.value)));
+                        }
+                    }
+                    FuzzyChoice::Explicit(cs.clone(), w.iter().map(|l| l.value).collect())
+                }
+                _ => {
+                    return Err(cx.err(
+                        "controller.fuzzy",
+                        &fz.span(),
+                        "give either centers_per_state, or both centers and widths",
+                    ));
+                }
+            }
+        }
+    };
+
+    let mut options = SimulationOptions::default();
+    if let Some(s) = &raw.simulation {
+        if let Some(v) = &s.t_end {
+            options.t_end = cx.finite_positive("simulation.t_end", v)?;
+        }
+        if let Some(v) = &s.output_step {
+            options.output_step = cx.finite_positive("simulation.output_step", v)?;
+        }
+        if let Some(v) = &s.rtol {
+            options.rtol = cx.finite_positive("simulation.rtol", v)?;
+        }
+        if let Some(v) = &s.atol {
+            options.atol = cx.finite_positive("simulation.atol", v)?;
+        }
+        if let Some(v) = &s.newton_tolerance {
+            options.newton_tolerance = cx.finite_positive("simulation.newton_tolerance", v)?;
+        }
+        if let Some(v) = &s.max_steps {
+            if *v.get_ref() < 1 {
+                return Err(cx.err("simulation.max_steps", &v.span(), format!("must be a positive integer, got {}", v.get_ref())));
+            }
+            options.max_steps = *v.get_ref() as usize;
+        }
+        if let Some(m) = &s.method {
+            options.method = Method::from_name(m.get_ref()).ok_or_else(|| {
+                cx.err(
+                    "simulation.method",
+                    &m.span(),
+                    format!("unknown method '{}', expected \"bdf\", \"tr-bdf2\" or \"esdirk34\"", m.get_ref()),
+                )
+            })?;
+        }
+        if let (Some(te), Some(os)) = (&s.t_end, &s.output_step) {
+            if options.t_end / options.output_step > 1e8 {
+                return Err(cx.err("simulation.output_step", &os.span(), format!("gives more than 1e8 rows for t_end = {}", te.get_ref())));
+            }
+        }
+    }
+    let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
+        None => None,
+        Some(r) => {
+            let v = r.get_ref();
+            let ok = v.len() == 2
+                && v.iter().all(|x| x.get_ref().is_finite())
+                && v[0].get_ref() < v[1].get_ref();
+            if !ok {
+                return Err(cx.err("check.u_range", &r.span(), "must be [low, high] with finite low < high"));
+            }
+            Some([*v[0].get_ref(), *v[1].get_ref()])
+        }
+    };
+
+    Ok(Parsed {
+        file: file.to_string(),
+        text: text.to_string(),
+        name,
+        n,
+        plant,
+        plant_source,
+        constants,
+        reference: ReferenceModel::Expression(reference),
+        reference_source: yraw.get_ref().clone(),
+        initial_state,
+        k_c,
+        lambda: cx.num("performance.lambda", &perf.lambda),
+        mu0: cx.num("performance.mu0", &perf.mu0),
+        mu_t0: cx.num("performance.mu_t0", &perf.mu_t0),
+        tau: cx.num("performance.tau", &perf.tau),
+        direction,
+        gains,
+        theta0,
+        zeta0,
+        fuzzy,
+        options,
+        u_range,
+    })
+}
+
+/// Outcome of one check.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// The rule holds.
+    Pass,
+    /// A sufficient condition fails or a risk is noted; the run may still work.
+    Warn,
+    /// The rule is broken: the scenario is refused.
+    Fail,
+}
+
+impl Status {
+    /// `pass`, `warn`, `fail`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Pass => "pass",
+            Status::Warn => "warn",
+            Status::Fail => "fail",
+        }
+    }
+}
+
+/// One line of `ftafc check`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckLine {
+    /// Pass, warn or fail.
+    pub status: Status,
+    /// Short rule name.
+    pub rule: &'static str,
+    /// Key path concerned (may be empty).
+    pub key: String,
+    /// 1-based line and column in the file, when the rule concerns one value.
+    pub location: Option<(usize, usize)>,
+    /// Explanation with the numbers.
+    pub message: String,
+}
+
+impl Parsed {
+    fn line(&self, status: Status, rule: &'static str, at: Option<&Located<f64>>, key: &str, message: String) -> CheckLine {
+        CheckLine {
+            status,
+            rule,
+            key: at.map_or(key.to_string(), |l| l.key.clone()),
+            location: at.map(|l| line_col(&self.text, l.span.start)),
+            message,
+        }
+    }
+
+    /// The first failed check as an error.
+    fn error_of(&self, c: &CheckLine) -> ScenarioError {
+        let (line, column) = c.location.unwrap_or((1, 1));
+        ScenarioError {
+            file: self.file.clone(),
+            key: c.key.clone(),
+            line,
+            column,
+            message: c.message.clone(),
+        }
+    }
+
+    fn design(&self) -> Option<Design> {
+        let v = |x: &[Located<f64>]| x.iter().map(|l| l.value).collect::<Vec<f64>>();
+        let mut b = Design::builder(self.n)
+            .performance(self.lambda.value, self.mu0.value, self.mu_t0.value, self.tau.value)
+            .constraints(&v(&self.k_c))
+            .gains(&v(&self.gains[0]))
+            .a(&v(&self.gains[1]))
+            .beta(&v(&self.gains[2]))
+            .sigma(&v(&self.gains[3]))
+            .direction(self.direction);
+        b = match &self.fuzzy {
+            FuzzyChoice::Uniform(p) => b.centers_per_state(*p),
+            FuzzyChoice::Explicit(c, w) => b.fuzzy_explicit(c.clone(), w.clone()),
+        };
+        b.build().ok()
+    }
+}
+
+/// Phase two: the checks of SPEC §7, one line each, in a fixed order.
+pub fn rules(p: &Parsed) -> Vec<CheckLine> {
+    use Status::*;
+    let mut out = Vec::new();
+    let n = p.n;
+    // lambda in (0, 1/n)
+    let l = &p.lambda;
+    let bound = 1.0 / n as f64;
+    out.push(if l.value.is_finite() && l.value > 0.0 && l.value < bound {
+        p.line(Pass, "lambda", Some(l), "", format!("lambda = {} lies in (0, 1/n) = (0, {bound:.6})", l.value))
+    } else {
+        p.line(Fail, "lambda", Some(l), "", format!("lambda = {} must lie in (0, 1/n) = (0, {bound:.6}) for n = {n}", l.value))
+    });
+    for (rule, v) in [("mu0", &p.mu0), ("mu_t0", &p.mu_t0), ("tau", &p.tau)] {
+        out.push(if v.value.is_finite() && v.value > 0.0 {
+            p.line(Pass, rule, Some(v), "", format!("{rule} = {} > 0", v.value))
+        } else {
+            p.line(Fail, rule, Some(v), "", format!("{rule} = {} must be a positive finite number", v.value))
+        });
+    }
+    let positive_all = |rule: &'static str, name: &str, vals: &[Located<f64>], out: &mut Vec<CheckLine>| {
+        match vals.iter().find(|l| !(l.value.is_finite() && l.value > 0.0)) {
+            Some(bad) => out.push(p.line(Fail, rule, Some(bad), "", format!("{} = {} must be a positive finite number", bad.key, bad.value))),
+            None => out.push(p.line(Pass, rule, None, &vals[0].key.replace("[1]", ""), format!("every {name} > 0"))),
+        }
+    };
+    positive_all("k_c", "k_ci", &p.k_c, &mut out);
+    positive_all("K", "K_i", &p.gains[0], &mut out);
+    positive_all("a", "a_i", &p.gains[1], &mut out);
+    positive_all("beta", "beta_i", &p.gains[2], &mut out);
+    positive_all("sigma", "sigma_i", &p.gains[3], &mut out);
+    match p.theta0.iter().find(|l| !(l.value.is_finite() && l.value >= 0.0)) {
+        Some(bad) => out.push(p.line(Fail, "theta0", Some(bad), "", format!("{} = {} must be a finite number >= 0", bad.key, bad.value))),
+        None => out.push(p.line(Pass, "theta0", None, "controller.theta0", "every thetahat_i(0) >= 0".into())),
+    }
+    if let Some(z) = &p.zeta0 {
+        out.push(if z.value.is_finite() && z.value.abs() <= crate::nussbaum::max_abs_zeta() {
+            p.line(Pass, "zeta0", Some(z), "", format!("zeta0 = {} is finite", z.value))
+        } else {
+            p.line(Fail, "zeta0", Some(z), "", format!("zeta0 = {} must be finite with exp(zeta0^2) in f64", z.value))
+        });
+    }
+    // Initial state inside the constraints.
+    let mut x_ok = true;
+    for (x, k) in p.initial_state.iter().zip(&p.k_c) {
+        if !(x.value.is_finite() && x.value.abs() < k.value) {
+            x_ok = false;
+            out.push(p.line(Fail, "initial_state", Some(x), "", format!("|{}| = {} must be below k_c = {}", x.key, x.value.abs(), k.value)));
+            break;
+        }
+    }
+    if x_ok {
+        out.push(p.line(Pass, "initial_state", None, "plant.initial_state", "every |x_i(0)| < k_ci".into()));
+    }
+    // Funnel at t = 0.
+    let mut yd = [0.0; crate::MAX_ORDER + 1];
+    p.reference.derivatives(0.0, &mut yd[..n + 1]);
+    let mu_at0 = p.mu_t0.value + p.mu0.value;
+    let z1 = p.initial_state[0].value - yd[0];
+    let funnel_ok = z1.is_finite() && z1.abs() < mu_at0;
+    out.push(if funnel_ok {
+        p.line(Pass, "funnel", None, "plant.initial_state[1]", format!("|z1(0)| = {:.6} < mu(0) = {mu_at0}", z1.abs()))
+    } else {
+        p.line(Fail, "funnel", Some(&p.initial_state[0]), "", format!("|z1(0)| = |x1(0) - y_d(0)| = {} must be below mu(0) = mu0 + mu_t0 = {mu_at0}", z1.abs()))
+    });
+    // Virtual controls at t = 0 (needs a valid design).
+    let any_fail = out.iter().any(|c| c.status == Fail);
+    if !any_fail {
+        if let Some(d) = p.design() {
+            let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
+            let x0: Vec<f64> = p.initial_state.iter().map(|l| l.value).collect();
+            let st = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
+            match d.check_initial(&x0, &yd[..n + 1], &st) {
+                Ok(o) => {
+                    let worst = o
+                        .alpha()
+                        .iter()
+                        .enumerate()
+                        .map(|(i, a)| format!("|alpha{}(0)| = {:.6} < k_c{} = {}", i + 1, a.abs(), i + 2, d.k_c()[i + 1]))
+                        .collect::<Vec<_>>()
+                        .join(", ");
+                    out.push(p.line(Pass, "virtual_controls", None, "constraints.k", worst));
+                }
+                Err(e) => {
+                    let at = match &e {
+                        crate::design::DesignError::InitialVirtualControl { next, .. } => Some(&p.k_c[next - 1]),
+                        _ => None,
+                    };
+                    out.push(p.line(Fail, "virtual_controls", at, "controller", e.to_string()));
+                }
+            }
+        }
+    }
+    // Paper's sufficient condition A0 + mu(0) < k_c1.
+    let mut a = [0.0; 1];
+    sup_derivatives(&p.reference, p.options.t_end, 20_000, &mut a);
+    let kc1 = p.k_c[0].value;
+    out.push(if a[0] + mu_at0 < kc1 {
+        p.line(Pass, "sufficient_x1", None, "constraints.k[1]", format!("A0 + mu(0) = {:.6} < k_c1 = {kc1}", a[0] + mu_at0))
+    } else {
+        p.line(
+            Warn,
+            "sufficient_x1",
+            Some(&p.k_c[0]),
+            "",
+            format!(
+                "A0 + mu(0) = {} + {} = {} >= k_c1 = {kc1}: the paper's sufficient condition for |x1| < k_c1 fails (the run may still respect the constraint)",
+                fmt_short(a[0]),
+                fmt_short(mu_at0),
+                fmt_short(a[0] + mu_at0)
+            ),
+        )
+    });
+    out
+}
+
+fn fmt_short(v: f64) -> String {
+    let s = format!("{v:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_string()
+}
+
+/// Both phases: a scenario ready to run, or the first error.
+pub fn load(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+    let p = parse(text, file)?;
+    finish(p)
+}
+
+/// Applies [`rules`] to a parsed scenario and builds it.
+pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
+    let checks = rules(&p);
+    if let Some(bad) = checks.iter().find(|c| c.status == Status::Fail) {
+        return Err(p.error_of(bad));
+    }
+    let design = p.design().ok_or_else(|| ScenarioError {
+        file: p.file.clone(),
+        key: "controller".into(),
+        line: 1,
+        column: 1,
+        message: "design rejected".into(),
+    })?;
+    let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
+    let state0 = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
+    Ok(Scenario {
+        name: p.name,
+        plant: p.plant,
+        plant_source: p.plant_source,
+        constants: p.constants,
+        reference: p.reference,
+        reference_source: p.reference_source,
+        design,
+        x0: p.initial_state.iter().map(|l| l.value).collect(),
+        state0,
+        options: p.options,
+        u_range: p.u_range,
+    })
+}

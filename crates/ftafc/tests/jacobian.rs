@@ -1,0 +1,79 @@
+//! The closed-loop Jacobian the stiff solver uses (forward-mode duals through the whole nested
+//! controller) agrees with central differences of the right-hand side.
+
+use ftafc::plant::{InvertedPendulum, PaperExample1};
+use ftafc::reference::Sinusoid;
+use ftafc::{ClosedLoop, ControllerState, Design, Direction, Simulation, SimulationOptions};
+
+fn check<P: ftafc::Plant, R: ftafc::Reference>(lp: &ClosedLoop<P, R>, t: f64, y: &[f64]) {
+    let m = lp.dim();
+    let jac = lp.jacobian(t, y).unwrap();
+    let mut f0 = vec![0.0; m];
+    lp.right_hand_side(t, y, &mut f0).unwrap();
+    for c in 0..m {
+        let h = 1e-7 * y[c].abs().max(1e-3);
+        let mut yp = y.to_vec();
+        let mut ym = y.to_vec();
+        yp[c] += h;
+        ym[c] -= h;
+        let mut fp = vec![0.0; m];
+        let mut fm = vec![0.0; m];
+        lp.right_hand_side(t, &yp, &mut fp).unwrap();
+        lp.right_hand_side(t, &ym, &mut fm).unwrap();
+        for r in 0..m {
+            let fd = (fp[r] - fm[r]) / (2.0 * h);
+            let ad = jac[r * m + c];
+            let scale = jac.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            assert!((fd - ad).abs() <= 1e-5 * scale + 1e-6 * ad.abs(), "J[{r}][{c}]: AD {ad:e} FD {fd:e} (scale {scale:e})");
+        }
+    }
+}
+
+/// Checks the Jacobian at points of a short simulated run (before, at and after T0).
+fn along_run<P: ftafc::Plant, R: ftafc::Reference>(d: &Design, p: &P, r: &R, lp: &ClosedLoop<P, R>, x0: &[f64], zeta0: f64) {
+    let opts = SimulationOptions { t_end: 5.0, output_step: 0.25, ..SimulationOptions::default() };
+    let st = ControllerState::new(&[0.2, 0.2], zeta0).unwrap();
+    let traj = Simulation::new(d, p, r, x0, st, opts).run().unwrap();
+    assert!(traj.completed(), "{:?}", traj.stop);
+    for s in traj.samples.iter().step_by(3) {
+        let mut y = vec![s.x[0], s.x[1], s.theta[0], s.theta[1]];
+        if lp.dim() == 5 {
+            y.push(s.zeta);
+        }
+        check(lp, s.t, &y);
+    }
+}
+
+#[test]
+fn example1_jacobian() {
+    let d = Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 8.0])
+        .gains(&[6.4, 3.2])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .build()
+        .unwrap();
+    let r = Sinusoid::cos(2.0, 1.0);
+    let lp = ClosedLoop::new(&d, &PaperExample1, &r);
+    along_run(&d, &PaperExample1, &r, &lp, &[2.5, 0.1], 0.0);
+}
+
+#[test]
+fn example2_jacobian() {
+    let d = Design::builder(2)
+        .performance(0.3, 1.0, 0.01, 1.0)
+        .constraints(&[1.2, 3.5])
+        .gains(&[5.8, 10.0])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .direction(Direction::Unknown)
+        .build()
+        .unwrap();
+    let r = Sinusoid::sin(1.0, 1.0);
+    let p = InvertedPendulum::default();
+    let lp = ClosedLoop::new(&d, &p, &r);
+    along_run(&d, &p, &r, &lp, &[0.01, 0.1], 0.8);
+}
