@@ -58,12 +58,22 @@ pub struct Figure {
 /// values (by time after the first 2% of the horizon), unless the full range is not much wider.
 /// Returns the limits and, if clipped, a note with the peak value.
 fn robust_limits(series: &[Series], t_end: f64) -> ((f64, f64), Option<String>) {
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.points.iter().copied()).filter(|p| p.1.is_finite()).collect();
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|p| p.1.is_finite())
+        .collect();
     if all.is_empty() {
         return ((-1.0, 1.0), None);
     }
-    let (lo, hi) = all.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
-    let mut late: Vec<f64> = all.iter().filter(|p| p.0 >= 0.02 * t_end).map(|p| p.1).collect();
+    let (lo, hi) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let mut late: Vec<f64> = all
+        .iter()
+        .filter(|p| p.0 >= 0.02 * t_end)
+        .map(|p| p.1)
+        .collect();
     let pad = |a: f64, b: f64| {
         let span = (b - a).abs().max(1e-12 * a.abs().max(b.abs())).max(1e-300);
         (a - 0.08 * span, b + 0.08 * span)
@@ -84,7 +94,12 @@ fn robust_limits(series: &[Series], t_end: f64) -> ((f64, f64), Option<String>) 
         .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
         .copied()
         .unwrap_or((0.0, 0.0));
-    let note = format!("off scale: peak {:.4e} at t = {:.4} s (view limited to t >= {:.3} s range)", peak.1, peak.0, 0.02 * t_end);
+    let note = format!(
+        "off scale: peak {:.4e} at t = {:.4} s (view limited to t >= {:.3} s range)",
+        peak.1,
+        peak.0,
+        0.02 * t_end
+    );
     (pad(qlo, qhi), Some(note))
 }
 
@@ -100,7 +115,12 @@ where
         let x_range = 0.0..fig.t_end;
         let is_last = std::ptr::eq(panel, fig.panels.last().expect("non-empty"));
         if panel.log_y {
-            let vals: Vec<f64> = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite() && *v > 0.0).collect();
+            let vals: Vec<f64> = panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.1))
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .collect();
             let lo = vals.iter().copied().fold(f64::MAX, f64::min).max(1e-300);
             let hi = vals.iter().copied().fold(f64::MIN, f64::max).max(lo * 10.0);
             let mut chart = ChartBuilder::on(&area)
@@ -118,18 +138,30 @@ where
                 .draw()
                 .map_err(e)?;
             chart
-                .draw_series(DashedLineSeries::new(vec![(fig.t0, lo / 2.0), (fig.t0, hi * 2.0)], 6, 4, BOUND.stroke_width(1)))
+                .draw_series(DashedLineSeries::new(
+                    vec![(fig.t0, lo / 2.0), (fig.t0, hi * 2.0)],
+                    6,
+                    4,
+                    BOUND.stroke_width(1),
+                ))
                 .map_err(e)?
                 .label(format!("T0 = {:.3} s", fig.t0))
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BOUND));
             for s in &panel.series {
-                let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.1 > 0.0 && p.1.is_finite()).collect();
+                let pts: Vec<(f64, f64)> = s
+                    .points
+                    .iter()
+                    .copied()
+                    .filter(|p| p.1 > 0.0 && p.1.is_finite())
+                    .collect();
                 let c = s.color;
                 chart
                     .draw_series(LineSeries::new(pts, c.stroke_width(2)))
                     .map_err(e)?
                     .label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
             }
             chart
                 .configure_series_labels()
@@ -152,29 +184,38 @@ where
             .x_desc(if is_last { "t (s)" } else { "" })
             .y_desc(panel.y_label.as_str())
             .label_style((FONT, 14))
+            .light_line_style(RGBColor(238, 238, 238))
             .draw()
             .map_err(e)?;
         chart
-            .draw_series(DashedLineSeries::new(vec![(fig.t0, lo), (fig.t0, hi)], 6, 4, BOUND.stroke_width(1)))
+            .draw_series(DashedLineSeries::new(
+                vec![(fig.t0, lo), (fig.t0, hi)],
+                6,
+                4,
+                BOUND.stroke_width(1),
+            ))
             .map_err(e)?
             .label(format!("T0 = {:.3} s", fig.t0))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BOUND));
         for s in &panel.series {
             let c = s.color;
             // Clip to the view so off-scale spikes draw as a line to the border.
-            let pts: Vec<(f64, f64)> = s.points.iter().map(|&(t, v)| (t, v.clamp(lo, hi))).collect();
-            if s.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(1)))
-                    .map_err(e)?
-                    .label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .map(|&(t, v)| (t, v.clamp(lo, hi)))
+                .collect();
+            let width = if s.dashed { 1 } else { 2 };
+            let drawn = if s.dashed {
+                chart.draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(width)))
             } else {
-                chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-                    .map_err(e)?
-                    .label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                chart.draw_series(LineSeries::new(pts, c.stroke_width(width)))
+            }
+            .map_err(e)?;
+            if !s.label.is_empty() {
+                drawn.label(s.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
+                });
             }
         }
         chart
@@ -187,9 +228,13 @@ where
             .map_err(e)?;
         if let Some(note) = note {
             let (w, h) = area.dim_in_pixel();
-            area.draw(&Text::new(note, (90, h as i32 - 60), (FONT, 13).into_font().color(&RED)))
-                .map_err(e)?;
-            let _ = w;
+            let _ = (w, h);
+            area.draw(&Text::new(
+                note,
+                (100, 16),
+                (FONT, 13).into_font().color(&RED),
+            ))
+            .map_err(e)?;
         }
     }
     root.present().map_err(e)?;
@@ -205,7 +250,8 @@ pub fn write(fig: &Figure, stem: &Path) -> Result<()> {
     // The bitmap backend picks the encoder from the extension, so the temporary keeps it.
     let tmp_png = png.with_file_name(format!(
         ".{}.partial.png",
-        stem.file_name().map_or("figure".into(), |n| n.to_string_lossy().into_owned())
+        stem.file_name()
+            .map_or("figure".into(), |n| n.to_string_lossy().into_owned())
     ));
     {
         let root = BitMapBackend::new(&tmp_png, (WIDTH, h)).into_drawing_area();
@@ -221,7 +267,12 @@ pub fn write(fig: &Figure, stem: &Path) -> Result<()> {
     Ok(())
 }
 
-fn series(traj: &Trajectory, label: &str, color: usize, f: impl Fn(&ftafc::Sample) -> f64) -> Series {
+fn series(
+    traj: &Trajectory,
+    label: &str,
+    color: usize,
+    f: impl Fn(&ftafc::Sample) -> f64,
+) -> Series {
     Series {
         label: label.to_string(),
         points: traj.samples.iter().map(|s| (s.t, f(s))).collect(),
@@ -241,13 +292,30 @@ fn bound(traj: &Trajectory, label: &str, f: impl Fn(&ftafc::Sample) -> f64) -> S
 
 /// The figures of a run, by kind: `(kind, figure)`. Kinds are the file names of
 /// `ftafc run`; `reproduce` prefixes them with the paper's figure numbers.
-pub fn figures(traj: &Trajectory, name: &str, stiffness: Option<&[(f64, f64)]>) -> Vec<(&'static str, Figure)> {
+pub fn figures(
+    traj: &Trajectory,
+    name: &str,
+    stiffness: Option<&[(f64, f64)]>,
+) -> Vec<(&'static str, Figure)> {
     let n = traj.n;
     let t0 = traj.design.performance().t0();
-    let t_end = traj.samples.last().map_or(traj.options.t_end, |s| s.t.max(1e-9)).max(traj.options.t_end.min(1e-9));
-    let t_end = if traj.completed() { traj.options.t_end } else { t_end };
+    let t_end = traj
+        .samples
+        .last()
+        .map_or(traj.options.t_end, |s| s.t.max(1e-9))
+        .max(traj.options.t_end.min(1e-9));
+    let t_end = if traj.completed() {
+        traj.options.t_end
+    } else {
+        t_end
+    };
     let kc = traj.design.k_c().to_vec();
-    let fig = |title: String, panels: Vec<Panel>| Figure { title, panels, t0, t_end };
+    let fig = |title: String, panels: Vec<Panel>| Figure {
+        title,
+        panels,
+        t0,
+        t_end,
+    };
     let mut out = vec![
         (
             "tracking_error",
@@ -284,7 +352,9 @@ pub fn figures(traj: &Trajectory, name: &str, stiffness: Option<&[(f64, f64)]>) 
                         let k = kc[i];
                         let mut s = vec![series(traj, &format!("x{}", i + 1), i, move |s| s.x[i])];
                         if i == 0 {
-                            s.push(series(traj, "y_d", 3, |s| s.yd));
+                            let mut r = series(traj, "y_d", 3, |s| s.yd);
+                            r.dashed = true;
+                            s.push(r);
                         }
                         s.push(bound(traj, &format!("±k_c{} = ±{k}", i + 1), move |_| k));
                         s.push(bound(traj, "", move |_| -k));
@@ -303,7 +373,11 @@ pub fn figures(traj: &Trajectory, name: &str, stiffness: Option<&[(f64, f64)]>) 
                 format!("{name}: adaptive parameters thetahat_i"),
                 vec![Panel {
                     y_label: "thetahat".into(),
-                    series: (0..n).map(|i| series(traj, &format!("thetahat{}", i + 1), i, move |s| s.theta[i])).collect(),
+                    series: (0..n)
+                        .map(|i| {
+                            series(traj, &format!("thetahat{}", i + 1), i, move |s| s.theta[i])
+                        })
+                        .collect(),
                     log_y: false,
                 }],
             ),
@@ -312,7 +386,9 @@ pub fn figures(traj: &Trajectory, name: &str, stiffness: Option<&[(f64, f64)]>) 
     let mut vc: Vec<Panel> = (0..n - 1)
         .map(|i| Panel {
             y_label: format!("alpha{}", i + 1),
-            series: vec![series(traj, &format!("alpha{}", i + 1), i, move |s| s.alpha[i])],
+            series: vec![series(traj, &format!("alpha{}", i + 1), i, move |s| {
+                s.alpha[i]
+            })],
             log_y: false,
         })
         .collect();
@@ -334,14 +410,25 @@ pub fn figures(traj: &Trajectory, name: &str, stiffness: Option<&[(f64, f64)]>) 
                     },
                     Panel {
                         y_label: "N(zeta)".into(),
-                        series: vec![series(traj, "N(zeta) = exp(zeta^2) cos(pi zeta / 2)", 5, |s| s.nussbaum)],
+                        series: vec![series(
+                            traj,
+                            "N(zeta) = exp(zeta^2) cos(pi zeta / 2)",
+                            5,
+                            |s| s.nussbaum,
+                        )],
                         log_y: false,
                     },
                 ],
             ),
         ));
     }
-    out.push(("virtual_control_and_input", fig(format!("{name}: virtual control(s) and control input u"), vc)));
+    out.push((
+        "virtual_control_and_input",
+        fig(
+            format!("{name}: virtual control(s) and control input u"),
+            vc,
+        ),
+    ));
     if let Some(st) = stiffness {
         out.push((
             "stiffness",

@@ -23,7 +23,11 @@ const EXIT_STOPPED: u8 = 3;
 const EXIT_BAD: u8 = 2;
 
 #[derive(Parser)]
-#[command(name = "ftafc", version, about = "Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems")]
+#[command(
+    name = "ftafc",
+    version,
+    about = "Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -53,7 +57,12 @@ enum Command {
         #[arg(long, allow_hyphen_values = true)]
         t: f64,
         /// Plant state x1,x2,...
-        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_hyphen_values = true,
+            required = true
+        )]
         x: Vec<f64>,
         /// Adaptive parameters thetahat1,... (default: the scenario's theta0).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
@@ -84,21 +93,31 @@ fn dispatch(cmd: Command) -> Result<u8> {
     match cmd {
         Command::Run { file, out } => {
             let scn = load(&file)?;
-            let stem = file.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+            let stem = file
+                .file_stem()
+                .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
             let out = out.unwrap_or_else(|| Path::new("out").join(stem));
-            let names: Vec<(&str, String)> = figure_kinds().iter().map(|k| (*k, k.to_string())).collect();
+            let names: Vec<(&str, String)> =
+                figure_kinds().iter().map(|k| (*k, k.to_string())).collect();
             let (traj, _) = run_to(&scn, &out, &names)?;
             print_run(&scn, &traj, &out);
             Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
         }
         Command::Reproduce { out } => reproduce(&out),
-        Command::Eval { file, t, x, theta, zeta } => eval(&file, t, &x, theta, zeta),
+        Command::Eval {
+            file,
+            t,
+            x,
+            theta,
+            zeta,
+        } => eval(&file, t, &x, theta, zeta),
         Command::Check { file } => check(&file),
     }
 }
 
 fn read(file: &Path) -> Result<String> {
-    std::fs::read_to_string(file).with_context(|| format!("cannot read scenario file {}", file.display()))
+    std::fs::read_to_string(file)
+        .with_context(|| format!("cannot read scenario file {}", file.display()))
 }
 
 fn load(file: &Path) -> Result<Scenario> {
@@ -131,16 +150,28 @@ fn interrupt_flag() -> Arc<AtomicBool> {
 }
 
 /// Runs a scenario and writes its outputs into `out`; figure kinds map to file names.
-fn run_to(scn: &Scenario, out: &Path, names: &[(&str, String)]) -> Result<(Trajectory, serde_json::Value)> {
+fn run_to(
+    scn: &Scenario,
+    out: &Path,
+    names: &[(&str, String)],
+) -> Result<(Trajectory, serde_json::Value)> {
     let mut options = scn.options.clone();
     options.interrupt = Some(interrupt_flag());
     let start = std::time::Instant::now();
-    let traj = Simulation::new(&scn.design, &scn.plant, &scn.reference, &scn.x0, scn.state0, options)
-        .run()
-        .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let traj = Simulation::new(
+        &scn.design,
+        &scn.plant,
+        &scn.reference,
+        &scn.x0,
+        scn.state0,
+        options,
+    )
+    .run()
+    .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
     let figdir = out.join("figures");
-    std::fs::create_dir_all(&figdir).with_context(|| format!("cannot create {}", figdir.display()))?;
+    std::fs::create_dir_all(&figdir)
+        .with_context(|| format!("cannot create {}", figdir.display()))?;
     report::write_atomic(&out.join("trajectory.csv"), report::csv(&traj).as_bytes())?;
     let summary = report::summary(scn, &traj, wall, serde_json::Map::new());
     let text = serde_json::to_string_pretty(&summary)? + "\n";
@@ -167,10 +198,19 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         m.mu_t0,
         m.t0,
         yes(m.settled),
-        m.max_abs_z1_after_t0.map_or("n/a".into(), |v| format!("{v:.3e}"))
+        m.max_abs_z1_after_t0
+            .map_or("n/a".into(), |v| format!("{v:.3e}"))
     );
-    let margins: Vec<String> = m.constraint_margin.iter().enumerate().map(|(i, v)| format!("x{}: {v:.4}", i + 1)).collect();
-    println!("  constraint margins k_ci - max|x_i|: {}", margins.join(", "));
+    let margins: Vec<String> = m
+        .constraint_margin
+        .iter()
+        .enumerate()
+        .map(|(i, v)| format!("x{}: {v:.4}", i + 1))
+        .collect();
+    println!(
+        "  constraint margins k_ci - max|x_i|: {}",
+        margins.join(", ")
+    );
     println!(
         "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
         m.max_abs_u, traj.stats.steps, traj.stats.rhs_evaluations, traj.stats.jacobian_evaluations
@@ -184,8 +224,30 @@ fn yes(b: bool) -> &'static str {
 
 fn reproduce(out: &Path) -> Result<u8> {
     let cases = [
-        (EXAMPLE_1, "paper-example-1", ["fig01_tracking_error", "fig02_transformed_error", "fig03_states", "fig04_adaptive_parameters", "", "fig05_virtual_control_and_input"]),
-        (EXAMPLE_2, "paper-example-2", ["fig06_tracking_error", "fig07_transformed_error", "fig08_states", "fig09_adaptive_parameters", "fig10_nussbaum_argument", "fig11_virtual_control_and_input"]),
+        (
+            EXAMPLE_1,
+            "paper-example-1",
+            [
+                "fig01_tracking_error",
+                "fig02_transformed_error",
+                "fig03_states",
+                "fig04_adaptive_parameters",
+                "",
+                "fig05_virtual_control_and_input",
+            ],
+        ),
+        (
+            EXAMPLE_2,
+            "paper-example-2",
+            [
+                "fig06_tracking_error",
+                "fig07_transformed_error",
+                "fig08_states",
+                "fig09_adaptive_parameters",
+                "fig10_nussbaum_argument",
+                "fig11_virtual_control_and_input",
+            ],
+        ),
     ];
     let mut rows: Vec<(String, Vec<String>)> = Vec::new();
     let mut code = 0;
@@ -206,22 +268,52 @@ fn reproduce(out: &Path) -> Result<u8> {
         let m = traj.metrics();
         let d = &scn.design;
         let mut claims: Vec<(String, String)> = vec![
-            ("run completes to t_end".into(), yes(traj.completed()).into()),
+            (
+                "run completes to t_end".into(),
+                yes(traj.completed()).into(),
+            ),
             ("|z1| < mu(t) for all t".into(), yes(m.funnel_held).into()),
             (
                 format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", m.t0),
-                format!("{} (max {} vs {})", yes(m.settled), m.max_abs_z1_after_t0.map_or("n/a".into(), |v| format!("{v:.2e}")), d.performance().mu_t0),
+                format!(
+                    "{} (max {} vs {})",
+                    yes(m.settled),
+                    m.max_abs_z1_after_t0
+                        .map_or("n/a".into(), |v| format!("{v:.2e}")),
+                    d.performance().mu_t0
+                ),
             ),
         ];
         for i in 0..d.order() {
             let maxx = d.k_c()[i] - m.constraint_margin[i];
-            claims.push((format!("|x{}| < k_c{}", i + 1, i + 1), format!("{} (max {maxx:.3} < {})", yes(m.constraint_margin[i] > 0.0), d.k_c()[i])));
+            claims.push((
+                format!("|x{}| < k_c{}", i + 1, i + 1),
+                format!(
+                    "{} (max {maxx:.3} < {})",
+                    yes(m.constraint_margin[i] > 0.0),
+                    d.k_c()[i]
+                ),
+            ));
         }
         for i in 0..d.order() - 1 {
             let maxa = d.k_c()[i + 1] - m.virtual_control_margin[i];
-            claims.push((format!("|alpha{}| < k_c{}", i + 1, i + 2), format!("{} (max {maxa:.3} < {})", yes(m.virtual_control_margin[i] > 0.0), d.k_c()[i + 1])));
+            claims.push((
+                format!("|alpha{}| < k_c{}", i + 1, i + 2),
+                format!(
+                    "{} (max {maxa:.3} < {})",
+                    yes(m.virtual_control_margin[i] > 0.0),
+                    d.k_c()[i + 1]
+                ),
+            ));
         }
-        claims.push(("u bounded: max |u| (after T0)".into(), format!("{:.3e} ({:.3e})", m.max_abs_u, m.max_abs_u_after_t0.unwrap_or(f64::NAN))));
+        claims.push((
+            "u bounded: max |u| (after T0)".into(),
+            format!(
+                "{:.3e} ({:.3e})",
+                m.max_abs_u,
+                m.max_abs_u_after_t0.unwrap_or(f64::NAN)
+            ),
+        ));
         for (k, (claim, val)) in claims.into_iter().enumerate() {
             if col == 0 {
                 rows.push((claim, vec![val]));
@@ -233,10 +325,18 @@ fn reproduce(out: &Path) -> Result<u8> {
         }
     }
     println!();
-    println!("{:<42} {:<34} {}", "paper's claim", "Example 1 (measured)", "Example 2 (measured)");
+    println!(
+        "{:<42} {:<34} Example 2 (measured)",
+        "paper's claim", "Example 1 (measured)"
+    );
     println!("{}", "-".repeat(110));
     for (claim, vals) in rows {
-        println!("{:<42} {:<34} {}", claim, vals.first().cloned().unwrap_or_default(), vals.get(1).cloned().unwrap_or_default());
+        println!(
+            "{:<42} {:<34} {}",
+            claim,
+            vals.first().cloned().unwrap_or_default(),
+            vals.get(1).cloned().unwrap_or_default()
+        );
     }
     Ok(code)
 }
@@ -291,10 +391,25 @@ fn check(file: &Path) -> Result<u8> {
     let lines = scenario::rules(&parsed);
     let mut code = 0;
     for l in &lines {
-        let at = l.location.map_or(String::new(), |(line, col)| format!("{name}:{line}:{col}: "));
-        let key = if l.key.is_empty() { String::new() } else { format!("{}: ", l.key) };
-        let loc = if l.status == Status::Pass { String::new() } else { at };
-        println!("{:<5} {:<18} {loc}{key}{}", l.status.name(), l.rule, l.message);
+        let at = l.location.map_or(String::new(), |(line, col)| {
+            format!("{name}:{line}:{col}: ")
+        });
+        let key = if l.key.is_empty() {
+            String::new()
+        } else {
+            format!("{}: ", l.key)
+        };
+        let loc = if l.status == Status::Pass {
+            String::new()
+        } else {
+            at
+        };
+        println!(
+            "{:<5} {:<18} {loc}{key}{}",
+            l.status.name(),
+            l.rule,
+            l.message
+        );
         if l.status == Status::Fail {
             code = EXIT_BAD;
         }

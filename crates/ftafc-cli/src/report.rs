@@ -11,18 +11,23 @@ use std::path::{Path, PathBuf};
 
 /// `.NAME.tmp` beside `path`.
 pub fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map_or("out".into(), |n| n.to_string_lossy().into_owned());
+    let name = path
+        .file_name()
+        .map_or("out".into(), |n| n.to_string_lossy().into_owned());
     path.with_file_name(format!(".{name}.tmp"))
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = temp_path(path);
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    f.write_all(bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    f.write_all(bytes)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
     f.sync_all().ok();
     drop(f);
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -115,11 +120,18 @@ pub fn num(v: f64) -> Value {
 }
 
 /// `summary.json`.
-pub fn summary(s: &Scenario, traj: &Trajectory, wall: f64, extra: serde_json::Map<String, Value>) -> Value {
+pub fn summary(
+    s: &Scenario,
+    traj: &Trajectory,
+    wall: f64,
+    extra: serde_json::Map<String, Value>,
+) -> Value {
     let m = traj.metrics();
     let stop = match &traj.stop {
         None => Value::Null,
-        Some(r) => json!({ "kind": r.kind(), "t": num(r.t()), "index": r.index(), "message": r.to_string() }),
+        Some(r) => {
+            json!({ "kind": r.kind(), "t": num(r.t()), "index": r.index(), "message": r.to_string() })
+        }
     };
     let mut v = json!({
         "scenario": s.name,

@@ -32,9 +32,16 @@ fn main() {
         ..SimulationOptions::default()
     };
     let start = std::time::Instant::now();
-    let traj = Simulation::new(&design, &PaperExample1, &Sinusoid::cos(2.0, 1.0), &[2.5, 0.1], state, options)
-        .run()
-        .expect("run starts");
+    let traj = Simulation::new(
+        &design,
+        &PaperExample1,
+        &Sinusoid::cos(2.0, 1.0),
+        &[2.5, 0.1],
+        state,
+        options,
+    )
+    .run()
+    .expect("run starts");
     let wall = start.elapsed().as_secs_f64();
     let t0 = design.performance().t0();
     let max_z1_after = traj
@@ -46,11 +53,23 @@ fn main() {
     let max_u = traj.samples.iter().map(|s| s.u.abs()).fold(0.0, f64::max);
     let min_x2 = traj.samples.iter().map(|s| s.x[1]).fold(f64::MAX, f64::min);
     println!("method {}: stop {:?}", method.name(), traj.stop);
-    println!("samples {} last t {}", traj.samples.len(), traj.samples.last().unwrap().t);
+    println!(
+        "samples {} last t {}",
+        traj.samples.len(),
+        traj.samples.last().unwrap().t
+    );
     println!("max |z1| after T0 = {max_z1_after:e}, max |u| = {max_u:e}, min x2 = {min_x2}");
     println!("{:?}", traj.stats);
     println!("wall {wall:.3} s");
-    let us: Vec<f64> = traj.samples.iter().filter(|s| s.t > t0 + 1.0).map(|s| s.u).collect();
-    let jump = us.windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f64::max);
+    let us: Vec<f64> = traj
+        .samples
+        .iter()
+        .filter(|s| s.t > t0 + 1.0)
+        .map(|s| s.u)
+        .collect();
+    let jump = us
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
     println!("largest u jump between output points after T0+1: {jump:e}");
 }

@@ -4,14 +4,15 @@
 
 use crate::Scalar;
 
-/// `c_i = (k^2 - x^2) / k^2`.
+/// `c_i = (k^2 - x^2) / k^2`, evaluated as `1 - (x/k)^2` (no overflow for large `k`).
 pub fn c<D: Scalar>(k: f64, x: D) -> D {
-    -(x * x) / (k * k) + 1.0
+    let r = x / k;
+    -(r * r) + 1.0
 }
 
-/// `k_zi = k^2 z / (k^2 - x^2)`.
+/// `k_zi = k^2 z / (k^2 - x^2) = z / c_i`.
 pub fn k_z<D: Scalar>(k: f64, x: D, z: D) -> D {
-    z * (k * k) / (-(x * x) + k * k)
+    z / c(k, x)
 }
 
 /// Below this `|w|` the series of `A(w)` is used; its first neglected term is `w^26/27`, so
@@ -34,11 +35,13 @@ pub fn atanh_over<D: Scalar>(w: D) -> D {
 }
 
 /// `rho_{i-1} = k^2 / (k^2 - x alpha) A(w)`, `w = k z / (k^2 - x alpha)`, `z = x - alpha`:
-/// the removable singularity at `z = 0` is gone.
+/// the removable singularity at `z = 0` is gone. Evaluated in `x/k`, `alpha/k` so that no
+/// intermediate overflows for large `k`.
 pub fn rho<D: Scalar>(k: f64, x: D, alpha: D) -> D {
-    let den = -(x * alpha) + k * k;
-    let w = (x - alpha) * k / den;
-    atanh_over(w) * (k * k) / den
+    let (xs, als) = (x / k, alpha / k);
+    let den = -(xs * als) + 1.0;
+    let w = (xs - als) / den;
+    atanh_over(w) / den
 }
 
 #[cfg(test)]
@@ -52,7 +55,12 @@ mod tests {
 
     #[test]
     fn rho_matches_definition_away_from_zero() {
-        for &(k, x, a) in &[(3.0, 1.0, -2.0), (8.0, 0.1, -4.8), (1.2, 1.1, -1.1), (2.0, 0.5, 0.45)] {
+        for &(k, x, a) in &[
+            (3.0, 1.0, -2.0),
+            (8.0, 0.1, -4.8),
+            (1.2, 1.1, -1.1),
+            (2.0, 0.5, 0.45),
+        ] {
             let r = rho(k, x, a);
             let d = rho_direct(k, x, a);
             assert!((r - d).abs() < 1e-12 * d.abs(), "{r} {d}");
@@ -75,8 +83,14 @@ mod tests {
         for &dz in &[1e-12, -1e-12, 1e-6, -1e-6] {
             let v = eval(a + dz);
             // Lipschitz bounds from the neighbouring derivative: a jump would break them.
-            assert!((v.0 - at0.0).abs() <= 2.0 * dz.abs() * (at0.1.abs() + 1.0), "{dz}: {v:?} vs {at0:?}");
-            assert!((v.1 - at0.1).abs() <= 2.0 * dz.abs() * (at0.2.abs() + 1.0) + 1e-12, "{dz}: {v:?} vs {at0:?}");
+            assert!(
+                (v.0 - at0.0).abs() <= 2.0 * dz.abs() * (at0.1.abs() + 1.0),
+                "{dz}: {v:?} vs {at0:?}"
+            );
+            assert!(
+                (v.1 - at0.1).abs() <= 2.0 * dz.abs() * (at0.2.abs() + 1.0) + 1e-12,
+                "{dz}: {v:?} vs {at0:?}"
+            );
             assert!((v.2 - at0.2).abs() < 1e-4, "{dz}: {v:?} vs {at0:?}");
         }
         // Across the switch between series and closed form (|w| = 0.1) the value and slope agree.

@@ -9,8 +9,8 @@
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::design::{Design, DesignError, Direction};
 use crate::plant::Plant;
-use crate::reference::Reference;
 use crate::radau::{Radau, RadauError, System};
+use crate::reference::Reference;
 use crate::{MAX_ORDER, Scalar};
 use diffsol::{
     NalgebraLU, NalgebraMat, OdeBuilder, OdeEquationsImplicit, OdeSolverMethod,
@@ -100,10 +100,10 @@ impl Default for SimulationOptions {
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum StopReason {
     /// `|z1| >= mu(t)`.
-    #[error("t = {t}: tracking error left the funnel, |z1| = {z1} >= mu = {mu}")]
+    #[error("t = {t}: tracking error left the funnel, |z1| = {} >= mu = {mu}", z1.abs())]
     FunnelExit { t: f64, z1: f64, mu: f64 },
     /// `|x_i| >= k_ci`.
-    #[error("t = {t}: state constraint breached, |x{index}| = {value} >= k_c{index} = {bound}")]
+    #[error("t = {t}: state constraint breached, |x{index}| = {} >= k_c{index} = {bound}", value.abs())]
     StateConstraint {
         t: f64,
         index: usize,
@@ -111,7 +111,7 @@ pub enum StopReason {
         bound: f64,
     },
     /// `|alpha_{i-1}| >= k_ci` (`index = i - 1`).
-    #[error("t = {t}: |alpha{index}| = {value} >= k_c{} = {bound}", index + 1)]
+    #[error("t = {t}: |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
     VirtualControl {
         t: f64,
         index: usize,
@@ -165,9 +165,8 @@ impl StopReason {
     /// The state or step index concerned, if any.
     pub fn index(&self) -> Option<usize> {
         match self {
-            StopReason::StateConstraint { index, .. } | StopReason::VirtualControl { index, .. } => {
-                Some(*index)
-            }
+            StopReason::StateConstraint { index, .. }
+            | StopReason::VirtualControl { index, .. } => Some(*index),
             _ => None,
         }
     }
@@ -175,19 +174,29 @@ impl StopReason {
     fn from_fault(t: f64, f: Fault) -> StopReason {
         match f {
             Fault::FunnelExit { z1, mu } => StopReason::FunnelExit { t, z1, mu },
-            Fault::StateConstraint { index, value, bound } => StopReason::StateConstraint {
+            Fault::StateConstraint {
+                index,
+                value,
+                bound,
+            } => StopReason::StateConstraint {
                 t,
                 index,
                 value,
                 bound,
             },
-            Fault::VirtualControl { index, value, bound } => StopReason::VirtualControl {
+            Fault::VirtualControl {
+                index,
+                value,
+                bound,
+            } => StopReason::VirtualControl {
                 t,
                 index,
                 value,
                 bound,
             },
-            Fault::NussbaumOverflow { zeta, limit } => StopReason::NussbaumOverflow { t, zeta, limit },
+            Fault::NussbaumOverflow { zeta, limit } => {
+                StopReason::NussbaumOverflow { t, zeta, limit }
+            }
             Fault::NonFinite { what } => StopReason::NonFinite {
                 t,
                 what: what.to_string(),
@@ -365,7 +374,11 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
 
     fn eval<D: Scalar>(&self, t: f64, y: &[D]) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
-        let zeta = if self.nussbaum { y[2 * n] } else { D::from(0.0) };
+        let zeta = if self.nussbaum {
+            y[2 * n]
+        } else {
+            D::from(0.0)
+        };
         self.design
             .evaluate_generic(t, &y[..n], &self.yd(t)[..n + 1], &y[n..2 * n], zeta)
     }
@@ -380,7 +393,9 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
             dy[2 * n] = ev.zeta_dot;
         }
         if dy.iter().any(|v| !v.re().is_finite()) {
-            return Err(Fault::NonFinite { what: "plant dynamics" });
+            return Err(Fault::NonFinite {
+                what: "plant dynamics",
+            });
         }
         Ok(())
     }
@@ -437,7 +452,9 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         let mut dx = [0.0; MAXN];
         self.plant.dynamics(t, &y[..n], ev.u, &mut dx[..n]);
         if dx[..n].iter().any(|v| !v.is_finite()) {
-            return Err(Fault::NonFinite { what: "plant dynamics" });
+            return Err(Fault::NonFinite {
+                what: "plant dynamics",
+            });
         }
         Ok(s)
     }
@@ -497,7 +514,8 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         }
         let mut yd = [0.0; MAXN + 1];
         self.reference.derivatives(0.0, &mut yd[..n + 1]);
-        self.design.check_initial(&self.x0, &yd[..n + 1], &self.state0)?;
+        self.design
+            .check_initial(&self.x0, &yd[..n + 1], &self.state0)?;
         Ok(())
     }
 
@@ -523,7 +541,14 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         let (samples, stop, stats) = match o.method {
             Method::Radau5 => {
                 let mut st = RadauStepper {
-                    radau: Radau::new(&y0, o.t_end, o.rtol, o.atol, o.newton_tolerance, o.max_steps),
+                    radau: Radau::new(
+                        &y0,
+                        o.t_end,
+                        o.rtol,
+                        o.atol,
+                        o.newton_tolerance,
+                        o.max_steps,
+                    ),
                     sys: &sys,
                 };
                 let (a, b) = drive(&mut st, &lp, &y0, o);
@@ -568,7 +593,10 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                     }
                 },
             )
-            .init(move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c), dim)
+            .init(
+                move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c),
+                dim,
+            )
             .build()
             .map_err(|e| SimulationError::Setup(e.to_string()))?;
         problem.ode_options.max_number_timesteps = o.max_steps;
@@ -701,9 +729,9 @@ impl<P: Plant, R: Reference> Integrator for RadauStepper<'_, '_, '_, P, R> {
                 t: t_prev,
                 steps: self.radau.stats.steps,
             },
-            RadauError::StepSizeUnderflow { t, h } => {
-                self.sys.failure(t, format!("step size underflow (h = {h:e}) at t = {t}"))
-            }
+            RadauError::StepSizeUnderflow { t, h } => self
+                .sys
+                .failure(t, format!("step size underflow (h = {h:e}) at t = {t}")),
         })
     }
     fn time(&self) -> f64 {
@@ -753,10 +781,12 @@ where
         let t_prev = self.solver.state().t;
         if !self.started {
             self.started = true;
-            self.solver.set_stop_time(self.t_end).map_err(|e| StopReason::SolverFailure {
-                t: 0.0,
-                message: e.to_string(),
-            })?;
+            self.solver
+                .set_stop_time(self.t_end)
+                .map_err(|e| StopReason::SolverFailure {
+                    t: 0.0,
+                    message: e.to_string(),
+                })?;
         }
         match self.solver.step() {
             Ok(OdeSolverStopReason::TstopReached) => Ok(true),
@@ -853,10 +883,10 @@ fn drive<P: Plant, R: Reference>(
     let mut next_k = 1;
     let mut t_prev = 0.0;
     loop {
-        if let Some(flag) = &o.interrupt {
-            if flag.load(Ordering::Relaxed) {
-                return (samples, Some(StopReason::Interrupted { t: t_prev }));
-            }
+        if let Some(flag) = &o.interrupt
+            && flag.load(Ordering::Relaxed)
+        {
+            return (samples, Some(StopReason::Interrupted { t: t_prev }));
         }
         if next_k <= last_k {
             integ.set_stop(grid(next_k));
@@ -947,10 +977,24 @@ impl Trajectory {
         let funnel_held = self.samples.iter().all(|s| s.z[0].abs() < s.mu)
             && !matches!(self.stop, Some(StopReason::FunnelExit { .. }));
         let constraint_margin = (0..n)
-            .map(|i| d.k_c()[i] - self.samples.iter().map(|s| s.x[i].abs()).fold(0.0, f64::max))
+            .map(|i| {
+                d.k_c()[i]
+                    - self
+                        .samples
+                        .iter()
+                        .map(|s| s.x[i].abs())
+                        .fold(0.0, f64::max)
+            })
             .collect();
         let virtual_control_margin = (0..n - 1)
-            .map(|i| d.k_c()[i + 1] - self.samples.iter().map(|s| s.alpha[i].abs()).fold(0.0, f64::max))
+            .map(|i| {
+                d.k_c()[i + 1]
+                    - self
+                        .samples
+                        .iter()
+                        .map(|s| s.alpha[i].abs())
+                        .fold(0.0, f64::max)
+            })
             .collect();
         Metrics {
             t0,

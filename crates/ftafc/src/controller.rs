@@ -25,14 +25,22 @@ const MAXV: usize = 4 * (MAXN - 1) + 2;
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum Fault {
     /// `|z1| >= mu(t)`: the tracking error left the performance funnel.
-    #[error("tracking error left the funnel: |z1| = {z1} >= mu = {mu}")]
+    #[error("tracking error left the funnel: |z1| = {} >= mu = {mu}", z1.abs())]
     FunnelExit { z1: f64, mu: f64 },
     /// `|x_i| >= k_ci`.
-    #[error("state constraint breached: |x{index}| = {value} >= k_c{index} = {bound}")]
-    StateConstraint { index: usize, value: f64, bound: f64 },
+    #[error("state constraint breached: |x{index}| = {} >= k_c{index} = {bound}", value.abs())]
+    StateConstraint {
+        index: usize,
+        value: f64,
+        bound: f64,
+    },
     /// `|alpha_{i-1}| >= k_ci` (`index` is `i - 1`).
-    #[error("virtual control outside the next constraint: |alpha{index}| = {value} >= k_c{} = {bound}", index + 1)]
-    VirtualControl { index: usize, value: f64, bound: f64 },
+    #[error("virtual control outside the next constraint: |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
+    VirtualControl {
+        index: usize,
+        value: f64,
+        bound: f64,
+    },
     /// `exp(zeta^2)` of the Nussbaum gain overflows f64.
     #[error("Nussbaum gain overflow: |zeta| = {zeta} > {limit} (exp(zeta^2) beyond f64)")]
     NussbaumOverflow { zeta: f64, limit: f64 },
@@ -278,7 +286,10 @@ fn level1<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
     let a2 = 2.0 * d.a[0] * d.a[0];
     let evp = e * vp;
     let dyd = v.yd[1];
-    let alpha1 = -(e * d.k[0] / vp) - v.th[0] * evp * s1 / a2 - evp * dyd * dyd * 0.5 - evp
+    let alpha1 = -(e * d.k[0] / vp)
+        - v.th[0] * evp * s1 / a2
+        - evp * dyd * dyd * 0.5
+        - evp
         - e * ph * ph / (vp * 2.0);
     let kz1 = evp;
     let thdot1 = kz1 * kz1 * s1 * (d.beta[0] / a2) - v.th[0] * (d.beta[0] * d.sigma[0]);
@@ -297,7 +308,12 @@ fn level1<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
 }
 
 /// Step `i >= 2` (SPEC §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
-fn step<D: Scalar>(d: &Design, i: usize, v: &Signals<D>, lower: &Lower<D>) -> Result<StepOut<D>, Fault> {
+fn step<D: Scalar>(
+    d: &Design,
+    i: usize,
+    v: &Signals<D>,
+    lower: &Lower<D>,
+) -> Result<StepOut<D>, Fault> {
     let m = i - 1;
     let k = d.k_c[i - 1];
     let xi = v.x[i - 1];
@@ -423,16 +439,26 @@ impl Design {
         zeta: D,
     ) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
-        for (what, got, expected) in [("x", x.len(), n), ("yd", yd.len(), n + 1), ("theta", theta.len(), n)] {
+        for (what, got, expected) in [
+            ("x", x.len(), n),
+            ("yd", yd.len(), n + 1),
+            ("theta", theta.len(), n),
+        ] {
             if got != expected {
-                return Err(Fault::Length { what, expected, got });
+                return Err(Fault::Length {
+                    what,
+                    expected,
+                    got,
+                });
             }
         }
         if x.iter().any(|v| !v.re().is_finite()) {
             return Err(Fault::NonFinite { what: "x" });
         }
         if theta.iter().any(|v| !v.re().is_finite()) || !zeta.re().is_finite() {
-            return Err(Fault::NonFinite { what: "adaptive state" });
+            return Err(Fault::NonFinite {
+                what: "adaptive state",
+            });
         }
         if yd.iter().any(|v| !v.is_finite()) {
             return Err(Fault::NonFinite { what: "reference" });
@@ -467,8 +493,12 @@ impl Design {
         let o = match n {
             2 => level2(self, &s)?,
             3 => level3(self, &s)?,
-            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || level4(self, &s))?,
-            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || level5(self, &s))?,
+            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || {
+                level4(self, &s)
+            })?,
+            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || {
+                level5(self, &s)
+            })?,
             _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
         };
         let b = -o.alpha[n - 1];
@@ -506,7 +536,9 @@ impl Design {
             return Err(Fault::NonFinite { what: "u" });
         }
         if ev.theta_dot().iter().any(|v| !v.re().is_finite()) || !zeta_dot.re().is_finite() {
-            return Err(Fault::NonFinite { what: "adaptive law" });
+            return Err(Fault::NonFinite {
+                what: "adaptive law",
+            });
         }
         Ok(ev)
     }
@@ -538,8 +570,14 @@ impl Design {
         }
         match self.evaluate(0.0, x0, yd0, state) {
             Ok(o) => Ok(o),
-            Err(Fault::FunnelExit { z1, mu }) => Err(DesignError::InitialFunnel { z1: z1.abs(), mu }),
-            Err(Fault::VirtualControl { index, value, bound }) => Err(DesignError::InitialVirtualControl {
+            Err(Fault::FunnelExit { z1, mu }) => {
+                Err(DesignError::InitialFunnel { z1: z1.abs(), mu })
+            }
+            Err(Fault::VirtualControl {
+                index,
+                value,
+                bound,
+            }) => Err(DesignError::InitialVirtualControl {
                 index,
                 next: index + 1,
                 value: value.abs(),
@@ -605,7 +643,9 @@ impl Design {
             1 => level1(self, &s)?,
             2 => level2(self, &s)?,
             3 => level3(self, &s)?,
-            4 => stacker::maybe_grow(stack_need::<f64>(4), 2 * stack_need::<f64>(4), || level4(self, &s))?,
+            4 => stacker::maybe_grow(stack_need::<f64>(4), 2 * stack_need::<f64>(4), || {
+                level4(self, &s)
+            })?,
             _ => unreachable!("m < n <= MAX_ORDER"),
         };
         Ok(o.alpha[m - 1])
@@ -625,6 +665,9 @@ impl Design {
             })?,
             _ => unreachable!("m < n <= MAX_ORDER"),
         };
-        Ok((lower.out.alpha[m - 1], lower.grad[..signal_count(m)].to_vec()))
+        Ok((
+            lower.out.alpha[m - 1],
+            lower.grad[..signal_count(m)].to_vec(),
+        ))
     }
 }

@@ -6,9 +6,9 @@
 //! parameters `thetahat_i` and the Nussbaum argument `zeta` live in
 //! [`crate::ControllerState`].
 
+use crate::MAX_ORDER;
 use crate::fuzzy::FuzzyBasis;
 use crate::performance::PerformanceFunction;
-use crate::MAX_ORDER;
 use thiserror::Error;
 
 /// Sign of the control gain `g_n = df_n/du` (SPEC §4, §6).
@@ -77,7 +77,11 @@ pub enum DesignError {
     NegativeTheta { index: usize, value: f64 },
     /// `|x_i(0)| >= k_ci`.
     #[error("|x{index}(0)| = {value} must be below k_c{index} = {bound}")]
-    InitialStateOutside { index: usize, value: f64, bound: f64 },
+    InitialStateOutside {
+        index: usize,
+        value: f64,
+        bound: f64,
+    },
     /// `|z1(0)| >= mu(0)`.
     #[error("|z1(0)| = |x1(0) - y_d(0)| = {z1} must be below mu(0) = {mu}")]
     InitialFunnel { z1: f64, mu: f64 },
@@ -245,9 +249,9 @@ impl DesignBuilder {
         if !(2..=MAX_ORDER).contains(&n) {
             return Err(DesignError::UnsupportedOrder { n, max: MAX_ORDER });
         }
-        let performance = self
-            .performance
-            .ok_or(DesignError::Missing { name: "performance" })?;
+        let performance = self.performance.ok_or(DesignError::Missing {
+            name: "performance",
+        })?;
         check_performance(&performance, n)?;
         let get = |v: Option<Vec<f64>>, name: &'static str| -> Result<Vec<f64>, DesignError> {
             let v = v.ok_or(DesignError::Missing { name })?;
@@ -396,7 +400,10 @@ mod tests {
     fn lambda_rule() {
         for l in [0.0, -0.1, 0.5, 0.6] {
             let e = base().performance(l, 1.0, 0.05, 1.0).build().unwrap_err();
-            assert!(matches!(e, DesignError::LambdaOutOfRange { n: 2, .. }), "{e}");
+            assert!(
+                matches!(e, DesignError::LambdaOutOfRange { n: 2, .. }),
+                "{e}"
+            );
         }
         let e = Design::builder(3)
             .performance(0.34, 1.0, 0.05, 1.0)
@@ -447,10 +454,20 @@ mod tests {
     fn non_finite_and_length_rules() {
         let e = base().gains(&[f64::NAN, 1.0]).build().unwrap_err();
         assert!(matches!(e, DesignError::NonFinite { .. }));
-        let e = base().performance(0.3, f64::INFINITY, 0.05, 1.0).build().unwrap_err();
+        let e = base()
+            .performance(0.3, f64::INFINITY, 0.05, 1.0)
+            .build()
+            .unwrap_err();
         assert!(matches!(e, DesignError::NonFinite { .. }));
         let e = base().gains(&[1.0]).build().unwrap_err();
-        assert!(matches!(e, DesignError::Length { name: "K", expected: 2, got: 1 }));
+        assert!(matches!(
+            e,
+            DesignError::Length {
+                name: "K",
+                expected: 2,
+                got: 1
+            }
+        ));
     }
 
     #[test]

@@ -85,7 +85,11 @@ const FUNC1: [(&str, Func1); 17] = [
     ("abs", Func1::Abs),
 ];
 
-const FUNC2: [(&str, Func2); 3] = [("atan2", Func2::Atan2), ("min", Func2::Min), ("max", Func2::Max)];
+const FUNC2: [(&str, Func2); 3] = [
+    ("atan2", Func2::Atan2),
+    ("min", Func2::Min),
+    ("max", Func2::Max),
+];
 
 #[derive(Clone, Debug, PartialEq)]
 enum Node {
@@ -146,7 +150,9 @@ fn lex(src: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
         let col = i + 1;
         if c.is_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit())) {
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit()))
+        {
             let start = i;
             while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
                 i += 1;
@@ -279,7 +285,9 @@ impl Parser<'_> {
         self.pos += 1;
         let exp = self.unary()?;
         Ok(match exp {
-            Node::Const(p) if p.fract() == 0.0 && p.abs() <= 1024.0 => Node::Powi(Box::new(base), p as i32),
+            Node::Const(p) if p.fract() == 0.0 && p.abs() <= 1024.0 => {
+                Node::Powi(Box::new(base), p as i32)
+            }
             Node::Const(p) => Node::Powf(Box::new(base), p),
             e => Node::Pow(Box::new(base), Box::new(e)),
         })
@@ -314,17 +322,29 @@ impl Parser<'_> {
                     "pi" => Ok(Node::Const(std::f64::consts::PI)),
                     "e" => Ok(Node::Const(std::f64::consts::E)),
                     _ => {
-                        let hint = if FUNC1.iter().any(|(n, _)| *n == name) || FUNC2.iter().any(|(n, _)| *n == name) {
+                        let hint = if FUNC1.iter().any(|(n, _)| *n == name)
+                            || FUNC2.iter().any(|(n, _)| *n == name)
+                        {
                             format!("'{name}' is a function and needs parentheses")
                         } else {
-                            let known: Vec<&str> = self.sym.variables.iter().map(|s| s.as_str()).collect();
-                            format!("unknown variable '{name}' (known here: {})", known.join(", "))
+                            let known: Vec<&str> =
+                                self.sym.variables.iter().map(|s| s.as_str()).collect();
+                            format!(
+                                "unknown variable '{name}' (known here: {})",
+                                known.join(", ")
+                            )
                         };
-                        Err(ExprError { column: col, message: hint })
+                        Err(ExprError {
+                            column: col,
+                            message: hint,
+                        })
                     }
                 }
             }
-            t => self.err(format!("expected a number, a name or '(', found {}", Self::describe(&t))),
+            t => self.err(format!(
+                "expected a number, a name or '(', found {}",
+                Self::describe(&t)
+            )),
         }
     }
 
@@ -443,7 +463,9 @@ impl Expr {
         let root = p.expr()?;
         if *p.peek() != Tok::End {
             let found = Parser::describe(p.peek());
-            return p.err(format!("expected an operator or the end of the expression, found {found}"));
+            return p.err(format!(
+                "expected an operator or the end of the expression, found {found}"
+            ));
         }
         Ok(Expr {
             root,
@@ -465,7 +487,8 @@ impl Expr {
     /// Column (1-based) of the first use of the variable `name`, for error messages.
     pub fn column_of(&self, name: &str) -> Option<usize> {
         let toks = lex(&self.source).ok()?;
-        toks.iter().find_map(|(t, c)| (*t == Tok::Name(name.to_string())).then_some(*c))
+        toks.iter()
+            .find_map(|(t, c)| (*t == Tok::Name(name.to_string())).then_some(*c))
     }
 
     /// The source text.
@@ -546,13 +569,27 @@ mod tests {
     fn ev(src: &str, x: f64) -> f64 {
         let v = vars(&["x"]);
         let c = vec![("m".to_string(), 0.5)];
-        let e = Expr::parse(src, &Symbols { variables: &v, constants: &c }).unwrap();
+        let e = Expr::parse(
+            src,
+            &Symbols {
+                variables: &v,
+                constants: &c,
+            },
+        )
+        .unwrap();
         e.eval(&[x])
     }
 
     fn err(src: &str) -> ExprError {
         let v = vars(&["x", "t"]);
-        Expr::parse(src, &Symbols { variables: &v, constants: &[] }).unwrap_err()
+        Expr::parse(
+            src,
+            &Symbols {
+                variables: &v,
+                constants: &[],
+            },
+        )
+        .unwrap_err()
     }
 
     #[test]
@@ -617,7 +654,14 @@ mod tests {
                 "atan2" | "min" | "max" => format!("{f}(x, 0.1)"),
                 _ => format!("{f}(x)"),
             };
-            let e = Expr::parse(&src, &Symbols { variables: &v, constants: &[] }).unwrap();
+            let e = Expr::parse(
+                &src,
+                &Symbols {
+                    variables: &v,
+                    constants: &[],
+                },
+            )
+            .unwrap();
             let d = e.eval(&[Dual64::new(0.3, 1.0)]).eps;
             let g = |h: f64| (e.eval(&[0.3 + h]) - e.eval(&[0.3 - h])) / (2.0 * h);
             let fd = (4.0 * g(1e-4) - g(2e-4)) / 3.0;
@@ -632,14 +676,21 @@ mod tests {
         assert_eq!(e.message, "unknown function 'sni'");
         let e = err("x + y");
         assert_eq!(e.column, 5);
-        assert!(e.message.starts_with("unknown variable 'y'"), "{}", e.message);
+        assert!(
+            e.message.starts_with("unknown variable 'y'"),
+            "{}",
+            e.message
+        );
         let e = err("(x + 1");
         assert_eq!(e.message, "expected ')', found end of expression");
         let e = err("x + * 2");
         assert_eq!(e.column, 5);
         assert!(e.message.starts_with("expected a number"));
         let e = err("x $ 2");
-        assert_eq!((e.column, e.message.as_str()), (3, "unexpected character '$'"));
+        assert_eq!(
+            (e.column, e.message.as_str()),
+            (3, "unexpected character '$'")
+        );
         let e = err("atan2(x)");
         assert_eq!(e.message, "function 'atan2' takes 2 arguments, got 1");
         let e = err("sin(x, t)");
@@ -657,7 +708,14 @@ mod tests {
     #[test]
     fn reference_derivatives_to_order_five() {
         let v = vars(&["t"]);
-        let e = Expr::parse("2*cos(t)", &Symbols { variables: &v, constants: &[] }).unwrap();
+        let e = Expr::parse(
+            "2*cos(t)",
+            &Symbols {
+                variables: &v,
+                constants: &[],
+            },
+        )
+        .unwrap();
         let t = 0.7f64;
         let mut out = [0.0; 6];
         e.time_derivatives(0, 1, t, &mut out);
@@ -670,9 +728,21 @@ mod tests {
             -2.0 * t.sin(),
         ];
         for k in 0..6 {
-            assert!((out[k] - want[k]).abs() < 1e-14, "order {k}: {} vs {}", out[k], want[k]);
+            assert!(
+                (out[k] - want[k]).abs() < 1e-14,
+                "order {k}: {} vs {}",
+                out[k],
+                want[k]
+            );
         }
-        let e = Expr::parse("0.4*sin(t) + 0.2*cos(0.5*t) + t^3", &Symbols { variables: &v, constants: &[] }).unwrap();
+        let e = Expr::parse(
+            "0.4*sin(t) + 0.2*cos(0.5*t) + t^3",
+            &Symbols {
+                variables: &v,
+                constants: &[],
+            },
+        )
+        .unwrap();
         let mut out = [0.0; 5];
         e.time_derivatives(0, 1, t, &mut out);
         let want3 = -0.4 * t.cos() + 0.2 * 0.125 * (0.5 * t).sin() + 6.0;

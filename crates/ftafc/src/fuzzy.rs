@@ -121,7 +121,9 @@ mod tests {
         let basis = FuzzyBasis::uniform(&kc, 5);
         let mut seed = 12345u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
         for dims in 1..=4 {
@@ -129,7 +131,10 @@ mod tests {
                 let x: Vec<f64> = (0..dims).map(|k| rnd() * kc[k]).collect();
                 let a = basis.sts(&x);
                 let b = basis.sts_brute_force(&x);
-                assert!((a - b).abs() < 1e-13 * b.abs().max(1e-300), "{dims}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() < 1e-13 * b.abs().max(1e-300),
+                    "{dims}: {a} vs {b}"
+                );
             }
         }
     }

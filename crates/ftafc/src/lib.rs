@@ -21,6 +21,9 @@
 //! over a [`Scalar`] (an `f64` or a num-dual dual number of any nesting depth), so the partial
 //! derivatives of the virtual controls are exact.
 
+// Index loops mirror the paper's subscripts; `!(a < b)` is deliberate: it also catches NaN.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod barrier;
 pub mod closed_loop;
 pub mod controller;
@@ -34,13 +37,9 @@ mod radau;
 pub mod reference;
 pub mod scenario;
 
-
-
 pub use design::{Design, DesignBuilder, DesignError, Direction};
 pub use fuzzy::FuzzyBasis;
 pub use performance::PerformanceFunction;
-
-
 
 /// Highest plant order the controller supports (derivatives nest to depth `n - 1`).
 pub const MAX_ORDER: usize = 5;
@@ -51,8 +50,8 @@ pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
 pub use closed_loop::{
-    ClosedLoop, Method, Metrics, Sample, Simulation, SimulationError, SimulationOptions, SolverStats, StopReason,
-    Trajectory,
+    ClosedLoop, Method, Metrics, Sample, Simulation, SimulationError, SimulationOptions,
+    SolverStats, StopReason, Trajectory,
 };
 pub use controller::{ControllerOutput, ControllerState, Evaluation, Fault};
 pub use plant::Plant;

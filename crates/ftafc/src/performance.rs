@@ -150,7 +150,10 @@ mod tests {
         p.derivatives(t0 * (1.0 + 1e-9), &mut after);
         // n = 5 needs mu^(1..5): with lambda < 1/5 every one of them tends to zero at T0.
         for k in 0..6 {
-            assert!((before[k] - after[k]).abs() < 1e-6, "k={k}: {before:?} {after:?}");
+            assert!(
+                (before[k] - after[k]).abs() < 1e-6,
+                "k={k}: {before:?} {after:?}"
+            );
         }
         for &t in &[t0, t0 + 1.0, 100.0] {
             p.derivatives(t, &mut after);

@@ -173,7 +173,10 @@ impl ExprPlant {
                     row: i,
                     error: ExprError {
                         column: e.column_of("u").unwrap_or(1),
-                        message: format!("'u' may appear only in the last row f{n}, not in f{}", i + 1),
+                        message: format!(
+                            "'u' may appear only in the last row f{n}, not in f{}",
+                            i + 1
+                        ),
                     },
                 });
             }

@@ -50,14 +50,36 @@ fn tableau() -> Tableau {
     let s6 = 6f64.sqrt();
     let c = [(4.0 - s6) / 10.0, (4.0 + s6) / 10.0, 1.0];
     let a = [
-        [(88.0 - 7.0 * s6) / 360.0, (296.0 - 169.0 * s6) / 1800.0, (-2.0 + 3.0 * s6) / 225.0],
-        [(296.0 + 169.0 * s6) / 1800.0, (88.0 + 7.0 * s6) / 360.0, (-2.0 - 3.0 * s6) / 225.0],
+        [
+            (88.0 - 7.0 * s6) / 360.0,
+            (296.0 - 169.0 * s6) / 1800.0,
+            (-2.0 + 3.0 * s6) / 225.0,
+        ],
+        [
+            (296.0 + 169.0 * s6) / 1800.0,
+            (88.0 + 7.0 * s6) / 360.0,
+            (-2.0 - 3.0 * s6) / 225.0,
+        ],
         [(16.0 - s6) / 36.0, (16.0 + s6) / 36.0, 1.0 / 9.0],
     ];
     // gamma0: the real eigenvalue of A.
     let gamma0 = (6.0 + 81f64.cbrt() - 9f64.cbrt()) / 30.0;
     // Embedded weights (gamma0 at c = 0, bh at c1..c3) of order 3.
-    let m = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 1.0, c[0], c[1], c[2], c[0] * c[0], c[1] * c[1], 1.0]);
+    let m = DMatrix::from_row_slice(
+        3,
+        3,
+        &[
+            1.0,
+            1.0,
+            1.0,
+            c[0],
+            c[1],
+            c[2],
+            c[0] * c[0],
+            c[1] * c[1],
+            1.0,
+        ],
+    );
     let rhs = DVector::from_row_slice(&[1.0 - gamma0, 0.5, 1.0 / 3.0]);
     let bh = m.lu().solve(&rhs).expect("Vandermonde system is regular");
     let am = DMatrix::from_fn(3, 3, |i, j| a[i][j]);
@@ -68,6 +90,10 @@ fn tableau() -> Tableau {
     }
     Tableau { c, a, gamma0, e }
 }
+
+/// The last accepted step, for dense output: start time, step size, start state, stage
+/// increments.
+type LastStep = (f64, f64, Vec<f64>, [Vec<f64>; 3]);
 
 /// Radau IIA integrator state.
 pub(crate) struct Radau {
@@ -81,7 +107,7 @@ pub(crate) struct Radau {
     atol: f64,
     newton_tol: f64,
     /// Previous step, for dense output: start time, step, start state, stage increments.
-    prev: Option<(f64, f64, Vec<f64>, [Vec<f64>; 3])>,
+    prev: Option<LastStep>,
     first: bool,
     /// Steps are shortened to land on this time (an output time), then resume their size.
     pub t_stop: f64,
@@ -97,7 +123,14 @@ pub(crate) enum RadauError {
 }
 
 impl Radau {
-    pub fn new(y0: &[f64], t_end: f64, rtol: f64, atol: f64, newton_tol: f64, max_steps: usize) -> Self {
+    pub fn new(
+        y0: &[f64],
+        t_end: f64,
+        rtol: f64,
+        atol: f64,
+        newton_tol: f64,
+        max_steps: usize,
+    ) -> Self {
         Radau {
             tab: tableau(),
             m: y0.len(),
@@ -136,7 +169,11 @@ impl Radau {
         }
         let d0 = self.norm(&self.y, &self.y, &self.y);
         let d1 = self.norm(&f0, &self.y, &self.y);
-        let h = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
+        let h = if d0 < 1e-5 || d1 < 1e-5 {
+            1e-6
+        } else {
+            0.01 * d0 / d1
+        };
         h.min(self.t_end - self.t).max(1e-12)
     }
 
@@ -179,9 +216,17 @@ impl Radau {
                         self.prev = Some((self.t, h, y_old, z));
                         self.t = if landing { target } else { self.t + h };
                         self.stats.steps += 1;
-                        let next = if rejected_before { h * fac.min(1.0) } else { h * fac };
+                        let next = if rejected_before {
+                            h * fac.min(1.0)
+                        } else {
+                            h * fac
+                        };
                         // A step shortened to land keeps the size the controller had planned.
-                        self.h = if landing && !rejected_before { next.max(self.h) } else { next };
+                        self.h = if landing && !rejected_before {
+                            next.max(self.h)
+                        } else {
+                            next
+                        };
                         return Ok(self.t >= self.t_end);
                     }
                     self.stats.rejected += 1;
@@ -243,7 +288,9 @@ impl Radau {
             if sys.rhs(self.t, &ye, &mut fe).is_ok() {
                 let tab = &self.tab;
                 let raw2: Vec<f64> = (0..m)
-                    .map(|k| g * fe[k] + tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k])
+                    .map(|k| {
+                        g * fe[k] + tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k]
+                    })
                     .collect();
                 if let Some(e2) = lu.solve(&DVector::from_column_slice(&raw2)) {
                     err = e2;
@@ -259,7 +306,13 @@ impl Radau {
 
     /// Full Newton on `G(Z) = Z - h (A x I) F(y + Z) = 0`: the iteration matrix is rebuilt
     /// from the exact Jacobian at every stage and iterate.
-    fn newton<S: System>(&mut self, sys: &S, h: f64, f0: &[f64], jac: &mut [f64]) -> Option<[Vec<f64>; 3]> {
+    fn newton<S: System>(
+        &mut self,
+        sys: &S,
+        h: f64,
+        f0: &[f64],
+        jac: &mut [f64],
+    ) -> Option<[Vec<f64>; 3]> {
         let m = self.m;
         let n3 = 3 * m;
         let mut z: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
@@ -281,7 +334,8 @@ impl Radau {
                 let ha = h * a[i][j];
                 for r in 0..m {
                     for c in 0..m {
-                        big[(i * m + r, j * m + c)] = if i == j && r == c { 1.0 } else { 0.0 } - ha * jm[r * m + c];
+                        big[(i * m + r, j * m + c)] =
+                            if i == j && r == c { 1.0 } else { 0.0 } - ha * jm[r * m + c];
                     }
                 }
             }

@@ -239,7 +239,10 @@ fn key_at(text: &str, offset: usize) -> String {
     }
     let trimmed = line.trim();
     if trimmed.starts_with('[') {
-        return trimmed.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        return trimmed
+            .trim_matches(|c| c == '[' || c == ']')
+            .trim()
+            .to_string();
     }
     let key = trimmed
         .split_once('=')
@@ -258,7 +261,12 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    fn err(&self, key: impl Into<String>, span: &Range<usize>, message: impl Into<String>) -> ScenarioError {
+    fn err(
+        &self,
+        key: impl Into<String>,
+        span: &Range<usize>,
+        message: impl Into<String>,
+    ) -> ScenarioError {
         let (line, column) = line_col(self.text, span.start);
         ScenarioError {
             file: self.file.to_string(),
@@ -269,7 +277,13 @@ impl Ctx<'_> {
         }
     }
 
-    fn vec(&self, key: &str, v: &SVec, n: usize, from: &str) -> Result<Vec<Located<f64>>, ScenarioError> {
+    fn vec(
+        &self,
+        key: &str,
+        v: &SVec,
+        n: usize,
+        from: &str,
+    ) -> Result<Vec<Located<f64>>, ScenarioError> {
         if v.get_ref().len() != n {
             return Err(self.err(
                 key,
@@ -302,7 +316,11 @@ impl Ctx<'_> {
     fn finite_positive(&self, key: &str, v: &SNum) -> Result<f64, ScenarioError> {
         let x = *v.get_ref();
         if !x.is_finite() || x <= 0.0 {
-            return Err(self.err(key, &v.span(), format!("must be a positive finite number, got {x}")));
+            return Err(self.err(
+                key,
+                &v.span(),
+                format!("must be a positive finite number, got {x}"),
+            ));
         }
         Ok(x)
     }
@@ -315,10 +333,14 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         let span = e.span().unwrap_or(0..0);
         let mut key = key_at(text, span.start);
         let msg = e.message().trim().to_string();
-        if let Some(rest) = msg.strip_prefix("missing field `") {
-            if let Some(field) = rest.split('`').next() {
-                key = if key.is_empty() { field.to_string() } else { format!("{key}.{field}") };
-            }
+        if let Some(rest) = msg.strip_prefix("missing field `")
+            && let Some(field) = rest.split('`').next()
+        {
+            key = if key.is_empty() {
+                field.to_string()
+            } else {
+                format!("{key}.{field}")
+            };
         }
         cx.err(key, &span, msg)
     })?;
@@ -340,7 +362,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             for (k, v) in c.get_ref() {
                 let key = format!("plant.constants.{k}");
                 if !v.get_ref().is_finite() {
-                    return Err(cx.err(key, &v.span(), format!("must be a finite number, got {}", v.get_ref())));
+                    return Err(cx.err(
+                        key,
+                        &v.span(),
+                        format!("must be a finite number, got {}", v.get_ref()),
+                    ));
                 }
                 let reserved = ExprPlant::variable_names(crate::MAX_ORDER)
                     .iter()
@@ -348,7 +374,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     || k == "pi"
                     || k == "e";
                 if reserved {
-                    return Err(cx.err(key, &v.span(), format!("'{k}' is reserved (a variable or built-in constant)")));
+                    return Err(cx.err(
+                        key,
+                        &v.span(),
+                        format!("'{k}' is reserved (a variable or built-in constant)"),
+                    ));
                 }
                 out.push((k.clone(), *v.get_ref()));
             }
@@ -357,7 +387,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
     };
     let (plant, plant_source, n, from) = match (&plant_raw.builtin, &plant_raw.f) {
         (Some(_), Some(f)) => {
-            return Err(cx.err("plant.f", &f.span(), "plant.builtin and plant.f are mutually exclusive: give one"));
+            return Err(cx.err(
+                "plant.f",
+                &f.span(),
+                "plant.builtin and plant.f are mutually exclusive: give one",
+            ));
         }
         (None, None) => {
             return Err(cx.err(
@@ -386,7 +420,12 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 ));
             }
             let n = p.order();
-            (p, PlantSource::Builtin(b.get_ref().clone()), n, "plant.builtin".to_string())
+            (
+                p,
+                PlantSource::Builtin(b.get_ref().clone()),
+                n,
+                "plant.builtin".to_string(),
+            )
         }
         (None, Some(f)) => {
             let rows: Vec<String> = f.get_ref().iter().map(|s| s.get_ref().clone()).collect();
@@ -395,7 +434,10 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 return Err(cx.err(
                     "plant.f",
                     &f.span(),
-                    format!("has {n} rows; the controller handles orders 2..={}", crate::MAX_ORDER),
+                    format!(
+                        "has {n} rows; the controller handles orders 2..={}",
+                        crate::MAX_ORDER
+                    ),
                 ));
             }
             let dist: Vec<String> = match &plant_raw.disturbance {
@@ -405,14 +447,21 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                         return Err(cx.err(
                             "plant.disturbance",
                             &d.span(),
-                            format!("has {} entries, expected {n} (one per row of plant.f)", d.get_ref().len()),
+                            format!(
+                                "has {} entries, expected {n} (one per row of plant.f)",
+                                d.get_ref().len()
+                            ),
                         ));
                     }
                     d.get_ref().iter().map(|s| s.get_ref().clone()).collect()
                 }
             };
             let p = ExprPlant::new(&rows, &dist, &constants).map_err(|e| {
-                let list = if e.list == "f" { f } else { plant_raw.disturbance.as_ref().expect("parsed") };
+                let list = if e.list == "f" {
+                    f
+                } else {
+                    plant_raw.disturbance.as_ref().expect("parsed")
+                };
                 let item = &list.get_ref()[e.row];
                 // Column inside the string: the string starts one character after its quote.
                 let (line, col) = line_col(text, item.span().start);
@@ -421,12 +470,18 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     key: format!("plant.{}[{}]", e.list, e.row + 1),
                     line,
                     column: col + e.error.column,
-                    message: format!("column {} of the expression: {}", e.error.column, e.error.message),
+                    message: format!(
+                        "column {} of the expression: {}",
+                        e.error.column, e.error.message
+                    ),
                 }
             })?;
             (
                 PlantModel::Expression(p),
-                PlantSource::Expressions { f: rows, disturbance: dist },
+                PlantSource::Expressions {
+                    f: rows,
+                    disturbance: dist,
+                },
                 n,
                 "plant.f".to_string(),
             )
@@ -505,7 +560,10 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                         return Err(cx.err(
                             "controller.fuzzy.centers",
                             &centers.span(),
-                            format!("has {} rows, expected {n} (one list of centres per state)", cs.len()),
+                            format!(
+                                "has {} rows, expected {n} (one list of centres per state)",
+                                cs.len()
+                            ),
                         ));
                     }
                     for (i, row) in cs.iter().enumerate() {
@@ -520,7 +578,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     let w = cx.vec("controller.fuzzy.widths", widths, n, &from)?;
                     for l in &w {
                         if !(l.value.is_finite() && l.value > 0.0) {
-                            return Err(cx.err(&l.key, &l.span, format!("must be a positive finite number, got {}", l.value)));
+                            return Err(cx.err(
+                                &l.key,
+                                &l.span,
+                                format!("must be a positive finite number, got {}", l.value),
+                            ));
                         }
                     }
                     FuzzyChoice::Explicit(cs.clone(), w.iter().map(|l| l.value).collect())
@@ -555,7 +617,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         }
         if let Some(v) = &s.max_steps {
             if *v.get_ref() < 1 {
-                return Err(cx.err("simulation.max_steps", &v.span(), format!("must be a positive integer, got {}", v.get_ref())));
+                return Err(cx.err(
+                    "simulation.max_steps",
+                    &v.span(),
+                    format!("must be a positive integer, got {}", v.get_ref()),
+                ));
             }
             options.max_steps = *v.get_ref() as usize;
         }
@@ -564,14 +630,21 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 cx.err(
                     "simulation.method",
                     &m.span(),
-                    format!("unknown method '{}', expected \"bdf\", \"tr-bdf2\" or \"esdirk34\"", m.get_ref()),
+                    format!(
+                        "unknown method '{}', expected \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
+                        m.get_ref()
+                    ),
                 )
             })?;
         }
-        if let (Some(te), Some(os)) = (&s.t_end, &s.output_step) {
-            if options.t_end / options.output_step > 1e8 {
-                return Err(cx.err("simulation.output_step", &os.span(), format!("gives more than 1e8 rows for t_end = {}", te.get_ref())));
-            }
+        if let (Some(te), Some(os)) = (&s.t_end, &s.output_step)
+            && options.t_end / options.output_step > 1e8
+        {
+            return Err(cx.err(
+                "simulation.output_step",
+                &os.span(),
+                format!("gives more than 1e8 rows for t_end = {}", te.get_ref()),
+            ));
         }
     }
     let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
@@ -582,7 +655,11 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 && v.iter().all(|x| x.get_ref().is_finite())
                 && v[0].get_ref() < v[1].get_ref();
             if !ok {
-                return Err(cx.err("check.u_range", &r.span(), "must be [low, high] with finite low < high"));
+                return Err(cx.err(
+                    "check.u_range",
+                    &r.span(),
+                    "must be [low, high] with finite low < high",
+                ));
             }
             Some([*v[0].get_ref(), *v[1].get_ref()])
         }
@@ -652,7 +729,14 @@ pub struct CheckLine {
 }
 
 impl Parsed {
-    fn line(&self, status: Status, rule: &'static str, at: Option<&Located<f64>>, key: &str, message: String) -> CheckLine {
+    fn line(
+        &self,
+        status: Status,
+        rule: &'static str,
+        at: Option<&Located<f64>>,
+        key: &str,
+        message: String,
+    ) -> CheckLine {
         CheckLine {
             status,
             rule,
@@ -677,7 +761,12 @@ impl Parsed {
     fn design(&self) -> Option<Design> {
         let v = |x: &[Located<f64>]| x.iter().map(|l| l.value).collect::<Vec<f64>>();
         let mut b = Design::builder(self.n)
-            .performance(self.lambda.value, self.mu0.value, self.mu_t0.value, self.tau.value)
+            .performance(
+                self.lambda.value,
+                self.mu0.value,
+                self.mu_t0.value,
+                self.tau.value,
+            )
             .constraints(&v(&self.k_c))
             .gains(&v(&self.gains[0]))
             .a(&v(&self.gains[1]))
@@ -701,21 +790,68 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     let l = &p.lambda;
     let bound = 1.0 / n as f64;
     out.push(if l.value.is_finite() && l.value > 0.0 && l.value < bound {
-        p.line(Pass, "lambda", Some(l), "", format!("lambda = {} lies in (0, 1/n) = (0, {bound:.6})", l.value))
+        p.line(
+            Pass,
+            "lambda",
+            Some(l),
+            "",
+            format!(
+                "lambda = {} lies in (0, 1/n) = (0, {})",
+                l.value,
+                fmt_short(bound)
+            ),
+        )
     } else {
-        p.line(Fail, "lambda", Some(l), "", format!("lambda = {} must lie in (0, 1/n) = (0, {bound:.6}) for n = {n}", l.value))
+        p.line(
+            Fail,
+            "lambda",
+            Some(l),
+            "",
+            format!(
+                "lambda = {} must lie in (0, 1/n) = (0, {}) for n = {n}",
+                l.value,
+                fmt_short(bound)
+            ),
+        )
     });
     for (rule, v) in [("mu0", &p.mu0), ("mu_t0", &p.mu_t0), ("tau", &p.tau)] {
         out.push(if v.value.is_finite() && v.value > 0.0 {
             p.line(Pass, rule, Some(v), "", format!("{rule} = {} > 0", v.value))
         } else {
-            p.line(Fail, rule, Some(v), "", format!("{rule} = {} must be a positive finite number", v.value))
+            p.line(
+                Fail,
+                rule,
+                Some(v),
+                "",
+                format!("{rule} = {} must be a positive finite number", v.value),
+            )
         });
     }
-    let positive_all = |rule: &'static str, name: &str, vals: &[Located<f64>], out: &mut Vec<CheckLine>| {
-        match vals.iter().find(|l| !(l.value.is_finite() && l.value > 0.0)) {
-            Some(bad) => out.push(p.line(Fail, rule, Some(bad), "", format!("{} = {} must be a positive finite number", bad.key, bad.value))),
-            None => out.push(p.line(Pass, rule, None, &vals[0].key.replace("[1]", ""), format!("every {name} > 0"))),
+    let positive_all = |rule: &'static str,
+                        name: &str,
+                        vals: &[Located<f64>],
+                        out: &mut Vec<CheckLine>| {
+        match vals
+            .iter()
+            .find(|l| !(l.value.is_finite() && l.value > 0.0))
+        {
+            Some(bad) => out.push(p.line(
+                Fail,
+                rule,
+                Some(bad),
+                "",
+                format!(
+                    "{} = {} must be a positive finite number",
+                    bad.key, bad.value
+                ),
+            )),
+            None => out.push(p.line(
+                Pass,
+                rule,
+                None,
+                &vals[0].key.replace("[1]", ""),
+                format!("every {name} > 0"),
+            )),
         }
     };
     positive_all("k_c", "k_ci", &p.k_c, &mut out);
@@ -723,28 +859,78 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     positive_all("a", "a_i", &p.gains[1], &mut out);
     positive_all("beta", "beta_i", &p.gains[2], &mut out);
     positive_all("sigma", "sigma_i", &p.gains[3], &mut out);
-    match p.theta0.iter().find(|l| !(l.value.is_finite() && l.value >= 0.0)) {
-        Some(bad) => out.push(p.line(Fail, "theta0", Some(bad), "", format!("{} = {} must be a finite number >= 0", bad.key, bad.value))),
-        None => out.push(p.line(Pass, "theta0", None, "controller.theta0", "every thetahat_i(0) >= 0".into())),
+    match p
+        .theta0
+        .iter()
+        .find(|l| !(l.value.is_finite() && l.value >= 0.0))
+    {
+        Some(bad) => out.push(p.line(
+            Fail,
+            "theta0",
+            Some(bad),
+            "",
+            format!("{} = {} must be a finite number >= 0", bad.key, bad.value),
+        )),
+        None => out.push(p.line(
+            Pass,
+            "theta0",
+            None,
+            "controller.theta0",
+            "every thetahat_i(0) >= 0".into(),
+        )),
     }
     if let Some(z) = &p.zeta0 {
-        out.push(if z.value.is_finite() && z.value.abs() <= crate::nussbaum::max_abs_zeta() {
-            p.line(Pass, "zeta0", Some(z), "", format!("zeta0 = {} is finite", z.value))
-        } else {
-            p.line(Fail, "zeta0", Some(z), "", format!("zeta0 = {} must be finite with exp(zeta0^2) in f64", z.value))
-        });
+        out.push(
+            if z.value.is_finite() && z.value.abs() <= crate::nussbaum::max_abs_zeta() {
+                p.line(
+                    Pass,
+                    "zeta0",
+                    Some(z),
+                    "",
+                    format!("zeta0 = {} is finite", z.value),
+                )
+            } else {
+                p.line(
+                    Fail,
+                    "zeta0",
+                    Some(z),
+                    "",
+                    format!(
+                        "zeta0 = {} must be finite with exp(zeta0^2) in f64",
+                        z.value
+                    ),
+                )
+            },
+        );
     }
     // Initial state inside the constraints.
     let mut x_ok = true;
     for (x, k) in p.initial_state.iter().zip(&p.k_c) {
         if !(x.value.is_finite() && x.value.abs() < k.value) {
             x_ok = false;
-            out.push(p.line(Fail, "initial_state", Some(x), "", format!("|{}| = {} must be below k_c = {}", x.key, x.value.abs(), k.value)));
+            out.push(p.line(
+                Fail,
+                "initial_state",
+                Some(x),
+                "",
+                format!(
+                    "|{}| = {} must be below k_c = {}",
+                    x.key,
+                    x.value.abs(),
+                    k.value
+                ),
+            ));
             break;
         }
     }
     if x_ok {
-        out.push(p.line(Pass, "initial_state", None, "plant.initial_state", "every |x_i(0)| < k_ci".into()));
+        out.push(p.line(
+            Pass,
+            "initial_state",
+            None,
+            "plant.initial_state",
+            "every |x_i(0)| < k_ci".into(),
+        ));
     }
     // Funnel at t = 0.
     let mut yd = [0.0; crate::MAX_ORDER + 1];
@@ -753,14 +939,29 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     let z1 = p.initial_state[0].value - yd[0];
     let funnel_ok = z1.is_finite() && z1.abs() < mu_at0;
     out.push(if funnel_ok {
-        p.line(Pass, "funnel", None, "plant.initial_state[1]", format!("|z1(0)| = {:.6} < mu(0) = {mu_at0}", z1.abs()))
+        p.line(
+            Pass,
+            "funnel",
+            None,
+            "plant.initial_state[1]",
+            format!("|z1(0)| = {:.6} < mu(0) = {mu_at0}", z1.abs()),
+        )
     } else {
-        p.line(Fail, "funnel", Some(&p.initial_state[0]), "", format!("|z1(0)| = |x1(0) - y_d(0)| = {} must be below mu(0) = mu0 + mu_t0 = {mu_at0}", z1.abs()))
+        p.line(
+            Fail,
+            "funnel",
+            Some(&p.initial_state[0]),
+            "",
+            format!(
+                "|z1(0)| = |x1(0) - y_d(0)| = {} must be below mu(0) = mu0 + mu_t0 = {mu_at0}",
+                z1.abs()
+            ),
+        )
     });
     // Virtual controls at t = 0 (needs a valid design).
     let any_fail = out.iter().any(|c| c.status == Fail);
-    if !any_fail {
-        if let Some(d) = p.design() {
+    if let (false, Some(d)) = (any_fail, p.design()) {
+        {
             let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
             let x0: Vec<f64> = p.initial_state.iter().map(|l| l.value).collect();
             let st = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
@@ -770,14 +971,24 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                         .alpha()
                         .iter()
                         .enumerate()
-                        .map(|(i, a)| format!("|alpha{}(0)| = {:.6} < k_c{} = {}", i + 1, a.abs(), i + 2, d.k_c()[i + 1]))
+                        .map(|(i, a)| {
+                            format!(
+                                "|alpha{}(0)| = {:.6} < k_c{} = {}",
+                                i + 1,
+                                a.abs(),
+                                i + 2,
+                                d.k_c()[i + 1]
+                            )
+                        })
                         .collect::<Vec<_>>()
                         .join(", ");
                     out.push(p.line(Pass, "virtual_controls", None, "constraints.k", worst));
                 }
                 Err(e) => {
                     let at = match &e {
-                        crate::design::DesignError::InitialVirtualControl { next, .. } => Some(&p.k_c[next - 1]),
+                        crate::design::DesignError::InitialVirtualControl { next, .. } => {
+                            Some(&p.k_c[next - 1])
+                        }
                         _ => None,
                     };
                     out.push(p.line(Fail, "virtual_controls", at, "controller", e.to_string()));

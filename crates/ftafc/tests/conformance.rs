@@ -23,7 +23,9 @@ fn example1_at_t0() {
     let d = example1();
     let st = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
     // y_d = 2 cos t: y_d(0) = 2, y_d'(0) = 0, y_d''(0) = -2.
-    let o = d.evaluate(0.0, &[2.5, 0.1], &[2.0, 0.0, -2.0], &st).unwrap();
+    let o = d
+        .evaluate(0.0, &[2.5, 0.1], &[2.0, 0.0, -2.0], &st)
+        .unwrap();
     let mu = o.mu();
     assert!(rel(mu[0], 1.05) < 1e-14 && rel(mu[1], -1.0) < 1e-14 && rel(mu[2], 0.7) < 1e-14);
     let checks = [
@@ -35,6 +37,9 @@ fn example1_at_t0() {
         ("thetahat_2'", o.theta_dot()[1], 15517.680877897476),
     ];
     for (name, got, want) in checks {
-        assert!(rel(got, want) < 1e-9, "{name}: got {got:.16e}, want {want:.16e}");
+        assert!(
+            rel(got, want) < 1e-9,
+            "{name}: got {got:.16e}, want {want:.16e}"
+        );
     }
 }

@@ -89,7 +89,10 @@ fn check_order(n: usize, points: usize) {
         for (k, (&g, &fd)) in grad.iter().zip(&fds).enumerate() {
             let err = (g - fd).abs() / scale;
             worst = worst.max(err);
-            assert!(err < 1e-6, "n={n} variable {k}: AD {g:e} vs FD {fd:e} at {v:?}");
+            assert!(
+                err < 1e-6,
+                "n={n} variable {k}: AD {g:e} vs FD {fd:e} at {v:?}"
+            );
         }
         accepted += 1;
     }

@@ -24,14 +24,28 @@ fn check<P: ftafc::Plant, R: ftafc::Reference>(lp: &ClosedLoop<P, R>, t: f64, y:
             let fd = (fp[r] - fm[r]) / (2.0 * h);
             let ad = jac[r * m + c];
             let scale = jac.iter().map(|v| v.abs()).fold(0.0, f64::max);
-            assert!((fd - ad).abs() <= 1e-5 * scale + 1e-6 * ad.abs(), "J[{r}][{c}]: AD {ad:e} FD {fd:e} (scale {scale:e})");
+            assert!(
+                (fd - ad).abs() <= 1e-5 * scale + 1e-6 * ad.abs(),
+                "J[{r}][{c}]: AD {ad:e} FD {fd:e} (scale {scale:e})"
+            );
         }
     }
 }
 
 /// Checks the Jacobian at points of a short simulated run (before, at and after T0).
-fn along_run<P: ftafc::Plant, R: ftafc::Reference>(d: &Design, p: &P, r: &R, lp: &ClosedLoop<P, R>, x0: &[f64], zeta0: f64) {
-    let opts = SimulationOptions { t_end: 5.0, output_step: 0.25, ..SimulationOptions::default() };
+fn along_run<P: ftafc::Plant, R: ftafc::Reference>(
+    d: &Design,
+    p: &P,
+    r: &R,
+    lp: &ClosedLoop<P, R>,
+    x0: &[f64],
+    zeta0: f64,
+) {
+    let opts = SimulationOptions {
+        t_end: 5.0,
+        output_step: 0.25,
+        ..SimulationOptions::default()
+    };
     let st = ControllerState::new(&[0.2, 0.2], zeta0).unwrap();
     let traj = Simulation::new(d, p, r, x0, st, opts).run().unwrap();
     assert!(traj.completed(), "{:?}", traj.stop);

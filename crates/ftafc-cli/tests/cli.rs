@@ -1,0 +1,246 @@
+//! End-to-end runs of the `ftafc` binary.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ftafc"))
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ftafc-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn reproduce_backs_the_papers_claims() {
+    let out = tmp("reproduce");
+    let o = bin()
+        .arg("reproduce")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("paper's claim"), "{stdout}");
+    for (ex, kc, mu_t0, figs) in [
+        (
+            "paper-example-1",
+            [3.2, 8.0],
+            0.05,
+            &[
+                "fig01_tracking_error",
+                "fig02_transformed_error",
+                "fig03_states",
+                "fig04_adaptive_parameters",
+                "fig05_virtual_control_and_input",
+            ][..],
+        ),
+        (
+            "paper-example-2",
+            [1.2, 3.5],
+            0.01,
+            &[
+                "fig06_tracking_error",
+                "fig07_transformed_error",
+                "fig08_states",
+                "fig09_adaptive_parameters",
+                "fig10_nussbaum_argument",
+                "fig11_virtual_control_and_input",
+            ][..],
+        ),
+    ] {
+        let dir = out.join(ex);
+        let s = summary(&dir);
+        assert_eq!(s["status"], "completed", "{ex}: {s}");
+        assert_eq!(s["funnel_held"], true, "{ex}");
+        assert_eq!(s["settled"], true, "{ex}");
+        assert!((s["T0"].as_f64().unwrap() - 10.0 / 3.0).abs() < 1e-12);
+        assert!(s["max_abs_z1_after_T0"].as_f64().unwrap() <= mu_t0);
+        for (i, m) in s["constraint_margin"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .enumerate()
+        {
+            let m = m.as_f64().unwrap();
+            assert!(m > 0.0 && m < kc[i], "{ex}: margin {i} = {m}");
+        }
+        for f in figs {
+            for ext in ["png", "svg"] {
+                let p = dir.join("figures").join(format!("{f}.{ext}"));
+                let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+                assert!(len > 10_000, "{} missing or empty", p.display());
+            }
+        }
+        // No temporary file left behind.
+        for e in std::fs::read_dir(dir.join("figures")).unwrap() {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            assert!(!name.starts_with('.'), "leftover {name}");
+        }
+        let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+        let header = csv.lines().next().unwrap();
+        let want = if ex.ends_with('1') {
+            "t,x1,x2,yd,z1,mu,e,alpha1,z2,u,theta1,theta2"
+        } else {
+            "t,x1,x2,yd,z1,mu,e,alpha1,z2,u,theta1,theta2,zeta,N"
+        };
+        assert_eq!(header, want);
+        assert_eq!(csv.lines().count(), 1 + 4001);
+    }
+}
+
+#[test]
+fn stopped_run_keeps_partial_outputs_and_exits_3() {
+    let out = tmp("stopped");
+    let file = root().join("crates/ftafc-cli/tests/data/leaves-constraints.toml");
+    let o = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let s = summary(&out);
+    assert_eq!(s["status"], "stopped");
+    let kind = s["stop_reason"]["kind"].as_str().unwrap();
+    // alpha1 grows like e^3 as |z1| -> mu, so the virtual control leaves k_c2 before the
+    // tracking error can reach the funnel boundary.
+    assert_eq!(kind, "virtual_control_constraint", "{s}");
+    assert_eq!(s["stop_reason"]["index"], 1);
+    let t_stop = s["stop_reason"]["t"].as_f64().unwrap();
+    assert!(t_stop > 0.0 && t_stop < 5.0);
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows.len() > 2 && rows.len() < 1001, "{} rows", rows.len());
+    let last_t: f64 = rows
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last_t <= t_stop);
+    assert!(!csv.contains("NaN") && !csv.contains("inf"));
+}
+
+#[test]
+fn identical_input_gives_identical_bytes() {
+    let file = root().join("examples/paper-example-2.toml");
+    let a = tmp("det-a");
+    let b = tmp("det-b");
+    for d in [&a, &b] {
+        let o = bin()
+            .arg("run")
+            .arg(&file)
+            .arg("--out")
+            .arg(d)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0));
+    }
+    let ca = std::fs::read(a.join("trajectory.csv")).unwrap();
+    let cb = std::fs::read(b.join("trajectory.csv")).unwrap();
+    assert!(ca == cb, "trajectory.csv differs between identical runs");
+}
+
+#[test]
+fn check_warns_on_example_2_sufficient_condition() {
+    let file = root().join("examples/paper-example-2.toml");
+    let o = bin().arg("check").arg(&file).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    let warn = stdout
+        .lines()
+        .find(|l| l.starts_with("warn"))
+        .expect("a warning");
+    assert!(
+        warn.contains("A0 + mu(0) = 1 + 1.01 = 2.01 >= k_c1 = 1.2"),
+        "{warn}"
+    );
+    assert!(!stdout.lines().any(|l| l.starts_with("fail")));
+    let o = bin()
+        .arg("check")
+        .arg(root().join("examples/paper-example-1.toml"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(stdout.lines().all(|l| l.starts_with("pass")), "{stdout}");
+}
+
+#[test]
+fn check_fails_with_location() {
+    let dir = tmp("checkfail");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml")).unwrap();
+    let bad = text.replace("lambda = 0.3", "lambda = 0.6");
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, bad).unwrap();
+    let o = bin().arg("check").arg(&file).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(2));
+    let fail = stdout.lines().find(|l| l.starts_with("fail")).unwrap();
+    assert!(
+        fail.contains("bad.toml:15:10: performance.lambda"),
+        "{fail}"
+    );
+    let o = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!dir.join("o").exists(), "nothing written on bad input");
+}
+
+#[test]
+fn eval_prints_the_conformance_point() {
+    let file = root().join("examples/paper-example-1.toml");
+    let o = bin()
+        .args(["eval"])
+        .arg(&file)
+        .args(["--t", "0", "--x", "2.5,0.1"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(rel(v["u"].as_f64().unwrap(), -3158.099311571694) < 1e-9);
+    assert!(rel(v["alpha"][0].as_f64().unwrap(), -5.125859678240529) < 1e-9);
+    assert!(rel(v["theta_dot"][1].as_f64().unwrap(), 15517.680877897476) < 1e-9);
+    assert!(rel(v["e"].as_f64().unwrap(), 0.9278644034740524) < 1e-9);
+    assert!(rel(v["mu"].as_f64().unwrap(), 1.05) < 1e-12);
+    let o = bin()
+        .args(["eval"])
+        .arg(&file)
+        .args(["--t", "0", "--x", "2.5"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
