@@ -388,7 +388,8 @@ fn check(file: &Path) -> Result<u8> {
             return Ok(EXIT_BAD);
         }
     };
-    let lines = scenario::rules(&parsed);
+    let mut lines = scenario::rules(&parsed);
+    lines.extend(scenario::assumption_checks(&parsed));
     let mut code = 0;
     for l in &lines {
         let at = l.location.map_or(String::new(), |(line, col)| {

@@ -24,6 +24,7 @@
 // Index loops mirror the paper's subscripts; `!(a < b)` is deliberate: it also catches NaN.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod assumptions;
 pub mod barrier;
 pub mod closed_loop;
 pub mod controller;

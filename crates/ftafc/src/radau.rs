@@ -242,10 +242,11 @@ impl Radau {
         }
     }
 
-    /// Solves the stage equations by full Newton from the system's starting guess; returns
-    /// the stage increments and the scaled error estimate, or `None` when Newton fails.
-    /// (Simplified Newton, one Jacobian per step, was tried on the paper's examples: it does
-    /// not contract on this problem and only added evaluations.)
+    /// Solves the stage equations from the system's starting guess, first by Newton with the
+    /// stage Jacobians of the guess kept fixed (one LU), then, if that does not contract, by
+    /// full Newton; returns the stage increments and the scaled error estimate, or `None`.
+    /// (Simplified Newton with the single Jacobian at the step's start was tried on the
+    /// paper's examples: it does not contract on this problem.)
     fn attempt<S: System>(
         &mut self,
         sys: &S,
@@ -262,7 +263,10 @@ impl Radau {
         self.stats.jacobians += 1;
         sys.jacobian(self.t, &self.y, jac).ok()?;
         let j0 = jac.to_vec();
-        let z = self.newton(sys, h, f0, jac)?;
+        let z = match self.newton(sys, h, f0, jac, false) {
+            Some(z) => z,
+            None => self.newton(sys, h, f0, jac, true)?,
+        };
         // Error estimate: (I - h gamma0 J0)^{-1} (gamma0 h f0 + sum e_j Z_j).
         let tab = &self.tab;
         let g = h * tab.gamma0;
@@ -304,14 +308,16 @@ impl Radau {
         Some((z, en))
     }
 
-    /// Full Newton on `G(Z) = Z - h (A x I) F(y + Z) = 0`: the iteration matrix is rebuilt
-    /// from the exact Jacobian at every stage and iterate.
+    /// Newton on `G(Z) = Z - h (A x I) F(y + Z) = 0`. With `full` the iteration matrix is
+    /// rebuilt from the exact Jacobian at every stage and iterate; without, it is built once
+    /// from the stage Jacobians at the starting guess.
     fn newton<S: System>(
         &mut self,
         sys: &S,
         h: f64,
         f0: &[f64],
         jac: &mut [f64],
+        full: bool,
     ) -> Option<[Vec<f64>; 3]> {
         let m = self.m;
         let n3 = 3 * m;
@@ -341,7 +347,9 @@ impl Radau {
             }
         };
         let mut min_norm = f64::INFINITY;
-        for _ in 0..12 {
+        let mut last_norm = f64::INFINITY;
+        let mut lu = None;
+        for iter in 0..(if full { 12 } else { 8 }) {
             for j in 0..3 {
                 for k in 0..m {
                     yst[k] = self.y[k] + z[j][k];
@@ -349,9 +357,11 @@ impl Radau {
                 let tj = self.t + self.tab.c[j] * h;
                 self.stats.rhs += 1;
                 sys.rhs(tj, &yst, &mut fz[j]).ok()?;
-                self.stats.jacobians += 1;
-                sys.jacobian(tj, &yst, jac).ok()?;
-                assemble(&mut big, j, jac, &self.tab.a);
+                if full || iter == 0 {
+                    self.stats.jacobians += 1;
+                    sys.jacobian(tj, &yst, jac).ok()?;
+                    assemble(&mut big, j, jac, &self.tab.a);
+                }
             }
             for i in 0..3 {
                 for r in 0..m {
@@ -359,8 +369,11 @@ impl Radau {
                     res[i * m + r] = -(z[i][r] - h * s);
                 }
             }
-            self.stats.lu += 1;
-            let dz = big.clone().lu().solve(&res)?;
+            if full || iter == 0 {
+                self.stats.lu += 1;
+                lu = Some(big.clone().lu());
+            }
+            let dz = lu.as_ref()?.solve(&res)?;
             if dz.iter().any(|v| !v.is_finite()) {
                 return None;
             }
@@ -377,11 +390,17 @@ impl Radau {
             if worst <= self.newton_tol {
                 return Some(z);
             }
-            // Full Newton may wander before it converges quadratically; growth by orders of
-            // magnitude over the smallest update so far means divergence.
-            if worst > 1e4 * min_norm && worst > 1.0 {
+            if full {
+                // Full Newton may wander before it converges quadratically; growth by orders
+                // of magnitude over the smallest update so far means divergence.
+                if worst > 1e4 * min_norm && worst > 1.0 {
+                    return None;
+                }
+            } else if iter > 0 && worst > 0.9 * last_norm {
+                // The iteration matrix from the starting guess must contract.
                 return None;
             }
+            last_norm = worst;
             min_norm = min_norm.min(worst);
         }
         None

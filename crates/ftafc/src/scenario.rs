@@ -1060,3 +1060,75 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
         u_range: p.u_range,
     })
 }
+
+/// Default box for `u` in the assumption check when `check.u_range` is not given.
+pub const DEFAULT_U_RANGE: [f64; 2] = [-100.0, 100.0];
+
+/// Points sampled in the box by the assumption check (plus every corner).
+pub const ASSUMPTION_SAMPLES: usize = 4096;
+
+/// The assumption check of `ftafc check`: the range of every control gain `g_i` on the
+/// constraint box (SPEC §1, Assumption 1), what it says about the control direction, and the
+/// reference bounds `A_j`.
+pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
+    use crate::assumptions::{Sign, control_gains, reference_bounds};
+    use Status::*;
+    let n = p.n;
+    let kc: Vec<f64> = p.k_c.iter().map(|l| l.value).collect();
+    let mut out = Vec::new();
+    if kc.iter().any(|k| !(k.is_finite() && *k > 0.0)) {
+        return out;
+    }
+    let u_range = p.u_range.unwrap_or(DEFAULT_U_RANGE);
+    let gains = control_gains(&p.plant, &kc, u_range, p.options.t_end, ASSUMPTION_SAMPLES);
+    let rel = 1e-6;
+    for g in &gains {
+        let i = g.index;
+        let what = if i < n { format!("g{i} = df{i}/dx{}", i + 1) } else { format!("g{i} = df{i}/du") };
+        let range = format!(
+            "{what} in [{:.6e}, {:.6e}] over {} points of |x_i| < k_ci{}",
+            g.min,
+            g.max,
+            g.samples,
+            if i == n { format!(", u in [{}, {}]", u_range[0], u_range[1]) } else { String::new() }
+        );
+        let nf = if g.non_finite > 0 { format!("; not finite at {} points", g.non_finite) } else { String::new() };
+        let sign = if g.samples == 0 { Sign::Either } else { g.sign(rel) };
+        let rule = if i < n { "assumption_g" } else { "assumption_gn" };
+        let line = if i < n {
+            match sign {
+                Sign::Positive => p.line(if nf.is_empty() { Pass } else { Warn }, rule, None, "plant", format!("{range}: positive{nf}")),
+                Sign::NearZero => p.line(Warn, rule, None, "plant", format!("{range}: comes within {rel:e} (relative) of zero at t = {}, x = {:?}{nf}", g.min_abs_at.0, g.min_abs_at.1)),
+                Sign::Negative | Sign::Either => p.line(Fail, rule, None, "plant", format!("{range}: Assumption 1 needs g{i} > 0 on the box{nf}")),
+            }
+        } else {
+            let dir = p.direction;
+            let observed = match sign {
+                Sign::Positive => "positive (direction \"positive\")",
+                Sign::Negative => "negative (direction \"negative\")",
+                Sign::NearZero => "of one sign but near zero",
+                Sign::Either => "of either sign (use direction \"unknown\", the Nussbaum controller)",
+            };
+            let contradicts = match (sign, dir) {
+                (_, Direction::Unknown) => false,
+                (Sign::Positive, Direction::Positive) | (Sign::Negative, Direction::Negative) => false,
+                (Sign::NearZero, Direction::Positive) => g.min < 0.0,
+                (Sign::NearZero, Direction::Negative) => g.max > 0.0,
+                _ => true,
+            };
+            let msg = format!("{range}: {observed}; the file says direction = \"{}\"{nf}", dir.name());
+            if contradicts {
+                p.line(Fail, rule, None, "controller.direction", format!("{msg}, which contradicts it"))
+            } else if sign == Sign::NearZero || !nf.is_empty() {
+                p.line(Warn, rule, None, "controller.direction", msg)
+            } else {
+                p.line(Pass, rule, None, "controller.direction", msg)
+            }
+        };
+        out.push(line);
+    }
+    let a = reference_bounds(&p.reference, p.options.t_end, n);
+    let list: Vec<String> = a.iter().enumerate().map(|(j, v)| format!("A{j} = {}", fmt_short(*v))).collect();
+    out.push(p.line(Pass, "reference_bounds", None, "reference.y", format!("sup |y_d^(j)| over [0, t_end]: {}", list.join(", "))));
+    out
+}
