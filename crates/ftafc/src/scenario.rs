@@ -19,7 +19,7 @@ use toml::Spanned;
 
 /// A scenario error at a place in a file.
 #[derive(Clone, Debug, Error, PartialEq)]
-#[error("{file}:{line}:{column}: {key}: {message}")]
+#[error("{file}:{line}:{column}: {key}{}: {message}", expr_column.map_or(String::new(), |c| format!(", column {c}")))]
 pub struct ScenarioError {
     /// File name as given.
     pub file: String,
@@ -31,6 +31,8 @@ pub struct ScenarioError {
     pub column: usize,
     /// What is wrong and what was expected.
     pub message: String,
+    /// For an error inside an expression string: the 1-based column within the expression.
+    pub expr_column: Option<usize>,
 }
 
 type SNum = Spanned<f64>;
@@ -274,6 +276,7 @@ impl Ctx<'_> {
             line,
             column,
             message: message.into(),
+            expr_column: None,
         }
     }
 
@@ -470,10 +473,8 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     key: format!("plant.{}[{}]", e.list, e.row + 1),
                     line,
                     column: col + e.error.column,
-                    message: format!(
-                        "column {} of the expression: {}",
-                        e.error.column, e.error.message
-                    ),
+                    message: e.error.message.clone(),
+                    expr_column: Some(e.error.column),
                 }
             })?;
             (
@@ -496,7 +497,8 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             key: "reference.y".into(),
             line,
             column: col + e.column,
-            message: format!("column {} of the expression: {}", e.column, e.message),
+            message: e.message.clone(),
+            expr_column: Some(e.column),
         }
     })?;
 
@@ -755,6 +757,7 @@ impl Parsed {
             line,
             column,
             message: c.message.clone(),
+            expr_column: None,
         }
     }
 
@@ -1043,6 +1046,7 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
         line: 1,
         column: 1,
         message: "design rejected".into(),
+        expr_column: None,
     })?;
     let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
     let state0 = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
