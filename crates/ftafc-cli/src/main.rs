@@ -125,7 +125,7 @@ fn load(file: &Path) -> Result<Scenario> {
     Ok(scenario::load(&text, &file.display().to_string())?)
 }
 
-fn figure_kinds() -> [&'static str; 6] {
+fn figure_kinds() -> [&'static str; 7] {
     [
         "tracking_error",
         "transformed_error",
@@ -133,6 +133,7 @@ fn figure_kinds() -> [&'static str; 6] {
         "adaptive_parameters",
         "nussbaum_argument",
         "virtual_control_and_input",
+        "stiffness",
     ]
 }
 
@@ -169,15 +170,33 @@ fn run_to(
     .run()
     .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
+    let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
+    let t0 = scn.design.performance().t0();
+    let worst = |after: bool| {
+        cond.iter()
+            .filter(|p| !after || p.t >= t0)
+            .fold((0.0f64, 0.0f64), |(a, b), p| {
+                (a.max(p.stiffness), b.max(p.max_du_dx))
+            })
+    };
+    let (stiff, gain) = worst(false);
+    let (stiff_after, gain_after) = worst(true);
+    let mut extra = serde_json::Map::new();
+    extra.insert("max_stiffness".into(), report::num(stiff));
+    extra.insert("max_abs_du_dx".into(), report::num(gain));
+    extra.insert("max_stiffness_after_T0".into(), report::num(stiff_after));
+    extra.insert("max_abs_du_dx_after_T0".into(), report::num(gain_after));
+    extra.insert("conditioning_points".into(), json!(cond.len()));
     let figdir = out.join("figures");
     std::fs::create_dir_all(&figdir)
         .with_context(|| format!("cannot create {}", figdir.display()))?;
     report::write_atomic(&out.join("trajectory.csv"), report::csv(&traj).as_bytes())?;
-    let summary = report::summary(scn, &traj, wall, serde_json::Map::new());
+    let summary = report::summary(scn, &traj, wall, extra);
     let text = serde_json::to_string_pretty(&summary)? + "\n";
     report::write_atomic(&out.join("summary.json"), text.as_bytes())?;
     if !traj.samples.is_empty() {
-        for (kind, fig) in figures::figures(&traj, &scn.name, None) {
+        let st: Vec<(f64, f64)> = cond.iter().map(|p| (p.t, p.stiffness)).collect();
+        for (kind, fig) in figures::figures(&traj, &scn.name, Some(&st)) {
             if let Some((_, file)) = names.iter().find(|(k, _)| *k == kind) {
                 figures::write(&fig, &figdir.join(file))?;
             }
@@ -234,6 +253,7 @@ fn reproduce(out: &Path) -> Result<u8> {
                 "fig04_adaptive_parameters",
                 "",
                 "fig05_virtual_control_and_input",
+                "stiffness",
             ],
         ),
         (
@@ -246,6 +266,7 @@ fn reproduce(out: &Path) -> Result<u8> {
                 "fig09_adaptive_parameters",
                 "fig10_nussbaum_argument",
                 "fig11_virtual_control_and_input",
+                "stiffness",
             ],
         ),
     ];
@@ -390,6 +411,11 @@ fn check(file: &Path) -> Result<u8> {
     };
     let mut lines = scenario::rules(&parsed);
     lines.extend(scenario::assumption_checks(&parsed));
+    if !lines.iter().any(|l| l.status == Status::Fail) {
+        if let Ok(scn) = scenario::finish(parsed.clone()) {
+            lines.extend(scenario::conditioning_checks(&scn).0);
+        }
+    }
     let mut code = 0;
     for l in &lines {
         let at = l.location.map_or(String::new(), |(line, col)| {

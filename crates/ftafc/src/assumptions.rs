@@ -44,7 +44,13 @@ impl GainRange {
         let scale = self.min.abs().max(self.max.abs());
         let tol = (rel * scale).max(1e-12);
         if self.min > 0.0 && self.max > 0.0 || self.min < 0.0 && self.max < 0.0 {
-            if self.min_abs <= tol { Sign::NearZero } else if self.min > 0.0 { Sign::Positive } else { Sign::Negative }
+            if self.min_abs <= tol {
+                Sign::NearZero
+            } else if self.min > 0.0 {
+                Sign::Positive
+            } else {
+                Sign::Negative
+            }
         } else {
             Sign::Either
         }
@@ -68,7 +74,13 @@ const PRIMES: [usize; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
 /// Samples the box `|x_i| < k_ci` (at `shrink * k_ci`), `u` in `u_range` and `t` in
 /// `[0, t_end]` on `samples` Halton points plus every corner (at `t = 0`), and returns the range
 /// of each `g_i`.
-pub fn control_gains<P: Plant>(plant: &P, k_c: &[f64], u_range: [f64; 2], t_end: f64, samples: usize) -> Vec<GainRange> {
+pub fn control_gains<P: Plant>(
+    plant: &P,
+    k_c: &[f64],
+    u_range: [f64; 2],
+    t_end: f64,
+    samples: usize,
+) -> Vec<GainRange> {
     let n = plant.order();
     let shrink = 0.999;
     let mut out: Vec<GainRange> = (1..=n)
@@ -121,7 +133,11 @@ pub fn control_gains<P: Plant>(plant: &P, k_c: &[f64], u_range: [f64; 2], t_end:
         for i in 0..n {
             x[i] = if mask >> i & 1 == 1 { shrink } else { -shrink } * k_c[i];
         }
-        let u = if mask >> n & 1 == 1 { u_range[1] } else { u_range[0] };
+        let u = if mask >> n & 1 == 1 {
+            u_range[1]
+        } else {
+            u_range[0]
+        };
         eval(0.0, &x, u, &mut out);
     }
     out
@@ -151,7 +167,11 @@ mod tests {
         let g = control_gains(&p, &[1.2, 3.5], [-100.0, 100.0], 20.0, 2000);
         assert_eq!(g[1].sign(1e-6), Sign::Positive);
         let g2 = control_gains(&p, &[2.0, 3.5], [-100.0, 100.0], 20.0, 2000);
-        assert_eq!(g2[1].sign(1e-6), Sign::Either, "cos x1 changes sign beyond pi/2");
+        assert_eq!(
+            g2[1].sign(1e-6),
+            Sign::Either,
+            "cos x1 changes sign beyond pi/2"
+        );
     }
 
     #[test]

@@ -402,8 +402,42 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
 
     /// Sets `x_i = alpha_{i-1}(t1, out) + z_i(t0, y0)` for `i = 2..n` in `out`.
     fn project(&self, t0: f64, y0: &[f64], t1: f64, out: &mut [f64]) -> Result<(), Fault> {
-        let n = self.n;
         let ev = self.eval(t0, y0)?;
+        self.place(t1, out, ev.z())
+    }
+
+    /// The closed-loop state on the ideal manifold at `t`: `z1 = 0` (`x1 = y_d`),
+    /// `z_i = 0` (`x_i = alpha_{i-1}`), with the given adaptive state.
+    pub fn on_manifold(&self, t: f64, theta: &[f64], zeta: f64) -> Result<Vec<f64>, Fault> {
+        let n = self.n;
+        let mut y = vec![0.0; self.dim()];
+        y[0] = self.yd(t)[0];
+        y[n..2 * n].copy_from_slice(&theta[..n]);
+        if self.nussbaum {
+            y[2 * n] = zeta;
+        }
+        self.place(t, &mut y, &[0.0; MAXN])?;
+        Ok(y)
+    }
+
+    /// `du/dx_i` for `i = 1..n` at `(t, y)`, exactly (dual numbers).
+    pub fn input_gains(&self, t: f64, y: &[f64]) -> Result<Vec<f64>, Fault> {
+        let n = self.n;
+        let m = self.dim();
+        let mut out = Vec::with_capacity(n);
+        let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
+        for i in 0..n {
+            for k in 0..m {
+                yd[k] = Dual64::new(y[k], if k == i { 1.0 } else { 0.0 });
+            }
+            out.push(self.eval(t, &yd[..m])?.u.eps);
+        }
+        Ok(out)
+    }
+
+    /// Sets `x_i = alpha_{i-1}(t1, out) + z[i-1]` for `i = 2..n`, in order.
+    fn place(&self, t1: f64, out: &mut [f64], z: &[f64]) -> Result<(), Fault> {
+        let n = self.n;
         let mut mu = [0.0; MAXN + 1];
         self.design.performance().derivatives(t1, &mut mu[..n + 1]);
         let yd = self.yd(t1);
@@ -419,7 +453,7 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
                 v[2 * m + 1 + j] = mu[j];
             }
             let a = self.design.virtual_control(m, &v[..4 * m + 2])?;
-            out[i - 1] = a + ev.z()[i - 1];
+            out[i - 1] = a + z[i - 1];
         }
         Ok(())
     }

@@ -27,6 +27,7 @@
 pub mod assumptions;
 pub mod barrier;
 pub mod closed_loop;
+pub mod conditioning;
 pub mod controller;
 pub mod design;
 pub mod expr;

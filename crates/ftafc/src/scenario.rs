@@ -1088,22 +1088,63 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
     let rel = 1e-6;
     for g in &gains {
         let i = g.index;
-        let what = if i < n { format!("g{i} = df{i}/dx{}", i + 1) } else { format!("g{i} = df{i}/du") };
+        let what = if i < n {
+            format!("g{i} = df{i}/dx{}", i + 1)
+        } else {
+            format!("g{i} = df{i}/du")
+        };
         let range = format!(
             "{what} in [{:.6e}, {:.6e}] over {} points of |x_i| < k_ci{}",
             g.min,
             g.max,
             g.samples,
-            if i == n { format!(", u in [{}, {}]", u_range[0], u_range[1]) } else { String::new() }
+            if i == n {
+                format!(", u in [{}, {}]", u_range[0], u_range[1])
+            } else {
+                String::new()
+            }
         );
-        let nf = if g.non_finite > 0 { format!("; not finite at {} points", g.non_finite) } else { String::new() };
-        let sign = if g.samples == 0 { Sign::Either } else { g.sign(rel) };
-        let rule = if i < n { "assumption_g" } else { "assumption_gn" };
+        let nf = if g.non_finite > 0 {
+            format!("; not finite at {} points", g.non_finite)
+        } else {
+            String::new()
+        };
+        let sign = if g.samples == 0 {
+            Sign::Either
+        } else {
+            g.sign(rel)
+        };
+        let rule = if i < n {
+            "assumption_g"
+        } else {
+            "assumption_gn"
+        };
         let line = if i < n {
             match sign {
-                Sign::Positive => p.line(if nf.is_empty() { Pass } else { Warn }, rule, None, "plant", format!("{range}: positive{nf}")),
-                Sign::NearZero => p.line(Warn, rule, None, "plant", format!("{range}: comes within {rel:e} (relative) of zero at t = {}, x = {:?}{nf}", g.min_abs_at.0, g.min_abs_at.1)),
-                Sign::Negative | Sign::Either => p.line(Fail, rule, None, "plant", format!("{range}: Assumption 1 needs g{i} > 0 on the box{nf}")),
+                Sign::Positive => p.line(
+                    if nf.is_empty() { Pass } else { Warn },
+                    rule,
+                    None,
+                    "plant",
+                    format!("{range}: positive{nf}"),
+                ),
+                Sign::NearZero => p.line(
+                    Warn,
+                    rule,
+                    None,
+                    "plant",
+                    format!(
+                        "{range}: comes within {rel:e} (relative) of zero at t = {}, x = {:?}{nf}",
+                        g.min_abs_at.0, g.min_abs_at.1
+                    ),
+                ),
+                Sign::Negative | Sign::Either => p.line(
+                    Fail,
+                    rule,
+                    None,
+                    "plant",
+                    format!("{range}: Assumption 1 needs g{i} > 0 on the box{nf}"),
+                ),
             }
         } else {
             let dir = p.direction;
@@ -1111,18 +1152,31 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
                 Sign::Positive => "positive (direction \"positive\")",
                 Sign::Negative => "negative (direction \"negative\")",
                 Sign::NearZero => "of one sign but near zero",
-                Sign::Either => "of either sign (use direction \"unknown\", the Nussbaum controller)",
+                Sign::Either => {
+                    "of either sign (use direction \"unknown\", the Nussbaum controller)"
+                }
             };
             let contradicts = match (sign, dir) {
                 (_, Direction::Unknown) => false,
-                (Sign::Positive, Direction::Positive) | (Sign::Negative, Direction::Negative) => false,
+                (Sign::Positive, Direction::Positive) | (Sign::Negative, Direction::Negative) => {
+                    false
+                }
                 (Sign::NearZero, Direction::Positive) => g.min < 0.0,
                 (Sign::NearZero, Direction::Negative) => g.max > 0.0,
                 _ => true,
             };
-            let msg = format!("{range}: {observed}; the file says direction = \"{}\"{nf}", dir.name());
+            let msg = format!(
+                "{range}: {observed}; the file says direction = \"{}\"{nf}",
+                dir.name()
+            );
             if contradicts {
-                p.line(Fail, rule, None, "controller.direction", format!("{msg}, which contradicts it"))
+                p.line(
+                    Fail,
+                    rule,
+                    None,
+                    "controller.direction",
+                    format!("{msg}, which contradicts it"),
+                )
             } else if sign == Sign::NearZero || !nf.is_empty() {
                 p.line(Warn, rule, None, "controller.direction", msg)
             } else {
@@ -1132,7 +1186,107 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
         out.push(line);
     }
     let a = reference_bounds(&p.reference, p.options.t_end, n);
-    let list: Vec<String> = a.iter().enumerate().map(|(j, v)| format!("A{j} = {}", fmt_short(*v))).collect();
-    out.push(p.line(Pass, "reference_bounds", None, "reference.y", format!("sup |y_d^(j)| over [0, t_end]: {}", list.join(", "))));
+    let list: Vec<String> = a
+        .iter()
+        .enumerate()
+        .map(|(j, v)| format!("A{j} = {}", fmt_short(*v)))
+        .collect();
+    out.push(p.line(
+        Pass,
+        "reference_bounds",
+        None,
+        "reference.y",
+        format!("sup |y_d^(j)| over [0, t_end]: {}", list.join(", ")),
+    ));
     out
+}
+
+/// The conditioning lines of `ftafc check` (issue 7): stiffness and `du/dx` along the
+/// reference on the ideal manifold, their growth with `1/mu`, and a suggested `mu_t0`.
+pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditioning::Point>) {
+    use crate::conditioning::{
+        F64_LIMIT, SAMPLED_LIMIT, along_reference, growth_exponent, suggest_mu_t0, worst,
+    };
+    use Status::*;
+    let line = |status, rule, message: String| CheckLine {
+        status,
+        rule,
+        key: "performance.mu_t0".into(),
+        location: None,
+        message,
+    };
+    let mut out = Vec::new();
+    let pts = match along_reference(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+    ) {
+        Ok(p) => p,
+        Err((t, f)) => {
+            out.push(line(
+                Warn,
+                "conditioning",
+                format!("cannot evaluate the loop on the ideal manifold at t = {t}: {f}"),
+            ));
+            return (out, Vec::new());
+        }
+    };
+    let (stiff, gain, rounding) = worst(&pts);
+    let exp = growth_exponent(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+    )
+    .map_or("n/a".to_string(), |e| format!("{e:.2}"));
+    let summary = format!(
+        "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|x|*|du/dx| = {rounding:.2e}; stiffness ~ mu^{exp} after T0"
+    );
+    let suggestion = || {
+        suggest_mu_t0(
+            &s.design,
+            &s.plant,
+            &s.reference,
+            &s.state0,
+            s.options.t_end,
+            F64_LIMIT,
+        )
+        .map_or("no mu_t0 up to 1e3*mu0 brings it back".to_string(), |m| {
+            format!(
+                "smallest mu_t0 under the limit (bisection): {}",
+                fmt_short(m)
+            )
+        })
+    };
+    if rounding > 1.0 {
+        out.push(line(Fail, "conditioning", format!("{summary}: the gains exceed what f64 represents (one ulp of x moves u by {rounding:.1e}); {}", suggestion())));
+    } else if stiff > F64_LIMIT {
+        out.push(line(
+            Warn,
+            "conditioning",
+            format!(
+                "{summary}: above {F64_LIMIT:e} /s an f64 integrator cannot follow; {}",
+                suggestion()
+            ),
+        ));
+    } else {
+        out.push(line(
+            Pass,
+            "conditioning",
+            format!("{summary}: below the f64 integrator limit {F64_LIMIT:e} /s"),
+        ));
+    }
+    if stiff > SAMPLED_LIMIT {
+        out.push(line(
+            Warn,
+            "sampled_control",
+            format!("fastest mode {stiff:.3e} /s: a controller sampled at 1 kHz follows modes up to {SAMPLED_LIMIT} /s; this design needs continuous-time (or a {:.1e} Hz) implementation", stiff / 2.0),
+        ));
+    } else {
+        out.push(line(Pass, "sampled_control", format!("fastest mode {stiff:.3e} /s <= {SAMPLED_LIMIT} /s: a 1 kHz sampled controller can follow")));
+    }
+    (out, pts)
 }

@@ -5,24 +5,45 @@ use ftafc::{Simulation, Trajectory};
 use std::path::Path;
 
 fn load(name: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples")
+        .join(name);
     let text = std::fs::read_to_string(&p).unwrap();
     scenario::load(&text, name).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn run(s: &Scenario) -> Trajectory {
-    Simulation::new(&s.design, &s.plant, &s.reference, &s.x0, s.state0, s.options.clone())
-        .run()
-        .unwrap()
+    Simulation::new(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.x0,
+        s.state0,
+        s.options.clone(),
+    )
+    .run()
+    .unwrap()
 }
 
 fn assert_claims(name: &str, t: &Trajectory) {
     let m = t.metrics();
     assert!(t.completed(), "{name}: {:?}", t.stop);
     assert!(m.funnel_held, "{name}: funnel");
-    assert!(m.settled, "{name}: settled, max |z1| after T0 = {:?}", m.max_abs_z1_after_t0);
-    assert!(m.constraint_margin.iter().all(|&c| c > 0.0), "{name}: {:?}", m.constraint_margin);
-    assert!(m.virtual_control_margin.iter().all(|&c| c > 0.0), "{name}: {:?}", m.virtual_control_margin);
+    assert!(
+        m.settled,
+        "{name}: settled, max |z1| after T0 = {:?}",
+        m.max_abs_z1_after_t0
+    );
+    assert!(
+        m.constraint_margin.iter().all(|&c| c > 0.0),
+        "{name}: {:?}",
+        m.constraint_margin
+    );
+    assert!(
+        m.virtual_control_margin.iter().all(|&c| c > 0.0),
+        "{name}: {:?}",
+        m.virtual_control_margin
+    );
 }
 
 #[test]
@@ -59,17 +80,31 @@ fn negative_and_unknown_direction_examples_complete() {
 
 #[test]
 fn assumption_check_sees_the_direction() {
-    let text = |f: &str| std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples").join(f)).unwrap();
+    let text = |f: &str| {
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../examples")
+                .join(f),
+        )
+        .unwrap()
+    };
     let gn = |src: &str| {
         let p = scenario::parse(src, "t.toml").unwrap();
-        scenario::assumption_checks(&p).into_iter().find(|c| c.rule == "assumption_gn").unwrap()
+        scenario::assumption_checks(&p)
+            .into_iter()
+            .find(|c| c.rule == "assumption_gn")
+            .unwrap()
     };
     let neg = text("negative-direction.toml");
     assert_eq!(gn(&neg).status, Status::Pass);
     let wrong = neg.replace("direction = \"negative\"", "direction = \"positive\"");
     let c = gn(&wrong);
     assert_eq!(c.status, Status::Fail, "{}", c.message);
-    assert!(c.message.contains("negative (direction \"negative\")"), "{}", c.message);
+    assert!(
+        c.message.contains("negative (direction \"negative\")"),
+        "{}",
+        c.message
+    );
     assert_eq!(gn(&text("unknown-direction.toml")).status, Status::Pass);
     // A gain that changes sign on the box: suggest the Nussbaum controller.
     let mixed = neg.replace("- (1 + x1^2)*u", "+ x1*u");
@@ -79,6 +114,9 @@ fn assumption_check_sees_the_direction() {
     // g1 vanishing somewhere on the box is flagged.
     let g1 = text("paper-example-1-expr.toml").replace("\"0.1*x1 + x2\"", "\"0.1*x1 + x1^2*x2\"");
     let p = scenario::parse(&g1, "t.toml").unwrap();
-    let c = scenario::assumption_checks(&p).into_iter().find(|c| c.rule == "assumption_g").unwrap();
+    let c = scenario::assumption_checks(&p)
+        .into_iter()
+        .find(|c| c.rule == "assumption_g")
+        .unwrap();
     assert_ne!(c.status, Status::Pass, "{}", c.message);
 }

@@ -1,0 +1,251 @@
+//! Conditioning of a design: how stiff the closed loop is and how large the controller's gains
+//! `du/dx_i` get as the funnel closes (SPEC §5). After `T0` the fastest closed-loop mode grows
+//! roughly like `mu^-4` (n = 2), `mu^-12` (n = 3), `mu^-28` (n = 4); past some point neither a
+//! double-precision integrator nor a sampled controller can follow it.
+//!
+//! Thresholds (documented in `docs/errors.md`):
+//! - [`SAMPLED_LIMIT`]: a controller sampled at 1 kHz (zero-order hold) cannot follow a mode
+//!   faster than `2 / Ts = 2000 /s` (the stability bound of the explicit discretisation).
+//! - [`F64_LIMIT`]: an f64 implicit integrator at `rtol = 1e-6` with steps of the output grid
+//!   (5 ms) solves Newton systems of condition `|lambda| h`; beyond `rtol / (eps h) ~ 1e12 /s`
+//!   rounding alone exceeds the tolerance.
+//! - Representability: when `eps |x_i| |du/dx_i| > 1` (the relative spacing of f64 at the
+//!   state times the gain) a change of the state by one unit in the last place moves `u` by more
+//!   than one unit: the design is meaningless in double precision.
+
+use crate::closed_loop::{ClosedLoop, Trajectory};
+use crate::design::Design;
+use crate::performance::PerformanceFunction;
+use crate::plant::Plant;
+use crate::reference::Reference;
+use crate::{ControllerState, Fault};
+use nalgebra::DMatrix;
+
+/// Fastest mode a controller sampled at 1 kHz can follow (1/s).
+pub const SAMPLED_LIMIT: f64 = 2000.0;
+/// Fastest mode an f64 integrator follows at the default tolerances (1/s).
+pub const F64_LIMIT: f64 = 1e12;
+
+/// The conditioning at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    /// Time.
+    pub t: f64,
+    /// `mu(t)`.
+    pub mu: f64,
+    /// Largest `|eigenvalue|` of the closed-loop Jacobian (1/s).
+    pub stiffness: f64,
+    /// Largest `|du/dx_i|`.
+    pub max_du_dx: f64,
+    /// `max_i eps |x_i| |du/dx_i|`: above 1 the gains are not representable in f64.
+    pub rounding: f64,
+}
+
+/// Largest eigenvalue magnitude of a row-major `m x m` matrix.
+pub fn spectral_radius(jac: &[f64], m: usize) -> f64 {
+    let a = DMatrix::from_row_slice(m, m, jac);
+    a.complex_eigenvalues()
+        .iter()
+        .map(|c| c.norm())
+        .fold(0.0, f64::max)
+}
+
+/// The conditioning at state `y` and time `t`.
+pub fn at<P: Plant, R: Reference>(
+    lp: &ClosedLoop<'_, P, R>,
+    t: f64,
+    y: &[f64],
+    mu: f64,
+) -> Result<Point, Fault> {
+    let m = lp.dim();
+    let jac = lp.jacobian(t, y)?;
+    let stiffness = spectral_radius(&jac, m);
+    let g = lp.input_gains(t, y)?;
+    let max_du_dx = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let rounding = g.iter().zip(y).fold(0.0f64, |a, (gi, xi)| {
+        a.max(f64::EPSILON * xi.abs() * gi.abs())
+    });
+    if !stiffness.is_finite() || !max_du_dx.is_finite() {
+        return Err(Fault::NonFinite {
+            what: "conditioning",
+        });
+    }
+    Ok(Point {
+        t,
+        mu,
+        stiffness,
+        max_du_dx,
+        rounding,
+    })
+}
+
+/// Times at which the design is assessed: denser near `T0` and sampled after it.
+pub fn times(p: &PerformanceFunction, t_end: f64) -> Vec<f64> {
+    let t0 = p.t0().min(t_end);
+    let mut ts: Vec<f64> = (0..120)
+        .map(|k| t0 * (1.0 - (1.0 - k as f64 / 120.0).powi(2)))
+        .collect();
+    if t_end > t0 {
+        ts.extend((0..=80).map(|k| t0 + (t_end - t0) * k as f64 / 80.0));
+    }
+    ts
+}
+
+/// The conditioning along the reference, on the ideal manifold (`z_i = 0`, `thetahat` and
+/// `zeta` at their initial values): no integration needed.
+pub fn along_reference<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    state0: &ControllerState,
+    t_end: f64,
+) -> Result<Vec<Point>, (f64, Fault)> {
+    let lp = ClosedLoop::new(design, plant, reference);
+    let mut out = Vec::new();
+    for t in times(design.performance(), t_end) {
+        let y = lp
+            .on_manifold(t, state0.theta(), state0.zeta)
+            .map_err(|f| (t, f))?;
+        out.push(at(&lp, t, &y, design.performance().value(t)).map_err(|f| (t, f))?);
+    }
+    Ok(out)
+}
+
+/// The conditioning along a simulated trajectory, at (at most about) `max_points` samples.
+pub fn along_trajectory<P: Plant, R: Reference>(
+    traj: &Trajectory,
+    plant: &P,
+    reference: &R,
+    max_points: usize,
+) -> Vec<Point> {
+    let lp = ClosedLoop::new(&traj.design, plant, reference);
+    let n = traj.n;
+    let stride = (traj.samples.len() / max_points.max(1)).max(1);
+    traj.samples
+        .iter()
+        .step_by(stride)
+        .filter_map(|s| {
+            let mut y = s.x[..n].to_vec();
+            y.extend_from_slice(&s.theta[..n]);
+            if traj.nussbaum {
+                y.push(s.zeta);
+            }
+            at(&lp, s.t, &y, s.mu).ok()
+        })
+        .collect()
+}
+
+/// The growth exponent `p` of the stiffness, `max |eig(J)| ~ mu^p`: the design is assessed
+/// along the reference after `T0` (where `mu = mu_t0` is constant, so only the funnel width
+/// varies) for `mu_t0` scaled by `1, 1/2, ..., 1/32` (towards the asymptotic regime of a
+/// closing funnel), and `p` is the least-squares slope of
+/// `log(stiffness)` against `log(mu_t0)`. Near -4 for n = 2, -12 for n = 3 (SPEC §5).
+pub fn growth_exponent<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    state0: &ControllerState,
+    t_end: f64,
+) -> Option<f64> {
+    let base = *design.performance();
+    let t0 = base.t0();
+    if t_end <= t0 {
+        return None;
+    }
+    let mut pts = Vec::new();
+    for k in 0..6 {
+        let mut p = base;
+        p.mu_t0 = base.mu_t0 * f64::powi(2.0, -k);
+        let Ok(d) = design.with_performance(p) else {
+            continue;
+        };
+        let lp = ClosedLoop::new(&d, plant, reference);
+        let mut worst: f64 = 0.0;
+        for j in 0..=40 {
+            let t = t0 + (t_end - t0) * j as f64 / 40.0;
+            let Ok(y) = lp.on_manifold(t, state0.theta(), state0.zeta) else {
+                continue;
+            };
+            if let Ok(pt) = at(&lp, t, &y, p.mu_t0) {
+                worst = worst.max(pt.stiffness);
+            }
+        }
+        if worst > 0.0 {
+            pts.push((p.mu_t0.ln(), worst.ln()));
+        }
+    }
+    if pts.len() < 3 {
+        return None;
+    }
+    let k = pts.len() as f64;
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0, b + p.1));
+    let (mx, my) = (sx / k, sy / k);
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (x, y) in &pts {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+    }
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// Worst values over a set of points.
+pub fn worst(points: &[Point]) -> (f64, f64, f64) {
+    points
+        .iter()
+        .fold((0.0f64, 0.0f64, 0.0f64), |(a, b, c), p| {
+            (a.max(p.stiffness), b.max(p.max_du_dx), c.max(p.rounding))
+        })
+}
+
+/// The smallest `mu_t0` (by bisection in `log mu_t0`, to 1 %) for which the stiffness along the
+/// reference stays below `limit` and the gains stay representable; `None` if even
+/// `mu_t0 = 1e3 * mu0` does not.
+pub fn suggest_mu_t0<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    state0: &ControllerState,
+    t_end: f64,
+    limit: f64,
+) -> Option<f64> {
+    let ok = |mu_t0: f64| -> bool {
+        let mut p = *design.performance();
+        p.mu_t0 = mu_t0;
+        let Ok(d) = design.with_performance(p) else {
+            return false;
+        };
+        match along_reference(&d, plant, reference, state0, t_end) {
+            Ok(pts) => {
+                let (s, _, r) = worst(&pts);
+                s < limit && r < 1.0
+            }
+            Err(_) => false,
+        }
+    };
+    let current = design.performance().mu_t0;
+    if ok(current) {
+        return Some(current);
+    }
+    let mut lo = current;
+    let mut hi = current;
+    let cap = 1e3 * design.performance().mu0.max(current);
+    loop {
+        hi *= 2.0;
+        if hi > cap {
+            return None;
+        }
+        if ok(hi) {
+            break;
+        }
+        lo = hi;
+    }
+    while hi / lo > 1.01 {
+        let mid = (lo * hi).sqrt();
+        if ok(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Some(hi)
+}

@@ -1,0 +1,125 @@
+//! Conditioning diagnostics (issue 7): the stiffness measured along simulated runs, the
+//! pre-run estimate of `check`, its growth with 1/mu, and the flag on a third-order design.
+
+use ftafc::conditioning::{
+    self, along_reference, along_trajectory, growth_exponent, suggest_mu_t0,
+};
+use ftafc::scenario::{self, Scenario, Status};
+use ftafc::{Simulation, Trajectory};
+use std::path::Path;
+
+fn load_text(text: &str) -> Scenario {
+    scenario::load(text, "t.toml").unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn example(name: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples")
+            .join(name),
+    )
+    .unwrap()
+}
+
+fn run(s: &Scenario) -> Trajectory {
+    Simulation::new(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.x0,
+        s.state0,
+        s.options.clone(),
+    )
+    .run()
+    .unwrap()
+}
+
+fn check_example(file: &str, lo: f64, hi: f64) {
+    let s = load_text(&example(file));
+    let t = run(&s);
+    assert!(t.completed());
+    let t0 = s.design.performance().t0();
+    let pts = along_trajectory(&t, &s.plant, &s.reference, 400);
+    let after = pts
+        .iter()
+        .filter(|p| p.t >= t0)
+        .map(|p| p.stiffness)
+        .fold(0.0, f64::max);
+    assert!(
+        after > lo && after < hi,
+        "{file}: max stiffness after T0 = {after:e}"
+    );
+    let pre = along_reference(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+    )
+    .unwrap();
+    let (est, _, rounding) = conditioning::worst(&pre);
+    assert!(
+        est / after < 10.0 && after / est < 10.0,
+        "{file}: estimate {est:e} vs along the run {after:e}"
+    );
+    assert!(rounding < 1.0);
+}
+
+#[test]
+fn example_1_stiffness() {
+    check_example("paper-example-1.toml", 1e7, 3e8);
+}
+
+#[test]
+fn example_2_stiffness() {
+    check_example("paper-example-2.toml", 1e9, 3e10);
+}
+
+#[test]
+fn growth_exponents_match_spec() {
+    for (file, want) in [
+        ("paper-example-1.toml", -4.0),
+        ("paper-example-2.toml", -4.0),
+        ("third-order.toml", -12.0),
+    ] {
+        let s = load_text(&example(file));
+        let p = growth_exponent(
+            &s.design,
+            &s.plant,
+            &s.reference,
+            &s.state0,
+            s.options.t_end,
+        )
+        .unwrap();
+        assert!((p - want).abs() < 0.5, "{file}: exponent {p}");
+    }
+}
+
+#[test]
+fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
+    let text = example("third-order.toml").replace("mu_t0 = 0.3", "mu_t0 = 0.05");
+    let s = load_text(&text);
+    let (lines, _) = scenario::conditioning_checks(&s);
+    let c = lines.iter().find(|l| l.rule == "conditioning").unwrap();
+    assert_eq!(c.status, Status::Fail, "{}", c.message);
+    let m = suggest_mu_t0(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+        conditioning::F64_LIMIT,
+    )
+    .unwrap();
+    assert!(m > 0.05 && m < 1.0, "suggested {m}");
+    assert!(c.message.contains("smallest mu_t0"), "{}", c.message);
+    // The suggested design runs to completion (past T0) inside its constraints.
+    let fixed = text
+        .replace("mu_t0 = 0.05", &format!("mu_t0 = {m}"))
+        .replace("t_end = 20.0", "t_end = 6.0");
+    let s2 = load_text(&fixed);
+    let t = run(&s2);
+    assert!(t.completed(), "{:?}", t.stop);
+    let met = t.metrics();
+    assert!(met.funnel_held && met.settled);
+}
