@@ -411,10 +411,10 @@ fn check(file: &Path) -> Result<u8> {
     };
     let mut lines = scenario::rules(&parsed);
     lines.extend(scenario::assumption_checks(&parsed));
-    if !lines.iter().any(|l| l.status == Status::Fail) {
-        if let Ok(scn) = scenario::finish(parsed.clone()) {
-            lines.extend(scenario::conditioning_checks(&scn).0);
-        }
+    if !lines.iter().any(|l| l.status == Status::Fail)
+        && let Ok(scn) = scenario::finish(parsed.clone())
+    {
+        lines.extend(scenario::conditioning_checks(&scn).0);
     }
     let mut code = 0;
     for l in &lines {
