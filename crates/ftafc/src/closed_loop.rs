@@ -127,6 +127,11 @@ pub enum StopReason {
     /// The solver failed (step size underflow, repeated Newton failures, ...).
     #[error("t = {t}: solver failure: {message}")]
     SolverFailure { t: f64, message: String },
+    /// The step size fell below what f64 time can resolve.
+    #[error(
+        "t = {t}: step size underflow (h = {h:e}): the loop changes faster than the integrator can resolve"
+    )]
+    StepSizeUnderflow { t: f64, h: f64 },
     /// The step limit was reached.
     #[error("t = {t}: step limit of {steps} accepted steps reached")]
     StepLimit { t: f64, steps: usize },
@@ -145,6 +150,7 @@ impl StopReason {
             StopReason::NussbaumOverflow { .. } => "nussbaum_overflow",
             StopReason::NonFinite { .. } => "non_finite",
             StopReason::SolverFailure { .. } => "solver_failure",
+            StopReason::StepSizeUnderflow { .. } => "step_size_underflow",
             StopReason::StepLimit { .. } => "step_limit",
             StopReason::Interrupted { .. } => "interrupted",
         }
@@ -158,6 +164,7 @@ impl StopReason {
             | StopReason::NussbaumOverflow { t, .. }
             | StopReason::NonFinite { t, .. }
             | StopReason::SolverFailure { t, .. }
+            | StopReason::StepSizeUnderflow { t, .. }
             | StopReason::StepLimit { t, .. }
             | StopReason::Interrupted { t } => *t,
         }
@@ -763,9 +770,13 @@ impl<P: Plant, R: Reference> Integrator for RadauStepper<'_, '_, '_, P, R> {
                 t: t_prev,
                 steps: self.radau.stats.steps,
             },
-            RadauError::StepSizeUnderflow { t, h } => self
-                .sys
-                .failure(t, format!("step size underflow (h = {h:e}) at t = {t}")),
+            RadauError::StepSizeUnderflow { t, h } => {
+                match self.sys.last_fault.borrow_mut().take() {
+                    // The trial steps kept leaving the admissible set: that is the reason.
+                    Some((tf, f)) => StopReason::from_fault(tf.max(t), f),
+                    None => StopReason::StepSizeUnderflow { t, h },
+                }
+            }
         })
     }
     fn time(&self) -> f64 {

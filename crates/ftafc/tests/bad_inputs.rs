@@ -1,0 +1,292 @@
+//! Every bad scenario gets an error naming the file, the key path, the line and the column.
+
+use ftafc::scenario;
+
+const BASE: &str = include_str!("../../../examples/paper-example-1.toml");
+const EXPR: &str = include_str!("../../../examples/third-order.toml");
+
+/// `(what, text, key, needle)`: the error must name `key`, and its line must be the first line
+/// of `text` containing `needle` (or 0 to skip the line check).
+fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
+    let r = |a: &str, b: &str| BASE.replacen(a, b, 1);
+    let e = |a: &str, b: &str| EXPR.replacen(a, b, 1);
+    vec![
+        (
+            "malformed TOML",
+            r("lambda = 0.3", "lambda = 0.3.1"),
+            "performance.lambda",
+            "lambda = 0.3.1",
+        ),
+        (
+            "unclosed array",
+            r("k = [3.2, 8.0]", "k = [3.2, 8.0"),
+            "performance",
+            "[performance]",
+        ),
+        (
+            "unknown top-level key",
+            r("name = \"paper-example-1\"", "name = \"x\"\nspeed = 3"),
+            "speed",
+            "speed = 3",
+        ),
+        (
+            "unknown nested key",
+            r("tau = 1.0", "tau = 1.0\ngamma = 2.0"),
+            "performance.gamma",
+            "gamma = 2.0",
+        ),
+        (
+            "missing key",
+            r("tau = 1.0\n", ""),
+            "performance.tau",
+            "[performance]",
+        ),
+        (
+            "missing table",
+            r("[reference]\ny = \"2*cos(t)\"\n", ""),
+            "reference",
+            "",
+        ),
+        (
+            "wrong type",
+            r("mu0 = 1.0", "mu0 = \"one\""),
+            "performance.mu0",
+            "mu0 = \"one\"",
+        ),
+        (
+            "wrong element type",
+            r("k = [6.4, 3.2]", "k = [6.4, \"a\"]"),
+            "controller.k",
+            "k = [6.4, \"a\"]",
+        ),
+        (
+            "vector length",
+            r("k = [6.4, 3.2]", "k = [6.4, 3.2, 1.0]"),
+            "controller.k",
+            "k = [6.4, 3.2, 1.0]",
+        ),
+        (
+            "initial state length",
+            r("initial_state = [2.5, 0.1]", "initial_state = [2.5]"),
+            "plant.initial_state",
+            "initial_state",
+        ),
+        (
+            "NaN",
+            r("mu0 = 1.0", "mu0 = nan"),
+            "performance.mu0",
+            "mu0 = nan",
+        ),
+        (
+            "inf",
+            r("a = [1.0, 1.0]", "a = [1.0, inf]"),
+            "controller.a[2]",
+            "a = [1.0, inf]",
+        ),
+        (
+            "negative gain",
+            r("k = [6.4, 3.2]", "k = [-6.4, 3.2]"),
+            "controller.k[1]",
+            "k = [-6.4, 3.2]",
+        ),
+        (
+            "zero gain",
+            r("beta = [5.0, 5.0]", "beta = [5.0, 0.0]"),
+            "controller.beta[2]",
+            "beta = [5.0, 0.0]",
+        ),
+        (
+            "zero sigma",
+            r("sigma = [5.0, 5.0]", "sigma = [0, 5.0]"),
+            "controller.sigma[1]",
+            "sigma = [0, 5.0]",
+        ),
+        (
+            "lambda >= 1/n",
+            r("lambda = 0.3", "lambda = 0.5"),
+            "performance.lambda",
+            "lambda = 0.5",
+        ),
+        (
+            "negative mu_t0",
+            r("mu_t0 = 0.05", "mu_t0 = -0.05"),
+            "performance.mu_t0",
+            "mu_t0 = -0.05",
+        ),
+        (
+            "zero constraint",
+            r("k = [3.2, 8.0]", "k = [3.2, 0.0]"),
+            "constraints.k[2]",
+            "k = [3.2, 0.0]",
+        ),
+        (
+            "state outside constraint",
+            r("initial_state = [2.5, 0.1]", "initial_state = [2.5, 8.5]"),
+            "plant.initial_state[2]",
+            "initial_state",
+        ),
+        (
+            "outside the funnel",
+            r("initial_state = [2.5, 0.1]", "initial_state = [0.5, 0.1]"),
+            "plant.initial_state[1]",
+            "initial_state",
+        ),
+        (
+            "alpha1(0) outside k_c2",
+            r("k = [3.2, 8.0]", "k = [3.2, 5.0]"),
+            "constraints.k[2]",
+            "k = [3.2, 5.0]",
+        ),
+        (
+            "negative theta0",
+            r("theta0 = [0.2, 0.2]", "theta0 = [0.2, -0.1]"),
+            "controller.theta0[2]",
+            "theta0",
+        ),
+        (
+            "zeta0 without unknown direction",
+            r("theta0 = [0.2, 0.2]", "theta0 = [0.2, 0.2]\nzeta0 = 0.8"),
+            "controller.zeta0",
+            "zeta0",
+        ),
+        (
+            "unknown direction name",
+            r("direction = \"positive\"", "direction = \"up\""),
+            "controller.direction",
+            "direction",
+        ),
+        (
+            "builtin and f",
+            r(
+                "builtin = \"paper-example-1\"",
+                "builtin = \"paper-example-1\"\nf = [\"x2\", \"u\"]",
+            ),
+            "plant.f",
+            "f = [",
+        ),
+        (
+            "unknown builtin",
+            r("builtin = \"paper-example-1\"", "builtin = \"pendulum\""),
+            "plant.builtin",
+            "builtin",
+        ),
+        (
+            "unknown function",
+            e("(1 + 0.2*cos(x1))", "(1 + 0.2*sni(x1))"),
+            "plant.f[2]",
+            "sni",
+        ),
+        (
+            "unknown variable",
+            e("m*x1*x2", "q*x1*x2"),
+            "plant.f[3]",
+            "q*x1",
+        ),
+        (
+            "state beyond x(i+1)",
+            e("\"-0.5*x1 + x2 + 0.1*x2^3\"", "\"-0.5*x1 + x3 + 0.1*x2^3\""),
+            "plant.f[1]",
+            "x3 + 0.1",
+        ),
+        (
+            "u before the last row",
+            e("(1 + 0.2*cos(x1))*x3\"", "(1 + 0.2*cos(x1))*x3 + u\""),
+            "plant.f[2]",
+            "x3 + u",
+        ),
+        (
+            "expression syntax",
+            e("0.4*sin(t) + 0.2*cos(0.5*t)", "0.4*sin(t + 0.2*cos(0.5*t)"),
+            "reference.y",
+            "0.4*sin",
+        ),
+        (
+            "reference uses a state",
+            e("0.4*sin(t) + 0.2*cos(0.5*t)", "0.4*sin(x1)"),
+            "reference.y",
+            "0.4*sin",
+        ),
+        (
+            "disturbance length",
+            e("\"0.1*sin(3*t)\"]", "]").replacen(", ]", "]", 1),
+            "plant.disturbance",
+            "disturbance",
+        ),
+        (
+            "output_step <= 0",
+            r("output_step = 0.005", "output_step = 0"),
+            "simulation.output_step",
+            "output_step",
+        ),
+        (
+            "t_end <= 0",
+            r("t_end = 20.0", "t_end = -1.0"),
+            "simulation.t_end",
+            "t_end",
+        ),
+        (
+            "unknown method",
+            r("atol = 1e-8", "atol = 1e-8\nmethod = \"rk4\""),
+            "simulation.method",
+            "method",
+        ),
+        (
+            "centers_per_state = 0",
+            r("centers_per_state = 5", "centers_per_state = 0"),
+            "controller.fuzzy.centers_per_state",
+            "centers_per_state",
+        ),
+        (
+            "reserved constant name",
+            e("constants = { m = 0.5 }", "constants = { t = 0.5 }"),
+            "plant.constants.t",
+            "constants",
+        ),
+        (
+            "u_range reversed",
+            e("u_range = [-50.0, 50.0]", "u_range = [50.0, -50.0]"),
+            "check.u_range",
+            "u_range",
+        ),
+    ]
+}
+
+#[test]
+fn every_bad_input_names_file_key_line_and_column() {
+    let cases = cases();
+    assert!(cases.len() >= 25);
+    for (what, text, key, needle) in cases {
+        let err = match scenario::load(&text, "bad.toml") {
+            Ok(_) => panic!("{what}: accepted"),
+            Err(e) => e,
+        };
+        assert_eq!(err.file, "bad.toml", "{what}");
+        assert_eq!(err.key, key, "{what}: {err}");
+        if !needle.is_empty() {
+            let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;
+            assert_eq!(err.line, line, "{what}: {err}");
+        }
+        assert!(err.column >= 1, "{what}");
+        let shown = err.to_string();
+        assert!(
+            shown.starts_with(&format!("bad.toml:{}:{}: {key}", err.line, err.column)),
+            "{what}: {shown}"
+        );
+        assert!(err.message.len() > 10, "{what}: message too terse: {shown}");
+    }
+}
+
+#[test]
+fn expression_error_points_at_the_character() {
+    let text = EXPR.replacen("(1 + 0.2*cos(x1))", "(1 + 0.2*sni(x1))", 1);
+    let e = scenario::load(&text, "bad.toml").unwrap_err();
+    let line = text.lines().nth(e.line - 1).unwrap();
+    let at: String = line.chars().skip(e.column - 1).take(3).collect();
+    assert_eq!(at, "sni", "{e}");
+    assert_eq!(e.expr_column, Some(18));
+    assert!(
+        e.to_string()
+            .contains("plant.f[2], column 18: unknown function 'sni'"),
+        "{e}"
+    );
+}

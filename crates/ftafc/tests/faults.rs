@@ -1,0 +1,187 @@
+//! Numerical faults stop a run with a typed reason, its time and context, and keep the
+//! trajectory computed so far; none of them panics or writes a NaN into the samples.
+
+use ftafc::scenario::{self, Scenario};
+use ftafc::{ControllerState, Design, Direction, Fault, Simulation, StopReason, Trajectory};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+fn load(rel: &str) -> Scenario {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(rel);
+    scenario::load(&std::fs::read_to_string(&p).unwrap(), rel).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn run(s: &Scenario) -> Trajectory {
+    let t = Simulation::new(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.x0,
+        s.state0,
+        s.options.clone(),
+    )
+    .run()
+    .unwrap();
+    for smp in &t.samples {
+        let vals = [smp.t, smp.yd, smp.mu, smp.e, smp.u, smp.zeta, smp.nussbaum];
+        assert!(
+            vals.iter()
+                .chain(&smp.x)
+                .chain(&smp.theta)
+                .chain(&smp.alpha)
+                .chain(&smp.z)
+                .all(|v| v.is_finite())
+        );
+    }
+    t
+}
+
+fn last_t(t: &Trajectory) -> f64 {
+    t.samples.last().unwrap().t
+}
+
+#[test]
+fn state_constraint_breach() {
+    let t = run(&load("tests/data/state-constraint.toml"));
+    match t.stop.clone().unwrap() {
+        StopReason::StateConstraint {
+            t: ts,
+            index,
+            bound,
+            value,
+        } => {
+            assert_eq!(index, 1);
+            assert_eq!(bound, 2.0);
+            assert!(
+                (value.abs() - 2.0).abs() < 1e-6,
+                "located at the crossing: {value}"
+            );
+            assert!(ts > 0.5 && ts < 2.0);
+            assert!(last_t(&t) <= ts && last_t(&t) > ts - 0.01);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn non_finite_right_hand_side() {
+    let t = run(&load("tests/data/non-finite.toml"));
+    match t.stop.clone().unwrap() {
+        StopReason::NonFinite { t: ts, what } => {
+            assert!((ts - 0.5).abs() < 1e-6, "{ts}");
+            assert!(what.contains("plant"), "{what}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!((last_t(&t) - 0.495).abs() < 1e-9 || (last_t(&t) - 0.5).abs() < 1e-9);
+}
+
+#[test]
+fn step_limit_and_interrupt() {
+    let mut s = load("../../examples/paper-example-1.toml");
+    s.options.max_steps = 10;
+    let t = run(&s);
+    assert!(
+        matches!(t.stop, Some(StopReason::StepLimit { steps: 10, .. })),
+        "{:?}",
+        t.stop
+    );
+    assert!(!t.samples.is_empty());
+    let mut s = load("../../examples/paper-example-1.toml");
+    s.options.interrupt = Some(Arc::new(AtomicBool::new(true)));
+    let t = run(&s);
+    assert_eq!(t.stop, Some(StopReason::Interrupted { t: 0.0 }));
+    assert_eq!(t.samples.len(), 1);
+    assert_eq!(t.stop.as_ref().unwrap().kind(), "interrupted");
+}
+
+#[test]
+fn step_size_underflow_when_the_loop_outruns_the_integrator() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/unknown-direction.toml"),
+    )
+    .unwrap()
+    .replace("initial_state = [2.05, 0.0]", "initial_state = [2.5, 0.1]");
+    let s = scenario::load(&text, "u.toml").unwrap();
+    let t = run(&s);
+    match t.stop.clone().unwrap() {
+        StopReason::StepSizeUnderflow { t: ts, h } => {
+            assert!(ts > 0.0 && ts < 1e-3 && h < 1e-13);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+fn example1() -> Design {
+    Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 8.0])
+        .gains(&[6.4, 3.2])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn controller_faults_are_typed() {
+    let d = example1();
+    let st = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
+    let yd = [2.0, 0.0, -2.0];
+    assert!(matches!(
+        d.evaluate(0.0, &[3.1, 0.1], &yd, &st),
+        Err(Fault::FunnelExit { .. })
+    ));
+    assert!(matches!(
+        d.evaluate(0.0, &[2.5, 8.1], &yd, &st),
+        Err(Fault::StateConstraint { index: 2, .. })
+    ));
+    assert!(matches!(
+        d.evaluate(0.0, &[f64::NAN, 0.1], &yd, &st),
+        Err(Fault::NonFinite { .. })
+    ));
+    assert!(matches!(
+        d.evaluate(0.0, &[2.5, 0.1], &[f64::INFINITY, 0.0, 0.0], &st),
+        Err(Fault::NonFinite { .. })
+    ));
+    assert!(matches!(
+        d.evaluate(0.0, &[2.5], &yd, &st),
+        Err(Fault::Length { .. })
+    ));
+    let dk = Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 5.0])
+        .gains(&[6.4, 3.2])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .build()
+        .unwrap();
+    assert!(matches!(
+        dk.evaluate(0.0, &[2.5, 0.1], &yd, &st),
+        Err(Fault::VirtualControl { index: 1, .. })
+    ));
+    let dn = Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 8.0])
+        .gains(&[6.4, 3.2])
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .direction(Direction::Unknown)
+        .build()
+        .unwrap();
+    let big = ControllerState::from_raw(&[0.2, 0.2], 27.0);
+    assert!(matches!(
+        dn.evaluate(0.0, &[2.5, 0.1], &yd, &big),
+        Err(Fault::NussbaumOverflow { .. })
+    ));
+    // Messages carry the numbers.
+    let e = d
+        .evaluate(0.0, &[3.1, 0.1], &yd, &st)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("|z1| = 1.1") && e.contains("mu = 1.05"), "{e}");
+}
