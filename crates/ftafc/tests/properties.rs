@@ -99,7 +99,7 @@ proptest! {
             Some(r) => {
                 prop_assert!(!r.kind().is_empty());
                 prop_assert!(r.t().is_finite() && r.t() >= 0.0);
-                prop_assert!(t.samples.last().map_or(true, |x| x.t <= r.t() + 1e-12));
+                prop_assert!(t.samples.last().is_none_or(|x| x.t <= r.t() + 1e-12));
             }
         }
     }
