@@ -76,6 +76,26 @@ enum Command {
         /// Scenario file (TOML).
         file: PathBuf,
     },
+    /// Largest feasible gains K_1..K_{n-1} (paper Section IV, SPEC §8).
+    Feasibility {
+        /// Scenario file (TOML).
+        file: PathBuf,
+        /// `set`: semi-infinite program over Omega; `simulate`: closed-loop runs.
+        #[arg(long, value_enum, default_value = "set")]
+        mode: Mode,
+        /// Write a copy of the scenario with the gains replaced.
+        #[arg(long)]
+        apply: Option<PathBuf>,
+        /// Output folder for feasibility.json (default: out/<file stem>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Mode {
+    Set,
+    Simulate,
 }
 
 fn main() -> ExitCode {
@@ -112,6 +132,12 @@ fn dispatch(cmd: Command) -> Result<u8> {
             zeta,
         } => eval(&file, t, &x, theta, zeta),
         Command::Check { file } => check(&file),
+        Command::Feasibility {
+            file,
+            mode,
+            apply,
+            out,
+        } => feasibility(&file, mode, apply.as_deref(), out),
     }
 }
 
@@ -442,4 +468,184 @@ fn check(file: &Path) -> Result<u8> {
         }
     }
     Ok(code)
+}
+
+fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBuf>) -> Result<u8> {
+    use ftafc::feasibility::{Problem, funnel_fraction, simulate};
+    let text = read(file)?;
+    let scn = scenario::load(&text, &file.display().to_string())?;
+    let (om, set, sim) = scenario::feasibility_setup(&scn)
+        .map_err(|(k, m)| anyhow::anyhow!("{}: {k}: {m}", file.display()))?;
+    let n = scn.design.order();
+    let stem = file
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    let out = out.unwrap_or_else(|| Path::new("out").join(stem));
+    println!("Omega ([feasibility] table; defaults where not given):");
+    println!(
+        "  e_max      = {}   (|z1| <= {:.4} mu(t))",
+        om.e_max,
+        funnel_fraction(om.e_max)
+    );
+    println!("  z_max      = {}   (|z_j|, j = 2..n-1)", om.z_max);
+    println!("  theta_max  = {}", om.theta_max);
+    println!(
+        "  yd_bounds  = {:?}   (|y_d^(j)| <= A_j, j = 0..n-1)",
+        om.yd_bounds
+    );
+    println!("  t          in [0, {:.6}] (T0) for mu^(j)", om.t_max);
+    println!("  k_bounds   = {:?}", set.k_bounds);
+    println!(
+        "  samples    = {}, verify_samples = {}, seed = {}, margin = {}",
+        set.samples, set.verify_samples, set.seed, set.margin
+    );
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_message(format!("{mode:?} mode: searching"));
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let start = std::time::Instant::now();
+    let (gains, json) = match mode {
+        Mode::Set => {
+            let mut yd0 = vec![0.0; n + 1];
+            ftafc::Reference::derivatives(&scn.reference, 0.0, &mut yd0);
+            let rep = Problem::new(&scn.design, &om)
+                .with_initial_point(&scn.x0, &yd0, scn.state0)
+                .solve(&set);
+            bar.finish_and_clear();
+            println!();
+            if rep.infeasible {
+                println!(
+                    "INFEASIBLE: already at the lower gain bounds some sup |alpha_(i-1)| >= k_ci; the terms without K are too large on this Omega (reduce e_max / z_max, or widen k_c)."
+                );
+            }
+            println!(
+                "{:<12} {:>14} {:>14} {:>14}  worst point (e, z_2.., theta.., y_d^(0..), t)",
+                "constraint", "k_ci", "sup|alpha|", "margin"
+            );
+            for c in &rep.constraints {
+                println!(
+                    "{:<12} {:>14.6} {:>14.6} {:>14.6}  {:?}",
+                    format!("|alpha{}|<k_c{}", c.index - 1, c.index),
+                    c.bound,
+                    c.sup,
+                    c.margin,
+                    c.worst_point
+                );
+            }
+            if let Some(a) = &rep.initial_alpha {
+                for (j, v) in a.iter().enumerate() {
+                    println!(
+                        "{:<12} {:>14.6} {:>14.6} {:>14.6}  initial point x(0), t = 0",
+                        format!("|alpha{}(0)|<k_c{}", j + 1, j + 2),
+                        scn.design.k_c()[j + 1],
+                        v,
+                        scn.design.k_c()[j + 1] - v
+                    );
+                }
+            }
+            let json = json!({
+                "mode": "set",
+                "initial_alpha": rep.initial_alpha,
+                "scenario": scn.name,
+                "gains": rep.gains,
+                "verified": rep.verified,
+                "infeasible": rep.infeasible,
+                "rounds": rep.rounds,
+                "evaluations": rep.evaluations,
+                "omega": {
+                    "e_max": om.e_max, "z_max": om.z_max, "theta_max": om.theta_max,
+                    "yd_bounds": om.yd_bounds, "t": [0.0, om.t_max],
+                },
+                "settings": { "k_bounds": set.k_bounds, "samples": set.samples, "verify_samples": set.verify_samples, "seed": set.seed, "margin": set.margin },
+                "constraints": rep.constraints.iter().map(|c| json!({
+                    "index": c.index, "k_c": c.bound, "sup_abs_alpha": report::num(c.sup), "margin": report::num(c.margin),
+                    "worst_point": c.worst_point, "worst_signals": c.worst_signals,
+                })).collect::<Vec<_>>(),
+            });
+            (
+                if rep.infeasible {
+                    None
+                } else {
+                    Some(rep.gains)
+                },
+                json,
+            )
+        }
+        Mode::Simulate => {
+            let rep = simulate(
+                &scn.design,
+                &scn.plant,
+                &scn.reference,
+                &scn.x0,
+                &scn.state0,
+                &sim,
+            );
+            bar.finish_and_clear();
+            println!();
+            println!(
+                "simulate mode: {} closed-loop runs ({} per candidate, spread {} k_c, t_end {})",
+                rep.runs, sim.runs, sim.initial_state_spread, sim.options.t_end
+            );
+            for (i, m) in rep.state_margins.iter().enumerate() {
+                println!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
+            }
+            for (i, m) in rep.alpha_margins.iter().enumerate() {
+                println!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
+            }
+            let ok = rep.all_completed
+                && rep
+                    .state_margins
+                    .iter()
+                    .chain(&rep.alpha_margins)
+                    .all(|&m| m > 0.0);
+            let json = json!({
+                "mode": "simulate", "scenario": scn.name, "gains": rep.gains, "runs": rep.runs,
+                "all_completed": rep.all_completed, "feasible": ok,
+                "state_margins": rep.state_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+                "alpha_margins": rep.alpha_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+                "settings": { "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
+            });
+            (ok.then_some(rep.gains), json)
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let mut json = json;
+    json["wall_time_s"] = json!(wall);
+    json["ftafc_version"] = json!(env!("CARGO_PKG_VERSION"));
+    json["paper_gains"] = json!(scn.design.k());
+    let old = &scn.design.k()[..n - 1];
+    match &gains {
+        Some(g) => println!(
+            "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
+            n - 1,
+            g,
+            old,
+            wall
+        ),
+        None => println!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let path = out.join("feasibility.json");
+    report::write_atomic(
+        &path,
+        (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
+    )?;
+    println!("wrote {}", path.display());
+    if let Some(dest) = apply {
+        let Some(g) = gains.clone() else {
+            bail!("--apply: no feasible gains to apply");
+        };
+        let mut doc: toml_edit::DocumentMut = text
+            .parse()
+            .with_context(|| format!("{}: not TOML", file.display()))?;
+        let mut k: Vec<f64> = scn.design.k().to_vec();
+        k[..n - 1].copy_from_slice(&g);
+        let mut arr = toml_edit::Array::new();
+        for v in k {
+            arr.push(v);
+        }
+        doc["controller"]["k"] = toml_edit::value(arr);
+        report::write_atomic(dest, doc.to_string().as_bytes())?;
+        println!("wrote {} with controller.k replaced", dest.display());
+    }
+    Ok(if gains.is_some() { 0 } else { EXIT_BAD })
 }

@@ -190,7 +190,12 @@ fn check_warns_on_example_2_sufficient_condition() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0));
-    assert!(stdout.lines().all(|l| l.starts_with("pass")), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .all(|l| l.starts_with("pass") || l.starts_with("warn  sampled_control")),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -243,4 +248,61 @@ fn eval_prints_the_conformance_point() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn feasibility_set_mode_writes_json_and_applies() {
+    let dir = tmp("feas");
+    let applied = dir.join("applied.toml");
+    let o = bin()
+        .arg("feasibility")
+        .arg(root().join("examples/paper-example-1.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .arg("--apply")
+        .arg(&applied)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("e_max      = 0.05"),
+        "prints Omega: {stdout}"
+    );
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("feasibility.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["mode"], "set");
+    assert_eq!(v["verified"], true);
+    let k1 = v["gains"][0].as_f64().unwrap();
+    assert!(k1 > 6.4, "K1 = {k1}");
+    let c = &v["constraints"][0];
+    assert!(c["sup_abs_alpha"].as_f64().unwrap() < c["k_c"].as_f64().unwrap());
+    let text = std::fs::read_to_string(&applied).unwrap();
+    assert!(
+        text.contains(&format!("k = [{k1:?}, 3.2]")) || text.contains(&format!("k = [{k1}, 3.2]")),
+        "{text}"
+    );
+    // The applied file is a valid scenario and keeps its comments.
+    assert!(text.starts_with("# Example 1"));
+    let o = bin().arg("check").arg(&applied).output().unwrap();
+    assert_eq!(o.status.code(), Some(0));
+}
+
+#[test]
+fn feasibility_reports_infeasible_omega() {
+    let dir = tmp("infeas");
+    let o = bin()
+        .arg("feasibility")
+        .arg(root().join("examples/paper-example-2.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("feasibility.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["infeasible"], true);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("INFEASIBLE"));
 }

@@ -31,6 +31,7 @@ pub mod conditioning;
 pub mod controller;
 pub mod design;
 pub mod expr;
+pub mod feasibility;
 pub mod fuzzy;
 pub mod nussbaum;
 pub mod performance;

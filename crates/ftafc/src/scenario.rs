@@ -49,6 +49,40 @@ struct Raw {
     controller: Spanned<RawController>,
     simulation: Option<RawSimulation>,
     check: Option<RawCheck>,
+    feasibility: Option<FeasibilityConfig>,
+}
+
+/// The `[feasibility]` table: the set `Omega` and the settings of `ftafc feasibility`. Every
+/// key is optional; the defaults are printed by the command.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FeasibilityConfig {
+    /// `|e| <= e_max` (default 0.05).
+    pub e_max: Option<f64>,
+    /// `|z_j| <= z_max`, `j = 2..n-1` (default 0.1).
+    pub z_max: Option<f64>,
+    /// `0 <= thetahat_j <= theta_max` (default `max(1, 2 max theta0)`).
+    pub theta_max: Option<f64>,
+    /// `|y_d^(j)| <= yd_bounds[j]`, `j = 0..n-1` (default: sampled over the horizon).
+    pub yd_bounds: Option<Vec<f64>>,
+    /// `[lo, hi]` per gain `K_1..K_{n-1}` (default `[0.01, 100]`).
+    pub k_bounds: Option<Vec<[f64; 2]>>,
+    /// Quasi-random points per constraint and round (default 512).
+    pub samples: Option<usize>,
+    /// Points of the verification sample (default 8192).
+    pub verify_samples: Option<usize>,
+    /// Seed of the samples (default 1).
+    pub seed: Option<u64>,
+    /// Relative safety margin on `k_ci` (default 1e-6).
+    pub margin: Option<f64>,
+    /// Simulate mode: perturbation of `x_i(0)` as a fraction of `k_ci` (default 0.02).
+    pub initial_state_spread: Option<f64>,
+    /// Simulate mode: runs per candidate (default 3).
+    pub runs: Option<usize>,
+    /// Simulate mode: largest number of candidates (default 40).
+    pub max_candidates: Option<usize>,
+    /// Simulate mode: horizon of each run (default `simulation.t_end`).
+    pub t_end: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -181,6 +215,8 @@ pub struct Parsed {
     pub options: SimulationOptions,
     /// `check.u_range`.
     pub u_range: Option<[f64; 2]>,
+    /// The `[feasibility]` table.
+    pub feasibility: FeasibilityConfig,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -214,6 +250,8 @@ pub struct Scenario {
     pub options: SimulationOptions,
     /// `check.u_range`.
     pub u_range: Option<[f64; 2]>,
+    /// The `[feasibility]` table.
+    pub feasibility: FeasibilityConfig,
 }
 
 /// 1-based line and column (in characters) of byte `offset` of `text`.
@@ -690,6 +728,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         fuzzy,
         options,
         u_range,
+        feasibility: raw.feasibility.clone().unwrap_or_default(),
     })
 }
 
@@ -1062,6 +1101,7 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
         state0,
         options: p.options,
         u_range: p.u_range,
+        feasibility: p.feasibility,
     })
 }
 
@@ -1289,4 +1329,127 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
         out.push(line(Pass, "sampled_control", format!("fastest mode {stiff:.3e} /s <= {SAMPLED_LIMIT} /s: a 1 kHz sampled controller can follow")));
     }
     (out, pts)
+}
+
+/// The set `Omega` and the search settings of `ftafc feasibility` from the `[feasibility]`
+/// table and the defaults; `Err((key, message))` for an out-of-range value.
+pub fn feasibility_setup(
+    s: &Scenario,
+) -> Result<
+    (
+        crate::feasibility::Omega,
+        crate::feasibility::Settings,
+        crate::feasibility::SimulateSettings,
+    ),
+    (String, String),
+> {
+    use crate::feasibility::{Settings, SimulateSettings, default_omega};
+    let f = &s.feasibility;
+    let n = s.design.order();
+    let bad = |k: &str, m: String| (format!("feasibility.{k}"), m);
+    let positive = |k: &str, v: Option<f64>| -> Result<(), (String, String)> {
+        match v {
+            Some(x) if !(x.is_finite() && x > 0.0) => {
+                Err(bad(k, format!("must be a positive finite number, got {x}")))
+            }
+            _ => Ok(()),
+        }
+    };
+    positive("e_max", f.e_max)?;
+    positive("z_max", f.z_max)?;
+    positive("theta_max", f.theta_max)?;
+    positive("t_end", f.t_end)?;
+    if let Some(m) = f.margin
+        && !(m.is_finite() && (0.0..0.5).contains(&m))
+    {
+        return Err(bad("margin", format!("must lie in [0, 0.5), got {m}")));
+    }
+    if let Some(sp) = f.initial_state_spread
+        && !(sp.is_finite() && (0.0..1.0).contains(&sp))
+    {
+        return Err(bad(
+            "initial_state_spread",
+            format!("must lie in [0, 1), got {sp}"),
+        ));
+    }
+    let yd = match &f.yd_bounds {
+        Some(v) => {
+            if v.len() != n || v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(bad(
+                    "yd_bounds",
+                    format!("needs {n} finite numbers >= 0 (A_0..A_{})", n - 1),
+                ));
+            }
+            v.clone()
+        }
+        None => {
+            crate::assumptions::reference_bounds(&s.reference, s.options.t_end, n)[..n].to_vec()
+        }
+    };
+    let mut om = default_omega(&s.design, yd, s.state0.theta());
+    if let Some(v) = f.e_max {
+        om.e_max = v;
+    }
+    if let Some(v) = f.z_max {
+        om.z_max = v;
+    }
+    if let Some(v) = f.theta_max {
+        om.theta_max = v;
+    }
+    let k_bounds = match &f.k_bounds {
+        Some(b) => {
+            if b.len() != n - 1
+                || b.iter()
+                    .any(|[lo, hi]| !(lo.is_finite() && hi.is_finite() && *lo > 0.0 && lo < hi))
+            {
+                return Err(bad(
+                    "k_bounds",
+                    format!(
+                        "needs {} pairs [lo, hi] with 0 < lo < hi (one per gain K_1..K_{})",
+                        n - 1,
+                        n - 1
+                    ),
+                ));
+            }
+            b.clone()
+        }
+        None => vec![[0.01, 100.0]; n - 1],
+    };
+    let samples = f.samples.unwrap_or(512);
+    let verify_samples = f.verify_samples.unwrap_or(8192);
+    if samples == 0 || verify_samples == 0 || samples > 1_000_000 || verify_samples > 10_000_000 {
+        return Err(bad(
+            "samples",
+            "samples and verify_samples must be between 1 and 1e6 / 1e7".into(),
+        ));
+    }
+    let seed = f.seed.unwrap_or(1);
+    let set = Settings {
+        k_bounds: k_bounds.clone(),
+        samples,
+        verify_samples,
+        seed,
+        margin: f.margin.unwrap_or(1e-6),
+    };
+    let mut options = s.options.clone();
+    if let Some(t) = f.t_end {
+        options.t_end = t;
+    }
+    let runs = f.runs.unwrap_or(3);
+    let max_candidates = f.max_candidates.unwrap_or(40);
+    if runs == 0 || runs > 1000 || max_candidates == 0 || max_candidates > 10_000 {
+        return Err(bad(
+            "runs",
+            "runs must be 1..1000 and max_candidates 1..10000".into(),
+        ));
+    }
+    let sim = SimulateSettings {
+        k_bounds,
+        initial_state_spread: f.initial_state_spread.unwrap_or(0.02),
+        runs,
+        seed,
+        max_candidates,
+        options,
+    };
+    Ok((om, set, sim))
 }

@@ -1,0 +1,124 @@
+//! Feasibility and gain design (issue 5).
+
+use ftafc::feasibility::{Omega, Problem, Settings, default_omega};
+use ftafc::scenario;
+use ftafc::{Design, Simulation};
+use std::path::Path;
+
+fn example(name: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples")
+            .join(name),
+    )
+    .unwrap()
+}
+
+fn settings(n: usize) -> Settings {
+    Settings {
+        k_bounds: vec![[0.01, 50.0]; n - 1],
+        samples: 512,
+        verify_samples: 4096,
+        seed: 1,
+        margin: 1e-6,
+    }
+}
+
+fn omega_of(s: &ftafc::scenario::Scenario) -> Omega {
+    let a = ftafc::assumptions::reference_bounds(&s.reference, s.options.t_end, s.design.order());
+    default_omega(&s.design, a[..s.design.order()].to_vec(), s.state0.theta())
+}
+
+/// `sup |alpha_1|` at gain `k1` with the same sampling as the verification.
+fn sup_at(d: &Design, om: &Omega, k1: f64, s: &Settings) -> f64 {
+    let mut g = d.k().to_vec();
+    g[0] = k1;
+    let d = d.with_gains(&g).unwrap();
+    Problem::new(&d, om)
+        .sup(&d, 1, s.verify_samples, s.seed ^ 0xA5A5_5A5A_1234_5678)
+        .0
+}
+
+#[test]
+fn n2_set_mode_equals_bisection_on_k1() {
+    // Boxes on e small enough that the terms without K1 stay below k_c2 at T0.
+    for (f, e_max) in [
+        ("paper-example-1.toml", 0.05),
+        ("paper-example-2.toml", 0.005),
+    ] {
+        let s = scenario::load(&example(f), f).unwrap();
+        let mut om = omega_of(&s);
+        om.e_max = e_max;
+        let mut st = settings(2);
+        st.k_bounds = vec![[0.01, 2000.0]];
+        let rep = Problem::new(&s.design, &om).solve(&st);
+        assert!(rep.verified, "{f}: {rep:?}");
+        let kc2 = s.design.k_c()[1];
+        let (mut lo, mut hi) = (st.k_bounds[0][0], st.k_bounds[0][1]);
+        assert!(sup_at(&s.design, &om, lo, &st) < kc2);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if sup_at(&s.design, &om, mid, &st) < kc2 {
+                lo = mid
+            } else {
+                hi = mid
+            }
+        }
+        let k1 = rep.gains[0];
+        eprintln!(
+            "{f}: set mode K1 = {k1}, bisection {lo}; sup {} < {kc2}; {} evaluations, {} rounds",
+            rep.constraints[0].sup, rep.evaluations, rep.rounds
+        );
+        assert!(
+            (k1 - lo).abs() <= 1e-4 * lo,
+            "{f}: set mode {k1} vs bisection {lo}"
+        );
+        assert!(rep.constraints[0].margin >= 0.0);
+    }
+}
+
+#[test]
+fn seeded_runs_are_deterministic() {
+    let s = scenario::load(&example("paper-example-1.toml"), "e").unwrap();
+    let om = omega_of(&s);
+    let a = Problem::new(&s.design, &om).solve(&settings(2));
+    let b = Problem::new(&s.design, &om).solve(&settings(2));
+    assert_eq!(a, b);
+}
+
+#[test]
+fn n3_gains_hold_on_a_fresh_sample_and_in_the_loop() {
+    let text = example("third-order.toml");
+    let s = scenario::load(&text, "t").unwrap();
+    let mut om = omega_of(&s);
+    om.e_max = 0.02;
+    om.z_max = 0.01;
+    let mut st = settings(3);
+    st.k_bounds = vec![[0.1, 20.0]; 2];
+    let rep = Problem::new(&s.design, &om).solve(&st);
+    assert!(rep.verified, "{rep:?}");
+    let mut g = s.design.k().to_vec();
+    g[..2].copy_from_slice(&rep.gains);
+    let d = s.design.with_gains(&g).unwrap();
+    let p = Problem::new(&d, &om);
+    for m in 1..3 {
+        let (sup, _) = p.sup(&d, m, 8192, 987654321);
+        assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
+    }
+    eprintln!(
+        "n=3 gains {:?}: {:?}",
+        rep.gains,
+        rep.constraints.iter().map(|c| c.sup).collect::<Vec<_>>()
+    );
+    let mut opts = s.options.clone();
+    opts.t_end = 6.0;
+    let t = Simulation::new(&d, &s.plant, &s.reference, &s.x0, s.state0, opts)
+        .run()
+        .unwrap();
+    assert!(t.completed(), "{:?}", t.stop);
+    let m = t.metrics();
+    assert!(
+        m.constraint_margin.iter().all(|&c| c > 0.0)
+            && m.virtual_control_margin.iter().all(|&c| c > 0.0)
+    );
+}
