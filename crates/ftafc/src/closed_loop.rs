@@ -111,7 +111,7 @@ pub enum StopReason {
         bound: f64,
     },
     /// `|alpha_{i-1}| >= k_ci` (`index = i - 1`).
-    #[error("t = {t}: |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
+    #[error("t = {t}: virtual control outside the next constraint, |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
     VirtualControl {
         t: f64,
         index: usize,

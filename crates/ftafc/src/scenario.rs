@@ -671,7 +671,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     "simulation.method",
                     &m.span(),
                     format!(
-                        "unknown method '{}', expected \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
+                        "unknown method '{}', expected \"radau5\", \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
                         m.get_ref()
                     ),
                 )
@@ -882,10 +882,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                 rule,
                 Some(bad),
                 "",
-                format!(
-                    "{} = {} must be a positive finite number",
-                    bad.key, bad.value
-                ),
+                format!("must be a positive finite number, got {}", bad.value),
             )),
             None => out.push(p.line(
                 Pass,
@@ -911,7 +908,10 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
             "theta0",
             Some(bad),
             "",
-            format!("{} = {} must be a finite number >= 0", bad.key, bad.value),
+            format!(
+                "thetahat(0) must be a finite number >= 0, got {}",
+                bad.value
+            ),
         )),
         None => out.push(p.line(
             Pass,
@@ -947,7 +947,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     }
     // Initial state inside the constraints.
     let mut x_ok = true;
-    for (x, k) in p.initial_state.iter().zip(&p.k_c) {
+    for (i, (x, k)) in p.initial_state.iter().zip(&p.k_c).enumerate() {
         if !(x.value.is_finite() && x.value.abs() < k.value) {
             x_ok = false;
             out.push(p.line(
@@ -956,9 +956,10 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                 Some(x),
                 "",
                 format!(
-                    "|{}| = {} must be below k_c = {}",
-                    x.key,
+                    "|x{}(0)| = {} must be below k_c{} = {}",
+                    i + 1,
                     x.value.abs(),
+                    i + 1,
                     k.value
                 ),
             ));
