@@ -61,15 +61,7 @@ fn evaluation(c: &mut Criterion) {
 }
 
 fn example1(c: &mut Criterion) {
-    let d = Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .build()
-        .unwrap();
+    let d = ftafc::plant::PaperExample1::paper_design();
     let r = Sinusoid::cos(2.0, 1.0);
     let mut g = c.benchmark_group("closed_loop");
     g.sample_size(10);

@@ -4,7 +4,7 @@
 
 use ftafc::plant::PaperExample1;
 use ftafc::reference::Sinusoid;
-use ftafc::{ControllerState, Design, Method, Simulation, SimulationOptions};
+use ftafc::{ControllerState, Method, Simulation, SimulationOptions};
 
 fn main() {
     env_logger::init();
@@ -12,15 +12,7 @@ fn main() {
         .nth(1)
         .and_then(|s| Method::from_name(&s))
         .unwrap_or(Method::Esdirk34);
-    let design = Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .build()
-        .expect("valid design");
+    let design = ftafc::plant::PaperExample1::paper_design();
     let state = ControllerState::new(&[0.2, 0.2], 0.0).expect("valid state");
     let newton_tolerance = std::env::args()
         .nth(2)

@@ -4,6 +4,7 @@
 
 use crate::plant::Plant;
 use crate::reference::{Reference, sup_derivatives};
+use crate::sampling::{PRIMES, halton};
 use num_dual::Dual64;
 
 /// Observed range of one control gain.
@@ -56,20 +57,6 @@ impl GainRange {
         }
     }
 }
-
-/// The `k`-th point of the Halton sequence in base `b`.
-fn halton(mut k: usize, b: usize) -> f64 {
-    let mut f = 1.0;
-    let mut r = 0.0;
-    while k > 0 {
-        f /= b as f64;
-        r += f * (k % b) as f64;
-        k /= b;
-    }
-    r
-}
-
-const PRIMES: [usize; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
 
 /// Samples the box `|x_i| < k_ci` (at `shrink * k_ci`), `u` in `u_range` and `t` in
 /// `[0, t_end]` on `samples` Halton points plus every corner (at `t = 0`), and returns the range
@@ -172,11 +159,5 @@ mod tests {
             Sign::Either,
             "cos x1 changes sign beyond pi/2"
         );
-    }
-
-    #[test]
-    fn halton_is_in_unit_interval_and_spreads() {
-        let v: Vec<f64> = (1..=8).map(|k| halton(k, 2)).collect();
-        assert_eq!(v, vec![0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875, 0.0625]);
     }
 }

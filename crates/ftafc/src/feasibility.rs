@@ -14,6 +14,7 @@
 
 use crate::design::Design;
 use crate::performance::psi;
+use crate::sampling::{PRIMES, halton};
 use crate::{ControllerState, Plant, Reference, Simulation, SimulationOptions};
 use std::f64::consts::PI;
 
@@ -93,19 +94,6 @@ impl SplitMix {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
     }
-}
-
-const PRIMES: [usize; 16] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53];
-
-fn halton(mut k: usize, b: usize) -> f64 {
-    let mut f = 1.0;
-    let mut r = 0.0;
-    while k > 0 {
-        f /= b as f64;
-        r += f * (k % b) as f64;
-        k /= b;
-    }
-    r
 }
 
 /// A shifted (Cranley-Patterson) Halton sample of the unit cube of dimension `dim`.

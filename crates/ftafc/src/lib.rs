@@ -38,6 +38,7 @@ pub mod performance;
 pub mod plant;
 mod radau;
 pub mod reference;
+mod sampling;
 pub mod scenario;
 
 pub use design::{Design, DesignBuilder, DesignError, Direction};

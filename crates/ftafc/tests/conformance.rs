@@ -3,15 +3,7 @@
 use ftafc::{ControllerState, Design};
 
 fn example1() -> Design {
-    Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .build()
-        .unwrap()
+    ftafc::plant::PaperExample1::paper_design()
 }
 
 fn rel(a: f64, b: f64) -> f64 {

@@ -114,15 +114,7 @@ fn step_size_underflow_when_the_loop_outruns_the_integrator() {
 }
 
 fn example1() -> Design {
-    Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .build()
-        .unwrap()
+    ftafc::plant::PaperExample1::paper_design()
 }
 
 #[test]

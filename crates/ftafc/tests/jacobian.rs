@@ -3,7 +3,7 @@
 
 use ftafc::plant::{InvertedPendulum, PaperExample1};
 use ftafc::reference::Sinusoid;
-use ftafc::{ClosedLoop, ControllerState, Design, Direction, Simulation, SimulationOptions};
+use ftafc::{ClosedLoop, ControllerState, Design, Simulation, SimulationOptions};
 
 fn check<P: ftafc::Plant, R: ftafc::Reference>(lp: &ClosedLoop<P, R>, t: f64, y: &[f64]) {
     let m = lp.dim();
@@ -60,15 +60,7 @@ fn along_run<P: ftafc::Plant, R: ftafc::Reference>(
 
 #[test]
 fn example1_jacobian() {
-    let d = Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .build()
-        .unwrap();
+    let d = ftafc::plant::PaperExample1::paper_design();
     let r = Sinusoid::cos(2.0, 1.0);
     let lp = ClosedLoop::new(&d, &PaperExample1, &r);
     along_run(&d, &PaperExample1, &r, &lp, &[2.5, 0.1], 0.0);
@@ -76,16 +68,7 @@ fn example1_jacobian() {
 
 #[test]
 fn example2_jacobian() {
-    let d = Design::builder(2)
-        .performance(0.3, 1.0, 0.01, 1.0)
-        .constraints(&[1.2, 3.5])
-        .gains(&[5.8, 10.0])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
-        .direction(Direction::Unknown)
-        .build()
-        .unwrap();
+    let d = ftafc::plant::InvertedPendulum::paper_design();
     let r = Sinusoid::sin(1.0, 1.0);
     let p = InvertedPendulum::default();
     let lp = ClosedLoop::new(&d, &p, &r);
