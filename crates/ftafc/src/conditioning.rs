@@ -198,8 +198,9 @@ pub fn worst(points: &[Point]) -> (f64, f64, f64) {
 }
 
 /// The smallest `mu_t0` (by bisection in `log mu_t0`, to 1 %) for which the stiffness along the
-/// reference stays below `limit` and the gains stay representable; `None` if even
-/// `mu_t0 = 1e3 * mu0` does not.
+/// reference stays below `limit` and the gains stay representable: larger than the design's
+/// own when that fails, smaller (how far the funnel could still close) when it passes; `None`
+/// if even `mu_t0 = 1e3 * mu0` does not.
 pub fn suggest_mu_t0<P: Plant, R: Reference>(
     design: &Design,
     plant: &P,
@@ -223,22 +224,37 @@ pub fn suggest_mu_t0<P: Plant, R: Reference>(
         }
     };
     let current = design.performance().mu_t0;
-    if ok(current) {
-        return Some(current);
-    }
-    let mut lo = current;
-    let mut hi = current;
-    let cap = 1e3 * design.performance().mu0.max(current);
-    loop {
-        hi *= 2.0;
-        if hi > cap {
-            return None;
+    // Bracket the threshold: [lo, hi] with `ok(hi)` and not `ok(lo)`.
+    let (mut lo, mut hi) = if ok(current) {
+        let mut lo = current;
+        let mut found = false;
+        for _ in 0..30 {
+            lo *= 0.5;
+            if !ok(lo) {
+                found = true;
+                break;
+            }
         }
-        if ok(hi) {
-            break;
+        if !found {
+            return Some(lo);
         }
-        lo = hi;
-    }
+        (lo, 2.0 * lo)
+    } else {
+        let cap = 1e3 * design.performance().mu0.max(current);
+        let mut lo = current;
+        let mut hi = current;
+        loop {
+            hi *= 2.0;
+            if hi > cap {
+                return None;
+            }
+            if ok(hi) {
+                break;
+            }
+            lo = hi;
+        }
+        (lo, hi)
+    };
     while hi / lo > 1.01 {
         let mid = (lo * hi).sqrt();
         if ok(mid) {
