@@ -20,6 +20,25 @@
 //! The library does no I/O. Every numeric routine of the controller is written once, generic
 //! over a [`Scalar`] (an `f64` or a num-dual dual number of any nesting depth), so the partial
 //! derivatives of the virtual controls are exact.
+//!
+//! ```
+//! use ftafc::plant::PaperExample1;
+//! use ftafc::reference::Sinusoid;
+//! use ftafc::{ControllerState, Simulation, SimulationOptions};
+//!
+//! // The controller of the paper's Example 1 at t = 0 (SPEC §9 conformance values).
+//! let design = PaperExample1::paper_design();
+//! let state = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
+//! let out = design.evaluate(0.0, &[2.5, 0.1], &[2.0, 0.0, -2.0], &state).unwrap();
+//! assert!((out.u + 3158.099311571694).abs() < 1e-6);
+//!
+//! // The closed loop for one second.
+//! let options = SimulationOptions { t_end: 1.0, output_step: 0.01, ..SimulationOptions::default() };
+//! let run = Simulation::new(&design, &PaperExample1, &Sinusoid::cos(2.0, 1.0), &[2.5, 0.1], state, options)
+//!     .run()
+//!     .unwrap();
+//! assert!(run.completed() && run.metrics().funnel_held);
+//! ```
 
 // Index loops mirror the paper's subscripts; `!(a < b)` is deliberate: it also catches NaN.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]

@@ -1317,7 +1317,10 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
         out.push(line(
             Pass,
             "conditioning",
-            format!("{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {}", suggestion()),
+            format!(
+                "{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {}",
+                suggestion()
+            ),
         ));
     }
     if stiff > SAMPLED_LIMIT {
