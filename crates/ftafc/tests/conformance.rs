@@ -35,3 +35,53 @@ fn example1_at_t0() {
         );
     }
 }
+
+#[test]
+fn initial_point_rules_of_spec_7() {
+    use ftafc::DesignError;
+    let d = example1();
+    let st = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
+    let yd = [2.0, 0.0, -2.0];
+    assert!(d.check_initial(&[2.5, 0.1], &yd, &st).is_ok());
+    assert!(matches!(
+        d.check_initial(&[3.3, 0.1], &yd, &st),
+        Err(DesignError::InitialStateOutside { index: 1, .. })
+    ));
+    assert!(matches!(
+        d.check_initial(&[2.5, -8.0], &yd, &st),
+        Err(DesignError::InitialStateOutside { index: 2, .. })
+    ));
+    assert!(matches!(
+        d.check_initial(&[0.9, 0.1], &yd, &st),
+        Err(DesignError::InitialFunnel { .. })
+    ));
+    let narrow = Design::builder(2)
+        .performance(0.3, 1.0, 0.05, 1.0)
+        .constraints(&[3.2, 5.0])
+        .gains(d.k())
+        .a(&[1.0, 1.0])
+        .beta(&[5.0, 5.0])
+        .sigma(&[5.0, 5.0])
+        .build()
+        .unwrap();
+    assert!(matches!(
+        narrow.check_initial(&[2.5, 0.1], &yd, &st),
+        Err(DesignError::InitialVirtualControl {
+            index: 1,
+            next: 2,
+            ..
+        })
+    ));
+    assert!(matches!(
+        ControllerState::new(&[0.2, -0.1], 0.0),
+        Err(DesignError::NegativeTheta { index: 2, .. })
+    ));
+    assert!(matches!(
+        ControllerState::new(&[0.2, 0.2], f64::NAN),
+        Err(DesignError::NonFinite { .. })
+    ));
+    assert!(matches!(
+        d.check_initial(&[2.5, f64::INFINITY], &yd, &st),
+        Err(DesignError::NonFinite { .. })
+    ));
+}
