@@ -112,5 +112,5 @@ fn gradients_n3() {
 
 #[test]
 fn gradients_n4() {
-    check_order(4, 100);
+    check_order(4, 200);
 }
