@@ -95,7 +95,7 @@ fn robust_limits(series: &[Series], t_end: f64) -> ((f64, f64), Option<String>) 
         .copied()
         .unwrap_or((0.0, 0.0));
     let note = format!(
-        "off scale: peak {:.4e} at t = {:.4} s (view limited to t >= {:.3} s range)",
+        "off scale: peak {:.4e} at t = {:.4} s (y range fitted to t >= {:.3} s)",
         peak.1,
         peak.0,
         0.02 * t_end
@@ -227,8 +227,6 @@ where
             .draw()
             .map_err(e)?;
         if let Some(note) = note {
-            let (w, h) = area.dim_in_pixel();
-            let _ = (w, h);
             area.draw(&Text::new(
                 note,
                 (100, 16),
