@@ -297,15 +297,11 @@ pub fn figures(
 ) -> Vec<(&'static str, Figure)> {
     let n = traj.n;
     let t0 = traj.design.performance().t0();
-    let t_end = traj
-        .samples
-        .last()
-        .map_or(traj.options.t_end, |s| s.t.max(1e-9))
-        .max(traj.options.t_end.min(1e-9));
+    // The time axis covers the horizon, or what was computed of a stopped run.
     let t_end = if traj.completed() {
         traj.options.t_end
     } else {
-        t_end
+        traj.samples.last().map_or(0.0, |s| s.t).max(1e-9)
     };
     let kc = traj.design.k_c().to_vec();
     let fig = |title: String, panels: Vec<Panel>| Figure {

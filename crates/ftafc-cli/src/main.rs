@@ -7,7 +7,7 @@ mod report;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use ftafc::scenario::{self, Scenario, Status};
-use ftafc::{ControllerState, Simulation, Trajectory};
+use ftafc::{ControllerState, Trajectory};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -192,16 +192,9 @@ fn run_to(
     let mut options = scn.options.clone();
     options.interrupt = Some(interrupt_flag());
     let start = std::time::Instant::now();
-    let traj = Simulation::new(
-        &scn.design,
-        &scn.plant,
-        &scn.reference,
-        &scn.x0,
-        scn.state0,
-        options,
-    )
-    .run()
-    .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let traj = scn
+        .simulate_with(options)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
     let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
     let t0 = scn.design.performance().t0();

@@ -159,6 +159,24 @@ impl Design {
         self.direction
     }
 
+    /// A builder holding this design's constants, to derive a variant.
+    pub fn to_builder(&self) -> DesignBuilder {
+        let p = self.performance;
+        let centers = (0..self.n)
+            .map(|k| self.fuzzy.centers(k).to_vec())
+            .collect();
+        let widths = (0..self.n).map(|k| self.fuzzy.width(k)).collect();
+        Design::builder(self.n)
+            .performance(p.lambda, p.mu0, p.mu_t0, p.tau)
+            .constraints(&self.k_c)
+            .gains(&self.k)
+            .a(&self.a)
+            .beta(&self.beta)
+            .sigma(&self.sigma)
+            .direction(self.direction)
+            .fuzzy_explicit(centers, widths)
+    }
+
     /// A copy with other gains `K` (checked as by the builder).
     pub fn with_gains(&self, k: &[f64]) -> Result<Design, DesignError> {
         check_vec("K", k, self.n, true)?;
@@ -232,14 +250,17 @@ impl DesignBuilder {
         self.direction = Some(d);
         self
     }
-    /// Uniform fuzzy grid with `p` centres per state (SPEC §3 default `p = 5`).
+    /// Uniform fuzzy grid with `p` centres per state (SPEC §3 default `p = 5`); replaces an
+    /// explicit layout given before.
     pub fn centers_per_state(mut self, p: usize) -> Self {
         self.centers_per_state = Some(p);
+        self.explicit_fuzzy = None;
         self
     }
-    /// Explicit fuzzy centres and widths per state.
+    /// Explicit fuzzy centres and widths per state; replaces a uniform grid given before.
     pub fn fuzzy_explicit(mut self, centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
         self.explicit_fuzzy = Some((centers, widths));
+        self.centers_per_state = None;
         self
     }
 
@@ -386,6 +407,20 @@ mod tests {
             .a(&[1.0, 1.0])
             .beta(&[5.0, 5.0])
             .sigma(&[5.0, 5.0])
+    }
+
+    #[test]
+    fn to_builder_round_trips() {
+        let d = base().build().unwrap();
+        assert_eq!(d.to_builder().build().unwrap(), d);
+        // A later uniform grid replaces the copied layout: it follows the new constraints.
+        let v = d
+            .to_builder()
+            .constraints(&[3.2, 5.0])
+            .centers_per_state(5)
+            .build()
+            .unwrap();
+        assert!((v.fuzzy().width(1) - 2.5).abs() < 1e-15);
     }
 
     #[test]

@@ -254,6 +254,30 @@ pub struct Scenario {
     pub feasibility: FeasibilityConfig,
 }
 
+impl Scenario {
+    /// Runs the scenario's closed loop with `options` (usually its own, possibly with an
+    /// interrupt flag or another horizon).
+    pub fn simulate_with(
+        &self,
+        options: SimulationOptions,
+    ) -> Result<crate::Trajectory, crate::closed_loop::SimulationError> {
+        crate::Simulation::new(
+            &self.design,
+            &self.plant,
+            &self.reference,
+            &self.x0,
+            self.state0,
+            options,
+        )
+        .run()
+    }
+
+    /// Runs the scenario's closed loop with its own simulation settings.
+    pub fn simulate(&self) -> Result<crate::Trajectory, crate::closed_loop::SimulationError> {
+        self.simulate_with(self.options.clone())
+    }
+}
+
 /// 1-based line and column (in characters) of byte `offset` of `text`.
 pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());

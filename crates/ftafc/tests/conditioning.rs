@@ -1,11 +1,11 @@
 //! Conditioning diagnostics (issue 7): the stiffness measured along simulated runs, the
 //! pre-run estimate of `check`, its growth with 1/mu, and the flag on a third-order design.
 
+use ftafc::Trajectory;
 use ftafc::conditioning::{
     self, along_reference, along_trajectory, growth_exponent, suggest_mu_t0,
 };
 use ftafc::scenario::{self, Scenario, Status};
-use ftafc::{Simulation, Trajectory};
 use std::path::Path;
 
 fn load_text(text: &str) -> Scenario {
@@ -22,16 +22,7 @@ fn example(name: &str) -> String {
 }
 
 fn run(s: &Scenario) -> Trajectory {
-    Simulation::new(
-        &s.design,
-        &s.plant,
-        &s.reference,
-        &s.x0,
-        s.state0,
-        s.options.clone(),
-    )
-    .run()
-    .unwrap()
+    s.simulate().unwrap()
 }
 
 fn check_example(file: &str, lo: f64, hi: f64) {

@@ -2,7 +2,7 @@
 //! trajectory computed so far; none of them panics or writes a NaN into the samples.
 
 use ftafc::scenario::{self, Scenario};
-use ftafc::{ControllerState, Design, Direction, Fault, Simulation, StopReason, Trajectory};
+use ftafc::{ControllerState, Design, Direction, Fault, StopReason, Trajectory};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -13,16 +13,7 @@ fn load(rel: &str) -> Scenario {
 }
 
 fn run(s: &Scenario) -> Trajectory {
-    let t = Simulation::new(
-        &s.design,
-        &s.plant,
-        &s.reference,
-        &s.x0,
-        s.state0,
-        s.options.clone(),
-    )
-    .run()
-    .unwrap();
+    let t = s.simulate().unwrap();
     for smp in &t.samples {
         let vals = [smp.t, smp.yd, smp.mu, smp.e, smp.u, smp.zeta, smp.nussbaum];
         assert!(
@@ -142,26 +133,18 @@ fn controller_faults_are_typed() {
         d.evaluate(0.0, &[2.5], &yd, &st),
         Err(Fault::Length { .. })
     ));
-    let dk = Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
+    let dk = d
+        .to_builder()
         .constraints(&[3.2, 5.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
+        .centers_per_state(5)
         .build()
         .unwrap();
     assert!(matches!(
         dk.evaluate(0.0, &[2.5, 0.1], &yd, &st),
         Err(Fault::VirtualControl { index: 1, .. })
     ));
-    let dn = Design::builder(2)
-        .performance(0.3, 1.0, 0.05, 1.0)
-        .constraints(&[3.2, 8.0])
-        .gains(&[6.4, 3.2])
-        .a(&[1.0, 1.0])
-        .beta(&[5.0, 5.0])
-        .sigma(&[5.0, 5.0])
+    let dn = d
+        .to_builder()
         .direction(Direction::Unknown)
         .build()
         .unwrap();

@@ -4,7 +4,7 @@
 //! value or a typed fault, never a panic.
 
 use ftafc::scenario;
-use ftafc::{ControllerState, Design, Simulation};
+use ftafc::{ControllerState, Design};
 use proptest::prelude::*;
 
 #[allow(clippy::too_many_arguments)]
@@ -82,8 +82,7 @@ proptest! {
             Ok(s) => s,
             Err(_) => return Ok(()),
         };
-        let t = Simulation::new(&s.design, &s.plant, &s.reference, &s.x0, s.state0, s.options.clone())
-            .run()
+        let t = s.simulate()
             .expect("a checked scenario starts");
         for smp in &t.samples {
             prop_assert!(smp.x.iter().chain(&smp.theta).chain(&smp.alpha).chain(&smp.z).all(|v| v.is_finite()));

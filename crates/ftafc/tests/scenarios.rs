@@ -1,7 +1,7 @@
 //! Whole runs of the bundled scenario files through the library.
 
+use ftafc::Trajectory;
 use ftafc::scenario::{self, Scenario, Status};
-use ftafc::{Simulation, Trajectory};
 use std::path::Path;
 
 fn load(name: &str) -> Scenario {
@@ -13,16 +13,7 @@ fn load(name: &str) -> Scenario {
 }
 
 fn run(s: &Scenario) -> Trajectory {
-    Simulation::new(
-        &s.design,
-        &s.plant,
-        &s.reference,
-        &s.x0,
-        s.state0,
-        s.options.clone(),
-    )
-    .run()
-    .unwrap()
+    s.simulate().unwrap()
 }
 
 fn assert_claims(name: &str, t: &Trajectory) {
