@@ -3,8 +3,8 @@
 //! never a NaN in the samples, never a panic. Random controller inputs, finite or not, give a
 //! value or a typed fault, never a panic.
 
+use ftafc::ControllerState;
 use ftafc::scenario;
-use ftafc::{ControllerState, Design};
 use proptest::prelude::*;
 
 #[allow(clippy::too_many_arguments)]
@@ -111,13 +111,8 @@ proptest! {
         th in prop::array::uniform2(prop::num::f64::ANY),
         zeta in prop::num::f64::ANY,
     ) {
-        let d = Design::builder(2)
-            .performance(0.3, 1.0, 0.05, 1.0)
-            .constraints(&[3.2, 8.0])
-            .gains(&[6.4, 3.2])
-            .a(&[1.0, 1.0])
-            .beta(&[5.0, 5.0])
-            .sigma(&[5.0, 5.0])
+        let d = ftafc::plant::PaperExample1::paper_design()
+            .to_builder()
             .direction(ftafc::Direction::Unknown)
             .build()
             .unwrap();
