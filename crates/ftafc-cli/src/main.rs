@@ -260,6 +260,26 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
         m.max_abs_u, traj.stats.steps, traj.stats.rhs_evaluations, traj.stats.jacobian_evaluations
     );
+    if let Some(e) = &traj.u_error {
+        match (e.max_after_t0, e.relative_after_t0()) {
+            (Some(a), Some(r)) => {
+                println!(
+                    "  estimated error of u: {:.2e} over the run, {a:.2e} after T0 ({:.2e} of its range)",
+                    e.max, r
+                );
+                if e.resolved() == Some(false) {
+                    println!(
+                        "  WARNING: u after T0 is not resolved: its estimated error is {:.1} % of its range; tighten simulation.rtol/atol",
+                        100.0 * r
+                    );
+                }
+            }
+            _ => println!(
+                "  estimated error of u: {:.2e} (the run ended before T0)",
+                e.max
+            ),
+        }
+    }
     println!("  wrote {}", out.display());
 }
 

@@ -110,6 +110,7 @@ pub fn parameters(s: &Scenario) -> Value {
             "rtol": s.options.rtol, "atol": s.options.atol,
             "method": s.options.method.name(), "newton_tolerance": s.options.newton_tolerance,
             "max_steps": s.options.max_steps,
+            "coordinates": s.options.coordinates.name(),
         },
     })
 }
@@ -146,6 +147,13 @@ pub fn summary(
         "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
         "max_abs_u": num(m.max_abs_u),
         "max_abs_u_after_T0": m.max_abs_u_after_t0.map_or(Value::Null, num),
+        "u_error_estimate": traj.u_error.map_or(Value::Null, |e| json!({
+            "max": num(e.max),
+            "max_after_T0": e.max_after_t0.map_or(Value::Null, num),
+            "range_after_T0": e.range_after_t0.map_or(Value::Null, num),
+            "relative_after_T0": e.relative_after_t0().map_or(Value::Null, num),
+            "resolved": e.resolved(),
+        })),
         "samples": traj.samples.len(),
         "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
         "steps": traj.stats.steps,
@@ -155,6 +163,8 @@ pub fn summary(
         "linear_solver_setups": traj.stats.linear_solver_setups,
         "error_test_failures": traj.stats.error_test_failures,
         "newton_failures": traj.stats.newton_failures,
+        "newton_iterations": traj.stats.newton_iterations,
+        "t_stop": traj.stop.as_ref().map_or(Value::Null, |r| num(r.t())),
         "wall_time_s": wall,
         "ftafc_version": env!("CARGO_PKG_VERSION"),
         "parameters": parameters(s),

@@ -174,16 +174,20 @@ pub type ControllerOutput = Evaluation<f64>;
 
 /// The signals step `i` is a function of (only the first entries are used at a level).
 #[derive(Clone, Copy)]
-struct Signals<D> {
+pub(crate) struct Signals<D> {
     x: [D; MAXN],
     yd: [D; MAXN + 1],
     mu: [D; MAXN + 1],
     th: [D; MAXN],
+    /// Rounding corrections of the errors: step `i` uses `z_i = x_i - alpha_{i-1} + dz_i`.
+    /// Zero in state coordinates; in error coordinates `dz_i` is the rounding error of the
+    /// rebuilt `x_i = alpha_{i-1} + z_i`, so that `z_i` keeps its full relative precision.
+    dz: [D; MAXN],
 }
 
 /// What steps `1..i` produce, in the scalar they were evaluated in.
 #[derive(Clone, Copy)]
-struct StepOut<D> {
+pub(crate) struct StepOut<D> {
     /// `alpha_1..alpha_i`; the slot of step `i` holds `-B_i`.
     alpha: [D; MAXN],
     z: [D; MAXN],
@@ -236,6 +240,7 @@ fn lift<D: Scalar, const M: usize>(
         yd: v.yd.map(up),
         mu: v.mu.map(up),
         th: v.th.map(up),
+        dz: v.dz.map(up),
     };
     for j in 1..=m {
         s.x[j - 1] = seed(v.x[j - 1], idx_x(j));
@@ -341,7 +346,7 @@ fn step<D: Scalar>(
         });
     }
     let g = &lower.grad;
-    let z = xi - ap;
+    let z = xi - ap + v.dz[i - 1];
     let ci = barrier::c(k, xi);
     let kzi = barrier::k_z(k, xi, z);
     let rho = barrier::rho(k, xi, ap);
@@ -403,6 +408,100 @@ fn level5<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
     step(d, 5, v, &lower)
 }
 
+/// The controller evaluated from error coordinates (SPEC §5a): the rebuilt states, the
+/// controller output there, and the exact gradient of every virtual control.
+#[derive(Clone, Copy, Debug)]
+pub struct ErrorEvaluation<D> {
+    x: [D; MAXN],
+    /// The controller output at the rebuilt state.
+    pub ev: Evaluation<D>,
+    /// `grads[m - 1]`: gradient of `alpha_m` in the signal layout of [`Design::virtual_control`].
+    grads: [[D; MAXV]; MAXN],
+    yd: [f64; MAXN + 1],
+}
+
+impl<D: Scalar> ErrorEvaluation<D> {
+    /// The rebuilt plant state `x_1..x_n` (`x_i = alpha_{i-1} + z_i`).
+    pub fn x(&self) -> &[D] {
+        &self.x[..self.ev.n]
+    }
+
+    /// `alpha_m'` along the motion of the loop (SPEC §5a), by the chain rule through the exact
+    /// partials: `sum_j dalpha/dx_j x_j' + sum_j dalpha/dy_d^(j) y_d^(j+1)
+    /// + sum_j dalpha/dmu^(j) mu^(j+1) + sum_j dalpha/dthetahat_j thetahat_j'`, with `xdot`
+    /// the true plant derivatives `x_1'..x_m'`.
+    pub fn alpha_dot(&self, m: usize, xdot: &[D]) -> D {
+        let g = &self.grads[m - 1];
+        let (yd, mu) = (&self.yd, &self.ev.mu);
+        let mut s = D::from(0.0);
+        for j in 1..=m {
+            s += g[idx_x(j)] * xdot[j - 1] + g[idx_th(m, j)] * self.ev.theta_dot[j - 1];
+        }
+        for j in 0..=m {
+            s += g[idx_yd(m, j)] * yd[j + 1] + g[idx_mu(m, j)] * mu[j + 1];
+        }
+        s
+    }
+}
+
+/// The recursion of one order in error coordinates: steps `1..n-1` in turn, each lifted to
+/// give `alpha_m` with its gradient and so `x_{m+1} = alpha_m + z_{m+1}`, then step `n`.
+pub(crate) type Rebuild<D> =
+    fn(&Design, &mut Signals<D>, &[D; MAXN], &mut [[D; MAXV]; MAXN]) -> Result<StepOut<D>, Fault>;
+
+macro_rules! rebuild {
+    ($name:ident, $n:literal, $(($m:literal, $len:literal, $level:ident)),+) => {
+        pub(crate) fn $name<D: Scalar>(
+            d: &Design,
+            s: &mut Signals<D>,
+            z: &[D; MAXN],
+            grads: &mut [[D; MAXV]; MAXN],
+        ) -> Result<StepOut<D>, Fault> {
+            #[allow(unused_mut)]
+            let mut lower: Lower<D>;
+            $(
+                lower = lift::<D, $len>(d, $m, s, $level::<DualSVec<D, $len>>)?;
+                grads[$m - 1] = lower.grad;
+                let a = lower.out.alpha[$m - 1];
+                let x = a + z[$m];
+                // The rounding error of the sum (Knuth's TwoSum), so step m + 1 sees z exactly.
+                let bz = x - a;
+                s.dz[$m] = (a - (x - bz)) + (z[$m] - bz);
+                s.x[$m] = x;
+            )+
+            step(d, $n, s, &lower)
+        }
+    };
+}
+rebuild!(rebuild2, 2, (1, 6, level1));
+rebuild!(rebuild3, 3, (1, 6, level1), (2, 10, level2));
+rebuild!(
+    rebuild4,
+    4,
+    (1, 6, level1),
+    (2, 10, level2),
+    (3, 14, level3)
+);
+rebuild!(
+    rebuild5,
+    5,
+    (1, 6, level1),
+    (2, 10, level2),
+    (3, 14, level3),
+    (4, 18, level4)
+);
+
+/// The error-coordinate recursion of order `n` over `D`.
+pub(crate) fn rebuild_fn<D: Scalar>(n: usize) -> Rebuild<D> {
+    match n {
+        2 => rebuild2::<D>,
+        3 => rebuild3::<D>,
+        4 => rebuild4::<D>,
+        5 => rebuild5::<D>,
+        _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
+    }
+}
+
 /// Stack the nested dual numbers of order `n` need, as a rough upper bound.
 fn stack_need<D>(n: usize) -> usize {
     // Components of the innermost number: prod over levels of (4m + 3).
@@ -439,8 +538,103 @@ impl Design {
         zeta: D,
     ) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
+        let (s, mu) = self.signals(t, x, n, yd, theta, zeta)?;
+        let o = match n {
+            2 => level2(self, &s)?,
+            3 => level3(self, &s)?,
+            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || {
+                level4(self, &s)
+            })?,
+            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || {
+                level5(self, &s)
+            })?,
+            _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
+        };
+        self.finish(o, mu, zeta)
+    }
+
+    /// The controller from the error coordinates of SPEC §5a: the states are rebuilt in order,
+    /// `x_1 = x1`, `x_i = alpha_{i-1}(x_1..x_{i-1}, ...) + z_i` (`z = [z_2..z_n]`), and the
+    /// controller is evaluated there. The result also holds the exact gradient of every
+    /// `alpha_m`, from which [`ErrorEvaluation::alpha_dot`] forms `alpha_m'`.
+    pub fn evaluate_error_generic<D: Scalar>(
+        &self,
+        t: f64,
+        x1: D,
+        z: &[D],
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<ErrorEvaluation<D>, Fault> {
+        self.evaluate_error_with(rebuild_fn::<D>(self.n), t, x1, z, yd, theta, zeta)
+    }
+
+    /// [`Design::evaluate_error_generic`] with the recursion of the design's order given
+    /// explicitly, so that a caller over a wide dual number instantiates only that order.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn evaluate_error_with<D: Scalar>(
+        &self,
+        rebuild: Rebuild<D>,
+        t: f64,
+        x1: D,
+        z: &[D],
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<ErrorEvaluation<D>, Fault> {
+        let n = self.n;
+        if z.len() != n - 1 {
+            return Err(Fault::Length {
+                what: "z",
+                expected: n - 1,
+                got: z.len(),
+            });
+        }
+        if z.iter().any(|v| !v.re().is_finite()) {
+            return Err(Fault::NonFinite { what: "z" });
+        }
+        let (mut s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
+        let zero = D::from(0.0);
+        let mut zz = [zero; MAXN];
+        zz[1..n].copy_from_slice(z);
+        let mut grads = [[zero; MAXV]; MAXN];
+        let o = if n >= 4 {
+            stacker::maybe_grow(stack_need::<D>(n), 2 * stack_need::<D>(n), || {
+                rebuild(self, &mut s, &zz, &mut grads)
+            })?
+        } else {
+            rebuild(self, &mut s, &zz, &mut grads)?
+        };
+        let ev = self.finish(o, mu, zeta)?;
+        let mut x = [zero; MAXN];
+        x[..n].copy_from_slice(&s.x[..n]);
+        Ok(ErrorEvaluation {
+            x,
+            ev,
+            grads,
+            yd: {
+                let mut a = [0.0; MAXN + 1];
+                a[..n + 1].copy_from_slice(yd);
+                a
+            },
+        })
+    }
+
+    /// Checks the inputs of an evaluation and lays out its signals; `x` may hold only the
+    /// leading states (the rest are rebuilt by the caller). Returns the signals and
+    /// `mu^(0..n)(t)`.
+    fn signals<D: Scalar>(
+        &self,
+        t: f64,
+        x: &[D],
+        nx: usize,
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<(Signals<D>, [f64; MAXN + 1]), Fault> {
+        let n = self.n;
         for (what, got, expected) in [
-            ("x", x.len(), n),
+            ("x", x.len(), nx),
             ("yd", yd.len(), n + 1),
             ("theta", theta.len(), n),
         ] {
@@ -483,24 +677,26 @@ impl Design {
             yd: [zero; MAXN + 1],
             mu: [zero; MAXN + 1],
             th: [zero; MAXN],
+            dz: [zero; MAXN],
         };
-        s.x[..n].copy_from_slice(x);
+        s.x[..x.len()].copy_from_slice(x);
         s.th[..n].copy_from_slice(theta);
         for j in 0..=n {
             s.yd[j] = D::from(yd[j]);
             s.mu[j] = D::from(mu[j]);
         }
-        let o = match n {
-            2 => level2(self, &s)?,
-            3 => level3(self, &s)?,
-            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || {
-                level4(self, &s)
-            })?,
-            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || {
-                level5(self, &s)
-            })?,
-            _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
-        };
+        Ok((s, mu))
+    }
+
+    /// The last step's `B_n` turned into `u` by the control direction (SPEC §4, §6).
+    fn finish<D: Scalar>(
+        &self,
+        o: StepOut<D>,
+        mu: [f64; MAXN + 1],
+        zeta: D,
+    ) -> Result<Evaluation<D>, Fault> {
+        let n = self.n;
+        let zero = D::from(0.0);
         let b = -o.alpha[n - 1];
         let (u, zeta_dot, nu) = match self.direction {
             Direction::Positive => (-b, zero, zero),
@@ -599,6 +795,7 @@ fn signals_from_slice(m: usize, v: &[f64]) -> Signals<f64> {
         yd: [0.0; MAXN + 1],
         mu: [0.0; MAXN + 1],
         th: [0.0; MAXN],
+        dz: [0.0; MAXN],
     };
     for j in 1..=m {
         s.x[j - 1] = v[idx_x(j)];

@@ -73,9 +73,9 @@ pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
 pub use closed_loop::{
-    ClosedLoop, Method, Metrics, Sample, Simulation, SimulationError, SimulationOptions,
-    SolverStats, StopReason, Trajectory,
+    ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Sample, Simulation,
+    SimulationError, SimulationOptions, SolverStats, StopReason, Trajectory, UErrorEstimate,
 };
-pub use controller::{ControllerOutput, ControllerState, Evaluation, Fault};
+pub use controller::{ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault};
 pub use plant::Plant;
 pub use reference::Reference;

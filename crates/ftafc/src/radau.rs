@@ -1,29 +1,38 @@
-//! Radau IIA (3 stages, order 5, L-stable, stiffly accurate) with full Newton iterations on the
-//! stage equations, for the small dense closed-loop systems of this crate.
+//! Radau IIA (3 stages, order 5, L-stable, stiffly accurate) for the small dense closed-loop
+//! systems of this crate, after Hairer and Wanner's RADAU5: simplified Newton iterations on the
+//! stage equations in the eigenbasis of the Runge-Kutta matrix (one real and one complex
+//! `m x m` system instead of one `3m x 3m` system), a Jacobian kept across steps while Newton
+//! contracts fast, starting values extrapolated from the last collocation polynomial, the
+//! embedded order-3 error estimate filtered by `(I - h gamma0 J)^{-1}`, per-component absolute
+//! tolerances, and dense output from the collocation polynomial.
 //!
-//! Why written here: the closed loop has a fast mode of 1e7..1e10 /s whose error `z_n` enters
-//! the adaptive laws quadratically. Any predictor that leaves the slow manifold makes the first
-//! Newton update inaccurate; the modified-Newton solvers of diffsol (BDF, SDIRK) then see a
-//! convergence rate near 1 on the second iteration, declare divergence and cut the step, and
-//! end up taking 1e5..1e6 steps (see the closing notes of issue 3). Starting every step from
-//! the last state (`Z = 0`) and using the exact Jacobian at every iterate (cheap here: the
-//! system has at most 11 states and the Jacobian comes from dual numbers) converges in a few
-//! iterations at steps orders of magnitude larger. The error estimate is Hairer and Wanner's
-//! embedded order-3 formula filtered by `(I - h gamma0 J)^{-1}`; dense output is the
-//! collocation polynomial.
+//! Why written here: diffsol's BDF and SDIRK methods use a modified Newton whose divergence test
+//! trips on this problem again and again (in state coordinates: 1.6e5 BDF steps on Example 1,
+//! where this method takes about 1.5e3), and no crate offers RADAU5 with per-component
+//! tolerances that the caller may change between steps, which the error-coordinate loop needs
+//! to scale the tolerance of each `z_i` by its effect on `u`.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Complex, DMatrix, DVector};
+
+/// Why the right-hand side or Jacobian could not be evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Failure {
+    /// `F` is undefined at this point: the step is retried smaller.
+    Undefined,
+    /// Stop now (an interrupt): the step is abandoned.
+    Stop,
+}
 
 /// The ODE `y' = F(t, y)` with an exact Jacobian.
 pub(crate) trait System {
-    /// `Err(())` where `F` is undefined (the caller records why).
-    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), ()>;
+    /// `Err` where `F` is undefined (the caller records why).
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Failure>;
     /// Row-major `dim x dim`.
-    fn jacobian(&self, t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), ()>;
-    /// Starting guess for the state at `t + dt` from `y0` and `f0 = F(t, y0)` (default:
-    /// `y0` itself). A system with a known slow manifold projects onto it here.
-    fn guess(&self, _t: f64, y0: &[f64], _f0: &[f64], _dt: f64, out: &mut [f64]) {
-        out.copy_from_slice(y0);
+    fn jacobian(&self, t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), Failure>;
+    /// A starting guess for the state at `t + dt` from `y0` and `f0 = F(t, y0)`, or `false` to
+    /// extrapolate the last collocation polynomial (the default).
+    fn guess(&self, _t: f64, _y0: &[f64], _f0: &[f64], _dt: f64, _out: &mut [f64]) -> bool {
+        false
     }
 }
 
@@ -33,16 +42,26 @@ pub(crate) struct RadauStats {
     pub steps: usize,
     pub rejected: usize,
     pub newton_failures: usize,
+    pub newton_iterations: usize,
     pub rhs: usize,
     pub jacobians: usize,
     pub lu: usize,
 }
 
+/// Radau IIA constants: nodes, matrix, its transformation to block-diagonal form and the
+/// error-estimate weights.
 struct Tableau {
     c: [f64; 3],
-    a: [[f64; 3]; 3],
+    /// Real eigenvalue of `A^{-1}` (`1 / gamma0`).
+    gamma: f64,
+    /// Complex pair `alpha +- i beta` of `A^{-1}`.
+    alpha: f64,
+    beta: f64,
+    /// `A^{-1} = T diag(gamma, [[alpha, beta], [-beta, alpha]]) T^{-1}`.
+    t: [[f64; 3]; 3],
+    ti: [[f64; 3]; 3],
+    /// `gamma0` and the coefficients of the stage increments in the error estimate.
     gamma0: f64,
-    /// Coefficients of the stage increments in the error estimate.
     e: [f64; 3],
 }
 
@@ -62,10 +81,46 @@ fn tableau() -> Tableau {
         ],
         [(16.0 - s6) / 36.0, (16.0 + s6) / 36.0, 1.0 / 9.0],
     ];
+    let am = DMatrix::from_fn(3, 3, |i, j| a[i][j]);
+    let ainv = am.clone().try_inverse().expect("A is regular");
     // gamma0: the real eigenvalue of A.
     let gamma0 = (6.0 + 81f64.cbrt() - 9f64.cbrt()) / 30.0;
+    let gamma = 1.0 / gamma0;
+    // The complex eigenvalues of A^{-1}: trace and determinant of the remaining quadratic.
+    let tr = ainv.trace() - gamma;
+    let det = ainv.determinant() / gamma;
+    let alpha = tr / 2.0;
+    let beta = (det - alpha * alpha).sqrt();
+    // Eigenvectors: (A^{-1} - gamma I) t1 = 0, and (A^{-1} - (alpha + i beta) I)(p + i q) = 0,
+    // for which A^{-1} p = alpha p - beta q, A^{-1} q = beta p + alpha q.
+    let null_real = {
+        let m = &ainv - DMatrix::identity(3, 3) * gamma;
+        null_vector(&m)
+    };
+    let (p, q) = {
+        // Solve with the last component of the complex eigenvector fixed to 1.
+        let mut mc = DMatrix::<Complex<f64>>::zeros(3, 3);
+        for i in 0..3 {
+            for j in 0..3 {
+                mc[(i, j)] = Complex::new(ainv[(i, j)], 0.0);
+            }
+            mc[(i, i)] -= Complex::new(alpha, beta);
+        }
+        let v = null_vector_complex(&mc);
+        (v.map(|z| z.re), v.map(|z| z.im))
+    };
+    // Columns: t1, p, q. With A^{-1} p = alpha p - beta q and A^{-1} q = beta p + alpha q,
+    // T^{-1} A^{-1} T = [[gamma, 0, 0], [0, alpha, beta], [0, -beta, alpha]].
+    let tm = DMatrix::from_fn(3, 3, |i, j| match j {
+        0 => null_real[i],
+        1 => p[i],
+        _ => q[i],
+    });
+    let tim = tm.clone().try_inverse().expect("T is regular");
+    let blk = &tim * &ainv * &tm;
+    debug_assert!((blk[(1, 2)] - beta).abs() < 1e-9 && (blk[(2, 1)] + beta).abs() < 1e-9);
     // Embedded weights (gamma0 at c = 0, bh at c1..c3) of order 3.
-    let m = DMatrix::from_row_slice(
+    let vm = DMatrix::from_row_slice(
         3,
         3,
         &[
@@ -81,19 +136,77 @@ fn tableau() -> Tableau {
         ],
     );
     let rhs = DVector::from_row_slice(&[1.0 - gamma0, 0.5, 1.0 / 3.0]);
-    let bh = m.lu().solve(&rhs).expect("Vandermonde system is regular");
-    let am = DMatrix::from_fn(3, 3, |i, j| a[i][j]);
-    let ainv = am.try_inverse().expect("A is regular");
+    let bh = vm.lu().solve(&rhs).expect("Vandermonde system is regular");
     let mut e = [0.0; 3];
     for (j, ej) in e.iter_mut().enumerate() {
         *ej = (0..3).map(|i| (bh[i] - a[2][i]) * ainv[(i, j)]).sum();
     }
-    Tableau { c, a, gamma0, e }
+    let arr = |m: &DMatrix<f64>| {
+        let mut r = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i][j] = m[(i, j)];
+            }
+        }
+        r
+    };
+    Tableau {
+        c,
+        gamma,
+        alpha: blk[(1, 1)],
+        beta: blk[(1, 2)],
+        t: arr(&tm),
+        ti: arr(&tim),
+        gamma0,
+        e,
+    }
+}
+
+/// A null vector of a singular real 3x3 matrix (the cross product of two independent rows).
+fn null_vector(m: &DMatrix<f64>) -> [f64; 3] {
+    let r = |i: usize| [m[(i, 0)], m[(i, 1)], m[(i, 2)]];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let cands = [cross(r(0), r(1)), cross(r(0), r(2)), cross(r(1), r(2))];
+    let nrm = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>();
+    *cands
+        .iter()
+        .max_by(|a, b| nrm(a).total_cmp(&nrm(b)))
+        .expect("three candidates")
+}
+
+/// A null vector of a singular complex 3x3 matrix (cross product of two rows).
+fn null_vector_complex(m: &DMatrix<Complex<f64>>) -> [Complex<f64>; 3] {
+    let r = |i: usize| [m[(i, 0)], m[(i, 1)], m[(i, 2)]];
+    let cross = |a: [Complex<f64>; 3], b: [Complex<f64>; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let cands = [cross(r(0), r(1)), cross(r(0), r(2)), cross(r(1), r(2))];
+    let nrm = |v: &[Complex<f64>; 3]| v.iter().map(|x| x.norm_sqr()).sum::<f64>();
+    *cands
+        .iter()
+        .max_by(|a, b| nrm(a).total_cmp(&nrm(b)))
+        .expect("three candidates")
 }
 
 /// The last accepted step, for dense output: start time, step size, start state, stage
 /// increments.
-type LastStep = (f64, f64, Vec<f64>, [Vec<f64>; 3]);
+#[derive(Clone)]
+struct LastStep {
+    t0: f64,
+    h: f64,
+    y0: Vec<f64>,
+    z: [Vec<f64>; 3],
+}
 
 /// Radau IIA integrator state.
 pub(crate) struct Radau {
@@ -104,71 +217,98 @@ pub(crate) struct Radau {
     h: f64,
     t_end: f64,
     rtol: f64,
-    atol: f64,
+    /// Absolute tolerance per component; the caller may change it between steps.
+    pub atol: Vec<f64>,
+    /// Newton stops when the estimated remaining error is below this fraction of the
+    /// tolerance.
     newton_tol: f64,
-    /// Previous step, for dense output: start time, step, start state, stage increments.
     prev: Option<LastStep>,
     first: bool,
-    /// Steps are shortened to land on this time (an output time), then resume their size.
+    /// Steps are shortened to land on this time (a breakpoint), then resume their size.
     pub t_stop: f64,
     pub stats: RadauStats,
     max_steps: usize,
+    jac: Vec<f64>,
+    /// The Jacobian held is usable (possibly from an earlier point).
+    jac_valid: bool,
+    /// The Jacobian held was computed at the current `(t, y)`.
+    jac_fresh: bool,
+    /// `h` the factorisations were built with, if they match the Jacobian held.
+    lu_h: Option<f64>,
+    lu_real: Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
+    lu_cplx: Option<nalgebra::LU<Complex<f64>, nalgebra::Dyn, nalgebra::Dyn>>,
+    faccon: f64,
+    /// Local error estimate of the last accepted step (unscaled).
+    pub last_error: Vec<f64>,
 }
 
 /// Why a step could not be taken.
-#[derive(Debug)]
+#[derive(Debug, PartialEq)]
 pub(crate) enum RadauError {
     StepSizeUnderflow { t: f64, h: f64 },
     StepLimit,
+    Stopped,
 }
+
+/// Newton iterations per attempt (RADAU5's default).
+const NIT: usize = 7;
+
+/// The Jacobian is kept for the next step when Newton's contraction `theta / (1 - theta)` was
+/// below this. RADAU5 uses 1e-3; on the paper's examples in error coordinates 1e-2 saves a
+/// fifth of the Jacobians at the same accuracy (measured: 1097 instead of 1460 on Example 1).
+const JACOBIAN_REUSE: f64 = 1e-2;
 
 impl Radau {
     pub fn new(
         y0: &[f64],
         t_end: f64,
         rtol: f64,
-        atol: f64,
+        atol: &[f64],
         newton_tol: f64,
         max_steps: usize,
     ) -> Self {
+        let m = y0.len();
         Radau {
             tab: tableau(),
-            m: y0.len(),
+            m,
             t: 0.0,
             y: y0.to_vec(),
             h: 0.0,
             t_end,
             rtol,
-            atol,
+            atol: atol.to_vec(),
             newton_tol,
             prev: None,
             first: true,
             t_stop: t_end,
             stats: RadauStats::default(),
             max_steps,
+            jac: vec![0.0; m * m],
+            jac_valid: false,
+            jac_fresh: false,
+            lu_h: None,
+            lu_real: None,
+            lu_cplx: None,
+            faccon: 1.0,
+            last_error: vec![0.0; m],
         }
     }
 
+    /// Weighted RMS norm with the scales `atol_k + rtol max(|a_k|, |b_k|)`.
     fn norm(&self, v: &[f64], ya: &[f64], yb: &[f64]) -> f64 {
-        let s: f64 = v
-            .iter()
-            .zip(ya.iter().zip(yb))
-            .map(|(e, (a, b))| {
-                let sc = self.atol + self.rtol * a.abs().max(b.abs());
-                (e / sc) * (e / sc)
-            })
-            .sum();
+        let mut s = 0.0;
+        for k in 0..v.len() {
+            let sc = self.atol[k] + self.rtol * ya[k].abs().max(yb[k].abs());
+            let r = v[k] / sc;
+            s += r * r;
+        }
         (s / v.len() as f64).sqrt()
     }
 
-    fn initial_step<S: System>(&mut self, sys: &S) -> f64 {
-        let mut f0 = vec![0.0; self.m];
-        self.stats.rhs += 1;
-        if sys.rhs(self.t, &self.y, &mut f0).is_err() {
-            return 1e-8;
-        }
+    fn initial_step<S: System>(&mut self, sys: &S, f0: &[f64]) -> f64 {
+        let _ = sys;
         let d0 = self.norm(&self.y, &self.y, &self.y);
-        let d1 = self.norm(&f0, &self.y, &self.y);
+        let d1 = self.norm(f0, &self.y, &self.y);
         let h = if d0 < 1e-5 || d1 < 1e-5 {
             1e-6
         } else {
@@ -177,21 +317,49 @@ impl Radau {
         h.min(self.t_end - self.t).max(1e-12)
     }
 
+    /// Builds `E1 = gamma/h I - J` and `E2 = (alpha - i beta)/h I - J`.
+    fn factor(&mut self, h: f64) {
+        let m = self.m;
+        let (g, a, b) = (self.tab.gamma / h, self.tab.alpha / h, self.tab.beta / h);
+        let mut e1 = DMatrix::<f64>::zeros(m, m);
+        let mut e2 = DMatrix::<Complex<f64>>::zeros(m, m);
+        for r in 0..m {
+            for c in 0..m {
+                let j = self.jac[r * m + c];
+                e1[(r, c)] = -j;
+                e2[(r, c)] = Complex::new(-j, 0.0);
+            }
+            e1[(r, r)] += g;
+            e2[(r, r)] += Complex::new(a, -b);
+        }
+        self.lu_real = Some(e1.lu());
+        self.lu_cplx = Some(e2.lu());
+        self.lu_h = Some(h);
+        self.stats.lu += 1;
+    }
+
     /// One accepted step (retrying internally with smaller steps). Returns whether `t_end`
     /// was reached.
     pub fn step<S: System>(&mut self, sys: &S) -> Result<bool, RadauError> {
         if self.stats.steps >= self.max_steps {
             return Err(RadauError::StepLimit);
         }
-        if self.first {
-            self.h = self.initial_step(sys);
-            self.first = false;
-        }
         let m = self.m;
         let mut f0 = vec![0.0; m];
         self.stats.rhs += 1;
-        let f0_ok = sys.rhs(self.t, &self.y, &mut f0).is_ok();
-        let mut jac = vec![0.0; m * m];
+        let f0_ok = match sys.rhs(self.t, &self.y, &mut f0) {
+            Ok(()) => true,
+            Err(Failure::Stop) => return Err(RadauError::Stopped),
+            Err(Failure::Undefined) => false,
+        };
+        if self.first {
+            self.h = if f0_ok {
+                self.initial_step(sys, &f0)
+            } else {
+                1e-8
+            };
+            self.first = false;
+        }
         let mut rejected_before = false;
         loop {
             let target = self.t_stop.min(self.t_end);
@@ -202,256 +370,334 @@ impl Radau {
                 h = remaining;
             }
             let landing = h == remaining;
-            if h < 1e-14 * self.t.abs().max(1.0) {
+            if !(h >= 1e-14 * self.t.abs().max(1.0)) {
                 return Err(RadauError::StepSizeUnderflow { t: self.t, h });
             }
-            match self.attempt(sys, h, &f0, f0_ok, &mut jac, rejected_before) {
-                Some((z, err)) => {
-                    let fac = (0.9 * err.max(1e-10).powf(-0.25)).clamp(0.2, 5.0);
-                    if err <= 1.0 {
-                        let y_old = self.y.clone();
-                        for k in 0..m {
-                            self.y[k] += z[2][k];
-                        }
-                        self.prev = Some((self.t, h, y_old, z));
-                        self.t = if landing { target } else { self.t + h };
-                        self.stats.steps += 1;
-                        let next = if rejected_before {
-                            h * fac.min(1.0)
-                        } else {
-                            h * fac
-                        };
-                        // A step shortened to land keeps the size the controller had planned.
-                        self.h = if landing && !rejected_before {
-                            next.max(self.h)
-                        } else {
-                            next
-                        };
-                        return Ok(self.t >= self.t_end);
+            if !f0_ok {
+                return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
+            }
+            if !self.jac_valid {
+                self.stats.jacobians += 1;
+                match sys.jacobian(self.t, &self.y, &mut self.jac) {
+                    Ok(()) => {}
+                    Err(Failure::Stop) => return Err(RadauError::Stopped),
+                    Err(Failure::Undefined) => {
+                        return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
                     }
-                    self.stats.rejected += 1;
-                    rejected_before = true;
-                    self.h = h * fac.min(0.5);
                 }
+                self.jac_valid = true;
+                self.jac_fresh = true;
+                self.lu_h = None;
+            }
+            if self.lu_h != Some(h) {
+                self.factor(h);
+            }
+            let z = match self.newton(sys, h, &f0)? {
+                Some(z) => z,
                 None => {
                     self.stats.newton_failures += 1;
-                    rejected_before = true;
-                    self.h = h * 0.25;
+                    if !self.jac_fresh {
+                        // An old Jacobian: refresh it and try the same step again.
+                        self.jac_valid = false;
+                    } else {
+                        rejected_before = true;
+                        self.h = h * 0.5;
+                    }
+                    continue;
                 }
+            };
+            let (err, en) = self.error(sys, h, &f0, &z, rejected_before)?;
+            let fac = (0.9 * en.max(1e-10).powf(-0.25)).clamp(0.2, 8.0);
+            if en <= 1.0 {
+                let y_old = self.y.clone();
+                for k in 0..m {
+                    self.y[k] += z[2][k];
+                }
+                self.last_error = err;
+                self.prev = Some(LastStep {
+                    t0: self.t,
+                    h,
+                    y0: y_old,
+                    z,
+                });
+                self.t = if landing { target } else { self.t + h };
+                self.stats.steps += 1;
+                let mut next = if rejected_before {
+                    h * fac.min(1.0)
+                } else {
+                    h * fac
+                };
+                // A step shortened to land keeps the size the controller had planned.
+                if landing && !rejected_before {
+                    next = next.max(self.h);
+                }
+                // Keep the factorisation when the change would be small.
+                if self.lu_h == Some(h) && next >= h && next <= 1.2 * h {
+                    next = h;
+                }
+                self.h = next;
+                // Keep the Jacobian while Newton contracts fast (RADAU5's `thet`).
+                self.jac_fresh = false;
+                if self.faccon > JACOBIAN_REUSE {
+                    self.jac_valid = false;
+                }
+                return Ok(self.t >= self.t_end);
             }
+            self.stats.rejected += 1;
+            rejected_before = true;
+            self.h = if self.stats.steps == 0 {
+                h * 0.1
+            } else {
+                h * fac.min(0.5)
+            };
         }
     }
 
-    /// Solves the stage equations from the system's starting guess, first by Newton with the
-    /// stage Jacobians of the guess kept fixed (one LU), then, if that does not contract, by
-    /// full Newton; returns the stage increments and the scaled error estimate, or `None`.
-    /// (Simplified Newton with the single Jacobian at the step's start was tried on the
-    /// paper's examples: it does not contract on this problem.)
-    fn attempt<S: System>(
-        &mut self,
-        sys: &S,
-        h: f64,
-        f0: &[f64],
-        f0_ok: bool,
-        jac: &mut [f64],
-        rejected_before: bool,
-    ) -> Option<([Vec<f64>; 3], f64)> {
-        if !f0_ok {
-            return None;
-        }
-        let m = self.m;
-        self.stats.jacobians += 1;
-        sys.jacobian(self.t, &self.y, jac).ok()?;
-        let j0 = jac.to_vec();
-        let z = match self.newton(sys, h, f0, jac, false) {
-            Some(z) => z,
-            None => self.newton(sys, h, f0, jac, true)?,
-        };
-        // Error estimate: (I - h gamma0 J0)^{-1} (gamma0 h f0 + sum e_j Z_j).
-        let tab = &self.tab;
-        let g = h * tab.gamma0;
-        let mut mat = DMatrix::<f64>::identity(m, m);
-        for r in 0..m {
-            for c in 0..m {
-                mat[(r, c)] -= g * j0[r * m + c];
-            }
-        }
-        let lu = mat.lu();
-        self.stats.lu += 1;
-        let raw: Vec<f64> = (0..m)
-            .map(|k| g * f0[k] + tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k])
-            .collect();
-        let mut err = lu.solve(&DVector::from_column_slice(&raw))?;
-        let y1: Vec<f64> = (0..m).map(|k| self.y[k] + z[2][k]).collect();
-        let mut en = self.norm(err.as_slice(), &self.y, &y1);
-        if en >= 1.0 && (self.stats.steps == 0 || rejected_before) {
-            // Hairer's improved estimate for very stiff components.
-            let ye: Vec<f64> = (0..m).map(|k| self.y[k] + err[k]).collect();
-            let mut fe = vec![0.0; m];
-            self.stats.rhs += 1;
-            if sys.rhs(self.t, &ye, &mut fe).is_ok() {
-                let tab = &self.tab;
-                let raw2: Vec<f64> = (0..m)
-                    .map(|k| {
-                        g * fe[k] + tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k]
-                    })
-                    .collect();
-                if let Some(e2) = lu.solve(&DVector::from_column_slice(&raw2)) {
-                    err = e2;
-                    en = self.norm(err.as_slice(), &self.y, &y1);
-                }
-            }
-        }
-        if !en.is_finite() {
-            return None;
-        }
-        Some((z, en))
-    }
-
-    /// Newton on `G(Z) = Z - h (A x I) F(y + Z) = 0`. With `full` the iteration matrix is
-    /// rebuilt from the exact Jacobian at every stage and iterate; without, it is built once
-    /// from the stage Jacobians at the starting guess.
+    /// Simplified Newton on `Z - h (A x I) F(y + Z) = 0` in the eigenbasis of `A`; `None` when
+    /// it does not converge (or `F` is undefined at an iterate).
     fn newton<S: System>(
         &mut self,
         sys: &S,
         h: f64,
         f0: &[f64],
-        jac: &mut [f64],
-        full: bool,
-    ) -> Option<[Vec<f64>; 3]> {
+    ) -> Result<Option<[Vec<f64>; 3]>, RadauError> {
         let m = self.m;
-        let n3 = 3 * m;
+        let tab = &self.tab;
         let mut z: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+        // Starting values.
         let mut g = vec![0.0; m];
+        let mut custom = true;
         for (j, zj) in z.iter_mut().enumerate() {
-            sys.guess(self.t, &self.y, f0, self.tab.c[j] * h, &mut g);
-            if g.iter().all(|v| v.is_finite()) {
-                for k in 0..m {
-                    zj[k] = g[k] - self.y[k];
-                }
-            }
-        }
-        let mut fz: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
-        let mut yst = vec![0.0; m];
-        let mut big = DMatrix::<f64>::zeros(n3, n3);
-        let mut res = DVector::<f64>::zeros(n3);
-        let assemble = |big: &mut DMatrix<f64>, j: usize, jm: &[f64], a: &[[f64; 3]; 3]| {
-            for i in 0..3 {
-                let ha = h * a[i][j];
-                for r in 0..m {
-                    for c in 0..m {
-                        big[(i * m + r, j * m + c)] =
-                            if i == j && r == c { 1.0 } else { 0.0 } - ha * jm[r * m + c];
+            if sys.guess(self.t, &self.y, f0, tab.c[j] * h, &mut g) {
+                if g.iter().all(|v| v.is_finite()) {
+                    for k in 0..m {
+                        zj[k] = g[k] - self.y[k];
                     }
                 }
+            } else {
+                custom = false;
             }
-        };
-        let mut min_norm = f64::INFINITY;
-        let mut last_norm = f64::INFINITY;
-        let mut lu = None;
-        for iter in 0..(if full { 12 } else { 8 }) {
+        }
+        if !custom && let Some(p) = &self.prev {
+            for (j, zj) in z.iter_mut().enumerate() {
+                let tj = self.t + tab.c[j] * h;
+                let v = interpolate_step(p, &tab.c, tj);
+                for k in 0..m {
+                    zj[k] = v[k] - self.y[k];
+                }
+            }
+            if z.iter().flatten().any(|v| !v.is_finite()) {
+                z = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+            }
+        }
+        // W = (T^{-1} x I) Z.
+        let mut w: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+        for i in 0..3 {
+            for k in 0..m {
+                w[i][k] = (0..3).map(|j| tab.ti[i][j] * z[j][k]).sum();
+            }
+        }
+        let (gh, ah, bh) = (tab.gamma / h, tab.alpha / h, tab.beta / h);
+        let mut fz: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+        let mut yst = vec![0.0; m];
+        let mut faccon = self.faccon.max(f64::EPSILON).powf(0.8);
+        let mut dyno_old = 0.0;
+        let fnewt = self.newton_tol;
+        let mut r1 = DVector::<f64>::zeros(m);
+        let mut r2 = DVector::<Complex<f64>>::zeros(m);
+        for iter in 0..NIT {
+            self.stats.newton_iterations += 1;
             for j in 0..3 {
                 for k in 0..m {
                     yst[k] = self.y[k] + z[j][k];
                 }
-                let tj = self.t + self.tab.c[j] * h;
+                let tj = self.t + tab.c[j] * h;
                 self.stats.rhs += 1;
-                sys.rhs(tj, &yst, &mut fz[j]).ok()?;
-                if full || iter == 0 {
-                    self.stats.jacobians += 1;
-                    sys.jacobian(tj, &yst, jac).ok()?;
-                    assemble(&mut big, j, jac, &self.tab.a);
+                match sys.rhs(tj, &yst, &mut fz[j]) {
+                    Ok(()) => {}
+                    Err(Failure::Stop) => return Err(RadauError::Stopped),
+                    Err(Failure::Undefined) => return Ok(None),
                 }
+            }
+            for k in 0..m {
+                let tf = |i: usize| (0..3).map(|j| tab.ti[i][j] * fz[j][k]).sum::<f64>();
+                r1[k] = tf(0) - gh * w[0][k];
+                let re = tf(1) - (ah * w[1][k] + bh * w[2][k]);
+                let im = tf(2) - (-bh * w[1][k] + ah * w[2][k]);
+                r2[k] = Complex::new(re, im);
+            }
+            let d1 = self.lu_real.as_ref().and_then(|lu| lu.solve(&r1));
+            let d2 = self.lu_cplx.as_ref().and_then(|lu| lu.solve(&r2));
+            let (Some(d1), Some(d2)) = (d1, d2) else {
+                return Ok(None);
+            };
+            let dw = [
+                d1.as_slice().to_vec(),
+                d2.iter().map(|c| c.re).collect::<Vec<_>>(),
+                d2.iter().map(|c| c.im).collect::<Vec<_>>(),
+            ];
+            if dw.iter().flatten().any(|v| !v.is_finite()) {
+                return Ok(None);
+            }
+            // Size of the update, in the tolerance norm of the stage increments.
+            let mut dz = vec![0.0; m];
+            let mut dyno: f64 = 0.0;
+            for i in 0..3 {
+                for k in 0..m {
+                    w[i][k] += dw[i][k];
+                    dz[k] = (0..3).map(|j| tab.t[i][j] * dw[j][k]).sum();
+                }
+                dyno = dyno.max(self.norm(&dz, &self.y, &self.y));
             }
             for i in 0..3 {
-                for r in 0..m {
-                    let s: f64 = (0..3).map(|j| self.tab.a[i][j] * fz[j][r]).sum();
-                    res[i * m + r] = -(z[i][r] - h * s);
+                for k in 0..m {
+                    z[i][k] = (0..3).map(|j| tab.t[i][j] * w[j][k]).sum();
                 }
             }
-            if full || iter == 0 {
-                self.stats.lu += 1;
-                lu = Some(big.clone().lu());
-            }
-            let dz = lu.as_ref()?.solve(&res)?;
-            if dz.iter().any(|v| !v.is_finite()) {
-                return None;
-            }
-            for i in 0..3 {
-                for r in 0..m {
-                    z[i][r] += dz[i * m + r];
+            if iter > 0 {
+                let theta = dyno / dyno_old;
+                if !(theta < 0.99) {
+                    return Ok(None);
                 }
+                faccon = theta / (1.0 - theta);
             }
-            let mut worst: f64 = 0.0;
-            for i in 0..3 {
-                let yi: Vec<f64> = (0..m).map(|k| self.y[k] + z[i][k]).collect();
-                worst = worst.max(self.norm(&dz.as_slice()[i * m..(i + 1) * m], &self.y, &yi));
+            dyno_old = dyno.max(f64::EPSILON);
+            if faccon * dyno <= fnewt {
+                self.faccon = faccon;
+                return Ok(Some(z));
             }
-            if worst <= self.newton_tol {
-                return Some(z);
-            }
-            if full {
-                // Full Newton may wander before it converges quadratically; growth by orders
-                // of magnitude over the smallest update so far means divergence.
-                if worst > 1e4 * min_norm && worst > 1.0 {
-                    return None;
-                }
-            } else if iter > 0 && worst > 0.9 * last_norm {
-                // The iteration matrix from the starting guess must contract.
-                return None;
-            }
-            last_norm = worst;
-            min_norm = min_norm.min(worst);
         }
-        None
+        Ok(None)
+    }
+
+    /// The embedded error estimate `(gamma/h I - J)^{-1} (f0 + sum e_j Z_j / (h gamma0))`
+    /// (unscaled) and its tolerance norm; Hairer's improved estimate after a rejection.
+    fn error<S: System>(
+        &mut self,
+        sys: &S,
+        h: f64,
+        f0: &[f64],
+        z: &[Vec<f64>; 3],
+        rejected_before: bool,
+    ) -> Result<(Vec<f64>, f64), RadauError> {
+        let m = self.m;
+        let tab = &self.tab;
+        let hg = h * tab.gamma0;
+        let ez: Vec<f64> = (0..m)
+            .map(|k| (tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k]) / hg)
+            .collect();
+        let lu = self.lu_real.as_ref().expect("factorised before Newton");
+        let solve = |f: &[f64]| {
+            let raw = DVector::from_iterator(m, (0..m).map(|k| f[k] + ez[k]));
+            lu.solve(&raw)
+        };
+        let Some(mut err) = solve(f0) else {
+            return Ok((vec![f64::NAN; m], f64::INFINITY));
+        };
+        let y1: Vec<f64> = (0..m).map(|k| self.y[k] + z[2][k]).collect();
+        let mut en = self.norm(err.as_slice(), &self.y, &y1);
+        if en >= 1.0 && (self.stats.steps == 0 || rejected_before) {
+            let ye: Vec<f64> = (0..m).map(|k| self.y[k] + err[k]).collect();
+            let mut fe = vec![0.0; m];
+            self.stats.rhs += 1;
+            match sys.rhs(self.t, &ye, &mut fe) {
+                Ok(()) => {
+                    let lu = self.lu_real.as_ref().expect("factorised");
+                    let raw = DVector::from_iterator(m, (0..m).map(|k| fe[k] + ez[k]));
+                    if let Some(e2) = lu.solve(&raw) {
+                        err = e2;
+                        en = self.norm(err.as_slice(), &self.y, &y1);
+                    }
+                }
+                Err(Failure::Stop) => return Err(RadauError::Stopped),
+                Err(Failure::Undefined) => {}
+            }
+        }
+        if !en.is_finite() {
+            en = f64::INFINITY;
+        }
+        Ok((err.as_slice().to_vec(), en))
     }
 
     /// The collocation polynomial of the last step at `t` (within that step).
     pub fn interpolate(&self, t: f64) -> Option<Vec<f64>> {
-        let (t0, h, y0, z) = self.prev.as_ref()?;
-        let s = (t - t0) / h;
-        let nodes = [0.0, self.tab.c[0], self.tab.c[1], 1.0];
-        // Lagrange basis on the nodes; the value at node 0 is Z = 0.
-        let mut w = [0.0; 4];
-        for (i, wi) in w.iter_mut().enumerate() {
-            let mut p = 1.0;
-            for (j, &nj) in nodes.iter().enumerate() {
-                if i != j {
-                    p *= (s - nj) / (nodes[i] - nj);
-                }
-            }
-            *wi = p;
-        }
-        Some(
-            (0..self.m)
-                .map(|k| y0[k] + w[1] * z[0][k] + w[2] * z[1][k] + w[3] * z[2][k])
-                .collect(),
-        )
+        self.prev
+            .as_ref()
+            .map(|p| interpolate_step(p, &self.tab.c, t))
     }
+
+    /// Start and end of the last accepted step.
+    #[cfg(test)]
+    pub fn last_step(&self) -> Option<(f64, f64)> {
+        self.prev.as_ref().map(|p| (p.t0, self.t))
+    }
+}
+
+/// The collocation polynomial of step `p` at `t` (Lagrange form on `0, c1, c2, 1`).
+fn interpolate_step(p: &LastStep, c: &[f64; 3], t: f64) -> Vec<f64> {
+    let s = (t - p.t0) / p.h;
+    let nodes = [0.0, c[0], c[1], 1.0];
+    let mut w = [0.0; 4];
+    for (i, wi) in w.iter_mut().enumerate() {
+        let mut q = 1.0;
+        for (j, &nj) in nodes.iter().enumerate() {
+            if i != j {
+                q *= (s - nj) / (nodes[i] - nj);
+            }
+        }
+        *wi = q;
+    }
+    (0..p.y0.len())
+        .map(|k| p.y0[k] + w[1] * p.z[0][k] + w[2] * p.z[1][k] + w[3] * p.z[2][k])
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// y' = -50 (y - cos t), a stiff linear problem with a known solution.
+    /// `y0' = -1e4 (y0 - cos t) - sin t`, `y1' = y0 - 2 y1`: stiff, with the known solution
+    /// `y0 = cos t` from `y0(0) = 1`.
     struct Prothero;
     impl System for Prothero {
-        fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), ()> {
+        fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Failure> {
             dy[0] = -1e4 * (y[0] - t.cos()) - t.sin();
             dy[1] = y[0] - 2.0 * y[1];
             Ok(())
         }
-        fn jacobian(&self, _t: f64, _y: &[f64], j: &mut [f64]) -> Result<(), ()> {
+        fn jacobian(&self, _t: f64, _y: &[f64], j: &mut [f64]) -> Result<(), Failure> {
             j.copy_from_slice(&[-1e4, 0.0, 1.0, -2.0]);
             Ok(())
         }
     }
 
     fn solve(rtol: f64) -> (f64, usize) {
-        let mut r = Radau::new(&[1.0, 0.0], 2.0, rtol, rtol * 1e-2, 1e-3, 1_000_000);
+        let mut r = Radau::new(&[1.0, 0.0], 2.0, rtol, &[rtol * 1e-2; 2], 0.03, 1_000_000);
         while !r.step(&Prothero).unwrap() {}
         (r.y[0], r.stats.steps)
+    }
+
+    #[test]
+    fn transformation_block_diagonalises_the_inverse_matrix() {
+        let tab = tableau();
+        // gamma0 = 1/gamma is the real eigenvalue of A; alpha +- i beta RADAU5's constants.
+        assert!(
+            (tab.gamma - 3.637834252744496).abs() < 1e-12,
+            "{}",
+            tab.gamma
+        );
+        assert!(
+            (tab.alpha - 2.681082873627752).abs() < 1e-12,
+            "{}",
+            tab.alpha
+        );
+        assert!((tab.beta - 3.050430199247411).abs() < 1e-12, "{}", tab.beta);
+        for i in 0..3 {
+            for j in 0..3 {
+                let id: f64 = (0..3).map(|k| tab.t[i][k] * tab.ti[k][j]).sum();
+                assert!((id - f64::from(u8::from(i == j))).abs() < 1e-12);
+            }
+        }
     }
 
     #[test]
@@ -468,36 +714,36 @@ mod tests {
 
     #[test]
     fn order_five_on_fixed_steps() {
-        // Non-stiff y' = -y on [0, 1] with fixed steps: error ratio between h and h/2 ~ 2^5.
+        // Non-stiff y' = -y + sin 5t on [0, 1] with fixed steps: error ratio between h and
+        // h/2 ~ 2^5.
         struct Decay;
         impl System for Decay {
-            fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), ()> {
-                dy[0] = -y[0] + (5.0 * _t).sin();
+            fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Failure> {
+                dy[0] = -y[0] + (5.0 * t).sin();
                 Ok(())
             }
-            fn jacobian(&self, _t: f64, _y: &[f64], j: &mut [f64]) -> Result<(), ()> {
+            fn jacobian(&self, _t: f64, _y: &[f64], j: &mut [f64]) -> Result<(), Failure> {
                 j[0] = -1.0;
                 Ok(())
             }
         }
         let run = |steps: usize| {
-            let mut r = Radau::new(&[1.0], 1.0, 1e-3, 1e-3, 1e-14, 10_000);
+            let mut r = Radau::new(&[1.0], 1.0, 1e-3, &[1e-3], 1e-12, 10_000);
             r.first = false;
+            let h = 1.0 / steps as f64;
             for _ in 0..steps {
-                r.h = 1.0 / steps as f64;
-                let f0 = {
-                    let mut f = [0.0];
-                    Decay.rhs(r.t, &r.y, &mut f).unwrap();
-                    f
-                };
-                let mut jac = [0.0];
-                let (z, _) = r.attempt(&Decay, r.h, &f0, true, &mut jac, false).unwrap();
+                let mut f0 = [0.0];
+                Decay.rhs(r.t, &r.y, &mut f0).unwrap();
+                Decay.jacobian(r.t, &r.y, &mut r.jac).unwrap();
+                r.factor(h);
+                r.faccon = 1.0;
+                let z = r.newton(&Decay, h, &f0).unwrap().unwrap();
                 r.y[0] += z[2][0];
-                r.t += r.h;
+                r.t += h;
+                r.prev = None;
             }
             r.y[0]
         };
-        // Reference by a very fine run.
         let exact = run(2000);
         let e1 = (run(10) - exact).abs();
         let e2 = (run(20) - exact).abs();
@@ -507,12 +753,12 @@ mod tests {
 
     #[test]
     fn dense_output_matches_endpoints() {
-        let mut r = Radau::new(&[1.0, 0.0], 1.0, 1e-6, 1e-8, 1e-3, 1000);
+        let mut r = Radau::new(&[1.0, 0.0], 1.0, 1e-6, &[1e-8; 2], 0.03, 1000);
         let y_start = r.y.clone();
         r.step(&Prothero).unwrap();
-        let (t0, h, _, _) = r.prev.clone().unwrap();
+        let (t0, t1) = r.last_step().unwrap();
         let a = r.interpolate(t0).unwrap();
-        let b = r.interpolate(t0 + h).unwrap();
+        let b = r.interpolate(t1).unwrap();
         assert!((a[0] - y_start[0]).abs() < 1e-15);
         assert!((b[0] - r.y[0]).abs() < 1e-12);
     }

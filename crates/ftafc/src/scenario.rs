@@ -6,7 +6,7 @@
 //! expressions), then [`rules`] applies the checks of SPEC §7, each as one [`CheckLine`];
 //! [`load`] does both and fails on the first failed rule.
 
-use crate::closed_loop::{Method, SimulationOptions};
+use crate::closed_loop::{Coordinates, Method, SimulationOptions};
 use crate::controller::ControllerState;
 use crate::design::{Design, Direction};
 use crate::plant::{ExprPlant, Plant, PlantModel};
@@ -146,6 +146,7 @@ struct RawSimulation {
     atol: Option<SNum>,
     max_steps: Option<Spanned<i64>>,
     method: Option<Spanned<String>>,
+    coordinates: Option<Spanned<String>>,
     newton_tolerance: Option<SNum>,
 }
 
@@ -700,6 +701,31 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     ),
                 )
             })?;
+        }
+        if let Some(c) = &s.coordinates {
+            options.coordinates = Coordinates::from_name(c.get_ref()).ok_or_else(|| {
+                cx.err(
+                    "simulation.coordinates",
+                    &c.span(),
+                    format!(
+                        "unknown coordinates '{}', expected \"error\" or \"state\"",
+                        c.get_ref()
+                    ),
+                )
+            })?;
+        }
+        if let Some(v) = &s.rtol
+            && options.rtol < crate::closed_loop::MIN_RTOL
+        {
+            return Err(cx.err(
+                "simulation.rtol",
+                &v.span(),
+                format!(
+                    "rtol = {} is below machine precision (at least {:e})",
+                    options.rtol,
+                    crate::closed_loop::MIN_RTOL
+                ),
+            ));
         }
         if let (Some(te), Some(os)) = (&s.t_end, &s.output_step)
             && options.t_end / options.output_step > 1e8

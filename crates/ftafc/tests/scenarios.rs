@@ -45,13 +45,18 @@ fn expression_plant_matches_builtin_example_1() {
     assert_claims("expr", &b);
     assert_eq!(a.samples.len(), b.samples.len());
     let mut worst: f64 = 0.0;
+    let scale: Vec<f64> = (0..2)
+        .map(|i| a.samples.iter().map(|s| s.x[i].abs()).fold(0.0, f64::max))
+        .collect();
     for (sa, sb) in a.samples.iter().zip(&b.samples) {
         assert_eq!(sa.t, sb.t);
         for i in 0..2 {
-            worst = worst.max((sa.x[i] - sb.x[i]).abs() / (1e-8 + 1e-6 * sa.x[i].abs()));
+            worst = worst.max((sa.x[i] - sb.x[i]).abs() / (1e-8 + 1e-6 * scale[i]));
         }
     }
-    // Within the solver tolerance (rtol 1e-6, atol 1e-8) at every output point.
+    // Within the solver tolerance (rtol 1e-6, atol 1e-8) relative to each state's size over the
+    // run: in error coordinates x2 = alpha1 + z2 is rebuilt, so its error is alpha1's error,
+    // which a relative tolerance taken where x2 crosses zero would not bound.
     assert!(worst < 1.0, "largest deviation {worst} tolerance units");
 }
 

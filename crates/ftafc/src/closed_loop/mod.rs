@@ -1,0 +1,1287 @@
+//! Closed loop of plant and controller (SPEC §5), integrated by this crate's Radau IIA method
+//! (or, for comparison, diffsol's BDF and SDIRK methods) with exact Jacobians from num-dual.
+//!
+//! Two formulations of the same loop:
+//! - [`ErrorLoop`] (default): backstepping error coordinates
+//!   `w = (x_1, z_2..z_n, thetahat, zeta)` (SPEC §5a). The fast errors `z_i` are states of
+//!   their own, so their tolerances can be set by what they do to `u`: the absolute tolerance of
+//!   `z_i` is `min(atol, U_TOLERANCE (atol + rtol |u|) / |du/dz_i|)`, which holds the local
+//!   error of `u` to [`U_TOLERANCE`] times the `atol + rtol |x|` rule of the states.
+//! - [`ClosedLoop`]: the plant's coordinates `[x, thetahat, zeta]`, the paper's formulation.
+//!
+//! A run stops with a [`StopReason`] and keeps the trajectory computed so far when
+//! `|z1| >= mu(t)`, `|x_i| >= k_ci`, `|alpha_{i-1}| >= k_ci`, or a value stops being finite,
+//! judged on the accepted trajectory only: the time of the fault is located by bisection on the
+//! integrator's dense output, and the last admissible point is the last row. The metrics cover
+//! every accepted step and the stop, not only the output rows.
+
+mod error_form;
+mod state_form;
+
+pub use error_form::ErrorLoop;
+pub use state_form::ClosedLoop;
+
+use crate::controller::{ControllerState, Evaluation, Fault};
+use crate::design::{Design, DesignError};
+use crate::plant::Plant;
+use crate::radau::{Failure, Radau, RadauError, System};
+use crate::reference::Reference;
+use crate::{MAX_ORDER, Scalar};
+use diffsol::{
+    NalgebraLU, NalgebraMat, OdeBuilder, OdeEquationsImplicit, OdeSolverMethod,
+    OdeSolverStopReason, Vector,
+};
+use std::cell::{Cell, RefCell};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use thiserror::Error;
+
+const MAXN: usize = MAX_ORDER;
+
+/// In error coordinates the local error of `u` is held to `U_TOLERANCE (atol + rtol |u|)`
+/// through the tolerances of the `z_i`. Measured against runs at rtol 1e-10: with 100 the
+/// error of `u` after `T0` is 8e-5 (Example 1) and 1.4e-4 (Example 2) of its range at the
+/// default tolerances; with 1 it is 7e-6 but takes 2.5 times the steps, with 1000 it is 4e-4.
+pub const U_TOLERANCE: f64 = 100.0;
+
+/// Smallest relative tolerance accepted: below it the error test asks for more than f64
+/// resolves.
+pub const MIN_RTOL: f64 = 1e-14;
+
+/// The implicit integration method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Radau IIA of order 5 with full Newton (this crate's [`crate::radau`] module; default).
+    Radau5,
+    /// diffsol's variable-order BDF (orders 1-5).
+    Bdf,
+    /// diffsol's TR-BDF2 (L-stable, order 2 SDIRK).
+    TrBdf2,
+    /// diffsol's ESDIRK34 (L-stable, order 3).
+    Esdirk34,
+}
+
+impl Method {
+    /// Name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Radau5 => "radau5",
+            Method::Bdf => "bdf",
+            Method::TrBdf2 => "tr-bdf2",
+            Method::Esdirk34 => "esdirk34",
+        }
+    }
+    /// Parses a scenario-file name.
+    pub fn from_name(s: &str) -> Option<Method> {
+        match s {
+            "radau5" => Some(Method::Radau5),
+            "bdf" => Some(Method::Bdf),
+            "tr-bdf2" => Some(Method::TrBdf2),
+            "esdirk34" => Some(Method::Esdirk34),
+            _ => None,
+        }
+    }
+}
+
+/// The coordinates the loop is integrated in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Coordinates {
+    /// Backstepping error coordinates `w = (x_1, z_2..z_n, thetahat, zeta)` (SPEC §5a; default).
+    Error,
+    /// The plant's coordinates `[x, thetahat, zeta]` (SPEC §5).
+    State,
+}
+
+impl Coordinates {
+    /// Name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Coordinates::Error => "error",
+            Coordinates::State => "state",
+        }
+    }
+    /// Parses a scenario-file name.
+    pub fn from_name(s: &str) -> Option<Coordinates> {
+        match s {
+            "error" => Some(Coordinates::Error),
+            "state" => Some(Coordinates::State),
+            _ => None,
+        }
+    }
+}
+
+/// Integration settings.
+#[derive(Clone, Debug)]
+pub struct SimulationOptions {
+    /// Final time.
+    pub t_end: f64,
+    /// Spacing of the uniform output grid.
+    pub output_step: f64,
+    /// Relative tolerance (default 1e-6).
+    pub rtol: f64,
+    /// Absolute tolerance (default 1e-8); for the errors `z_i` of the error coordinates it is
+    /// tightened to `U_TOLERANCE (atol + rtol |u|) / |du/dz_i|` where that is smaller.
+    pub atol: f64,
+    /// Largest number of accepted steps before the run stops.
+    pub max_steps: usize,
+    /// Newton stops when its estimated remaining error is below this fraction of the error
+    /// tolerance (default 0.01).
+    pub newton_tolerance: f64,
+    /// Integration method.
+    pub method: Method,
+    /// Coordinates of the integration (default [`Coordinates::Error`]).
+    pub coordinates: Coordinates,
+    /// Set from outside (e.g. on SIGINT) to stop the run with [`StopReason::Interrupted`].
+    /// Checked at every evaluation of the loop, so a long step is interrupted too.
+    pub interrupt: Option<Arc<AtomicBool>>,
+}
+
+impl Default for SimulationOptions {
+    fn default() -> Self {
+        SimulationOptions {
+            t_end: 20.0,
+            output_step: 0.005,
+            rtol: 1e-6,
+            atol: 1e-8,
+            max_steps: 2_000_000,
+            newton_tolerance: 0.01,
+            method: Method::Radau5,
+            coordinates: Coordinates::Error,
+            interrupt: None,
+        }
+    }
+}
+
+/// Why a run stopped before `t_end` (SPEC §5). Indices are 1-based.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum StopReason {
+    /// `|z1| >= mu(t)`.
+    #[error("t = {t}: tracking error left the funnel, |z1| = {} >= mu = {mu}", z1.abs())]
+    FunnelExit { t: f64, z1: f64, mu: f64 },
+    /// `|x_i| >= k_ci`.
+    #[error("t = {t}: state constraint breached, |x{index}| = {} >= k_c{index} = {bound}", value.abs())]
+    StateConstraint {
+        t: f64,
+        index: usize,
+        value: f64,
+        bound: f64,
+    },
+    /// `|alpha_{i-1}| >= k_ci` (`index = i - 1`).
+    #[error("t = {t}: virtual control outside the next constraint, |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
+    VirtualControl {
+        t: f64,
+        index: usize,
+        value: f64,
+        bound: f64,
+    },
+    /// `exp(zeta^2)` beyond f64.
+    #[error("t = {t}: Nussbaum gain overflow, |zeta| = {zeta} > {limit}")]
+    NussbaumOverflow { t: f64, zeta: f64, limit: f64 },
+    /// A controller or plant value stopped being finite.
+    #[error("t = {t}: non-finite value in {what}")]
+    NonFinite { t: f64, what: String },
+    /// The solver failed (step size underflow, repeated Newton failures, ...).
+    #[error("t = {t}: solver failure: {message}")]
+    SolverFailure { t: f64, message: String },
+    /// The step size fell below what f64 time can resolve.
+    #[error(
+        "t = {t}: step size underflow (h = {h:e}): the loop changes faster than the integrator can resolve"
+    )]
+    StepSizeUnderflow { t: f64, h: f64 },
+    /// The step limit was reached.
+    #[error("t = {t}: step limit of {steps} accepted steps reached")]
+    StepLimit { t: f64, steps: usize },
+    /// Stopped from outside.
+    #[error("t = {t}: interrupted")]
+    Interrupted { t: f64 },
+}
+
+impl StopReason {
+    /// Stable machine-readable name (used in `summary.json`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StopReason::FunnelExit { .. } => "funnel_exit",
+            StopReason::StateConstraint { .. } => "state_constraint",
+            StopReason::VirtualControl { .. } => "virtual_control_constraint",
+            StopReason::NussbaumOverflow { .. } => "nussbaum_overflow",
+            StopReason::NonFinite { .. } => "non_finite",
+            StopReason::SolverFailure { .. } => "solver_failure",
+            StopReason::StepSizeUnderflow { .. } => "step_size_underflow",
+            StopReason::StepLimit { .. } => "step_limit",
+            StopReason::Interrupted { .. } => "interrupted",
+        }
+    }
+    /// Time of the stop.
+    pub fn t(&self) -> f64 {
+        match self {
+            StopReason::FunnelExit { t, .. }
+            | StopReason::StateConstraint { t, .. }
+            | StopReason::VirtualControl { t, .. }
+            | StopReason::NussbaumOverflow { t, .. }
+            | StopReason::NonFinite { t, .. }
+            | StopReason::SolverFailure { t, .. }
+            | StopReason::StepSizeUnderflow { t, .. }
+            | StopReason::StepLimit { t, .. }
+            | StopReason::Interrupted { t } => *t,
+        }
+    }
+    /// The state or step index concerned, if any.
+    pub fn index(&self) -> Option<usize> {
+        match self {
+            StopReason::StateConstraint { index, .. }
+            | StopReason::VirtualControl { index, .. } => Some(*index),
+            _ => None,
+        }
+    }
+
+    fn from_fault(t: f64, f: Fault) -> StopReason {
+        match f {
+            Fault::FunnelExit { z1, mu } => StopReason::FunnelExit { t, z1, mu },
+            Fault::StateConstraint {
+                index,
+                value,
+                bound,
+            } => StopReason::StateConstraint {
+                t,
+                index,
+                value,
+                bound,
+            },
+            Fault::VirtualControl {
+                index,
+                value,
+                bound,
+            } => StopReason::VirtualControl {
+                t,
+                index,
+                value,
+                bound,
+            },
+            Fault::NussbaumOverflow { zeta, limit } => {
+                StopReason::NussbaumOverflow { t, zeta, limit }
+            }
+            Fault::NonFinite { what } => StopReason::NonFinite {
+                t,
+                what: what.to_string(),
+            },
+            Fault::Length { .. } => StopReason::NonFinite {
+                t,
+                what: f.to_string(),
+            },
+        }
+    }
+}
+
+/// Errors that prevent a run from starting.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum SimulationError {
+    /// A design or initial-point check failed.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// The plant's order differs from the design's.
+    #[error("plant order {plant} differs from design order {design}")]
+    Order { plant: usize, design: usize },
+    /// An option is out of range.
+    #[error("simulation option {name} = {value}: {expected}")]
+    Option {
+        name: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
+    /// The solver could not be set up.
+    #[error("solver setup failed: {0}")]
+    Setup(String),
+}
+
+/// One row of the output grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// Time.
+    pub t: f64,
+    /// Plant state `x_1..x_n` (first `n` entries).
+    pub x: [f64; MAXN],
+    /// Reference `y_d(t)`.
+    pub yd: f64,
+    /// Funnel `mu(t)`.
+    pub mu: f64,
+    /// Transformed error `e`.
+    pub e: f64,
+    /// Virtual controls `alpha_1..alpha_{n-1}`.
+    pub alpha: [f64; MAXN],
+    /// Errors `z_1..z_n`.
+    pub z: [f64; MAXN],
+    /// Control input `u`.
+    pub u: f64,
+    /// Adaptive parameters `thetahat_1..thetahat_n`.
+    pub theta: [f64; MAXN],
+    /// Nussbaum argument `zeta` (0 for a known direction).
+    pub zeta: f64,
+    /// Nussbaum gain `N(zeta)` (0 for a known direction).
+    pub nussbaum: f64,
+}
+
+impl Sample {
+    /// A sample of the controller output `ev` at the plant state `x` (adaptive state left 0).
+    fn from_evaluation(t: f64, yd: f64, x: &[f64], ev: &Evaluation<f64>) -> Sample {
+        let n = ev.order();
+        let mut s = Sample {
+            t,
+            x: [0.0; MAXN],
+            yd,
+            mu: ev.mu()[0],
+            e: ev.e,
+            alpha: [0.0; MAXN],
+            z: [0.0; MAXN],
+            u: ev.u,
+            theta: [0.0; MAXN],
+            zeta: 0.0,
+            nussbaum: ev.nussbaum,
+        };
+        s.x[..n].copy_from_slice(&x[..n]);
+        s.alpha[..n - 1].copy_from_slice(ev.alpha());
+        s.z[..n].copy_from_slice(ev.z());
+        s
+    }
+}
+
+/// Solver statistics of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolverStats {
+    /// Accepted steps.
+    pub steps: usize,
+    /// Right-hand side evaluations.
+    pub rhs_evaluations: usize,
+    /// Jacobian-vector products (diffsol's methods; each is one dual-number evaluation).
+    pub jvp_evaluations: usize,
+    /// Full Jacobians formed.
+    pub jacobian_evaluations: usize,
+    /// LU factorisations.
+    pub linear_solver_setups: usize,
+    /// Rejected steps (local error test).
+    pub error_test_failures: usize,
+    /// Newton convergence failures.
+    pub newton_failures: usize,
+    /// Newton iterations (Radau IIA only).
+    pub newton_iterations: usize,
+}
+
+/// An estimate of the error in `u` along the run: the integrator's local error estimate of
+/// each accepted step projected through the exact `du/dw` (SPEC §5a). For the stiff errors
+/// `z_i`, whose global error is their local error, this is the error with which `u` is known.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UErrorEstimate {
+    /// Largest over the run.
+    pub max: f64,
+    /// Largest over `t >= T0` (`None` if the run ended before `T0`).
+    pub max_after_t0: Option<f64>,
+    /// `max u - min u` over `t >= T0`.
+    pub range_after_t0: Option<f64>,
+}
+
+impl UErrorEstimate {
+    /// Share of the range of `u` after `T0` that the estimate amounts to (`None` before `T0`).
+    pub fn relative_after_t0(&self) -> Option<f64> {
+        match (self.max_after_t0, self.range_after_t0) {
+            (Some(e), Some(r)) if r > 0.0 => Some(e / r),
+            (Some(e), Some(_)) => Some(if e > 0.0 { f64::INFINITY } else { 0.0 }),
+            _ => None,
+        }
+    }
+    /// Whether `u` after `T0` is resolved to 1 % of its range (`None` before `T0`).
+    pub fn resolved(&self) -> Option<bool> {
+        self.relative_after_t0().map(|r| r <= 0.01)
+    }
+}
+
+/// Extremes over every point the run computed (output rows, accepted steps, the stop).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Extremes {
+    /// `max |x_i|`; a breached constraint counts with the breaching value.
+    pub max_abs_x: [f64; MAXN],
+    /// `max |alpha_i|`; likewise.
+    pub max_abs_alpha: [f64; MAXN],
+    /// `max |u|`.
+    pub max_abs_u: f64,
+    /// `max |u|` over `t >= T0`.
+    pub max_abs_u_after_t0: Option<f64>,
+    /// `max |z1|` over `t >= T0`.
+    pub max_abs_z1_after_t0: Option<f64>,
+    /// `min u`, `max u` over `t >= T0`.
+    pub u_after_t0: Option<(f64, f64)>,
+    /// `|z1| < mu` at every point.
+    pub funnel_held: bool,
+    /// Last time reached on the accepted trajectory.
+    pub t_last: f64,
+}
+
+impl Extremes {
+    fn new() -> Self {
+        Extremes {
+            max_abs_x: [0.0; MAXN],
+            max_abs_alpha: [0.0; MAXN],
+            max_abs_u: 0.0,
+            max_abs_u_after_t0: None,
+            max_abs_z1_after_t0: None,
+            u_after_t0: None,
+            funnel_held: true,
+            t_last: 0.0,
+        }
+    }
+
+    fn observe(&mut self, s: &Sample, n: usize, t0: f64) {
+        for i in 0..n {
+            self.max_abs_x[i] = self.max_abs_x[i].max(s.x[i].abs());
+        }
+        for i in 0..n - 1 {
+            self.max_abs_alpha[i] = self.max_abs_alpha[i].max(s.alpha[i].abs());
+        }
+        self.max_abs_u = self.max_abs_u.max(s.u.abs());
+        if !(s.z[0].abs() < s.mu) {
+            self.funnel_held = false;
+        }
+        if s.t >= t0 {
+            let up = |o: Option<f64>, v: f64| Some(o.map_or(v, |m: f64| m.max(v)));
+            self.max_abs_u_after_t0 = up(self.max_abs_u_after_t0, s.u.abs());
+            self.max_abs_z1_after_t0 = up(self.max_abs_z1_after_t0, s.z[0].abs());
+            self.u_after_t0 = Some(match self.u_after_t0 {
+                None => (s.u, s.u),
+                Some((a, b)) => (a.min(s.u), b.max(s.u)),
+            });
+        }
+        self.t_last = self.t_last.max(s.t);
+    }
+
+    /// Folds the breaching value of a stop into the extremes.
+    fn observe_stop(&mut self, r: &StopReason) {
+        match *r {
+            StopReason::StateConstraint { index, value, .. } => {
+                self.max_abs_x[index - 1] = self.max_abs_x[index - 1].max(value.abs());
+            }
+            StopReason::VirtualControl { index, value, .. } => {
+                self.max_abs_alpha[index - 1] = self.max_abs_alpha[index - 1].max(value.abs());
+            }
+            StopReason::FunnelExit { .. } => self.funnel_held = false,
+            _ => {}
+        }
+    }
+}
+
+/// How long after `T0` a run must have gone on before it may be called settled: one tenth of
+/// `T0`, at least 0.5 s.
+pub fn settle_window(t0: f64) -> f64 {
+    (0.1 * t0).max(0.5)
+}
+
+/// The result of a run: the samples on the output grid, why it stopped (if it did), and the
+/// parameters that produced it.
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    /// Plant order.
+    pub n: usize,
+    /// Whether the Nussbaum controller ran (columns `zeta, N`).
+    pub nussbaum: bool,
+    /// Samples on the output grid up to the stop; a stopped run ends with its last admissible
+    /// point.
+    pub samples: Vec<Sample>,
+    /// `None` when the run reached `t_end`.
+    pub stop: Option<StopReason>,
+    /// Solver statistics.
+    pub stats: SolverStats,
+    /// Extremes over every point computed.
+    pub extremes: Extremes,
+    /// The estimated error of `u` (Radau IIA only).
+    pub u_error: Option<UErrorEstimate>,
+    /// The design used.
+    pub design: Design,
+    /// The options used (without the interrupt flag).
+    pub options: SimulationOptions,
+}
+
+impl Trajectory {
+    /// Whether the run reached `t_end`.
+    pub fn completed(&self) -> bool {
+        self.stop.is_none()
+    }
+}
+
+/// A closed-loop simulation: design, plant, reference, initial point and options.
+pub struct Simulation<'a, P: Plant, R: Reference> {
+    design: &'a Design,
+    plant: &'a P,
+    reference: &'a R,
+    x0: Vec<f64>,
+    state0: ControllerState,
+    options: SimulationOptions,
+}
+
+/// The plant's rates `x' = f(t, x, u) + d(t)`, `Err` when one is not finite.
+fn plant_rates<P: Plant, D: Scalar>(
+    plant: &P,
+    t: f64,
+    x: &[D],
+    u: D,
+    dx: &mut [D],
+) -> Result<(), Fault> {
+    plant.dynamics(t, x, u, dx);
+    if dx.iter().any(|v| !v.re().is_finite()) {
+        return Err(Fault::NonFinite {
+            what: "plant dynamics",
+        });
+    }
+    Ok(())
+}
+
+/// A formulation of the loop as an ODE `y' = F(t, y)` for the integrators.
+pub(crate) trait Form {
+    fn dim(&self) -> usize;
+    fn order(&self) -> usize;
+    fn nussbaum(&self) -> bool;
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Fault>;
+    /// The Jacobian (row-major) and `du/dy`; returns `u`.
+    fn jacobian_u(&self, t: f64, y: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault>;
+    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault>;
+    /// A starting guess for Newton (`false`: extrapolate the last step).
+    fn guess(&self, _t: f64, _y0: &[f64], _f0: &[f64], _dt: f64, _out: &mut [f64]) -> bool {
+        false
+    }
+    /// Whether component `k`'s absolute tolerance is scaled by its effect on `u`.
+    fn scaled(&self, k: usize) -> bool;
+    /// The output row at `(t, y)`, `Err` where the point is inadmissible.
+    fn sample(&self, t: f64, y: &[f64]) -> Result<Sample, Fault>;
+    #[allow(dead_code)]
+    fn state_of(&self, t: f64, y: &[f64]) -> Vec<f64>;
+}
+
+impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
+    /// A simulation from `x(0) = x0` and the adaptive state `state0`.
+    pub fn new(
+        design: &'a Design,
+        plant: &'a P,
+        reference: &'a R,
+        x0: &[f64],
+        state0: ControllerState,
+        options: SimulationOptions,
+    ) -> Self {
+        Simulation {
+            design,
+            plant,
+            reference,
+            x0: x0.to_vec(),
+            state0,
+            options,
+        }
+    }
+
+    fn check(&self) -> Result<(), SimulationError> {
+        let n = self.design.order();
+        if self.plant.order() != n {
+            return Err(SimulationError::Order {
+                plant: self.plant.order(),
+                design: n,
+            });
+        }
+        let o = &self.options;
+        let positive = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(SimulationError::Option {
+                    name,
+                    value: v,
+                    expected: "must be a positive finite number",
+                })
+            }
+        };
+        positive("t_end", o.t_end)?;
+        positive("output_step", o.output_step)?;
+        positive("rtol", o.rtol)?;
+        positive("atol", o.atol)?;
+        positive("newton_tolerance", o.newton_tolerance)?;
+        if o.rtol < MIN_RTOL {
+            return Err(SimulationError::Option {
+                name: "rtol",
+                value: o.rtol,
+                expected: "is below machine precision (at least 1e-14)",
+            });
+        }
+        if o.t_end / o.output_step > 1e8 {
+            return Err(SimulationError::Option {
+                name: "output_step",
+                value: o.output_step,
+                expected: "gives more than 1e8 output rows",
+            });
+        }
+        let mut yd = [0.0; MAXN + 1];
+        self.reference.derivatives(0.0, &mut yd[..n + 1]);
+        self.design
+            .check_initial(&self.x0, &yd[..n + 1], &self.state0)?;
+        Ok(())
+    }
+
+    /// Runs the loop to `t_end` or to the first fault. `Err` only when the run cannot start.
+    pub fn run(&self) -> Result<Trajectory, SimulationError> {
+        self.check()?;
+        let n = self.design.order();
+        let state_form = ClosedLoop::new(self.design, self.plant, self.reference);
+        let dim = state_form.dim();
+        let mut y0 = vec![0.0; dim];
+        y0[..n].copy_from_slice(&self.x0);
+        y0[n..2 * n].copy_from_slice(self.state0.theta());
+        if state_form.nussbaum() {
+            y0[2 * n] = self.state0.zeta;
+        }
+        let (samples, stop, stats, extremes, u_error) = match self.options.coordinates {
+            Coordinates::State => self.run_form(&state_form, &y0)?,
+            Coordinates::Error => {
+                let ef = ErrorLoop::new(self.design, self.plant, self.reference);
+                let w0 = ef.from_state(0.0, &y0).map_err(|f| {
+                    SimulationError::Design(DesignError::InitialEvaluation(f.to_string()))
+                })?;
+                self.run_form(&ef, &w0)?
+            }
+        };
+        let mut options = self.options.clone();
+        options.interrupt = None;
+        Ok(Trajectory {
+            n,
+            nussbaum: state_form.nussbaum(),
+            samples,
+            stop,
+            stats,
+            extremes,
+            u_error,
+            design: self.design.clone(),
+            options,
+        })
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn run_form<F: Form>(
+        &self,
+        form: &F,
+        y0: &[f64],
+    ) -> Result<
+        (
+            Vec<Sample>,
+            Option<StopReason>,
+            SolverStats,
+            Extremes,
+            Option<UErrorEstimate>,
+        ),
+        SimulationError,
+    > {
+        let o = &self.options;
+        let sys = Recording::new(form, o);
+        let t0 = self.design.performance().t0();
+        match o.method {
+            Method::Radau5 => {
+                let atol = sys.tolerances(0.0, y0, o);
+                let mut st = RadauStepper {
+                    radau: Radau::new(y0, o.t_end, o.rtol, &atol, o.newton_tolerance, o.max_steps),
+                    sys: &sys,
+                    options: o,
+                    jacobians_seen: 0,
+                };
+                let r = drive(&mut st, form, y0, o, t0);
+                Ok((r.samples, r.stop, st.stats(), r.extremes, r.u_error))
+            }
+            method => {
+                let r = self.run_diffsol(method, &sys, y0, t0)?;
+                Ok((r.0, r.1, r.2, r.3, None))
+            }
+        }
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn run_diffsol<F: Form>(
+        &self,
+        method: Method,
+        sys: &Recording<'_, F>,
+        y0: &[f64],
+        t0: f64,
+    ) -> Result<(Vec<Sample>, Option<StopReason>, SolverStats, Extremes), SimulationError> {
+        let o = &self.options;
+        let dim = y0.len();
+        let y0c = y0.to_vec();
+        let atol = sys.tolerances(0.0, y0, o);
+        let mut problem = OdeBuilder::<NalgebraMat<f64>>::new()
+            .rtol(o.rtol)
+            .atol(atol)
+            .rhs_implicit(
+                |y: &[f64], _p: &[f64], t: f64, dy: &mut [f64]| {
+                    if System::rhs(sys, t, y, dy).is_err() {
+                        dy.fill(f64::NAN);
+                    }
+                },
+                |y: &[f64], _p: &[f64], t: f64, v: &[f64], jv: &mut [f64]| {
+                    if sys.jvp(t, y, v, jv).is_err() {
+                        jv.fill(f64::NAN);
+                    }
+                },
+            )
+            .init(
+                move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c),
+                dim,
+            )
+            .build()
+            .map_err(|e| SimulationError::Setup(e.to_string()))?;
+        problem.ode_options.max_number_timesteps = o.max_steps;
+        problem.ode_options.nonlinear_solver_tolerance = o.newton_tolerance;
+        let setup = |e: diffsol::DiffsolError| SimulationError::Setup(e.to_string());
+        macro_rules! go {
+            ($solver:expr) => {{
+                let mut st = DiffsolStepper {
+                    solver: $solver.map_err(setup)?,
+                    sys,
+                    max_steps: o.max_steps,
+                    started: false,
+                    t_end: o.t_end,
+                    _eqn: std::marker::PhantomData,
+                };
+                let r = drive(&mut st, sys.form, y0, o, t0);
+                Ok((r.samples, r.stop, st.stats(), r.extremes))
+            }};
+        }
+        match method {
+            Method::Bdf => go!(problem.bdf::<NalgebraLU<f64>>()),
+            Method::TrBdf2 => go!(problem.tr_bdf2::<NalgebraLU<f64>>()),
+            Method::Esdirk34 => go!(problem.esdirk34::<NalgebraLU<f64>>()),
+            Method::Radau5 => unreachable!("handled by run_form"),
+        }
+    }
+}
+
+/// The loop as an ODE system for the integrators: counts evaluations, records why an
+/// evaluation failed, keeps `u` and `du/dy` of the last Jacobian, and sees the interrupt.
+struct Recording<'f, F: Form> {
+    form: &'f F,
+    last_fault: RefCell<Option<(f64, Fault)>>,
+    rhs: Cell<usize>,
+    jvp: Cell<usize>,
+    jacobians: Cell<usize>,
+    /// `u` and `du/dy` at the last Jacobian.
+    du: RefCell<(f64, Vec<f64>)>,
+    interrupt: Option<Arc<AtomicBool>>,
+    interrupted: Cell<bool>,
+}
+
+impl<'f, F: Form> Recording<'f, F> {
+    fn new(form: &'f F, o: &SimulationOptions) -> Self {
+        Recording {
+            form,
+            last_fault: RefCell::new(None),
+            rhs: Cell::new(0),
+            jvp: Cell::new(0),
+            jacobians: Cell::new(0),
+            du: RefCell::new((0.0, vec![0.0; form.dim()])),
+            interrupt: o.interrupt.clone(),
+            interrupted: Cell::new(false),
+        }
+    }
+
+    fn record(&self, t: f64, f: Fault) {
+        *self.last_fault.borrow_mut() = Some((t, f));
+    }
+
+    fn stopping(&self) -> bool {
+        if let Some(flag) = &self.interrupt
+            && flag.load(Ordering::Relaxed)
+        {
+            self.interrupted.set(true);
+        }
+        self.interrupted.get()
+    }
+
+    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Failure> {
+        if self.stopping() {
+            return Err(Failure::Stop);
+        }
+        self.jvp.set(self.jvp.get() + 1);
+        self.form.jvp(t, y, v, jv).map_err(|f| {
+            self.record(t, f);
+            Failure::Undefined
+        })
+    }
+
+    /// The absolute tolerances at `(t, y)`: `atol`, and for the scaled components
+    /// `min(atol, (atol + rtol |u|) / |du/dy_k|)` from the last Jacobian (computing one if
+    /// none was formed yet).
+    fn tolerances(&self, t: f64, y: &[f64], o: &SimulationOptions) -> Vec<f64> {
+        let m = y.len();
+        if self.jacobians.get() == 0 {
+            let mut jac = vec![0.0; m * m];
+            let mut du = vec![0.0; m];
+            if let Ok(u) = self.form.jacobian_u(t, y, &mut jac, &mut du) {
+                *self.du.borrow_mut() = (u, du);
+            }
+        }
+        let (u, du) = &*self.du.borrow();
+        (0..m)
+            .map(|k| {
+                let g = du[k].abs();
+                if self.form.scaled(k) && g.is_finite() && g > 0.0 {
+                    o.atol
+                        .min(U_TOLERANCE * (o.atol + o.rtol * u.abs()) / g)
+                        .max(f64::MIN_POSITIVE)
+                } else {
+                    o.atol
+                }
+            })
+            .collect()
+    }
+}
+
+impl<F: Form> System for Recording<'_, F> {
+    fn guess(&self, t: f64, y0: &[f64], f0: &[f64], dt: f64, out: &mut [f64]) -> bool {
+        self.form.guess(t, y0, f0, dt, out)
+    }
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Failure> {
+        if self.stopping() {
+            return Err(Failure::Stop);
+        }
+        self.rhs.set(self.rhs.get() + 1);
+        self.form.rhs(t, y, dy).map_err(|f| {
+            self.record(t, f);
+            Failure::Undefined
+        })
+    }
+    fn jacobian(&self, t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), Failure> {
+        if self.stopping() {
+            return Err(Failure::Stop);
+        }
+        self.jacobians.set(self.jacobians.get() + 1);
+        let mut du = vec![0.0; y.len()];
+        match self.form.jacobian_u(t, y, jac, &mut du) {
+            Ok(u) => {
+                *self.du.borrow_mut() = (u, du);
+                Ok(())
+            }
+            Err(f) => {
+                self.record(t, f);
+                Err(Failure::Undefined)
+            }
+        }
+    }
+}
+
+/// What `drive` needs of an integrator: accepted steps, the state, dense output.
+trait Integrator {
+    /// One accepted step; `Ok(true)` when `t_end` is reached.
+    fn advance(&mut self) -> Result<bool, StopReason>;
+    fn time(&self) -> f64;
+    fn state(&self) -> Vec<f64>;
+    /// The state at `t` within the last step.
+    fn dense(&self, t: f64) -> Option<Vec<f64>>;
+    fn clear_fault(&self);
+    /// Asks the integrator to land a step on `t` (a breakpoint) if it can.
+    fn set_stop(&mut self, _t: f64) {}
+    /// The estimated error of `u` over the last step, if the integrator provides one.
+    fn u_error(&self) -> Option<f64> {
+        None
+    }
+    /// Called after every accepted step (tolerance updates).
+    fn accepted(&mut self) {}
+}
+
+struct RadauStepper<'s, 'f, 'o, F: Form> {
+    radau: Radau,
+    sys: &'s Recording<'f, F>,
+    options: &'o SimulationOptions,
+    jacobians_seen: usize,
+}
+
+impl<F: Form> RadauStepper<'_, '_, '_, F> {
+    fn stats(&self) -> SolverStats {
+        let s = self.radau.stats;
+        SolverStats {
+            steps: s.steps,
+            rhs_evaluations: self.sys.rhs.get(),
+            jvp_evaluations: self.sys.jvp.get(),
+            jacobian_evaluations: s.jacobians,
+            linear_solver_setups: s.lu,
+            error_test_failures: s.rejected,
+            newton_failures: s.newton_failures,
+            newton_iterations: s.newton_iterations,
+        }
+    }
+}
+
+impl<F: Form> Integrator for RadauStepper<'_, '_, '_, F> {
+    fn advance(&mut self) -> Result<bool, StopReason> {
+        let t_prev = self.radau.t;
+        self.radau.step(self.sys).map_err(|e| match e {
+            RadauError::StepLimit => StopReason::StepLimit {
+                t: t_prev,
+                steps: self.radau.stats.steps,
+            },
+            RadauError::Stopped => StopReason::Interrupted { t: t_prev },
+            RadauError::StepSizeUnderflow { t, h } => {
+                underflow(self.sys, self.sys.form, t, h, &self.radau.y)
+            }
+        })
+    }
+    fn time(&self) -> f64 {
+        self.radau.t
+    }
+    fn state(&self) -> Vec<f64> {
+        self.radau.y.clone()
+    }
+    fn dense(&self, t: f64) -> Option<Vec<f64>> {
+        self.radau.interpolate(t)
+    }
+    fn clear_fault(&self) {
+        self.sys.last_fault.borrow_mut().take();
+    }
+    fn set_stop(&mut self, t: f64) {
+        self.radau.t_stop = t;
+    }
+    fn u_error(&self) -> Option<f64> {
+        let du = &self.sys.du.borrow().1;
+        let e: f64 = du
+            .iter()
+            .zip(&self.radau.last_error)
+            .map(|(g, e)| g * e)
+            .sum();
+        Some(e.abs())
+    }
+    fn accepted(&mut self) {
+        let j = self.sys.jacobians.get();
+        if j != self.jacobians_seen {
+            self.jacobians_seen = j;
+            self.radau.atol = self
+                .sys
+                .tolerances(self.radau.t, &self.radau.y, self.options);
+        }
+    }
+}
+
+/// The stop reason when the step size underflowed at the accepted point `(t, y)`: the fault
+/// the trial steps kept running into if the accepted point is at that boundary (within a
+/// relative 1e-6), or, for a value that stops being finite, if the trials failed within 1e-10 s
+/// of it; otherwise a step size underflow.
+fn underflow<F: Form>(sys: &Recording<'_, F>, form: &F, t: f64, h: f64, y: &[f64]) -> StopReason {
+    let fault = sys.last_fault.borrow_mut().take();
+    if let (Some((tf, f)), Ok(s)) = (fault, form.sample(t, y)) {
+        let near = |v: f64, bound: f64| bound - v.abs() <= 1e-6 * bound;
+        let at_boundary = match &f {
+            Fault::StateConstraint { index, bound, .. } => near(s.x[index - 1], *bound),
+            Fault::VirtualControl { index, bound, .. } => near(s.alpha[index - 1], *bound),
+            Fault::FunnelExit { .. } => near(s.z[0], s.mu),
+            Fault::NonFinite { .. } => (tf - t).abs() <= 1e-10 * t.abs().max(1.0),
+            _ => false,
+        };
+        if at_boundary {
+            return StopReason::from_fault(tf.max(t), f);
+        }
+    }
+    StopReason::StepSizeUnderflow { t, h }
+}
+
+struct DiffsolStepper<'s, 'f, 'e, Eqn, S, F: Form> {
+    solver: S,
+    sys: &'s Recording<'f, F>,
+    max_steps: usize,
+    started: bool,
+    t_end: f64,
+    _eqn: std::marker::PhantomData<&'e Eqn>,
+}
+
+impl<'e, Eqn, S, F: Form> DiffsolStepper<'_, '_, 'e, Eqn, S, F>
+where
+    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'e,
+    S: OdeSolverMethod<'e, Eqn>,
+{
+    fn stats(&self) -> SolverStats {
+        let s = self.solver.get_statistics();
+        let dim = self.sys.form.dim();
+        SolverStats {
+            steps: s.number_of_steps,
+            rhs_evaluations: self.sys.rhs.get(),
+            jvp_evaluations: self.sys.jvp.get(),
+            jacobian_evaluations: self.sys.jvp.get() / dim,
+            linear_solver_setups: s.number_of_linear_solver_setups,
+            error_test_failures: s.number_of_error_test_failures,
+            newton_failures: s.number_of_nonlinear_solver_fails,
+            newton_iterations: 0,
+        }
+    }
+}
+
+impl<'e, Eqn, S, F: Form> Integrator for DiffsolStepper<'_, '_, 'e, Eqn, S, F>
+where
+    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'e,
+    S: OdeSolverMethod<'e, Eqn>,
+{
+    fn advance(&mut self) -> Result<bool, StopReason> {
+        let t_prev = self.solver.state().t;
+        if !self.started {
+            self.started = true;
+            self.solver
+                .set_stop_time(self.t_end)
+                .map_err(|e| StopReason::SolverFailure {
+                    t: 0.0,
+                    message: e.to_string(),
+                })?;
+        }
+        match self.solver.step() {
+            Ok(OdeSolverStopReason::TstopReached) => Ok(true),
+            Ok(_) => Ok(false),
+            Err(e) => {
+                let steps = self.solver.get_statistics().number_of_steps;
+                Err(if self.sys.interrupted.get() {
+                    StopReason::Interrupted { t: t_prev }
+                } else if steps >= self.max_steps {
+                    StopReason::StepLimit { t: t_prev, steps }
+                } else {
+                    let y = self.state();
+                    match underflow(self.sys, self.sys.form, t_prev, 0.0, &y) {
+                        StopReason::StepSizeUnderflow { .. } => StopReason::SolverFailure {
+                            t: t_prev,
+                            message: e.to_string(),
+                        },
+                        r => r,
+                    }
+                })
+            }
+        }
+    }
+    fn time(&self) -> f64 {
+        self.solver.state().t
+    }
+    fn state(&self) -> Vec<f64> {
+        self.solver.state().y.clone_as_vec()
+    }
+    fn dense(&self, t: f64) -> Option<Vec<f64>> {
+        self.solver.interpolate(t).ok().map(|v| v.clone_as_vec())
+    }
+    fn clear_fault(&self) {
+        self.sys.last_fault.borrow_mut().take();
+    }
+}
+
+/// Locates the first time in `(t_ok, t_bad]` where the loop faults, by bisection on the
+/// integrator's dense output (valid over the last step). Returns the stop and the last
+/// admissible sample found.
+fn locate<F: Form>(
+    integ: &dyn Integrator,
+    form: &F,
+    mut ok: Sample,
+    mut t_bad: f64,
+    mut fault: Fault,
+) -> (StopReason, Sample) {
+    for _ in 0..60 {
+        if t_bad - ok.t <= 1e-12 * t_bad.abs().max(1.0) {
+            break;
+        }
+        let tm = 0.5 * (ok.t + t_bad);
+        let Some(y) = integ.dense(tm) else { break };
+        match form.sample(tm, &y) {
+            Ok(s) => ok = s,
+            Err(f) => {
+                t_bad = tm;
+                fault = f;
+            }
+        }
+    }
+    (StopReason::from_fault(t_bad, fault), ok)
+}
+
+/// What `drive` produced.
+struct Drive {
+    samples: Vec<Sample>,
+    stop: Option<StopReason>,
+    extremes: Extremes,
+    u_error: Option<UErrorEstimate>,
+}
+
+/// Steps the integrator to `t_end`, sampling the uniform output grid from its dense output,
+/// checking the admissible set at every accepted step and output time, and keeping the
+/// extremes of every point computed.
+fn drive<F: Form>(
+    integ: &mut dyn Integrator,
+    form: &F,
+    y0: &[f64],
+    o: &SimulationOptions,
+    t0: f64,
+) -> Drive {
+    let n = form.order();
+    let grid_len = (o.t_end / o.output_step + 1e-9).floor() as usize;
+    let grid = |k: usize| -> f64 {
+        if k > grid_len {
+            o.t_end
+        } else {
+            (k as f64 * o.output_step).min(o.t_end)
+        }
+    };
+    let last_k = if grid(grid_len) < o.t_end * (1.0 - 1e-12) {
+        grid_len + 1
+    } else {
+        grid_len
+    };
+    let mut d = Drive {
+        // Rows are added as they come; never reserve the whole grid up front.
+        samples: Vec::with_capacity((last_k + 1).min(1 << 14)),
+        stop: None,
+        extremes: Extremes::new(),
+        u_error: None,
+    };
+    let mut u_err_max: Option<f64> = None;
+    let mut u_err_after: Option<f64> = None;
+    let finish = |mut d: Drive,
+                  stop: Option<StopReason>,
+                  last: Option<Sample>,
+                  ue: (Option<f64>, Option<f64>)| {
+        if let Some(s) = last
+            && d.samples.last().is_none_or(|p| s.t > p.t)
+        {
+            d.extremes.observe(&s, n, t0);
+            d.samples.push(s);
+        }
+        if let Some(r) = &stop {
+            d.extremes.observe_stop(r);
+        }
+        d.stop = stop;
+        d.u_error = ue.0.map(|max| UErrorEstimate {
+            max,
+            max_after_t0: ue.1,
+            range_after_t0: d.extremes.u_after_t0.map(|(a, b)| b - a),
+        });
+        d
+    };
+    let mut last_ok = match form.sample(0.0, y0) {
+        Ok(s) => s,
+        Err(f) => {
+            let r = StopReason::from_fault(0.0, f);
+            return finish(d, Some(r), None, (None, None));
+        }
+    };
+    d.extremes.observe(&last_ok, n, t0);
+    d.samples.push(last_ok);
+    let mut next_k = 1;
+    let mut breakpoint = if t0 > 0.0 && t0 < o.t_end {
+        t0
+    } else {
+        o.t_end
+    };
+    loop {
+        if let Some(flag) = &o.interrupt
+            && flag.load(Ordering::Relaxed)
+        {
+            let r = StopReason::Interrupted { t: last_ok.t };
+            return finish(d, Some(r), Some(last_ok), (u_err_max, u_err_after));
+        }
+        if integ.time() >= breakpoint {
+            breakpoint = o.t_end;
+        }
+        integ.set_stop(breakpoint);
+        let reached_end = match integ.advance() {
+            Ok(done) => done,
+            Err(reason) => {
+                // The last accepted point is the stop row.
+                let t = integ.time();
+                let last = form.sample(t, &integ.state()).ok().or(Some(last_ok));
+                return finish(d, Some(reason), last, (u_err_max, u_err_after));
+            }
+        };
+        let t_new = integ.time();
+        let y_new = integ.state();
+        while next_k <= last_k && grid(next_k) <= t_new {
+            let tg = grid(next_k);
+            let y = if tg == t_new {
+                Some(y_new.clone())
+            } else {
+                integ.dense(tg)
+            };
+            let Some(y) = y else {
+                let r = StopReason::SolverFailure {
+                    t: tg,
+                    message: "no dense output".into(),
+                };
+                return finish(d, Some(r), Some(last_ok), (u_err_max, u_err_after));
+            };
+            match form.sample(tg, &y) {
+                Ok(s) => {
+                    d.extremes.observe(&s, n, t0);
+                    d.samples.push(s);
+                    last_ok = s;
+                }
+                Err(f) => {
+                    let (r, ok) = locate(integ, form, last_ok, tg, f);
+                    return finish(d, Some(r), Some(ok), (u_err_max, u_err_after));
+                }
+            }
+            next_k += 1;
+        }
+        match form.sample(t_new, &y_new) {
+            Ok(s) => {
+                d.extremes.observe(&s, n, t0);
+                last_ok = s;
+            }
+            Err(f) => {
+                let (r, ok) = locate(integ, form, last_ok, t_new, f);
+                return finish(d, Some(r), Some(ok), (u_err_max, u_err_after));
+            }
+        }
+        if let Some(e) = integ.u_error() {
+            u_err_max = Some(u_err_max.map_or(e, |m| m.max(e)));
+            if t_new > t0 {
+                u_err_after = Some(u_err_after.map_or(e, |m| m.max(e)));
+            }
+        }
+        integ.clear_fault();
+        integ.accepted();
+        if reached_end {
+            return finish(d, None, Some(last_ok), (u_err_max, u_err_after));
+        }
+    }
+}
+
+/// Headline metrics of a run, backing the paper's claims.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Metrics {
+    /// Settling time `T0`.
+    pub t0: f64,
+    /// Final funnel width `muT0`.
+    pub mu_t0: f64,
+    /// `max |z1|` over `t >= T0` (`None` if the run ended before `T0`).
+    pub max_abs_z1_after_t0: Option<f64>,
+    /// `|z1| <= muT0` at every point with `t >= T0`, and the run went on for at least
+    /// [`settle_window`] after `T0` (false otherwise).
+    pub settled: bool,
+    /// `|z1| < mu` at every point, and the run did not stop on a funnel exit.
+    pub funnel_held: bool,
+    /// Per state, `k_ci - max |x_i|` (negative where a stop breached it).
+    pub constraint_margin: Vec<f64>,
+    /// Per virtual control, `k_c(i+1) - max |alpha_i|`.
+    pub virtual_control_margin: Vec<f64>,
+    /// `max |u|`.
+    pub max_abs_u: f64,
+    /// `max |u|` over `t >= T0`.
+    pub max_abs_u_after_t0: Option<f64>,
+}
+
+impl Trajectory {
+    /// The metrics of SPEC's claims over every point the run computed.
+    pub fn metrics(&self) -> Metrics {
+        let d = &self.design;
+        let n = self.n;
+        let t0 = d.performance().t0();
+        let mu_t0 = d.performance().mu_t0;
+        let x = &self.extremes;
+        let long_enough = x.t_last >= (t0 + settle_window(t0)).min(self.options.t_end);
+        let settled = long_enough && x.max_abs_z1_after_t0.is_some_and(|m| m <= mu_t0);
+        Metrics {
+            t0,
+            mu_t0,
+            max_abs_z1_after_t0: x.max_abs_z1_after_t0,
+            settled,
+            funnel_held: x.funnel_held,
+            constraint_margin: (0..n).map(|i| d.k_c()[i] - x.max_abs_x[i]).collect(),
+            virtual_control_margin: (0..n - 1)
+                .map(|i| d.k_c()[i + 1] - x.max_abs_alpha[i])
+                .collect(),
+            max_abs_u: x.max_abs_u,
+            max_abs_u_after_t0: x.max_abs_u_after_t0,
+        }
+    }
+}
