@@ -1,12 +1,10 @@
 //! One controller evaluation (u, every alpha_i, thetahat') for n = 2..5 with the default fuzzy
-//! grid, and the closed loop of the paper's Example 1 end to end.
+//! grid, and the closed loop of the bundled scenarios in both coordinate forms.
 //!
 //! `cargo bench -p ftafc --bench controller`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ftafc::plant::PaperExample1;
-use ftafc::reference::Sinusoid;
-use ftafc::{ControllerState, Design, Simulation, SimulationOptions};
+use ftafc::{ControllerState, Coordinates, Design};
 use std::hint::black_box;
 
 /// A design and an admissible point for order `n` (errors small, inside every constraint).
@@ -60,29 +58,41 @@ fn evaluation(c: &mut Criterion) {
     g.finish();
 }
 
-fn example1(c: &mut Criterion) {
-    let d = ftafc::plant::PaperExample1::paper_design();
-    let r = Sinusoid::cos(2.0, 1.0);
+/// The bundled scenario files, integration only (no conditioning, files or figures), at their
+/// own tolerances: `closed_loop/<file>` in error coordinates, `closed_loop/<file> (state)` in
+/// plant coordinates.
+fn closed_loop(c: &mut Criterion) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
     let mut g = c.benchmark_group("closed_loop");
     g.sample_size(10);
-    g.bench_function("paper-example-1 integration (20 s)", |b| {
-        b.iter(|| {
-            let st = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
-            let t = Simulation::new(
-                &d,
-                &PaperExample1,
-                &r,
-                &[2.5, 0.1],
-                st,
-                SimulationOptions::default(),
-            )
-            .run()
-            .unwrap();
-            black_box(t.samples.len())
-        })
-    });
+    for (file, state_too) in [
+        ("paper-example-1.toml", true),
+        ("paper-example-2.toml", true),
+        ("third-order.toml", false),
+    ] {
+        let text = std::fs::read_to_string(dir.join(file)).unwrap();
+        let s = ftafc::scenario::load(&text, file).unwrap();
+        let mut forms = vec![(Coordinates::Error, file.to_string())];
+        if state_too {
+            forms.push((Coordinates::State, format!("{file} (state)")));
+        }
+        for (coords, name) in forms {
+            let mut o = s.options.clone();
+            o.coordinates = coords;
+            let t = s.simulate_with(o.clone()).unwrap();
+            eprintln!(
+                "{name}: steps {}, newton iterations per step {:.2}, jacobians per step {:.2}",
+                t.stats.steps,
+                t.stats.newton_iterations as f64 / t.stats.steps as f64,
+                t.stats.jacobian_evaluations as f64 / t.stats.steps as f64
+            );
+            g.bench_function(name, |b| {
+                b.iter(|| black_box(s.simulate_with(o.clone()).unwrap().samples.len()))
+            });
+        }
+    }
     g.finish();
 }
 
-criterion_group!(benches, evaluation, example1);
+criterion_group!(benches, evaluation, closed_loop);
 criterion_main!(benches);

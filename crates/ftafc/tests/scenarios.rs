@@ -50,8 +50,8 @@ fn expression_plant_matches_builtin_example_1() {
         .collect();
     for (sa, sb) in a.samples.iter().zip(&b.samples) {
         assert_eq!(sa.t, sb.t);
-        for i in 0..2 {
-            worst = worst.max((sa.x[i] - sb.x[i]).abs() / (1e-8 + 1e-6 * scale[i]));
+        for (i, sc) in scale.iter().enumerate() {
+            worst = worst.max((sa.x[i] - sb.x[i]).abs() / (1e-8 + 1e-6 * sc));
         }
     }
     // Within the solver tolerance (rtol 1e-6, atol 1e-8) relative to each state's size over the

@@ -1,0 +1,229 @@
+//! The closed loop in backstepping error coordinates (SPEC §5a): agreement with the plant
+//! coordinates on the states, a resolved `u`, higher orders that complete, the exact Jacobian
+//! of the new right-hand side, and the estimate of the error of `u`.
+
+use ftafc::scenario::{self, Scenario};
+use ftafc::{Coordinates, ErrorLoop, Trajectory};
+use std::path::Path;
+
+fn load(path: &str) -> Scenario {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    let text = std::fs::read_to_string(&p).unwrap();
+    scenario::load(&text, path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn example(n: usize) -> Scenario {
+    load(&format!("../../examples/paper-example-{n}.toml"))
+}
+
+fn with(s: &Scenario, coords: Coordinates, rtol: f64, atol: f64) -> Trajectory {
+    let mut o = s.options.clone();
+    o.coordinates = coords;
+    o.rtol = rtol;
+    o.atol = atol;
+    let t = s.simulate_with(o).unwrap();
+    assert!(t.completed(), "{}: {:?}", s.name, t.stop);
+    t
+}
+
+/// Largest `|a - b|` of the states over the common output grid.
+fn state_gap(a: &Trajectory, b: &Trajectory) -> f64 {
+    assert_eq!(a.samples.len(), b.samples.len());
+    let mut w: f64 = 0.0;
+    for (sa, sb) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(sa.t, sb.t);
+        for i in 0..a.n {
+            w = w.max((sa.x[i] - sb.x[i]).abs());
+        }
+    }
+    w
+}
+
+/// Largest `|u_a - u_b|` after `T0`, relative to the range of `u_b` there.
+fn u_gap_after_t0(a: &Trajectory, b: &Trajectory) -> f64 {
+    let t0 = a.design.performance().t0();
+    let after: Vec<usize> = (0..b.samples.len())
+        .filter(|&i| b.samples[i].t > t0)
+        .collect();
+    let lo = after
+        .iter()
+        .map(|&i| b.samples[i].u)
+        .fold(f64::MAX, f64::min);
+    let hi = after
+        .iter()
+        .map(|&i| b.samples[i].u)
+        .fold(f64::MIN, f64::max);
+    let gap = after
+        .iter()
+        .map(|&i| (a.samples[i].u - b.samples[i].u).abs())
+        .fold(0.0, f64::max);
+    gap / (hi - lo)
+}
+
+#[test]
+fn both_forms_agree_on_the_states_of_the_paper_examples() {
+    for n in [1, 2] {
+        let s = example(n);
+        let e = with(&s, Coordinates::Error, 1e-8, 1e-10);
+        let x = with(&s, Coordinates::State, 1e-8, 1e-10);
+        let gap = state_gap(&e, &x);
+        assert!(gap < 1e-6, "example {n}: states differ by {gap:e}");
+    }
+}
+
+#[test]
+fn u_after_t0_is_resolved_at_the_default_tolerances() {
+    // The reference: the error form at rtol 1e-10 (Example 2: 1e-9, see the closing note of
+    // the error-coordinate closed loop: tighter stalls at a zero crossing of u).
+    for (n, rtol, atol) in [(1, 1e-10, 1e-12), (2, 1e-9, 1e-11)] {
+        let s = example(n);
+        let fine = with(&s, Coordinates::Error, rtol, atol);
+        let default = with(&s, Coordinates::Error, s.options.rtol, s.options.atol);
+        let gap = u_gap_after_t0(&default, &fine);
+        assert!(gap < 1e-3, "example {n}: u off by {gap:e} of its range");
+        // The estimate says so too, and the state form's u is flagged as unresolved.
+        let est = default.u_error.unwrap();
+        assert_eq!(est.resolved(), Some(true), "example {n}: {est:?}");
+        let state = with(&s, Coordinates::State, s.options.rtol, s.options.atol);
+        let gap_state = u_gap_after_t0(&state, &fine);
+        assert!(
+            gap_state > 0.1,
+            "example {n}: state form u gap {gap_state:e}"
+        );
+        assert_eq!(
+            state.u_error.unwrap().resolved(),
+            Some(false),
+            "example {n}"
+        );
+    }
+}
+
+#[test]
+fn u_error_warning_fires_when_under_resolved_and_not_when_resolved() {
+    let s = example(2);
+    let loose = with(&s, Coordinates::Error, 1e-2, 1e-3);
+    let tight = with(&s, Coordinates::Error, 1e-7, 1e-9);
+    let (l, t) = (loose.u_error.unwrap(), tight.u_error.unwrap());
+    assert_eq!(l.resolved(), Some(false), "loose: {l:?}");
+    assert_eq!(t.resolved(), Some(true), "tight: {t:?}");
+    assert!(l.max_after_t0.unwrap() > 100.0 * t.max_after_t0.unwrap());
+}
+
+#[test]
+fn third_order_examples_complete_in_error_coordinates() {
+    for path in [
+        "../../examples/third-order.toml",
+        "tests/data/third-order-large-error.toml",
+    ] {
+        let s = load(path);
+        let t = s.simulate().unwrap();
+        assert!(t.completed(), "{path}: {:?}", t.stop);
+        let m = t.metrics();
+        assert!(m.funnel_held && m.settled, "{path}: {m:?}");
+        assert!(
+            m.constraint_margin.iter().all(|&c| c > 0.0),
+            "{path}: {m:?}"
+        );
+        if path.contains("large") {
+            assert!(t.samples[0].u.abs() > 1e3, "u(0) = {}", t.samples[0].u);
+        }
+        assert_eq!(t.u_error.unwrap().resolved(), Some(true), "{path}");
+    }
+}
+
+#[test]
+fn fourth_order_with_a_wide_funnel_completes_with_the_funnel_held() {
+    let s = load("tests/data/fourth-order-mu1.toml");
+    assert_eq!(s.options.t_end, 20.0);
+    let t = s.simulate().unwrap();
+    assert!(t.completed(), "{:?}", t.stop);
+    let m = t.metrics();
+    assert!(m.funnel_held && m.settled, "{m:?}");
+    assert!(m.constraint_margin.iter().all(|&c| c > 0.0), "{m:?}");
+}
+
+/// The error-form Jacobian (one pass over gradient numbers) against central differences of
+/// the error-form right-hand side, at points along a short run.
+fn check_jacobian(s: &Scenario, t_end: f64) {
+    let mut o = s.options.clone();
+    o.t_end = t_end;
+    o.output_step = t_end / 20.0;
+    let traj = s.simulate_with(o).unwrap();
+    let lp = ErrorLoop::new(&s.design, &s.plant, &s.reference);
+    let m = lp.dim();
+    let mut checked = 0;
+    for smp in traj.samples.iter().step_by(3) {
+        let mut y: Vec<f64> = smp.x[..s.design.order()].to_vec();
+        y.extend_from_slice(&smp.theta[..s.design.order()]);
+        if m > y.len() {
+            y.push(smp.zeta);
+        }
+        let w = lp.from_state(smp.t, &y).unwrap();
+        let jac = lp.jacobian(smp.t, &w).unwrap();
+        let scale = jac.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        for c in 0..m {
+            // Richardson-extrapolated central differences.
+            let n = s.design.order();
+            let h = if (1..n).contains(&c) {
+                1e-3 * w[c].abs().max(1e-10)
+            } else {
+                1e-5 * w[c].abs().max(1e-2)
+            };
+            let d = |h: f64| {
+                let (mut wp, mut wm) = (w.clone(), w.clone());
+                wp[c] += h;
+                wm[c] -= h;
+                let (mut fp, mut fm) = (vec![0.0; m], vec![0.0; m]);
+                lp.right_hand_side(smp.t, &wp, &mut fp).unwrap();
+                lp.right_hand_side(smp.t, &wm, &mut fm).unwrap();
+                (0..m)
+                    .map(|r| (fp[r] - fm[r]) / (2.0 * h))
+                    .collect::<Vec<_>>()
+            };
+            let (d1, d2) = (d(h), d(h / 2.0));
+            for r in 0..m {
+                let fd = (4.0 * d2[r] - d1[r]) / 3.0;
+                let ad = jac[r * m + c];
+                assert!(
+                    (fd - ad).abs() <= 1e-6 * scale + 1e-5 * ad.abs(),
+                    "{} t = {}: J[{r}][{c}] AD {ad:e} FD {fd:e} (scale {scale:e})",
+                    s.name,
+                    smp.t
+                );
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked >= 5);
+}
+
+#[test]
+fn error_form_jacobian_matches_central_differences() {
+    check_jacobian(&example(1), 5.0);
+    check_jacobian(&example(2), 5.0);
+    check_jacobian(&load("../../examples/third-order.toml"), 5.0);
+}
+
+#[test]
+fn error_and_state_coordinates_map_into_each_other() {
+    let s = example(1);
+    let mut o = s.options.clone();
+    o.t_end = 5.0;
+    let traj = s.simulate_with(o).unwrap();
+    let lp = ErrorLoop::new(&s.design, &s.plant, &s.reference);
+    for smp in traj.samples.iter().step_by(50) {
+        let y = [smp.x[0], smp.x[1], smp.theta[0], smp.theta[1]];
+        let w = lp.from_state(smp.t, &y).unwrap();
+        assert!(
+            (w[1] - smp.z[1]).abs() <= 1e-9 * smp.z[1].abs().max(1e-6),
+            "z2 of the run"
+        );
+        let back = lp.to_state(smp.t, &w).unwrap();
+        for k in 0..4 {
+            assert!(
+                (back[k] - y[k]).abs() <= 4.0 * f64::EPSILON * y[k].abs().max(1.0),
+                "{k}"
+            );
+        }
+    }
+}
