@@ -9,10 +9,9 @@
 //! - [`F64_LIMIT`]: an f64 implicit integrator at `rtol = 1e-6` with steps of the output grid
 //!   (5 ms) solves Newton systems of condition `|lambda| h`; beyond `rtol / (eps h) ~ 1e12 /s`
 //!   rounding alone exceeds the tolerance.
-//! - Representability: when `eps |w_k| |du/dw_k| > 1` for a component of the error
-//!   coordinates `w = (x_1, z_2..z_n, thetahat, zeta)` (the relative spacing of f64 at the
-//!   integrator state times the gain) a change of that state by one unit in the last place moves
-//!   `u` by more than one unit: the design is meaningless in double precision.
+//! - Representability: when `eps |x_i| |du/dx_i| > 1` (the relative spacing of f64 at the
+//!   state times the gain) a change of the state by one unit in the last place moves `u` by more
+//!   than one unit: the design is meaningless in double precision.
 
 use crate::closed_loop::{ClosedLoop, Trajectory};
 use crate::design::Design;
@@ -38,8 +37,7 @@ pub struct Point {
     pub stiffness: f64,
     /// Largest `|du/dx_i|`.
     pub max_du_dx: f64,
-    /// `max_k eps |w_k| |du/dw_k|` in error coordinates: above 1 one unit in the last place of
-    /// an integrator state moves `u` by more than one unit.
+    /// `max_i eps |x_i| |du/dx_i|`: above 1 the gains are not representable in f64.
     pub rounding: f64,
 }
 
@@ -64,16 +62,8 @@ pub fn at<P: Plant, R: Reference>(
     let stiffness = spectral_radius(&jac, m);
     let g = lp.input_gains(t, y)?;
     let max_du_dx = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    // Rounding is judged in the coordinates the loop is integrated in (SPEC §5a): one ulp of
-    // each component of w = (x_1, z_2..z_n, thetahat, zeta) against du/dw. In x the same
-    // measure is eps |x_i| |du/dx_i|, which the cancellation z_i = x_i - alpha_{i-1} makes
-    // far larger (the fourth-order example: 7e11 in x, while its error-coordinate run resolves
-    // u to 4e-4 of its range).
-    let el = lp.error_loop();
-    let w = el.from_state(t, y)?;
-    let gw = el.input_gains(t, &w)?;
-    let rounding = gw.iter().zip(&w).fold(0.0f64, |a, (gi, wi)| {
-        a.max(f64::EPSILON * wi.abs() * gi.abs())
+    let rounding = g.iter().zip(y).fold(0.0f64, |a, (gi, xi)| {
+        a.max(f64::EPSILON * xi.abs() * gi.abs())
     });
     if !stiffness.is_finite() || !max_du_dx.is_finite() {
         return Err(Fault::NonFinite {

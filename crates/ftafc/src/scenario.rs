@@ -721,7 +721,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 "simulation.rtol",
                 &v.span(),
                 format!(
-                    "rtol = {} is below machine precision (at least {:e})",
+                    "rtol = {:e} is below machine precision (at least {:e})",
                     options.rtol,
                     crate::closed_loop::MIN_RTOL
                 ),
@@ -1334,7 +1334,7 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
     )
     .map_or("n/a".to_string(), |e| format!("{e:.2}"));
     let summary = format!(
-        "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|w|*|du/dw| = {rounding:.2e} (error coordinates); stiffness ~ mu^{exp} after T0"
+        "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|x|*|du/dx| = {rounding:.2e}; stiffness ~ mu^{exp} after T0"
     );
     let suggestion = || {
         suggest_mu_t0(
@@ -1353,7 +1353,7 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
         })
     };
     if rounding > 1.0 {
-        out.push(line(Fail, "conditioning", format!("{summary}: the gains exceed what f64 represents (one ulp of an integrator state moves u by {rounding:.1e}); {}", suggestion())));
+        out.push(line(Fail, "conditioning", format!("{summary}: the gains exceed what f64 represents (one ulp of x moves u by {rounding:.1e}); {}", suggestion())));
     } else if stiff > F64_LIMIT {
         out.push(line(
             Warn,

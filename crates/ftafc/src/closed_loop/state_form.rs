@@ -69,11 +69,6 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         Ok(u)
     }
 
-    /// The same loop in error coordinates (SPEC §5a).
-    pub fn error_loop(&self) -> super::ErrorLoop<'a, P, R> {
-        super::ErrorLoop::new(self.design, self.plant, self.reference)
-    }
-
     /// Dimension of the closed-loop state: `2n`, plus one for `zeta`.
     pub fn dim(&self) -> usize {
         2 * self.n + usize::from(self.nussbaum)
