@@ -509,6 +509,16 @@ fn stack_need<D>(n: usize) -> usize {
     comps * std::mem::size_of::<D>() * 400
 }
 
+/// Runs `f`, an evaluation whose dual numbers nest as for order `n` over `D`, on a stack large
+/// enough for them: from `n = 4` on they may exceed a thread's default stack.
+fn on_stack<D, T>(n: usize, f: impl FnOnce() -> T) -> T {
+    if n >= 4 {
+        stacker::maybe_grow(stack_need::<D>(n), 2 * stack_need::<D>(n), f)
+    } else {
+        f()
+    }
+}
+
 impl Design {
     /// Evaluates the controller at time `t` (SPEC §4, §6) for plant state `x`
     /// (`n` entries), reference derivatives `yd = y_d^(0..n)` (`n + 1` entries) and the
@@ -539,17 +549,13 @@ impl Design {
     ) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
         let (s, mu) = self.signals(t, x, n, yd, theta, zeta)?;
-        let o = match n {
-            2 => level2(self, &s)?,
-            3 => level3(self, &s)?,
-            4 => stacker::maybe_grow(stack_need::<D>(4), 2 * stack_need::<D>(4), || {
-                level4(self, &s)
-            })?,
-            5 => stacker::maybe_grow(stack_need::<D>(5), 2 * stack_need::<D>(5), || {
-                level5(self, &s)
-            })?,
+        let o = on_stack::<D, _>(n, || match n {
+            2 => level2(self, &s),
+            3 => level3(self, &s),
+            4 => level4(self, &s),
+            5 => level5(self, &s),
             _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
-        };
+        })?;
         self.finish(o, mu, zeta)
     }
 
@@ -598,13 +604,7 @@ impl Design {
         let mut zz = [zero; MAXN];
         zz[1..n].copy_from_slice(z);
         let mut grads = [[zero; MAXV]; MAXN];
-        let o = if n >= 4 {
-            stacker::maybe_grow(stack_need::<D>(n), 2 * stack_need::<D>(n), || {
-                rebuild(self, &mut s, &zz, &mut grads)
-            })?
-        } else {
-            rebuild(self, &mut s, &zz, &mut grads)?
-        };
+        let o = on_stack::<D, _>(n, || rebuild(self, &mut s, &zz, &mut grads))?;
         let ev = self.finish(o, mu, zeta)?;
         let mut x = [zero; MAXN];
         x[..n].copy_from_slice(&s.x[..n]);
@@ -836,15 +836,13 @@ impl Design {
     pub fn virtual_control(&self, m: usize, v: &[f64]) -> Result<f64, Fault> {
         self.check_signals(m, v)?;
         let s = signals_from_slice(m, v);
-        let o = match m {
-            1 => level1(self, &s)?,
-            2 => level2(self, &s)?,
-            3 => level3(self, &s)?,
-            4 => stacker::maybe_grow(stack_need::<f64>(4), 2 * stack_need::<f64>(4), || {
-                level4(self, &s)
-            })?,
+        let o = on_stack::<f64, _>(m, || match m {
+            1 => level1(self, &s),
+            2 => level2(self, &s),
+            3 => level3(self, &s),
+            4 => level4(self, &s),
             _ => unreachable!("m < n <= MAX_ORDER"),
-        };
+        })?;
         Ok(o.alpha[m - 1])
     }
 
@@ -853,15 +851,14 @@ impl Design {
     pub fn virtual_control_gradient(&self, m: usize, v: &[f64]) -> Result<(f64, Vec<f64>), Fault> {
         self.check_signals(m, v)?;
         let s = signals_from_slice(m, v);
-        let lower = match m {
-            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>)?,
-            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>)?,
-            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>)?,
-            4 => stacker::maybe_grow(stack_need::<f64>(5), 2 * stack_need::<f64>(5), || {
-                lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>)
-            })?,
+        // The gradient of alpha_m nests as deep as order m + 1.
+        let lower = on_stack::<f64, _>(m + 1, || match m {
+            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>),
+            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>),
+            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>),
+            4 => lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>),
             _ => unreachable!("m < n <= MAX_ORDER"),
-        };
+        })?;
         Ok((
             lower.out.alpha[m - 1],
             lower.grad[..signal_count(m)].to_vec(),

@@ -305,8 +305,7 @@ impl Radau {
         (s / v.len() as f64).sqrt()
     }
 
-    fn initial_step<S: System>(&mut self, sys: &S, f0: &[f64]) -> f64 {
-        let _ = sys;
+    fn initial_step(&self, f0: &[f64]) -> f64 {
         let d0 = self.norm(&self.y, &self.y, &self.y);
         let d1 = self.norm(f0, &self.y, &self.y);
         let h = if d0 < 1e-5 || d1 < 1e-5 {
@@ -347,17 +346,16 @@ impl Radau {
         let m = self.m;
         let mut f0 = vec![0.0; m];
         self.stats.rhs += 1;
-        let f0_ok = match sys.rhs(self.t, &self.y, &mut f0) {
-            Ok(()) => true,
+        match sys.rhs(self.t, &self.y, &mut f0) {
+            Ok(()) => {}
             Err(Failure::Stop) => return Err(RadauError::Stopped),
-            Err(Failure::Undefined) => false,
-        };
+            // Undefined at an accepted point: no step can start here.
+            Err(Failure::Undefined) => {
+                return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
+            }
+        }
         if self.first {
-            self.h = if f0_ok {
-                self.initial_step(sys, &f0)
-            } else {
-                1e-8
-            };
+            self.h = self.initial_step(&f0);
             self.first = false;
         }
         let mut rejected_before = false;
@@ -372,9 +370,6 @@ impl Radau {
             let landing = h == remaining;
             if !(h >= 1e-14 * self.t.abs().max(1.0)) {
                 return Err(RadauError::StepSizeUnderflow { t: self.t, h });
-            }
-            if !f0_ok {
-                return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
             }
             if !self.jac_valid {
                 self.stats.jacobians += 1;

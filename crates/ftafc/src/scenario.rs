@@ -390,6 +390,24 @@ impl Ctx<'_> {
         }
         Ok(x)
     }
+
+    /// A name from a fixed set: `parse` maps it, `what` and `expected` word the error.
+    fn named<T>(
+        &self,
+        key: &str,
+        v: &Spanned<String>,
+        parse: fn(&str) -> Option<T>,
+        what: &str,
+        expected: &str,
+    ) -> Result<T, ScenarioError> {
+        parse(v.get_ref()).ok_or_else(|| {
+            self.err(
+                key,
+                &v.span(),
+                format!("unknown {what} '{}', expected {expected}", v.get_ref()),
+            )
+        })
+    }
 }
 
 /// Phase one: reads `text` (named `file` in messages) into typed values.
@@ -691,28 +709,22 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             options.max_steps = *v.get_ref() as usize;
         }
         if let Some(m) = &s.method {
-            options.method = Method::from_name(m.get_ref()).ok_or_else(|| {
-                cx.err(
-                    "simulation.method",
-                    &m.span(),
-                    format!(
-                        "unknown method '{}', expected \"radau5\", \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
-                        m.get_ref()
-                    ),
-                )
-            })?;
+            options.method = cx.named(
+                "simulation.method",
+                m,
+                Method::from_name,
+                "method",
+                "\"radau5\", \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
+            )?;
         }
         if let Some(c) = &s.coordinates {
-            options.coordinates = Coordinates::from_name(c.get_ref()).ok_or_else(|| {
-                cx.err(
-                    "simulation.coordinates",
-                    &c.span(),
-                    format!(
-                        "unknown coordinates '{}', expected \"error\" or \"state\"",
-                        c.get_ref()
-                    ),
-                )
-            })?;
+            options.coordinates = cx.named(
+                "simulation.coordinates",
+                c,
+                Coordinates::from_name,
+                "coordinates",
+                "\"error\" or \"state\"",
+            )?;
         }
         if let Some(v) = &s.rtol
             && options.rtol < crate::closed_loop::MIN_RTOL

@@ -231,6 +231,18 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "method",
         ),
         (
+            "unknown coordinates",
+            r("atol = 1e-8", "atol = 1e-8\ncoordinates = \"polar\""),
+            "simulation.coordinates",
+            "coordinates",
+        ),
+        (
+            "rtol below machine precision",
+            r("rtol = 1e-6", "rtol = 1e-300"),
+            "simulation.rtol",
+            "rtol",
+        ),
+        (
             "centers_per_state = 0",
             r("centers_per_state = 5", "centers_per_state = 0"),
             "controller.fuzzy.centers_per_state",

@@ -148,15 +148,6 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         Ok(jac)
     }
 
-    /// `du/dw` at `(t, w)`, exactly.
-    pub fn input_gains(&self, t: f64, w: &[f64]) -> Result<Vec<f64>, Fault> {
-        let m = self.dim();
-        let mut jac = vec![0.0; m * m];
-        let mut du = vec![0.0; m];
-        self.jacobian_u(t, w, &mut jac, &mut du)?;
-        Ok(du)
-    }
-
     fn jacobian_u(&self, t: f64, w: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault> {
         use crate::controller::{rebuild2, rebuild3, rebuild4, rebuild5};
         match self.n {
@@ -213,18 +204,9 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
     fn jacobian_u(&self, t: f64, w: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault> {
         ErrorLoop::jacobian_u(self, t, w, jac, du)
     }
-    fn jvp(&self, t: f64, w: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault> {
-        let m = w.len();
-        let mut wd = [Dual64::from(0.0); MAXDIM];
-        for k in 0..m {
-            wd[k] = Dual64::new(w[k], v[k]);
-        }
-        let mut out = [Dual64::from(0.0); MAXDIM];
-        self.rhs_with(rebuild_fn::<Dual64>(self.n), t, &wd[..m], &mut out[..m])?;
-        for k in 0..m {
-            jv[k] = out[k].eps;
-        }
-        Ok(())
+    fn rhs_dual(&self, t: f64, w: &[Dual64], dw: &mut [Dual64]) -> Result<(), Fault> {
+        self.rhs_with(rebuild_fn::<Dual64>(self.n), t, w, dw)
+            .map(|_| ())
     }
     fn scaled(&self, k: usize) -> bool {
         (1..self.n).contains(&k)
@@ -240,8 +222,5 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
         let mut dx = [0.0; MAXN];
         plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut dx[..n])?;
         Ok(s)
-    }
-    fn state_of(&self, _t: f64, w: &[f64]) -> Vec<f64> {
-        w.to_vec()
     }
 }

@@ -31,6 +31,7 @@ use diffsol::{
     NalgebraLU, NalgebraMat, OdeBuilder, OdeEquationsImplicit, OdeSolverMethod,
     OdeSolverStopReason, Vector,
 };
+use num_dual::Dual64;
 use std::cell::{Cell, RefCell};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -539,7 +540,22 @@ pub(crate) trait Form {
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Fault>;
     /// The Jacobian (row-major) and `du/dy`; returns `u`.
     fn jacobian_u(&self, t: f64, y: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault>;
-    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault>;
+    /// `F` over forward-mode dual numbers (for Jacobian-vector products).
+    fn rhs_dual(&self, t: f64, y: &[Dual64], dy: &mut [Dual64]) -> Result<(), Fault>;
+    /// `J v` by one evaluation of [`Form::rhs_dual`] seeded in the direction `v`.
+    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault> {
+        let m = y.len();
+        let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
+        for k in 0..m {
+            yd[k] = Dual64::new(y[k], v[k]);
+        }
+        let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
+        self.rhs_dual(t, &yd[..m], &mut out[..m])?;
+        for k in 0..m {
+            jv[k] = out[k].eps;
+        }
+        Ok(())
+    }
     /// A starting guess for Newton (`false`: extrapolate the last step).
     fn guess(&self, _t: f64, _y0: &[f64], _f0: &[f64], _dt: f64, _out: &mut [f64]) -> bool {
         false
@@ -548,8 +564,6 @@ pub(crate) trait Form {
     fn scaled(&self, k: usize) -> bool;
     /// The output row at `(t, y)`, `Err` where the point is inadmissible.
     fn sample(&self, t: f64, y: &[f64]) -> Result<Sample, Fault>;
-    #[allow(dead_code)]
-    fn state_of(&self, t: f64, y: &[f64]) -> Vec<f64>;
 }
 
 impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
@@ -630,7 +644,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         if state_form.nussbaum() {
             y0[2 * n] = self.state0.zeta;
         }
-        let (samples, stop, stats, extremes, u_error) = match self.options.coordinates {
+        let (run, stats) = match self.options.coordinates {
             Coordinates::State => self.run_form(&state_form, &y0)?,
             Coordinates::Error => {
                 let ef = ErrorLoop::new(self.design, self.plant, self.reference);
@@ -645,31 +659,21 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         Ok(Trajectory {
             n,
             nussbaum: state_form.nussbaum(),
-            samples,
-            stop,
+            samples: run.samples,
+            stop: run.stop,
             stats,
-            extremes,
-            u_error,
+            extremes: run.extremes,
+            u_error: run.u_error,
             design: self.design.clone(),
             options,
         })
     }
 
-    #[allow(clippy::type_complexity)]
     fn run_form<F: Form>(
         &self,
         form: &F,
         y0: &[f64],
-    ) -> Result<
-        (
-            Vec<Sample>,
-            Option<StopReason>,
-            SolverStats,
-            Extremes,
-            Option<UErrorEstimate>,
-        ),
-        SimulationError,
-    > {
+    ) -> Result<(Drive, SolverStats), SimulationError> {
         let o = &self.options;
         let sys = Recording::new(form, o);
         let t0 = self.design.performance().t0();
@@ -683,23 +687,19 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                     jacobians_seen: 0,
                 };
                 let r = drive(&mut st, form, y0, o, t0);
-                Ok((r.samples, r.stop, st.stats(), r.extremes, r.u_error))
+                Ok((r, st.stats()))
             }
-            method => {
-                let r = self.run_diffsol(method, &sys, y0, t0)?;
-                Ok((r.0, r.1, r.2, r.3, None))
-            }
+            method => self.run_diffsol(method, &sys, y0, t0),
         }
     }
 
-    #[allow(clippy::type_complexity)]
     fn run_diffsol<F: Form>(
         &self,
         method: Method,
         sys: &Recording<'_, F>,
         y0: &[f64],
         t0: f64,
-    ) -> Result<(Vec<Sample>, Option<StopReason>, SolverStats, Extremes), SimulationError> {
+    ) -> Result<(Drive, SolverStats), SimulationError> {
         let o = &self.options;
         let dim = y0.len();
         let y0c = y0.to_vec();
@@ -739,7 +739,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                     _eqn: std::marker::PhantomData,
                 };
                 let r = drive(&mut st, sys.form, y0, o, t0);
-                Ok((r.samples, r.stop, st.stats(), r.extremes))
+                Ok((r, st.stats()))
             }};
         }
         match method {
@@ -1176,12 +1176,8 @@ fn drive<F: Form>(
         integ.set_stop(breakpoint);
         let reached_end = match integ.advance() {
             Ok(done) => done,
-            Err(reason) => {
-                // The last accepted point is the stop row.
-                let t = integ.time();
-                let last = form.sample(t, &integ.state()).ok().or(Some(last_ok));
-                return finish(d, Some(reason), last, (u_err_max, u_err_after));
-            }
+            // The last accepted point, sampled after its step, is the stop row.
+            Err(reason) => return finish(d, Some(reason), Some(last_ok), (u_err_max, u_err_after)),
         };
         let t_new = integ.time();
         let y_new = integ.state();

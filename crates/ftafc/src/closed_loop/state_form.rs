@@ -180,18 +180,8 @@ impl<P: Plant, R: Reference> Form for ClosedLoop<'_, P, R> {
     fn jacobian_u(&self, t: f64, y: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault> {
         ClosedLoop::jacobian_u(self, t, y, jac, du)
     }
-    fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault> {
-        let m = y.len();
-        let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
-        for k in 0..m {
-            yd[k] = Dual64::new(y[k], v[k]);
-        }
-        let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
-        ClosedLoop::rhs(self, t, &yd[..m], &mut out[..m])?;
-        for k in 0..m {
-            jv[k] = out[k].eps;
-        }
-        Ok(())
+    fn rhs_dual(&self, t: f64, y: &[Dual64], dy: &mut [Dual64]) -> Result<(), Fault> {
+        ClosedLoop::rhs(self, t, y, dy).map(|_| ())
     }
     /// Explicit Euler for `x_1`, `thetahat`, `zeta`; `x_i = alpha_{i-1} + z_i` with the errors
     /// `z_i` kept: the guess stays on the slow manifold of the fast errors.
@@ -216,8 +206,5 @@ impl<P: Plant, R: Reference> Form for ClosedLoop<'_, P, R> {
         let mut dx = [0.0; MAXN];
         plant_rates(self.plant, t, &y[..n], ev.u, &mut dx[..n])?;
         Ok(s)
-    }
-    fn state_of(&self, _t: f64, y: &[f64]) -> Vec<f64> {
-        y.to_vec()
     }
 }
