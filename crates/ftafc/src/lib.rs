@@ -15,7 +15,7 @@
 //! | [`controller`] | backstepping recursion with exact derivatives (§4, §6) |
 //! | [`plant`] | the plant class (§1) and the paper's two plants (§9) |
 //! | [`reference`] | reference signals `y_d` and their derivatives |
-//! | [`closed_loop`] | simulation of plant + controller with a stiff solver (§5) |
+//! | [`closed_loop`] | simulation of plant + controller, in error coordinates (§5a) or plant coordinates (§5) |
 //!
 //! The library does no I/O. Every numeric routine of the controller is written once, generic
 //! over a [`Scalar`] (an `f64` or a num-dual dual number of any nesting depth), so the partial

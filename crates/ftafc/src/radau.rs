@@ -6,11 +6,12 @@
 //! embedded order-3 error estimate filtered by `(I - h gamma0 J)^{-1}`, per-component absolute
 //! tolerances, and dense output from the collocation polynomial.
 //!
-//! Why written here: diffsol's BDF and SDIRK methods use a modified Newton whose divergence test
-//! trips on this problem again and again (in state coordinates: 1.6e5 BDF steps on Example 1,
-//! where this method takes about 1.5e3), and no crate offers RADAU5 with per-component
-//! tolerances that the caller may change between steps, which the error-coordinate loop needs
-//! to scale the tolerance of each `z_i` by its effect on `u`.
+//! Why written here: the error-coordinate loop changes the absolute tolerance of each `z_i`
+//! between steps (by its effect on `u`), and the driver needs dense output and the local error
+//! estimate of every accepted step; diffsol, the ODE crate used besides, offers no Radau method,
+//! and its BDF and SDIRK methods take the tolerances once at the start. In plant coordinates
+//! their modified Newton also trips its divergence test again and again (Example 1: 1.6e5 BDF
+//! steps, where this method takes 9.7e3; in error coordinates it takes 1.5e3).
 
 use nalgebra::{Complex, DMatrix, DVector};
 
@@ -254,8 +255,9 @@ pub(crate) enum RadauError {
 const NIT: usize = 7;
 
 /// The Jacobian is kept for the next step when Newton's contraction `theta / (1 - theta)` was
-/// below this. RADAU5 uses 1e-3; on the paper's examples in error coordinates 1e-2 saves a
-/// fifth of the Jacobians at the same accuracy (measured: 1097 instead of 1460 on Example 1).
+/// below this. RADAU5 uses 1e-3; on the paper's examples in error coordinates 1e-2 forms a fifth
+/// fewer Jacobians for the same steps (Example 1: 1097 instead of 1359 in 1467 against 1458
+/// steps; Example 2: 1643 instead of 1901), with `u` still resolved to below 2e-4 of its range.
 const JACOBIAN_REUSE: f64 = 1e-2;
 
 impl Radau {

@@ -73,8 +73,8 @@ fn both_forms_agree_on_the_states_of_the_paper_examples() {
 
 #[test]
 fn u_after_t0_is_resolved_at_the_default_tolerances() {
-    // The reference: the error form at rtol 1e-10 (Example 2: 1e-9, see the closing note of
-    // the error-coordinate closed loop: tighter stalls at a zero crossing of u).
+    // The reference: the error form at rtol 1e-10 (Example 2: 1e-9; at 1e-10 its steps
+    // collapse near t = 3.1 s).
     for (n, rtol, atol) in [(1, 1e-10, 1e-12), (2, 1e-9, 1e-11)] {
         let s = example(n);
         let fine = with(&s, Coordinates::Error, rtol, atol);

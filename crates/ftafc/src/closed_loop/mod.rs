@@ -40,9 +40,10 @@ use thiserror::Error;
 const MAXN: usize = MAX_ORDER;
 
 /// In error coordinates the local error of `u` is held to `U_TOLERANCE (atol + rtol |u|)`
-/// through the tolerances of the `z_i`. Measured against runs at rtol 1e-10: with 100 the
-/// error of `u` after `T0` is 8e-5 (Example 1) and 1.4e-4 (Example 2) of its range at the
-/// default tolerances; with 1 it is 7e-6 but takes 2.5 times the steps, with 1000 it is 4e-4.
+/// through the tolerances of the `z_i`. Measured at the default tolerances against error-form
+/// runs at rtol 1e-10 (Example 1) and 1e-9 (Example 2), the error of `u` after `T0` as a share of
+/// its range and the steps: 100 gives 1.6e-4 / 5.5e-5 in 1467 / 2009 steps; 1 gives
+/// 2.1e-6 / 8.1e-7 in 3856 / 4435 steps; 1000 gives 9.2e-4 / 8.0e-4 in 984 / 1491 steps.
 pub const U_TOLERANCE: f64 = 100.0;
 
 /// Smallest relative tolerance accepted: below it the error test asks for more than f64
