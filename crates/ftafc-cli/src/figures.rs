@@ -288,6 +288,59 @@ fn bound(traj: &Trajectory, label: &str, f: impl Fn(&ftafc::Sample) -> f64) -> S
     }
 }
 
+/// A zero-order hold drawn as steps: each row's value held until the next row.
+fn steps(traj: &Trajectory, f: impl Fn(&ftafc::Sample) -> f64) -> Vec<(f64, f64)> {
+    let mut pts = Vec::with_capacity(2 * traj.samples.len());
+    for w in traj.samples.windows(2) {
+        pts.push((w[0].t, f(&w[0])));
+        pts.push((w[1].t, f(&w[0])));
+    }
+    if let Some(s) = traj.samples.last() {
+        pts.push((s.t, f(s)));
+    }
+    pts
+}
+
+/// The curves of the input panel: `u`, and for a sampled run the held `u` as steps, the
+/// command where the actuator clips it, and the actuator's limits.
+fn input_series(traj: &Trajectory) -> Vec<Series> {
+    let Some(imp) = &traj.options.implementation else {
+        return vec![series(traj, "u", 1, |s| s.u)];
+    };
+    let mut out = vec![Series {
+        label: format!("u applied (held, Ts = {} s)", imp.sample_time),
+        points: steps(traj, |s| s.u),
+        color: COLORS[1],
+        dashed: false,
+    }];
+    if imp.limits_input() {
+        let share = traj.sampled.map_or(0.0, |s| s.saturated_fraction());
+        out.push(Series {
+            label: "u_cmd (controller)".into(),
+            points: steps(traj, |s| s.u_cmd),
+            color: COLORS[0],
+            dashed: true,
+        });
+        for (i, lim) in [imp.u_min, imp.u_max].into_iter().enumerate() {
+            if let Some(v) = lim {
+                out.push(bound(
+                    traj,
+                    &if i == 0 {
+                        format!(
+                            "u_min/u_max: saturated in {:.1} % of samples",
+                            100.0 * share
+                        )
+                    } else {
+                        String::new()
+                    },
+                    move |_| v,
+                ));
+            }
+        }
+    }
+    out
+}
+
 /// The figures of a run, by kind: `(kind, figure)`. Kinds are the file names of
 /// `ftafc run`; `reproduce` prefixes them with the paper's figure numbers.
 pub fn figures(
@@ -388,7 +441,7 @@ pub fn figures(
         .collect();
     vc.push(Panel {
         y_label: "u".into(),
-        series: vec![series(traj, "u", 1, |s| s.u)],
+        series: input_series(traj),
         log_y: false,
     });
     if traj.nussbaum {

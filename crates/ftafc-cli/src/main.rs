@@ -90,6 +90,21 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Largest sample period at which the design holds (SPEC §5b), by bisection with sampled
+    /// runs; writes OUT/implementable.json.
+    Implementable {
+        /// Scenario file (TOML); its other [implementation] settings are kept.
+        file: PathBuf,
+        /// Output folder (default: out/<file stem>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Smallest period tried (s).
+        #[arg(long, default_value_t = ftafc::implementation::DEFAULT_SEARCH[0])]
+        min: f64,
+        /// Largest period tried (s).
+        #[arg(long, default_value_t = ftafc::implementation::DEFAULT_SEARCH[1])]
+        max: f64,
+    },
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -120,10 +135,16 @@ fn dispatch(cmd: Command) -> Result<u8> {
     match cmd {
         Command::Run { file, out } => {
             let scn = load(&file)?;
-            let stem = file
-                .file_stem()
-                .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-            let out = out.unwrap_or_else(|| Path::new("out").join(stem));
+            let out = default_out(&file, out);
+            if let Some(imp) = &scn.options.implementation
+                && let Some(bound) = sample_period_estimate(&scn)
+                && imp.sample_time > bound
+            {
+                println!(
+                    "WARNING: implementation.sample_time = {} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); expect the funnel or the constraints to be lost",
+                    imp.sample_time
+                );
+            }
             let names: Vec<(&str, String)> =
                 figure_kinds().iter().map(|k| (*k, k.to_string())).collect();
             let (traj, _) = run_to(&scn, &out, &names)?;
@@ -145,7 +166,149 @@ fn dispatch(cmd: Command) -> Result<u8> {
             apply,
             out,
         } => feasibility(&file, mode, apply.as_deref(), out),
+        Command::Implementable {
+            file,
+            out,
+            min,
+            max,
+        } => implementable(&file, out, min, max),
     }
+}
+
+fn default_out(file: &Path, out: Option<PathBuf>) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    out.unwrap_or_else(|| Path::new("out").join(stem))
+}
+
+/// The estimate `2 / max|eig(J)|` along the ideal manifold (`None` where it cannot be formed).
+fn sample_period_estimate(scn: &Scenario) -> Option<f64> {
+    let pts = ftafc::conditioning::along_reference(
+        &scn.design,
+        &scn.plant,
+        &scn.reference,
+        &scn.state0,
+        scn.options.t_end,
+    )
+    .ok()?;
+    let (stiff, _, _) = ftafc::conditioning::worst(&pts);
+    Some(ftafc::conditioning::sample_period_bound(stiff))
+}
+
+fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<u8> {
+    let scn = load(file)?;
+    if !(lo.is_finite() && lo > 0.0 && hi.is_finite() && lo < hi) {
+        bail!("--min {lo} and --max {hi}: need finite 0 < min < max");
+    }
+    if hi > scn.options.t_end {
+        bail!(
+            "--max {hi}: longer than the run (simulation.t_end = {} s)",
+            scn.options.t_end
+        );
+    }
+    let out = default_out(file, out);
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let base = scn
+        .options
+        .implementation
+        .clone()
+        .unwrap_or_else(|| ftafc::Implementation::new(hi));
+    let flag = interrupt_flag();
+    let estimate = sample_period_estimate(&scn);
+    println!(
+        "{}: largest sample period in [{lo:e}, {hi:e}] s, by sampled runs over {} s",
+        scn.name, scn.options.t_end
+    );
+    let start = std::time::Instant::now();
+    let search = ftafc::implementation::largest_sample_time(
+        lo,
+        hi,
+        ftafc::implementation::SEARCH_RATIO,
+        |ts| {
+            let mut o = scn.options.clone();
+            let mut imp = base.clone();
+            imp.sample_time = ts;
+            o.implementation = Some(imp);
+            o.interrupt = Some(flag.clone());
+            let traj = scn.simulate_with(o);
+            let (holds, run) = match &traj {
+                Ok(t) => (t.held(), report::trial(t)),
+                Err(e) => (
+                    false,
+                    json!({ "status": "error", "message": e.to_string() }),
+                ),
+            };
+            let what = match &traj {
+                Ok(t) if t.completed() && holds => "holds".to_string(),
+                Ok(t) => t
+                    .stop
+                    .as_ref()
+                    .map_or("completed, but a margin is not positive".into(), |r| {
+                        format!("stopped: {r}")
+                    }),
+                Err(e) => format!("error: {e}"),
+            };
+            println!("  Ts = {ts:.4e} s: {what}");
+            ftafc::implementation::Trial {
+                sample_time: ts,
+                holds,
+                run,
+            }
+        },
+    );
+    let interrupted = flag.load(Ordering::Relaxed);
+    let wall = start.elapsed().as_secs_f64();
+    let runs: Vec<serde_json::Value> = search
+        .trials
+        .iter()
+        .map(|t| {
+            let mut v = json!({ "sample_time": t.sample_time, "holds": t.holds });
+            if let (serde_json::Value::Object(m), serde_json::Value::Object(r)) = (&mut v, &t.run) {
+                m.extend(r.clone());
+            }
+            v
+        })
+        .collect();
+    let largest = if interrupted { None } else { search.largest };
+    let doc = json!({
+        "scenario": scn.name,
+        "file": file.display().to_string(),
+        "t_end": scn.options.t_end,
+        "bounds": [lo, hi],
+        "ratio": ftafc::implementation::SEARCH_RATIO,
+        "implementation": report::implementation(Some(&base)),
+        "largest_sample_time": largest,
+        "smallest_failing_sample_time": if interrupted { None } else { search.smallest_failing },
+        "estimate_2_over_lambda_max": estimate.map(report::num),
+        "interrupted": interrupted,
+        "runs": runs,
+        "wall_time_s": wall,
+        "ftafc_version": env!("CARGO_PKG_VERSION"),
+    });
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    report::write_atomic(&out.join("implementable.json"), text.as_bytes())?;
+    if interrupted {
+        println!("  interrupted: no answer");
+    } else {
+        match search.largest {
+            Some(ts) => println!(
+                "  largest sample period: {ts:.4e} s ({:.4e} Hz){}",
+                1.0 / ts,
+                search
+                    .smallest_failing
+                    .map_or(" (the upper bound)".into(), |f| format!(
+                        "; fails at {f:.4e} s"
+                    ))
+            ),
+            None => println!("  no sample period in [{lo:e}, {hi:e}] s holds"),
+        }
+    }
+    if let Some(e) = estimate {
+        println!("  estimate from the conditioning: Ts < 2 / max|eig(J)| = {e:.4e} s");
+    }
+    println!("  wrote {}", out.join("implementable.json").display());
+    Ok(if interrupted { EXIT_STOPPED } else { 0 })
 }
 
 fn read(file: &Path) -> Result<String> {
@@ -256,10 +419,32 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         "  constraint margins k_ci - max|x_i|: {}",
         margins.join(", ")
     );
-    println!(
-        "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
-        m.max_abs_u, traj.stats.steps, traj.stats.rhs_evaluations, traj.stats.jacobian_evaluations
-    );
+    match (&traj.sampled, &traj.options.implementation) {
+        (Some(st), Some(imp)) => {
+            println!(
+                "  max |u| = {:.4e} (as applied); sampled at Ts = {} s: {} controller samples, plant steps {}, plant evaluations {}",
+                m.max_abs_u,
+                imp.sample_time,
+                st.samples,
+                traj.stats.steps,
+                traj.stats.rhs_evaluations
+            );
+            if imp.limits_input() {
+                println!(
+                    "  command clipped: saturation in {:.2} % of samples, slew limit in {:.2} %",
+                    100.0 * st.saturated_fraction(),
+                    100.0 * st.rate_limited_fraction()
+                );
+            }
+        }
+        _ => println!(
+            "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
+            m.max_abs_u,
+            traj.stats.steps,
+            traj.stats.rhs_evaluations,
+            traj.stats.jacobian_evaluations
+        ),
+    }
     if let Some(e) = &traj.u_error {
         match (e.max_after_t0, e.relative_after_t0()) {
             (Some(a), Some(r)) => {

@@ -31,15 +31,42 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// The CSV columns: `t, x1..xn, yd, z1, mu, e, alpha1..alpha{n-1}, z2..zn, u, theta1..thetan`,
-/// then `zeta, N` for the Nussbaum controller.
-pub fn csv_header(n: usize, nussbaum: bool) -> Vec<String> {
+/// Which optional columns a run's CSV has: `u_cmd` where the actuator can clip the command,
+/// `xm1..xmn` where the measured state can differ from the true one (sampled runs).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Columns {
+    pub u_cmd: bool,
+    pub measured: bool,
+}
+
+impl Columns {
+    pub fn of(traj: &Trajectory) -> Columns {
+        traj.options
+            .implementation
+            .as_ref()
+            .map_or(Columns::default(), |i| Columns {
+                u_cmd: i.limits_input() || i.delay != ftafc::Delay::None,
+                measured: i.measures_inexactly(),
+            })
+    }
+}
+
+/// The CSV columns: `t, x1..xn, yd, z1, mu, e, alpha1..alpha{n-1}, z2..zn, u`, then `u_cmd`
+/// and `xm1..xmn` where [`Columns`] says so, `theta1..thetan`, then `zeta, N` for the Nussbaum
+/// controller.
+pub fn csv_header(n: usize, nussbaum: bool, c: Columns) -> Vec<String> {
     let mut h = vec!["t".to_string()];
     h.extend((1..=n).map(|i| format!("x{i}")));
     h.extend(["yd", "z1", "mu", "e"].map(String::from));
     h.extend((1..n).map(|i| format!("alpha{i}")));
     h.extend((2..=n).map(|i| format!("z{i}")));
     h.push("u".into());
+    if c.u_cmd {
+        h.push("u_cmd".into());
+    }
+    if c.measured {
+        h.extend((1..=n).map(|i| format!("xm{i}")));
+    }
     h.extend((1..=n).map(|i| format!("theta{i}")));
     if nussbaum {
         h.push("zeta".into());
@@ -51,7 +78,8 @@ pub fn csv_header(n: usize, nussbaum: bool) -> Vec<String> {
 /// The trajectory as CSV text, every number in its shortest round-trip form (full precision).
 pub fn csv(traj: &Trajectory) -> String {
     let n = traj.n;
-    let mut out = csv_header(n, traj.nussbaum).join(",");
+    let c = Columns::of(traj);
+    let mut out = csv_header(n, traj.nussbaum, c).join(",");
     out.push('\n');
     for s in &traj.samples {
         let mut row: Vec<f64> = vec![s.t];
@@ -60,6 +88,12 @@ pub fn csv(traj: &Trajectory) -> String {
         row.extend_from_slice(&s.alpha[..n - 1]);
         row.extend_from_slice(&s.z[1..n]);
         row.push(s.u);
+        if c.u_cmd {
+            row.push(s.u_cmd);
+        }
+        if c.measured {
+            row.extend_from_slice(&s.xm[..n]);
+        }
         row.extend_from_slice(&s.theta[..n]);
         if traj.nussbaum {
             row.push(s.zeta);
@@ -74,6 +108,24 @@ pub fn csv(traj: &Trajectory) -> String {
         out.push('\n');
     }
     out
+}
+
+/// The `[implementation]` settings as JSON (`null` in continuous time).
+pub fn implementation(i: Option<&ftafc::Implementation>) -> Value {
+    let Some(i) = i else { return Value::Null };
+    json!({
+        "sample_time": i.sample_time,
+        "u_min": i.u_min,
+        "u_max": i.u_max,
+        "u_rate": i.u_rate,
+        "noise_std": i.noise_std,
+        "noise_seed": i.noise_seed,
+        "delay": match i.delay {
+            ftafc::Delay::None => json!(0),
+            ftafc::Delay::OneSample => json!("one-sample"),
+        },
+        "quantization": i.quantization,
+    })
 }
 
 /// The parameters a run used, as JSON (for `summary.json`).
@@ -112,6 +164,24 @@ pub fn parameters(s: &Scenario) -> Value {
             "max_steps": s.options.max_steps,
             "coordinates": s.options.coordinates.name(),
         },
+        "implementation": implementation(s.options.implementation.as_ref()),
+    })
+}
+
+/// What `implementable.json` keeps of one sampled run.
+pub fn trial(t: &Trajectory) -> Value {
+    let stop = t.stop.as_ref().map_or(
+        Value::Null,
+        |r| json!({ "kind": r.kind(), "t": num(r.t()), "message": r.to_string() }),
+    );
+    json!({
+        "status": if t.completed() { "completed" } else { "stopped" },
+        "stop_reason": stop,
+        "t_stop": t.stop.as_ref().map_or(Value::Null, |r| num(r.t())),
+        "funnel_held": t.metrics().funnel_held,
+        "controller_samples": t.sampled.map(|s| s.samples),
+        "saturated_fraction": t.sampled.map_or(Value::Null, |s| num(s.saturated_fraction())),
+        "max_abs_u": num(t.metrics().max_abs_u),
     })
 }
 
@@ -154,6 +224,10 @@ pub fn summary(
             "relative_after_T0": e.relative_after_t0().map_or(Value::Null, num),
             "resolved": e.resolved(),
         })),
+        "implementation": implementation(traj.options.implementation.as_ref()),
+        "saturated_fraction": traj.sampled.map_or(Value::Null, |st| num(st.saturated_fraction())),
+        "rate_limited_fraction": traj.sampled.map_or(Value::Null, |st| num(st.rate_limited_fraction())),
+        "controller_samples": traj.sampled.map_or(Value::Null, |st| json!(st.samples)),
         "samples": traj.samples.len(),
         "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
         "steps": traj.stats.steps,

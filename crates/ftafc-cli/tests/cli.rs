@@ -193,7 +193,7 @@ fn check_warns_on_example_2_sufficient_condition() {
     assert!(
         stdout
             .lines()
-            .all(|l| l.starts_with("pass") || l.starts_with("warn  sampled_control")),
+            .all(|l| l.starts_with("pass") || l.starts_with("warn  sample_period")),
         "{stdout}"
     );
 }
@@ -305,4 +305,139 @@ fn feasibility_reports_infeasible_omega() {
             .unwrap();
     assert_eq!(v["infeasible"], true);
     assert!(String::from_utf8_lossy(&o.stdout).contains("INFEASIBLE"));
+}
+
+#[test]
+fn sampled_run_writes_applied_and_commanded_input_and_is_byte_identical() {
+    let file = root().join("examples/sampled-1khz.toml");
+    let run = |name: &str| {
+        let out = tmp(name);
+        let o = bin()
+            .arg("run")
+            .arg(&file)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        (out, stdout)
+    };
+    let (a, stdout) = run("sampled-a");
+    let (b, _) = run("sampled-b");
+    let csv_a = std::fs::read(a.join("trajectory.csv")).unwrap();
+    assert_eq!(csv_a, std::fs::read(b.join("trajectory.csv")).unwrap());
+    let text = String::from_utf8(csv_a).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    for c in ["u", "u_cmd", "xm1", "xm2"] {
+        assert!(header.contains(&c), "{header:?}");
+    }
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (u, cmd) = (col("u"), col("u_cmd"));
+    let mut clipped = 0;
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        assert!(v[u].abs() <= 20.0, "{line}");
+        if v[cmd].abs() > 20.0 {
+            assert_eq!(v[u].abs(), 20.0);
+            clipped += 1;
+        }
+    }
+    assert!(clipped > 0);
+    let s = summary(&a);
+    assert_eq!(s["implementation"]["sample_time"], 1e-3);
+    assert_eq!(s["implementation"]["noise_seed"], 7);
+    let frac = s["saturated_fraction"].as_f64().unwrap();
+    assert!(frac > 0.0 && frac < 1.0, "{frac}");
+    assert_eq!(s["controller_samples"], 20001);
+    assert!(stdout.contains("sampled at Ts = 0.001 s"), "{stdout}");
+}
+
+#[test]
+fn implementable_finds_the_period_and_check_states_the_estimate() {
+    let out = tmp("implementable");
+    let file = root().join("examples/sampled-1khz.toml");
+    let o = bin()
+        .arg("implementable")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("implementable.json")).unwrap())
+            .unwrap();
+    let ts = v["largest_sample_time"].as_f64().unwrap();
+    assert!(ts >= 1e-3, "{ts}");
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs[0]["sample_time"], 0.1);
+    assert!(
+        runs.iter()
+            .any(|r| r["holds"] == true && r["sample_time"] == ts)
+    );
+    let failing = v["smallest_failing_sample_time"].as_f64().unwrap();
+    assert!(failing > ts && failing / ts <= 1.05);
+    let stop = runs
+        .iter()
+        .find(|r| r["holds"] == false)
+        .map(|r| r["stop_reason"]["kind"].as_str().unwrap().to_string());
+    assert!(stop.is_some());
+    assert!(stdout.contains("largest sample period"), "{stdout}");
+
+    let c = bin().arg("check").arg(&file).output().unwrap();
+    let text = String::from_utf8_lossy(&c.stdout);
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("pass  sample_period") && l.contains("2 / max|eig(J)|")),
+        "{text}"
+    );
+    let bad = bin()
+        .arg("implementable")
+        .arg(&file)
+        .arg("--min")
+        .arg("0.1")
+        .arg("--max")
+        .arg("0.01")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn run_warns_when_the_sample_time_is_beyond_the_estimate() {
+    let dir = tmp("sampled-warn");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml"))
+        .unwrap()
+        .replacen(
+            "[simulation]",
+            "[implementation]\nsample_time = 1e-3\n\n[simulation]",
+            1,
+        );
+    let file = dir.join("ex1-1khz.toml");
+    std::fs::write(&file, text).unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{stdout}");
+    assert!(
+        stdout.contains("WARNING: implementation.sample_time = 0.001 s is beyond"),
+        "{stdout}"
+    );
+    let s = summary(&dir.join("out"));
+    assert_eq!(s["stop_reason"]["kind"], "state_constraint");
+    assert!(s["t_stop"].as_f64().unwrap() < 1e-3);
 }

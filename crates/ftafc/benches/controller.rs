@@ -94,5 +94,33 @@ fn closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, evaluation, closed_loop);
+/// Sampled-data runs (SPEC §5b), 20 s each: `sampled/sampled-1khz.toml` as bundled (1 kHz,
+/// saturation, noise), the same without noise and saturation, and Example 1's plant and
+/// reference with the same 1 kHz design in continuous time for comparison.
+fn sampled(c: &mut Criterion) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+    let text = std::fs::read_to_string(dir.join("sampled-1khz.toml")).unwrap();
+    let s = ftafc::scenario::load(&text, "sampled-1khz.toml").unwrap();
+    let mut g = c.benchmark_group("sampled");
+    g.sample_size(20);
+    let bundled = s.options.clone();
+    let mut plain = bundled.clone();
+    plain.implementation = Some(ftafc::Implementation::new(1e-3));
+    let mut continuous = bundled.clone();
+    continuous.implementation = None;
+    for (name, o) in [
+        ("sampled-1khz.toml", bundled),
+        ("sampled-1khz.toml (no noise, no saturation)", plain),
+        ("sampled-1khz.toml (continuous)", continuous),
+    ] {
+        let t = s.simulate_with(o.clone()).unwrap();
+        assert!(t.completed());
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(s.simulate_with(o.clone()).unwrap().samples.len()))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, evaluation, closed_loop, sampled);
 criterion_main!(benches);

@@ -41,6 +41,17 @@ pub struct Point {
     pub rounding: f64,
 }
 
+/// The first bound on the sample period of a design whose fastest closed-loop mode is
+/// `stiffness` (1/s): `Ts < 2 / lambda_max`, the stability limit of a forward-Euler /
+/// zero-order-hold discretisation of that mode (SPEC §5b).
+pub fn sample_period_bound(stiffness: f64) -> f64 {
+    if stiffness > 0.0 {
+        2.0 / stiffness
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// Largest eigenvalue magnitude of a row-major `m x m` matrix.
 pub fn spectral_radius(jac: &[f64], m: usize) -> f64 {
     let a = DMatrix::from_row_slice(m, m, jac);

@@ -15,7 +15,8 @@
 //! | [`controller`] | backstepping recursion with exact derivatives (§4, §6) |
 //! | [`plant`] | the plant class (§1) and the paper's two plants (§9) |
 //! | [`reference`] | reference signals `y_d` and their derivatives |
-//! | [`closed_loop`] | simulation of plant + controller, in error coordinates (§5a) or plant coordinates (§5) |
+//! | [`closed_loop`] | simulation of plant + controller, in error coordinates (§5a) or plant coordinates (§5), or sampled (§5b) |
+//! | [`implementation`] | the controller as it runs on hardware: sample period, actuator limits, noise, delay (§5b) |
 //!
 //! The library does no I/O. Every numeric routine of the controller is written once, generic
 //! over a [`Scalar`] (an `f64` or a num-dual dual number of any nesting depth), so the partial
@@ -49,9 +50,11 @@ pub mod closed_loop;
 pub mod conditioning;
 pub mod controller;
 pub mod design;
+mod dopri;
 pub mod expr;
 pub mod feasibility;
 pub mod fuzzy;
+pub mod implementation;
 pub mod nussbaum;
 pub mod performance;
 pub mod plant;
@@ -62,6 +65,7 @@ pub mod scenario;
 
 pub use design::{Design, DesignBuilder, DesignError, Direction};
 pub use fuzzy::FuzzyBasis;
+pub use implementation::{Delay, Implementation};
 pub use performance::PerformanceFunction;
 
 /// Highest plant order the controller supports (derivatives nest to depth `n - 1`).
@@ -73,8 +77,9 @@ pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
 pub use closed_loop::{
-    ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Sample, Simulation,
-    SimulationError, SimulationOptions, SolverStats, StopReason, Trajectory, UErrorEstimate,
+    ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Sample, SampledStats,
+    Simulation, SimulationError, SimulationOptions, SolverStats, StopReason, Trajectory,
+    UErrorEstimate,
 };
 pub use controller::{ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault};
 pub use plant::Plant;

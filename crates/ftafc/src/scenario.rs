@@ -9,6 +9,7 @@
 use crate::closed_loop::{Coordinates, Method, SimulationOptions};
 use crate::controller::ControllerState;
 use crate::design::{Design, Direction};
+use crate::implementation::{Delay, Implementation};
 use crate::plant::{ExprPlant, Plant, PlantModel};
 use crate::reference::{ExprReference, Reference, ReferenceModel, sup_derivatives};
 use serde::Deserialize;
@@ -50,6 +51,20 @@ struct Raw {
     simulation: Option<RawSimulation>,
     check: Option<RawCheck>,
     feasibility: Option<FeasibilityConfig>,
+    implementation: Option<Spanned<RawImplementation>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawImplementation {
+    sample_time: Option<SNum>,
+    u_min: Option<SNum>,
+    u_max: Option<SNum>,
+    u_rate: Option<SNum>,
+    noise_std: Option<SVec>,
+    noise_seed: Option<Spanned<i64>>,
+    delay: Option<Spanned<toml::Value>>,
+    quantization: Option<SVec>,
 }
 
 /// The `[feasibility]` table: the set `Omega` and the settings of `ftafc feasibility`. Every
@@ -749,6 +764,9 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             ));
         }
     }
+    if let Some(imp) = &raw.implementation {
+        options.implementation = implementation(&cx, imp, n, options.t_end)?;
+    }
     let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
         None => None,
         Some(r) => {
@@ -792,6 +810,102 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         u_range,
         feasibility: raw.feasibility.clone().unwrap_or_default(),
     })
+}
+
+/// The `[implementation]` table (SPEC §5b): `None` when it is empty.
+fn implementation(
+    cx: &Ctx<'_>,
+    raw: &Spanned<RawImplementation>,
+    n: usize,
+    t_end: f64,
+) -> Result<Option<Implementation>, ScenarioError> {
+    let r = raw.get_ref();
+    let mut spans: Vec<(String, Range<usize>)> = Vec::new();
+    let mut num = |key: &str, v: &Option<SNum>| {
+        v.as_ref().map(|v| {
+            spans.push((key.to_string(), v.span()));
+            *v.get_ref()
+        })
+    };
+    let u_min = num("u_min", &r.u_min);
+    let u_max = num("u_max", &r.u_max);
+    let u_rate = num("u_rate", &r.u_rate);
+    let sample_time = num("sample_time", &r.sample_time);
+    let mut vec = |key: &str, v: &Option<SVec>| {
+        v.as_ref().map(|v| {
+            spans.push((key.to_string(), v.span()));
+            for (i, x) in v.get_ref().iter().enumerate() {
+                spans.push((format!("{key}[{}]", i + 1), x.span()));
+            }
+            v.get_ref()
+                .iter()
+                .map(|x| *x.get_ref())
+                .collect::<Vec<f64>>()
+        })
+    };
+    let noise_std = vec("noise_std", &r.noise_std);
+    let quantization = vec("quantization", &r.quantization);
+    let noise_seed = match &r.noise_seed {
+        None => crate::implementation::DEFAULT_NOISE_SEED,
+        Some(v) if *v.get_ref() >= 0 => *v.get_ref() as u64,
+        Some(v) => {
+            return Err(cx.err(
+                "implementation.noise_seed",
+                &v.span(),
+                format!("must be an integer >= 0, got {}", v.get_ref()),
+            ));
+        }
+    };
+    let delay = match &r.delay {
+        None => Delay::None,
+        Some(v) => match v.get_ref() {
+            toml::Value::Integer(0) => Delay::None,
+            toml::Value::Float(x) if *x == 0.0 => Delay::None,
+            toml::Value::String(s) if s == "one-sample" => Delay::OneSample,
+            other => {
+                return Err(cx.err(
+                    "implementation.delay",
+                    &v.span(),
+                    format!("must be 0 or \"one-sample\", got {other}"),
+                ));
+            }
+        },
+    };
+    let Some(sample_time) = sample_time else {
+        let given = r.u_min.is_some()
+            || r.u_max.is_some()
+            || r.u_rate.is_some()
+            || r.noise_std.is_some()
+            || r.noise_seed.is_some()
+            || r.delay.is_some()
+            || r.quantization.is_some();
+        if given {
+            return Err(cx.err(
+                "implementation.sample_time",
+                &raw.span(),
+                "is required when [implementation] sets anything (the limits, noise and delay act on a sampled controller)",
+            ));
+        }
+        return Ok(None);
+    };
+    let imp = Implementation {
+        sample_time,
+        u_min,
+        u_max,
+        u_rate,
+        noise_std,
+        noise_seed,
+        delay,
+        quantization,
+    };
+    imp.validate(n, t_end).map_err(|e| {
+        let span = spans
+            .iter()
+            .find(|(k, _)| *k == e.key)
+            .map_or(raw.span(), |(_, s)| s.clone());
+        cx.err(format!("implementation.{}", e.key), &span, e.message)
+    })?;
+    Ok(Some(imp))
 }
 
 /// Outcome of one check.
@@ -1385,14 +1499,39 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
             ),
         ));
     }
-    if stiff > SAMPLED_LIMIT {
-        out.push(line(
+    let bound = crate::conditioning::sample_period_bound(stiff);
+    let at = pts
+        .iter()
+        .max_by(|a, b| a.stiffness.total_cmp(&b.stiffness))
+        .map_or(0.0, |p| p.t);
+    let estimate = format!(
+        "largest sample period Ts < 2 / max|eig(J)| = {bound:.3e} s ({:.3e} Hz) on the ideal manifold (fastest mode {stiff:.3e} /s at t = {at:.3} s; a first bound: `ftafc implementable` finds it with sampled runs)",
+        1.0 / bound
+    );
+    match &s.options.implementation {
+        Some(imp) if imp.sample_time > bound => out.push(CheckLine {
+            status: Warn,
+            rule: "sample_period",
+            key: "implementation.sample_time".into(),
+            location: None,
+            message: format!(
+                "{estimate}: implementation.sample_time = {} s is beyond it; expect the funnel or the constraints to be lost",
+                imp.sample_time
+            ),
+        }),
+        Some(imp) => out.push(CheckLine {
+            status: Pass,
+            rule: "sample_period",
+            key: "implementation.sample_time".into(),
+            location: None,
+            message: format!("{estimate}: implementation.sample_time = {} s is within it", imp.sample_time),
+        }),
+        None if stiff > SAMPLED_LIMIT => out.push(line(
             Warn,
-            "sampled_control",
-            format!("fastest mode {stiff:.3e} /s: a controller sampled at 1 kHz follows modes up to {SAMPLED_LIMIT} /s; this design needs continuous-time (or a {:.1e} Hz) implementation", stiff / 2.0),
-        ));
-    } else {
-        out.push(line(Pass, "sampled_control", format!("fastest mode {stiff:.3e} /s <= {SAMPLED_LIMIT} /s: a 1 kHz sampled controller can follow")));
+            "sample_period",
+            format!("{estimate}: a controller sampled at 1 kHz cannot follow"),
+        )),
+        None => out.push(line(Pass, "sample_period", format!("{estimate}: a 1 kHz sampled controller can follow"))),
     }
     (out, pts)
 }

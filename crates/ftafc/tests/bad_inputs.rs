@@ -10,6 +10,13 @@ const EXPR: &str = include_str!("../../../examples/third-order.toml");
 fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
     let r = |a: &str, b: &str| BASE.replacen(a, b, 1);
     let e = |a: &str, b: &str| EXPR.replacen(a, b, 1);
+    let im = |body: &str| {
+        BASE.replacen(
+            "[simulation]",
+            &format!("[implementation]\n{body}\n\n[simulation]"),
+            1,
+        )
+    };
     vec![
         (
             "malformed TOML",
@@ -253,6 +260,72 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             e("constants = { m = 0.5 }", "constants = { t = 0.5 }"),
             "plant.constants.t",
             "constants",
+        ),
+        (
+            "sample_time zero",
+            im("sample_time = 0.0"),
+            "implementation.sample_time",
+            "sample_time",
+        ),
+        (
+            "sample_time negative",
+            im("sample_time = -1e-3"),
+            "implementation.sample_time",
+            "sample_time",
+        ),
+        (
+            "sample_time longer than the run",
+            im("sample_time = 30.0"),
+            "implementation.sample_time",
+            "sample_time",
+        ),
+        (
+            "u_min >= u_max",
+            im("sample_time = 1e-3\nu_min = 5.0\nu_max = 5.0"),
+            "implementation.u_max",
+            "u_max",
+        ),
+        (
+            "noise of the wrong length",
+            im("sample_time = 1e-3\nnoise_std = [0.1]"),
+            "implementation.noise_std",
+            "noise_std",
+        ),
+        (
+            "negative noise",
+            im("sample_time = 1e-3\nnoise_std = [0.1,\n  -0.2]"),
+            "implementation.noise_std[2]",
+            "-0.2",
+        ),
+        (
+            "negative quantization",
+            im("sample_time = 1e-3\nquantization = [-1e-3, 0.0]"),
+            "implementation.quantization[1]",
+            "quantization",
+        ),
+        (
+            "unknown implementation key",
+            im("sample_time = 1e-3\nsample_rate = 1000.0"),
+            "implementation.sample_rate",
+            "sample_rate",
+        ),
+        (
+            "bad delay",
+            im("sample_time = 1e-3\ndelay = \"two-samples\""),
+            "implementation.delay",
+            "delay",
+        ),
+        (
+            "limits without a sample time",
+            im("u_min = -1.0"),
+            "implementation.sample_time",
+            "[implementation]",
+        ),
+        (
+            "negative slew limit",
+            im("sample_time = 1e-3\nu_rate = -4.0"),
+            "implementation.u_rate",
+            "u_rate",
         ),
         (
             "u_range reversed",

@@ -16,13 +16,16 @@
 //! every accepted step and the stop, not only the output rows.
 
 mod error_form;
+mod sampled;
 mod state_form;
 
 pub use error_form::ErrorLoop;
+pub use sampled::{PLANT_ATOL, PLANT_RTOL, SampledStats};
 pub use state_form::ClosedLoop;
 
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::design::{Design, DesignError};
+use crate::implementation::Implementation;
 use crate::plant::Plant;
 use crate::radau::{Failure, Radau, RadauError, System};
 use crate::reference::Reference;
@@ -136,6 +139,8 @@ pub struct SimulationOptions {
     /// Set from outside (e.g. on SIGINT) to stop the run with [`StopReason::Interrupted`].
     /// Checked at every evaluation of the loop, so a long step is interrupted too.
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// A sampled-data implementation of the controller (SPEC §5b); `None`: continuous time.
+    pub implementation: Option<Implementation>,
 }
 
 impl Default for SimulationOptions {
@@ -150,6 +155,7 @@ impl Default for SimulationOptions {
             method: Method::Radau5,
             coordinates: Coordinates::Error,
             interrupt: None,
+            implementation: None,
         }
     }
 }
@@ -196,6 +202,10 @@ pub enum StopReason {
     /// Stopped from outside.
     #[error("t = {t}: interrupted")]
     Interrupted { t: f64 },
+    /// A sampled run's controller could not be evaluated at the measured state (noise or
+    /// quantization put it outside the admissible set, while the true state was inside).
+    #[error("t = {t}: the controller cannot be evaluated at the measured state: {fault}")]
+    MeasuredState { t: f64, fault: Fault },
 }
 
 impl StopReason {
@@ -211,6 +221,7 @@ impl StopReason {
             StopReason::StepSizeUnderflow { .. } => "step_size_underflow",
             StopReason::StepLimit { .. } => "step_limit",
             StopReason::Interrupted { .. } => "interrupted",
+            StopReason::MeasuredState { .. } => "measured_state",
         }
     }
     /// Time of the stop.
@@ -224,6 +235,7 @@ impl StopReason {
             | StopReason::SolverFailure { t, .. }
             | StopReason::StepSizeUnderflow { t, .. }
             | StopReason::StepLimit { t, .. }
+            | StopReason::MeasuredState { t, .. }
             | StopReason::Interrupted { t } => *t,
         }
     }
@@ -232,6 +244,10 @@ impl StopReason {
         match self {
             StopReason::StateConstraint { index, .. }
             | StopReason::VirtualControl { index, .. } => Some(*index),
+            StopReason::MeasuredState {
+                fault: Fault::StateConstraint { index, .. } | Fault::VirtualControl { index, .. },
+                ..
+            } => Some(*index),
             _ => None,
         }
     }
@@ -293,6 +309,9 @@ pub enum SimulationError {
     /// The solver could not be set up.
     #[error("solver setup failed: {0}")]
     Setup(String),
+    /// A sampled-data setting is out of range.
+    #[error(transparent)]
+    Implementation(#[from] crate::implementation::ImplementationError),
 }
 
 /// One row of the output grid.
@@ -312,8 +331,12 @@ pub struct Sample {
     pub alpha: [f64; MAXN],
     /// Errors `z_1..z_n`.
     pub z: [f64; MAXN],
-    /// Control input `u`.
+    /// Control input `u` (of a sampled run: as applied, held and limited).
     pub u: f64,
+    /// The controller's command (of a sampled run: computed at the last sample; else `u`).
+    pub u_cmd: f64,
+    /// The measured state (of a sampled run: at the last sample; else `x`).
+    pub xm: [f64; MAXN],
     /// Adaptive parameters `thetahat_1..thetahat_n`.
     pub theta: [f64; MAXN],
     /// Nussbaum argument `zeta` (0 for a known direction).
@@ -335,11 +358,14 @@ impl Sample {
             alpha: [0.0; MAXN],
             z: [0.0; MAXN],
             u: ev.u,
+            u_cmd: ev.u,
+            xm: [0.0; MAXN],
             theta: [0.0; MAXN],
             zeta: 0.0,
             nussbaum: ev.nussbaum,
         };
         s.x[..n].copy_from_slice(&x[..n]);
+        s.xm[..n].copy_from_slice(&x[..n]);
         s.alpha[..n - 1].copy_from_slice(ev.alpha());
         s.z[..n].copy_from_slice(ev.z());
         s
@@ -453,6 +479,23 @@ impl Extremes {
         self.t_last = self.t_last.max(s.t);
     }
 
+    /// A point where only the plant state was checked (a sampled run between samples).
+    fn observe_point(&mut self, t: f64, x: &[f64], z1: f64, mu: f64, t0: f64) {
+        for (m, v) in self.max_abs_x.iter_mut().zip(x) {
+            *m = m.max(v.abs());
+        }
+        if !(z1.abs() < mu) {
+            self.funnel_held = false;
+        }
+        if t >= t0 {
+            self.max_abs_z1_after_t0 = Some(
+                self.max_abs_z1_after_t0
+                    .map_or(z1.abs(), |m| m.max(z1.abs())),
+            );
+        }
+        self.t_last = self.t_last.max(t);
+    }
+
     /// Folds the breaching value of a stop into the extremes.
     fn observe_stop(&mut self, r: &StopReason) {
         match *r {
@@ -463,6 +506,7 @@ impl Extremes {
                 self.max_abs_alpha[index - 1] = self.max_abs_alpha[index - 1].max(value.abs());
             }
             StopReason::FunnelExit { .. } => self.funnel_held = false,
+            StopReason::MeasuredState { .. } => {}
             _ => {}
         }
     }
@@ -493,6 +537,8 @@ pub struct Trajectory {
     pub extremes: Extremes,
     /// The estimated error of `u` (Radau IIA only).
     pub u_error: Option<UErrorEstimate>,
+    /// Counters of a sampled run (`None` in continuous time).
+    pub sampled: Option<SampledStats>,
     /// The design used.
     pub design: Design,
     /// The options used (without the interrupt flag).
@@ -503,6 +549,16 @@ impl Trajectory {
     /// Whether the run reached `t_end`.
     pub fn completed(&self) -> bool {
         self.stop.is_none()
+    }
+
+    /// Whether the run reached `t_end` with the funnel and every constraint held (the
+    /// criterion of [`crate::implementation::largest_sample_time`]).
+    pub fn held(&self) -> bool {
+        let m = self.metrics();
+        self.completed()
+            && m.funnel_held
+            && m.constraint_margin.iter().all(|&v| v > 0.0)
+            && m.virtual_control_margin.iter().all(|&v| v > 0.0)
     }
 }
 
@@ -626,6 +682,10 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 expected: "gives more than 1e8 output rows",
             });
         }
+        if let Some(imp) = &o.implementation {
+            imp.validate(n, o.t_end)
+                .map_err(SimulationError::Implementation)?;
+        }
         let mut yd = [0.0; MAXN + 1];
         self.reference.derivatives(0.0, &mut yd[..n + 1]);
         self.design
@@ -645,9 +705,23 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         if state_form.nussbaum() {
             y0[2 * n] = self.state0.zeta;
         }
-        let (run, stats) = match self.options.coordinates {
-            Coordinates::State => self.run_form(&state_form, &y0)?,
-            Coordinates::Error => {
+        let mut sampled_stats = None;
+        let (run, stats) = match (&self.options.implementation, self.options.coordinates) {
+            (Some(imp), _) => {
+                let (run, stats, st) = sampled::run(
+                    self.design,
+                    self.plant,
+                    self.reference,
+                    &self.x0,
+                    &self.state0,
+                    &self.options,
+                    imp,
+                );
+                sampled_stats = Some(st);
+                (run, stats)
+            }
+            (None, Coordinates::State) => self.run_form(&state_form, &y0)?,
+            (None, Coordinates::Error) => {
                 let ef = ErrorLoop::new(self.design, self.plant, self.reference);
                 let w0 = ef.from_state(0.0, &y0).map_err(|f| {
                     SimulationError::Design(DesignError::InitialEvaluation(f.to_string()))
@@ -665,6 +739,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             stats,
             extremes: run.extremes,
             u_error: run.u_error,
+            sampled: sampled_stats,
             design: self.design.clone(),
             options,
         })

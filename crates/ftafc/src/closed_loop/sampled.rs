@@ -1,0 +1,495 @@
+//! The sampled-data loop of SPEC §5b: the controller evaluated once per sample period at the
+//! measured state, its adaptive laws advanced by forward Euler, its output held (and limited
+//! by the actuator) until the next sample, and the plant alone integrated in between by
+//! Dormand–Prince 5(4) at tight tolerances (the plant with `u` held is not stiff).
+//!
+//! What is checked where:
+//! - the true state, at every accepted integration step: `|x_i| < k_ci` and `|z1| < mu(t)`; a
+//!   breach is located by bisection (single steps from the start of the step);
+//! - the whole controller at the true state (with the board's `thetahat_k`, `zeta_k`), at every
+//!   sample and output row: that also checks `|alpha_{i-1}| < k_ci`;
+//! - the controller at the measured state, at every sample: when noise or quantization put it
+//!   outside the admissible set, the board cannot compute `u` and the run stops with
+//!   [`StopReason::MeasuredState`].
+
+use super::{Drive, Extremes, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
+use crate::MAX_ORDER;
+use crate::controller::{ControllerState, Evaluation, Fault};
+use crate::design::{Design, Direction};
+use crate::dopri::{Dopri, State, StepError};
+use crate::implementation::{Delay, Implementation};
+use crate::plant::Plant;
+use crate::reference::Reference;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::cell::Cell;
+use std::sync::atomic::Ordering;
+
+const MAXN: usize = MAX_ORDER;
+
+/// Relative tolerance of the plant integration between samples (at most; a tighter
+/// `simulation.rtol` is used as given).
+pub const PLANT_RTOL: f64 = 1e-10;
+/// Absolute tolerance of the plant integration between samples (at most).
+pub const PLANT_ATOL: f64 = 1e-12;
+
+/// Counters of a sampled run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SampledStats {
+    /// Controller evaluations on the board (samples taken).
+    pub samples: usize,
+    /// Samples whose command was clipped by `u_min` / `u_max`.
+    pub saturated: usize,
+    /// Samples whose command was clipped by the slew limit.
+    pub rate_limited: usize,
+}
+
+impl SampledStats {
+    /// Share of samples where the command was clipped by saturation.
+    pub fn saturated_fraction(&self) -> f64 {
+        if self.samples == 0 {
+            0.0
+        } else {
+            self.saturated as f64 / self.samples as f64
+        }
+    }
+    /// Share of samples where the command was clipped by the slew limit.
+    pub fn rate_limited_fraction(&self) -> f64 {
+        if self.samples == 0 {
+            0.0
+        } else {
+            self.rate_limited as f64 / self.samples as f64
+        }
+    }
+}
+
+/// What the board holds over one sample period.
+#[derive(Clone, Copy, Debug)]
+struct Registers {
+    theta: [f64; MAXN],
+    zeta: f64,
+    u_cmd: f64,
+    applied: f64,
+    xm: State,
+}
+
+/// Why the integration between samples stopped early.
+#[derive(Clone, Debug)]
+enum Halt {
+    /// The plant's rates failed at a stage.
+    Rhs(Fault),
+    /// The state at the end of an accepted step is inadmissible.
+    Breach {
+        t0: f64,
+        y0: State,
+        t1: f64,
+        fault: Fault,
+    },
+}
+
+struct Board<'a, R: Reference> {
+    design: &'a Design,
+    reference: &'a R,
+    n: usize,
+    imp: &'a Implementation,
+}
+
+impl<R: Reference> Board<'_, R> {
+    fn yd(&self, t: f64) -> [f64; MAXN + 1] {
+        let mut yd = [0.0; MAXN + 1];
+        self.reference.derivatives(t, &mut yd[..self.n + 1]);
+        yd
+    }
+
+    /// The constraints on the true state alone: `|x_i| < k_ci`, then `|z1| < mu(t)`.
+    fn check_state(&self, t: f64, x: &State) -> Result<(f64, f64), Fault> {
+        let k_c = self.design.k_c();
+        for i in 0..self.n {
+            if !x[i].is_finite() {
+                return Err(Fault::NonFinite {
+                    what: "plant state",
+                });
+            }
+            if !(x[i].abs() < k_c[i]) {
+                return Err(Fault::StateConstraint {
+                    index: i + 1,
+                    value: x[i],
+                    bound: k_c[i],
+                });
+            }
+        }
+        let mut yd = [0.0];
+        self.reference.derivatives(t, &mut yd);
+        let z1 = x[0] - yd[0];
+        let mu = self.design.performance().value(t);
+        if !(z1.abs() < mu) {
+            return Err(Fault::FunnelExit { z1, mu });
+        }
+        Ok((z1, mu))
+    }
+
+    fn evaluate(
+        &self,
+        t: f64,
+        x: &[f64],
+        theta: &[f64],
+        zeta: f64,
+    ) -> Result<Evaluation<f64>, Fault> {
+        let yd = self.yd(t);
+        self.design.evaluate(
+            t,
+            x,
+            &yd[..self.n + 1],
+            &ControllerState::from_raw(theta, zeta),
+        )
+    }
+
+    /// The output row at `(t, x)`: the controller at the true state with the board's adaptive
+    /// state, `u` as applied.
+    fn row_from(&self, t: f64, x: &[f64], ev: &Evaluation<f64>, reg: &Registers) -> Sample {
+        let n = self.n;
+        let mut yd = [0.0];
+        self.reference.derivatives(t, &mut yd);
+        let mut s = Sample::from_evaluation(t, yd[0], x, ev);
+        s.u = reg.applied;
+        s.u_cmd = reg.u_cmd;
+        s.xm[..n].copy_from_slice(&reg.xm[..n]);
+        s.theta[..n].copy_from_slice(&reg.theta[..n]);
+        s.zeta = reg.zeta;
+        s
+    }
+
+    fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
+        let n = self.n;
+        let ev = self.evaluate(t, &x[..n], &reg.theta[..n], reg.zeta)?;
+        Ok(self.row_from(t, &x[..n], &ev, reg))
+    }
+
+    /// The measured state `q(x + noise)`.
+    fn measure(&self, x: &State, rng: &mut ChaCha8Rng) -> State {
+        let mut xm = *x;
+        if let Some(std) = &self.imp.noise_std {
+            for i in 0..self.n {
+                let w: f64 = StandardNormal.sample(rng);
+                if std[i] > 0.0 {
+                    xm[i] += std[i] * w;
+                }
+            }
+        }
+        if let Some(q) = &self.imp.quantization {
+            for i in 0..self.n {
+                if q[i] > 0.0 {
+                    xm[i] = q[i] * (xm[i] / q[i]).round();
+                }
+            }
+        }
+        xm
+    }
+}
+
+/// Bisection for the first inadmissible time in `(t_ok, t_bad]`, by single Dormand–Prince
+/// steps from the start `(t0, y0)` of the step that crossed.
+#[allow(clippy::too_many_arguments)]
+fn locate<F>(
+    dopri: &mut Dopri,
+    f: &mut F,
+    t0: f64,
+    y0: &State,
+    mut t_bad: f64,
+    mut fault: Fault,
+    check: &dyn Fn(f64, &State) -> Result<(), Fault>,
+) -> (f64, Fault, Option<(f64, State)>)
+where
+    F: FnMut(f64, &State, &mut State) -> Result<(), Fault>,
+{
+    let mut ok: Option<(f64, State)> = check(t0, y0).is_ok().then_some((t0, *y0));
+    let mut t_ok = t0;
+    for _ in 0..60 {
+        if t_bad - t_ok <= 1e-12 * t_bad.abs().max(1.0) {
+            break;
+        }
+        let tm = 0.5 * (t_ok + t_bad);
+        let Ok((ym, _)) = dopri.step(f, t0, y0, tm - t0) else {
+            t_bad = tm;
+            continue;
+        };
+        match check(tm, &ym) {
+            Ok(()) => {
+                t_ok = tm;
+                ok = Some((tm, ym));
+            }
+            Err(e) => {
+                t_bad = tm;
+                fault = e;
+            }
+        }
+    }
+    (t_bad, fault, ok)
+}
+
+/// Runs the sampled loop. `y0 = [x(0), thetahat(0), (zeta(0))]`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    x0: &[f64],
+    state0: &ControllerState,
+    o: &SimulationOptions,
+    imp: &Implementation,
+) -> (Drive, SolverStats, SampledStats) {
+    let n = design.order();
+    let t0 = design.performance().t0();
+    let b = Board {
+        design,
+        reference,
+        n,
+        imp,
+    };
+    let ts = imp.sample_time;
+    let eps_t = 1e-9 * ts;
+    let t_end = o.t_end;
+    let k_last = (t_end / ts + 1e-9).floor() as u64;
+    let sample_t = |k: u64| -> f64 {
+        let t = k as f64 * ts;
+        if (t - t_end).abs() <= eps_t { t_end } else { t }
+    };
+    let end_is_sample = (sample_t(k_last) - t_end).abs() <= eps_t;
+    let grid_len = (t_end / o.output_step + 1e-9).floor() as usize;
+    let grid = |k: usize| -> f64 {
+        if k > grid_len {
+            t_end
+        } else {
+            (k as f64 * o.output_step).min(t_end)
+        }
+    };
+    let last_row = if grid(grid_len) < t_end * (1.0 - 1e-12) {
+        grid_len + 1
+    } else {
+        grid_len
+    };
+    let mut d = Drive {
+        samples: Vec::with_capacity((last_row + 1).min(1 << 14)),
+        stop: None,
+        extremes: Extremes::new(),
+        u_error: None,
+    };
+    let mut stats = SampledStats::default();
+    let mut dopri = Dopri::new(n, o.rtol.min(PLANT_RTOL), o.atol.min(PLANT_ATOL));
+    let u_held = Cell::new(0.0);
+    let mut f = |t: f64, x: &State, dx: &mut State| -> Result<(), Fault> {
+        plant_rates(plant, t, &x[..n], u_held.get(), &mut dx[..n])
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(imp.noise_seed);
+    let inexact = imp.measures_inexactly();
+
+    let mut x: State = [0.0; MAXN];
+    x[..n].copy_from_slice(x0);
+    let mut theta = [0.0; MAXN];
+    theta[..n].copy_from_slice(state0.theta());
+    let mut zeta = state0.zeta;
+    let nussbaum = design.direction() == Direction::Unknown;
+    // The actuator's last output (at rest before the loop starts) and, with a delay, the value
+    // waiting to be applied.
+    let mut last_v = 0.0;
+    let mut pending = 0.0;
+    let mut last_ok: Option<Sample> = None;
+    let mut next_row = 0usize;
+
+    let stop = |mut d: Drive, r: StopReason, last: Option<Sample>| {
+        if let Some(s) = last
+            && d.samples.last().is_none_or(|p| s.t > p.t)
+        {
+            d.extremes.observe(&s, n, t0);
+            d.samples.push(s);
+        }
+        d.extremes.observe_stop(&r);
+        d.stop = Some(r);
+        d
+    };
+    let solver_stats = |dopri: &Dopri| SolverStats {
+        steps: dopri.accepted,
+        rhs_evaluations: dopri.evaluations,
+        error_test_failures: dopri.rejected,
+        ..SolverStats::default()
+    };
+    macro_rules! halt {
+        ($r:expr, $last:expr) => {{
+            let r = $r;
+            let d = stop(d, r, $last);
+            return (d, solver_stats(&dopri), stats);
+        }};
+    }
+
+    for k in 0..=k_last {
+        let tk = sample_t(k);
+        if k % 256 == 0
+            && let Some(flag) = &o.interrupt
+            && flag.load(Ordering::Relaxed)
+        {
+            halt!(
+                StopReason::Interrupted {
+                    t: last_ok.map_or(0.0, |s| s.t)
+                },
+                last_ok
+            );
+        }
+        // The board: measure, compute, update its adaptive state.
+        let xm = b.measure(&x, &mut rng);
+        let ev = match b.evaluate(tk, &xm[..n], &theta[..n], zeta) {
+            Ok(ev) => ev,
+            Err(fault) if inexact && b.check_state(tk, &x).is_ok() => {
+                halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
+            }
+            Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
+        };
+        stats.samples += 1;
+        let u_cmd = ev.u;
+        let mut v = u_cmd;
+        if let Some(r) = imp.u_rate {
+            let lim = r * ts;
+            let c = v.clamp(last_v - lim, last_v + lim);
+            if c != v {
+                stats.rate_limited += 1;
+            }
+            v = c;
+        }
+        let s = imp.saturate(v);
+        if s != v {
+            stats.saturated += 1;
+        }
+        v = s;
+        last_v = v;
+        let applied = match imp.delay {
+            Delay::None => v,
+            Delay::OneSample => std::mem::replace(&mut pending, v),
+        };
+        u_held.set(applied);
+        let reg = Registers {
+            theta,
+            zeta,
+            u_cmd,
+            applied,
+            xm,
+        };
+        // The true state at the sample, with the whole controller.
+        let here = if inexact {
+            match b.row(tk, &x, &reg) {
+                Ok(s) => s,
+                Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
+            }
+        } else {
+            b.row_from(tk, &x[..n], &ev, &reg)
+        };
+        d.extremes.observe(&here, n, t0);
+        last_ok = Some(here);
+        // Rows at this sample time (within rounding) show the new command.
+        while next_row <= last_row && grid(next_row) <= tk + eps_t {
+            let mut r = here;
+            r.t = grid(next_row);
+            d.samples.push(r);
+            next_row += 1;
+        }
+        // Forward Euler of the adaptive laws, as the board does.
+        for i in 0..n {
+            theta[i] += ts * ev.theta_dot()[i];
+        }
+        if nussbaum {
+            zeta += ts * ev.zeta_dot;
+        }
+        if theta[..n].iter().any(|v| !v.is_finite()) || !zeta.is_finite() {
+            halt!(
+                StopReason::NonFinite {
+                    t: tk,
+                    what: "adaptive law".into()
+                },
+                last_ok
+            );
+        }
+        if k == k_last && end_is_sample {
+            break;
+        }
+        let t_next = if k == k_last { t_end } else { sample_t(k + 1) };
+        // The plant alone until the next sample, stopping at the output rows in between.
+        let mut t = tk;
+        loop {
+            let row_here = next_row <= last_row && grid(next_row) < t_next - eps_t;
+            let target = if row_here { grid(next_row) } else { t_next };
+            let step_limit = o.max_steps.saturating_add(stats.samples);
+            let mut on_step = |ta: f64, ya: &State, tb: f64, yb: &State| -> Result<(), Halt> {
+                match b.check_state(tb, yb) {
+                    Ok((z1, mu)) => {
+                        d.extremes.observe_point(tb, &yb[..n], z1, mu, t0);
+                        Ok(())
+                    }
+                    Err(fault) => Err(Halt::Breach {
+                        t0: ta,
+                        y0: *ya,
+                        t1: tb,
+                        fault,
+                    }),
+                }
+            };
+            let mut fh = |t: f64, x: &State, dx: &mut State| f(t, x, dx).map_err(Halt::Rhs);
+            let result = dopri.advance(&mut fh, t, &x, target, &mut on_step);
+            match result {
+                Ok(y) => x = y,
+                Err(StepError::Rhs(Halt::Breach {
+                    t0: ta,
+                    y0,
+                    t1,
+                    fault,
+                })) => {
+                    let check = |tt: f64, yy: &State| b.check_state(tt, yy).map(|_| ());
+                    let (tb, fault, ok) = locate(&mut dopri, &mut f, ta, &y0, t1, fault, &check);
+                    let last = ok
+                        .and_then(|(tt, yy)| b.row(tt, &yy, &reg).ok())
+                        .or(last_ok);
+                    halt!(StopReason::from_fault(tb, fault), last)
+                }
+                Err(StepError::Rhs(Halt::Rhs(fault))) => {
+                    halt!(StopReason::from_fault(t, fault), last_ok)
+                }
+                Err(StepError::Underflow { h }) => {
+                    halt!(StopReason::StepSizeUnderflow { t, h }, last_ok)
+                }
+            }
+            if dopri.accepted > step_limit {
+                halt!(
+                    StopReason::StepLimit {
+                        t: target,
+                        steps: dopri.accepted
+                    },
+                    last_ok
+                );
+            }
+            t = target;
+            let final_rows = !row_here && k == k_last && !end_is_sample;
+            if row_here || final_rows {
+                while next_row <= last_row && grid(next_row) <= t + eps_t {
+                    match b.row(t, &x, &reg) {
+                        Ok(mut s) => {
+                            d.extremes.observe(&s, n, t0);
+                            s.t = grid(next_row);
+                            last_ok = Some(s);
+                            d.samples.push(s);
+                        }
+                        Err(fault) => halt!(StopReason::from_fault(t, fault), last_ok),
+                    }
+                    next_row += 1;
+                }
+            }
+            if !row_here {
+                break;
+            }
+        }
+    }
+    let st = solver_stats(&dopri);
+    if let Some(s) = last_ok
+        && d.samples.last().is_none_or(|p| s.t > p.t)
+    {
+        d.samples.push(s);
+    }
+    (d, st, stats)
+}
