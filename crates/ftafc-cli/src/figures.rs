@@ -3,6 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use ftafc::Trajectory;
+use image::ImageEncoder;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
@@ -53,6 +54,9 @@ pub struct Figure {
     pub t0: f64,
     pub t_end: f64,
 }
+
+/// Largest magnitude on a figure axis (an axis spanning more than f64 has no ticks).
+const AXIS_LIMIT: f64 = 1e300;
 
 /// y-limits that stay readable when a few samples spike: the range of the middle 99% of the
 /// values (by time after the first 2% of the horizon), unless the full range is not much wider.
@@ -121,8 +125,14 @@ where
                 .flat_map(|s| s.points.iter().map(|p| p.1))
                 .filter(|v| v.is_finite() && *v > 0.0)
                 .collect();
-            let lo = vals.iter().copied().fold(f64::MAX, f64::min).max(1e-300);
-            let hi = vals.iter().copied().fold(f64::MIN, f64::max).max(lo * 10.0);
+            // No positive finite value (a run stopped at once): a unit decade, and no curve.
+            let (lo, hi) = if vals.is_empty() {
+                (1.0, 10.0)
+            } else {
+                let lo = vals.iter().copied().fold(f64::MAX, f64::min).max(1e-300);
+                let hi = vals.iter().copied().fold(f64::MIN, f64::max);
+                (lo.min(AXIS_LIMIT / 10.0), hi.max(lo * 10.0).min(AXIS_LIMIT))
+            };
             let mut chart = ChartBuilder::on(&area)
                 .margin(10)
                 .x_label_area_size(if is_last { 40 } else { 25 })
@@ -172,7 +182,32 @@ where
                 .map_err(e)?;
             continue;
         }
-        let ((lo, hi), note) = robust_limits(&panel.series, fig.t_end);
+        let ((lo, hi), mut note) = robust_limits(&panel.series, fig.t_end);
+        // Axis ranges stay finite (ticks of an infinite span never end): limit them.
+        let (lo, hi) =
+            if lo < -AXIS_LIMIT || hi > AXIS_LIMIT || lo >= hi || lo.is_nan() || hi.is_nan() {
+                note = Some(format!(
+                    "off scale: values beyond ±{AXIS_LIMIT:e}; axis limited to that{}",
+                    note.map_or(String::new(), |n| format!("; {n}"))
+                ));
+                let lo = if lo.is_finite() {
+                    lo.max(-AXIS_LIMIT)
+                } else {
+                    -AXIS_LIMIT
+                };
+                let hi = if hi.is_finite() {
+                    hi.min(AXIS_LIMIT)
+                } else {
+                    AXIS_LIMIT
+                };
+                if lo < hi {
+                    (lo, hi)
+                } else {
+                    (-AXIS_LIMIT, AXIS_LIMIT)
+                }
+            } else {
+                (lo, hi)
+            };
         let mut chart = ChartBuilder::on(&area)
             .margin(10)
             .x_label_area_size(if is_last { 40 } else { 25 })
@@ -245,17 +280,17 @@ pub fn write(fig: &Figure, stem: &Path) -> Result<()> {
     let h = PANEL_HEIGHT * fig.panels.len() as u32 + 40;
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    // The bitmap backend picks the encoder from the extension, so the temporary keeps it.
-    let tmp_png = png.with_file_name(format!(
-        ".{}.partial.png",
-        stem.file_name()
-            .map_or("figure".into(), |n| n.to_string_lossy().into_owned())
-    ));
+    // Drawn in memory, encoded, and written like every other output (atomically).
+    let mut rgb = vec![0u8; (WIDTH * h * 3) as usize];
     {
-        let root = BitMapBackend::new(&tmp_png, (WIDTH, h)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, h)).into_drawing_area();
         draw(root, fig)?;
     }
-    std::fs::rename(&tmp_png, &png)?;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(&rgb, WIDTH, h, image::ColorType::Rgb8)
+        .map_err(|e| anyhow!("cannot encode {}: {e}", png.display()))?;
+    crate::report::write_atomic(&png, &bytes)?;
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, (WIDTH, h)).into_drawing_area();

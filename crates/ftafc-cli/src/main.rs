@@ -14,6 +14,22 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// `println!` that ends the process with one line on stderr and exit code 2 when standard output
+/// cannot be written (`> /dev/full`), instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
+            stdout_failed(e)
+        }
+    }};
+}
+
+fn stdout_failed(e: std::io::Error) -> ! {
+    eprintln!("error: cannot write to standard output: {e}");
+    std::process::exit(i32::from(EXIT_BAD))
+}
+
 const EXAMPLE_1: &str = include_str!("../../../examples/paper-example-1.toml");
 const EXAMPLE_2: &str = include_str!("../../../examples/paper-example-2.toml");
 
@@ -121,7 +137,16 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            // Help, version, or a usage error: printed by clap, but a failed write is an error.
+            if let Err(w) = e.print() {
+                stdout_failed(w);
+            }
+            return ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(EXIT_BAD));
+        }
+    };
     match dispatch(cli.command) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
@@ -136,11 +161,13 @@ fn dispatch(cmd: Command) -> Result<u8> {
         Command::Run { file, out } => {
             let scn = load(&file)?;
             let out = default_out(&file, out);
+            let _lock =
+                report::prepare_out(&out, Some(&file), &["trajectory.csv", "summary.json"])?;
             if let Some(imp) = &scn.options.implementation
                 && let Some(bound) = sample_period_estimate(&scn)
                 && imp.sample_time > bound
             {
-                println!(
+                say!(
                     "WARNING: implementation.sample_time = {} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); expect the funnel or the constraints to be lost",
                     imp.sample_time
                 );
@@ -208,7 +235,7 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
         );
     }
     let out = default_out(file, out);
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _lock = report::prepare_out(&out, Some(file), &["implementable.json"])?;
     let base = scn
         .options
         .implementation
@@ -216,9 +243,10 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
         .unwrap_or_else(|| ftafc::Implementation::new(hi));
     let flag = interrupt_flag();
     let estimate = sample_period_estimate(&scn);
-    println!(
+    say!(
         "{}: largest sample period in [{lo:e}, {hi:e}] s, by sampled runs over {} s",
-        scn.name, scn.options.t_end
+        scn.name,
+        scn.options.t_end
     );
     let start = std::time::Instant::now();
     let search = ftafc::implementation::largest_sample_time(
@@ -249,7 +277,7 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
                     }),
                 Err(e) => format!("error: {e}"),
             };
-            println!("  Ts = {ts:.4e} s: {what}");
+            say!("  Ts = {ts:.4e} s: {what}");
             ftafc::implementation::Trial {
                 sample_time: ts,
                 holds,
@@ -289,10 +317,10 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
     let text = serde_json::to_string_pretty(&doc)? + "\n";
     report::write_atomic(&out.join("implementable.json"), text.as_bytes())?;
     if interrupted {
-        println!("  interrupted: no answer");
+        say!("  interrupted: no answer");
     } else {
         match search.largest {
-            Some(ts) => println!(
+            Some(ts) => say!(
                 "  largest sample period: {ts:.4e} s ({:.4e} Hz){}",
                 1.0 / ts,
                 search
@@ -301,13 +329,13 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
                         "; fails at {f:.4e} s"
                     ))
             ),
-            None => println!("  no sample period in [{lo:e}, {hi:e}] s holds"),
+            None => say!("  no sample period in [{lo:e}, {hi:e}] s holds"),
         }
     }
     if let Some(e) = estimate {
-        println!("  estimate from the conditioning: Ts < 2 / max|eig(J)| = {e:.4e} s");
+        say!("  estimate from the conditioning: Ts < 2 / max|eig(J)| = {e:.4e} s");
     }
-    println!("  wrote {}", out.join("implementable.json").display());
+    say!("  wrote {}", out.join("implementable.json").display());
     Ok(if interrupted { EXIT_STOPPED } else { 0 })
 }
 
@@ -397,10 +425,10 @@ fn run_to(
 fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
     let m = traj.metrics();
     match &traj.stop {
-        None => println!("{}: completed t = {} s", scn.name, traj.options.t_end),
-        Some(r) => println!("{}: STOPPED: {r}", scn.name),
+        None => say!("{}: completed t = {} s", scn.name, traj.options.t_end),
+        Some(r) => say!("{}: STOPPED: {r}", scn.name),
     }
-    println!(
+    say!(
         "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {} (max |z1| = {})",
         yes(m.funnel_held),
         m.mu_t0,
@@ -415,13 +443,13 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         .enumerate()
         .map(|(i, v)| format!("x{}: {v:.4}", i + 1))
         .collect();
-    println!(
+    say!(
         "  constraint margins k_ci - max|x_i|: {}",
         margins.join(", ")
     );
     match (&traj.sampled, &traj.options.implementation) {
         (Some(st), Some(imp)) => {
-            println!(
+            say!(
                 "  max |u| = {:.4e} (as applied); sampled at Ts = {} s: {} controller samples, plant steps {}, plant evaluations {}",
                 m.max_abs_u,
                 imp.sample_time,
@@ -430,14 +458,14 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
                 traj.stats.rhs_evaluations
             );
             if imp.limits_input() {
-                println!(
+                say!(
                     "  command clipped: saturation in {:.2} % of samples, slew limit in {:.2} %",
                     100.0 * st.saturated_fraction(),
                     100.0 * st.rate_limited_fraction()
                 );
             }
         }
-        _ => println!(
+        _ => say!(
             "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
             m.max_abs_u,
             traj.stats.steps,
@@ -448,24 +476,25 @@ fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
     if let Some(e) = &traj.u_error {
         match (e.max_after_t0, e.relative_after_t0()) {
             (Some(a), Some(r)) => {
-                println!(
+                say!(
                     "  estimated error of u: {:.2e} over the run, {a:.2e} after T0 ({:.2e} of its range)",
-                    e.max, r
+                    e.max,
+                    r
                 );
                 if e.resolved() == Some(false) {
-                    println!(
+                    say!(
                         "  WARNING: u after T0 is not resolved: its estimated error is {:.1} % of its range; tighten simulation.rtol/atol",
                         100.0 * r
                     );
                 }
             }
-            _ => println!(
+            _ => say!(
                 "  estimated error of u: {:.2e} (the run ended before T0)",
                 e.max
             ),
         }
     }
-    println!("  wrote {}", out.display());
+    say!("  wrote {}", out.display());
 }
 
 fn yes(b: bool) -> &'static str {
@@ -512,6 +541,7 @@ fn reproduce(out: &Path) -> Result<u8> {
             .map(|(k, f)| (*k, f.to_string()))
             .collect();
         let dir = out.join(name);
+        let _lock = report::prepare_out(&dir, None, &[])?;
         let (traj, _) = run_to(&scn, &dir, &names)?;
         print_run(&scn, &traj, &dir);
         if !traj.completed() {
@@ -576,14 +606,15 @@ fn reproduce(out: &Path) -> Result<u8> {
             }
         }
     }
-    println!();
-    println!(
+    say!();
+    say!(
         "{:<42} {:<34} Example 2 (measured)",
-        "paper's claim", "Example 1 (measured)"
+        "paper's claim",
+        "Example 1 (measured)"
     );
-    println!("{}", "-".repeat(110));
+    say!("{}", "-".repeat(110));
     for (claim, vals) in rows {
-        println!(
+        say!(
             "{:<42} {:<34} {}",
             claim,
             vals.first().cloned().unwrap_or_default(),
@@ -626,7 +657,7 @@ fn eval(file: &Path, t: f64, x: &[f64], theta: Option<Vec<f64>>, zeta: Option<f6
         "theta_dot": o.theta_dot(),
         "zeta_dot": o.zeta_dot,
     });
-    println!("{}", serde_json::to_string_pretty(&v)?);
+    say!("{}", serde_json::to_string_pretty(&v)?);
     Ok(0)
 }
 
@@ -636,7 +667,7 @@ fn check(file: &Path) -> Result<u8> {
     let parsed = match scenario::parse(&text, &name) {
         Ok(p) => p,
         Err(e) => {
-            println!("fail  {:<18} {e}", "parse");
+            say!("fail  {:<18} {e}", "parse");
             return Ok(EXIT_BAD);
         }
     };
@@ -662,7 +693,7 @@ fn check(file: &Path) -> Result<u8> {
         } else {
             at
         };
-        println!(
+        say!(
             "{:<5} {:<18} {loc}{key}{}",
             l.status.name(),
             l.rule,
@@ -686,23 +717,27 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
         .file_stem()
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
     let out = out.unwrap_or_else(|| Path::new("out").join(stem));
-    println!("Omega ([feasibility] table; defaults where not given):");
-    println!(
+    let _lock = report::prepare_out(&out, Some(file), &["feasibility.json"])?;
+    say!("Omega ([feasibility] table; defaults where not given):");
+    say!(
         "  e_max      = {}   (|z1| <= {:.4} mu(t))",
         om.e_max,
         funnel_fraction(om.e_max)
     );
-    println!("  z_max      = {}   (|z_j|, j = 2..n-1)", om.z_max);
-    println!("  theta_max  = {}", om.theta_max);
-    println!(
+    say!("  z_max      = {}   (|z_j|, j = 2..n-1)", om.z_max);
+    say!("  theta_max  = {}", om.theta_max);
+    say!(
         "  yd_bounds  = {:?}   (|y_d^(j)| <= A_j, j = 0..n-1)",
         om.yd_bounds
     );
-    println!("  t          in [0, {:.6}] (T0) for mu^(j)", om.t_max);
-    println!("  k_bounds   = {:?}", set.k_bounds);
-    println!(
+    say!("  t          in [0, {:.6}] (T0) for mu^(j)", om.t_max);
+    say!("  k_bounds   = {:?}", set.k_bounds);
+    say!(
         "  samples    = {}, verify_samples = {}, seed = {}, margin = {}",
-        set.samples, set.verify_samples, set.seed, set.margin
+        set.samples,
+        set.verify_samples,
+        set.seed,
+        set.margin
     );
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("{mode:?} mode: searching"));
@@ -716,18 +751,21 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
                 .with_initial_point(&scn.x0, &yd0, scn.state0)
                 .solve(&set);
             bar.finish_and_clear();
-            println!();
+            say!();
             if rep.infeasible {
-                println!(
+                say!(
                     "INFEASIBLE: already at the lower gain bounds some sup |alpha_(i-1)| >= k_ci; the terms without K are too large on this Omega (reduce e_max / z_max, or widen k_c)."
                 );
             }
-            println!(
+            say!(
                 "{:<12} {:>14} {:>14} {:>14}  worst point (e, z_2.., theta.., y_d^(0..), t)",
-                "constraint", "k_ci", "sup|alpha|", "margin"
+                "constraint",
+                "k_ci",
+                "sup|alpha|",
+                "margin"
             );
             for c in &rep.constraints {
-                println!(
+                say!(
                     "{:<12} {:>14.6} {:>14.6} {:>14.6}  {:?}",
                     format!("|alpha{}|<k_c{}", c.index - 1, c.index),
                     c.bound,
@@ -738,7 +776,7 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
             }
             if let Some(a) = &rep.initial_alpha {
                 for (j, v) in a.iter().enumerate() {
-                    println!(
+                    say!(
                         "{:<12} {:>14.6} {:>14.6} {:>14.6}  initial point x(0), t = 0",
                         format!("|alpha{}(0)|<k_c{}", j + 1, j + 2),
                         scn.design.k_c()[j + 1],
@@ -785,16 +823,19 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
                 &sim,
             );
             bar.finish_and_clear();
-            println!();
-            println!(
+            say!();
+            say!(
                 "simulate mode: {} closed-loop runs ({} per candidate, spread {} k_c, t_end {})",
-                rep.runs, sim.runs, sim.initial_state_spread, sim.options.t_end
+                rep.runs,
+                sim.runs,
+                sim.initial_state_spread,
+                sim.options.t_end
             );
             for (i, m) in rep.state_margins.iter().enumerate() {
-                println!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
+                say!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
             }
             for (i, m) in rep.alpha_margins.iter().enumerate() {
-                println!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
+                say!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
             }
             let ok = rep.all_completed
                 && rep
@@ -819,14 +860,14 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
     json["paper_gains"] = json!(scn.design.k());
     let old = &scn.design.k()[..n - 1];
     match &gains {
-        Some(g) => println!(
+        Some(g) => say!(
             "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
             n - 1,
             g,
             old,
             wall
         ),
-        None => println!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
+        None => say!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
     }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let path = out.join("feasibility.json");
@@ -834,7 +875,7 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
         &path,
         (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
     )?;
-    println!("wrote {}", path.display());
+    say!("wrote {}", path.display());
     if let Some(dest) = apply {
         let Some(g) = gains.clone() else {
             bail!("--apply: no feasible gains to apply");
@@ -850,7 +891,7 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
         }
         doc["controller"]["k"] = toml_edit::value(arr);
         report::write_atomic(dest, doc.to_string().as_bytes())?;
-        println!("wrote {} with controller.k replaced", dest.display());
+        say!("wrote {} with controller.k replaced", dest.display());
     }
     Ok(if gains.is_some() { 0 } else { EXIT_BAD })
 }

@@ -1,5 +1,6 @@
-//! Output files: `trajectory.csv`, `summary.json`, written atomically (a temporary file in the
-//! same folder, then a rename), so an interrupted run never leaves a half-written file.
+//! Output files: `trajectory.csv`, `summary.json`, written atomically (an exclusive temporary
+//! file in the same folder, then a rename), so an interrupted run never leaves a half-written
+//! file and no file outside the output folder is touched.
 
 use anyhow::{Context, Result};
 use ftafc::scenario::{PlantSource, Scenario};
@@ -9,26 +10,84 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-/// `.NAME.tmp` beside `path`.
-pub fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map_or("out".into(), |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{name}.tmp"))
+/// Writes `bytes` to `path` atomically: into a new temporary file in the same folder (created
+/// exclusively, with an unpredictable name, never through a symlink), then renamed over
+/// `path` (a symlink at `path` is replaced, its target untouched). The temporary is removed on
+/// every failure path.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".ftafc-")
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .with_context(|| format!("cannot create a temporary file in {}", dir.display()))?;
+    tmp.write_all(bytes)
+        .and_then(|_| tmp.flush())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    tmp.as_file().sync_all().ok();
+    tmp.persist(path)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
+    Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = temp_path(path);
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    f.write_all(bytes)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    f.sync_all().ok();
-    drop(f);
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+/// An exclusive lock on an output folder for the lifetime of the value: a second `ftafc`
+/// writing into the same folder gets a clear error instead of a mixed folder. The lock is the
+/// operating system's (released when the process ends, however it ends).
+pub struct FolderLock {
+    _file: std::fs::File,
+}
+
+impl FolderLock {
+    pub fn acquire(dir: &Path) -> Result<FolderLock> {
+        let path = dir.join(".ftafc.lock");
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("cannot create the lock file {}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => Ok(FolderLock { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
+                "{} is in use by another ftafc run (lock {}); choose another --out or wait",
+                dir.display(),
+                path.display()
+            ),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("cannot lock {}", path.display()))
+            }
+        }
+    }
+}
+
+/// Prepares an output folder before any computation: creates it, checks that a file can be
+/// written there, refuses when one of `outputs` would overwrite `input` (the scenario file),
+/// and locks it.
+pub fn prepare_out(dir: &Path, input: Option<&Path>, outputs: &[&str]) -> Result<FolderLock> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    if let Some(input) = input
+        && let Ok(inp) = std::fs::canonicalize(input)
+    {
+        for o in outputs {
+            if let Ok(p) = std::fs::canonicalize(dir.join(o))
+                && p == inp
+            {
+                anyhow::bail!(
+                    "--out {}: writing {o} there would overwrite the scenario file {}",
+                    dir.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    tempfile::Builder::new()
+        .prefix(".ftafc-")
+        .tempfile_in(dir)
+        .with_context(|| format!("--out {}: cannot write there", dir.display()))?;
+    FolderLock::acquire(dir)
 }
 
 /// Which optional columns a run's CSV has: `u_cmd` where the actuator can clip the command,

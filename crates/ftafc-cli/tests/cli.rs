@@ -441,3 +441,220 @@ fn run_warns_when_the_sample_time_is_beyond_the_estimate() {
     assert_eq!(s["stop_reason"]["kind"], "state_constraint");
     assert!(s["t_stop"].as_f64().unwrap() < 1e-3);
 }
+
+/// A copy of Example 1 (expression form) with `from` replaced by `to`, in `dir`.
+fn variant(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1-expr.toml")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let path = dir.join(name);
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+#[cfg(unix)]
+#[test]
+fn planted_symlinks_and_a_second_run_touch_nothing_outside_out() {
+    let dir = tmp("symlink");
+    let outside = dir.join("precious.txt");
+    std::fs::write(&outside, "keep me").unwrap();
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    for name in [
+        "summary.json",
+        ".summary.json.tmp",
+        "trajectory.csv",
+        ".trajectory.csv.tmp",
+    ] {
+        std::os::unix::fs::symlink(&outside, out.join(name)).unwrap();
+    }
+    let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 0.5");
+    let o = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&outside).unwrap(), "keep me");
+    let meta = std::fs::symlink_metadata(out.join("summary.json")).unwrap();
+    assert!(meta.file_type().is_file(), "the symlink itself is replaced");
+    assert!(summary(&out)["status"] == "completed");
+    let stray: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".ftafc-"))
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+
+    // A folder held by another run: a clear error, nothing written.
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(out.join(".ftafc.lock"))
+        .unwrap();
+    lock.try_lock().unwrap();
+    std::fs::remove_file(out.join("summary.json")).unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("in use by another ftafc run"));
+    assert!(!out.join("summary.json").exists());
+    drop(lock);
+
+    // An --out that would overwrite the scenario itself refuses before running.
+    let own = dir.join("own");
+    std::fs::create_dir_all(&own).unwrap();
+    let scenario = own.join("summary.json");
+    std::fs::copy(&file, &scenario).unwrap();
+    let before = std::fs::read(&scenario).unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&own)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("would overwrite the scenario file"));
+    assert_eq!(std::fs::read(&scenario).unwrap(), before);
+}
+
+#[cfg(unix)]
+#[test]
+fn a_full_stdout_is_a_clean_error() {
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full");
+    let Ok(full) = full else { return };
+    let o = bin()
+        .arg("check")
+        .arg(root().join("examples/paper-example-1.toml"))
+        .stdout(full)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("cannot write to standard output"), "{err}");
+}
+
+#[test]
+fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
+    let dir = tmp("deep");
+    let deep = format!("y = \"{}t{}\"", "(".repeat(9000), ")".repeat(9000));
+    let file = variant(&dir, "deep.toml", "y = \"2*cos(t)\"", &deep);
+    for args in [
+        vec!["check"],
+        vec!["run", "--out", "unused"],
+        vec!["eval", "--t", "0", "--x", "2.5,0.1"],
+    ] {
+        let o = bin()
+            .arg(args[0])
+            .arg(&file)
+            .args(&args[1..])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            text.contains("deep.toml:")
+                && text.contains("reference.y")
+                && text.contains("nested deeper"),
+            "{text}"
+        );
+    }
+    let flat = format!("y = \"2*cos(t){}\"", " + 0*t".repeat(50000));
+    let file = variant(&dir, "flat.toml", "y = \"2*cos(t)\"", &flat);
+    let o = bin()
+        .arg("eval")
+        .arg(&file)
+        .args(["--t", "0", "--x", "2.5,0.1"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // A NaN derivative at the initial point: a stop naming it, outputs and figures written.
+    let nan = variant(
+        &dir,
+        "nan.toml",
+        "\"0.1*x1 + x2\"",
+        "\"0.1*x1 + x2 + 0*sqrt(x1-2.5)\"",
+    );
+    let out = dir.join("nan");
+    let o = bin()
+        .arg("run")
+        .arg(&nan)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(summary(&out)["stop_reason"]["kind"], "non_finite");
+    assert!(out.join("figures/stiffness.svg").exists());
+    // Stopped at t = 0 with no conditioning point: the log-scale figure still draws.
+    let abs = variant(
+        &dir,
+        "abs.toml",
+        "\"0.1*x1 + x2\"",
+        "\"0.1*x1 + x2 + 0.01*abs(x1-2.5)^0.5\"",
+    );
+    let out = dir.join("abs");
+    let o = bin()
+        .arg("run")
+        .arg(&abs)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3));
+    assert!(out.join("figures/stiffness.png").exists());
+    // Constraints near f64's limit: the figures' axes stay finite.
+    let big = variant(&dir, "big.toml", "k = [3.2, 8.0]", "k = [3.2, 1e150]");
+    let big = {
+        let t = std::fs::read_to_string(&big)
+            .unwrap()
+            .replacen("t_end = 20.0", "t_end = 1.0", 1);
+        std::fs::write(&big, t).unwrap();
+        big
+    };
+    let out = dir.join("big");
+    let o = bin()
+        .arg("run")
+        .arg(&big)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.join("figures/states.png").exists());
+}

@@ -52,13 +52,24 @@ pub fn sample_period_bound(stiffness: f64) -> f64 {
     }
 }
 
-/// Largest eigenvalue magnitude of a row-major `m x m` matrix.
+/// Most QR iterations of the eigenvalue computation.
+const EIGEN_ITERATIONS: usize = 10_000;
+
+/// Largest eigenvalue magnitude of a row-major `m x m` matrix; NaN when an entry is not finite
+/// or the Schur iteration does not converge within a bounded number of steps.
 pub fn spectral_radius(jac: &[f64], m: usize) -> f64 {
+    if jac.len() != m * m || jac.iter().any(|v| !v.is_finite()) {
+        return f64::NAN;
+    }
     let a = DMatrix::from_row_slice(m, m, jac);
-    a.complex_eigenvalues()
-        .iter()
-        .map(|c| c.norm())
-        .fold(0.0, f64::max)
+    match nalgebra::linalg::Schur::try_new(a, f64::EPSILON, EIGEN_ITERATIONS) {
+        Some(s) => s
+            .complex_eigenvalues()
+            .iter()
+            .map(|c| c.norm())
+            .fold(0.0, f64::max),
+        None => f64::NAN,
+    }
 }
 
 /// The conditioning at state `y` and time `t`.

@@ -96,10 +96,11 @@ enum Node {
     Const(f64),
     Var(usize),
     Neg(Box<Node>),
-    Add(Box<Node>, Box<Node>),
-    Sub(Box<Node>, Box<Node>),
-    Mul(Box<Node>, Box<Node>),
-    Div(Box<Node>, Box<Node>),
+    /// `a0 +- a1 +- ...`, left to right (`true`: subtract). A flat chain is one node, so
+    /// long sums neither recurse deeply nor drop recursively.
+    Sum(Box<Node>, Vec<(bool, Node)>),
+    /// `a0 */ a1 */ ...`, left to right (`true`: divide).
+    Product(Box<Node>, Vec<(bool, Node)>),
     /// Power with a constant integer exponent.
     Powi(Box<Node>, i32),
     /// Power with a constant real exponent.
@@ -134,9 +135,13 @@ enum Tok {
     End,
 }
 
+/// Deepest nesting of an expression (parentheses, signs, calls, powers).
+pub const MAX_DEPTH: usize = 200;
+
 struct Parser<'s> {
     toks: Vec<(Tok, usize)>,
     pos: usize,
+    depth: usize,
     sym: &'s Symbols<'s>,
     used: Vec<bool>,
 }
@@ -227,40 +232,50 @@ impl Parser<'_> {
     }
 
     fn expr(&mut self) -> Result<Node, ExprError> {
-        let mut lhs = self.term()?;
-        loop {
-            match self.peek() {
-                Tok::Op('+') => {
-                    self.pos += 1;
-                    lhs = Node::Add(Box::new(lhs), Box::new(self.term()?));
-                }
-                Tok::Op('-') => {
-                    self.pos += 1;
-                    lhs = Node::Sub(Box::new(lhs), Box::new(self.term()?));
-                }
-                _ => return Ok(lhs),
-            }
+        let first = self.term()?;
+        let mut rest = Vec::new();
+        while let Tok::Op(c @ ('+' | '-')) = self.peek() {
+            let sub = *c == '-';
+            self.pos += 1;
+            rest.push((sub, self.term()?));
         }
+        Ok(if rest.is_empty() {
+            first
+        } else {
+            Node::Sum(Box::new(first), rest)
+        })
     }
 
     fn term(&mut self) -> Result<Node, ExprError> {
-        let mut lhs = self.unary()?;
-        loop {
-            match self.peek() {
-                Tok::Op('*') => {
-                    self.pos += 1;
-                    lhs = Node::Mul(Box::new(lhs), Box::new(self.unary()?));
-                }
-                Tok::Op('/') => {
-                    self.pos += 1;
-                    lhs = Node::Div(Box::new(lhs), Box::new(self.unary()?));
-                }
-                _ => return Ok(lhs),
-            }
+        let first = self.unary()?;
+        let mut rest = Vec::new();
+        while let Tok::Op(c @ ('*' | '/')) = self.peek() {
+            let div = *c == '/';
+            self.pos += 1;
+            rest.push((div, self.unary()?));
         }
+        Ok(if rest.is_empty() {
+            first
+        } else {
+            Node::Product(Box::new(first), rest)
+        })
     }
 
+    /// Every nesting (parentheses, a call's arguments, a sign, an exponent) passes here once:
+    /// the depth is bounded, and with it the recursion of parsing, evaluation and drop.
     fn unary(&mut self) -> Result<Node, ExprError> {
+        if self.depth >= MAX_DEPTH {
+            return self.err(format!(
+                "nested deeper than {MAX_DEPTH} levels (parentheses, signs, calls or powers)"
+            ));
+        }
+        self.depth += 1;
+        let r = self.unary_inner();
+        self.depth -= 1;
+        r
+    }
+
+    fn unary_inner(&mut self) -> Result<Node, ExprError> {
         match self.peek() {
             Tok::Op('-') => {
                 self.pos += 1;
@@ -383,15 +398,56 @@ impl Parser<'_> {
     }
 }
 
+/// Beyond this `|x|`, `asinh` and `acosh` are `ln(2|x|)` to within 1e-17 relative (the next
+/// term is `1/(4x^2)`), and `tanh` is `(1 - e)/(1 + e)`, `e = exp(-2|x|) < 5e-18`.
+const LARGE: f64 = 1e8;
+const TANH_LARGE: f64 = 20.0;
+
+/// `tanh` with every derivative finite: num-dual's `sinh / cosh` is NaN past `|x| = 710`.
+fn tanh<D: Scalar>(x: D) -> D {
+    if x.re().abs() <= TANH_LARGE {
+        return x.tanh();
+    }
+    let neg = x.re() < 0.0;
+    let ax = if neg { -x } else { x };
+    let e = (ax * D::from(-2.0)).exp();
+    let t = (D::from(1.0) - e) / (D::from(1.0) + e);
+    if neg { -t } else { t }
+}
+
+/// `asinh` with every derivative finite: num-dual's derivatives square `x` (infinite past
+/// `|x| = 1.3e154`, NaN in the third).
+fn asinh<D: Scalar>(x: D) -> D {
+    if x.re().abs() <= LARGE {
+        return x.asinh();
+    }
+    let neg = x.re() < 0.0;
+    let ax = if neg { -x } else { x };
+    let a = ax.ln() + D::from(std::f64::consts::LN_2);
+    if neg { -a } else { a }
+}
+
+/// `acosh` with every derivative finite (as [`asinh`]).
+fn acosh<D: Scalar>(x: D) -> D {
+    if x.re() <= LARGE {
+        return x.acosh();
+    }
+    x.ln() + D::from(std::f64::consts::LN_2)
+}
+
 fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
     match n {
         Node::Const(c) => D::from(*c),
         Node::Var(s) => v[*s],
         Node::Neg(a) => -eval_node(a, v),
-        Node::Add(a, b) => eval_node(a, v) + eval_node(b, v),
-        Node::Sub(a, b) => eval_node(a, v) - eval_node(b, v),
-        Node::Mul(a, b) => eval_node(a, v) * eval_node(b, v),
-        Node::Div(a, b) => eval_node(a, v) / eval_node(b, v),
+        Node::Sum(a, rest) => rest.iter().fold(eval_node(a, v), |acc, (sub, b)| {
+            let b = eval_node(b, v);
+            if *sub { acc - b } else { acc + b }
+        }),
+        Node::Product(a, rest) => rest.iter().fold(eval_node(a, v), |acc, (div, b)| {
+            let b = eval_node(b, v);
+            if *div { acc / b } else { acc * b }
+        }),
         Node::Powi(a, p) => eval_node(a, v).powi(*p),
         Node::Powf(a, p) => eval_node(a, v).powf(*p),
         Node::Pow(a, b) => eval_node(a, v).powd(eval_node(b, v)),
@@ -406,9 +462,9 @@ fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
                 Func1::Atan => x.atan(),
                 Func1::Sinh => x.sinh(),
                 Func1::Cosh => x.cosh(),
-                Func1::Tanh => x.tanh(),
-                Func1::Asinh => x.asinh(),
-                Func1::Acosh => x.acosh(),
+                Func1::Tanh => tanh(x),
+                Func1::Asinh => asinh(x),
+                Func1::Acosh => acosh(x),
                 Func1::Atanh => x.atanh(),
                 Func1::Exp => x.exp(),
                 Func1::Ln => x.ln(),
@@ -454,6 +510,7 @@ impl Expr {
         let mut p = Parser {
             toks,
             pos: 0,
+            depth: 0,
             sym: symbols,
             used: vec![false; symbols.variables.len()],
         };
@@ -667,6 +724,129 @@ mod tests {
             let fd = (4.0 * g(1e-4) - g(2e-4)) / 3.0;
             assert!((d - fd).abs() < 1e-8, "{src}: {d} vs {fd}");
         }
+    }
+
+    /// Large, tiny and boundary arguments: the value agrees with f64 and every derivative (to
+    /// third order, nested duals) is finite where the function is, and matches differences.
+    #[test]
+    fn functions_stay_finite_with_their_derivatives() {
+        use num_dual::{Dual3_64, Dual64, HyperDual64};
+        let cases: [(&str, &[f64]); 7] = [
+            (
+                "tanh(x)",
+                &[
+                    -1e4, -800.0, -25.0, -1e-300, 0.0, 1e-12, 0.3, 19.9, 20.1, 710.0, 1e300,
+                ],
+            ),
+            (
+                "asinh(x)",
+                &[
+                    -1e300, -1e200, -1e9, -1.0, 0.0, 1e-300, 2.0, 1e8, 1.1e8, 1e160, 1e300,
+                ],
+            ),
+            ("acosh(x)", &[1.0 + 1e-9, 2.0, 1e7, 1e8, 2e8, 1e200, 1e300]),
+            ("sinh(x)", &[-700.0, -1e-300, 0.0, 3.0, 700.0]),
+            ("cosh(x)", &[-700.0, 0.0, 1e-300, 700.0]),
+            ("exp(x)", &[-1e4, -700.0, 0.0, 700.0]),
+            ("atanh(x)", &[-0.999999, -1e-300, 0.0, 0.5, 0.999999]),
+        ];
+        let names = vars(&["x"]);
+        let sym = Symbols {
+            variables: &names,
+            constants: &[],
+        };
+        for (src, xs) in cases {
+            let e = Expr::parse(src, &sym).unwrap();
+            for &x in xs {
+                let f = e.eval(&[x]);
+                let reference = match src {
+                    "tanh(x)" => x.tanh(),
+                    "asinh(x)" => x.asinh(),
+                    "acosh(x)" => x.acosh(),
+                    "sinh(x)" => x.sinh(),
+                    "cosh(x)" => x.cosh(),
+                    "exp(x)" => x.exp(),
+                    _ => x.atanh(),
+                };
+                assert!(
+                    (f - reference).abs() <= 4.0 * f64::EPSILON * reference.abs() || f == reference,
+                    "{src} at {x}: {f} vs {reference}"
+                );
+                if !f.is_finite() {
+                    continue;
+                }
+                let d1 = e.eval(&[Dual64::new(x, 1.0)]);
+                let d2 = e.eval(&[HyperDual64::new(x, 1.0, 1.0, 0.0)]);
+                let d3 = e.eval(&[Dual3_64::new(x, 1.0, 0.0, 0.0)]);
+                for (k, v) in [
+                    (1, d1.eps),
+                    (2, d2.eps1eps2),
+                    (1, d3.v1),
+                    (2, d3.v2),
+                    (3, d3.v3),
+                ] {
+                    assert!(v.is_finite(), "{src} at {x}: derivative {k} = {v}");
+                }
+                // First derivative against a central difference where one is meaningful.
+                let h = 1e-6 * x.abs().max(1e-3);
+                if x.abs() < 1e6
+                    && (src != "acosh(x)" || x - 1e3 * h > 1.0)
+                    && (src != "atanh(x)" || x.abs() + 1e3 * h < 1.0)
+                {
+                    let fd = (e.eval(&[x + h]) - e.eval(&[x - h])) / (2.0 * h);
+                    assert!(
+                        (d1.eps - fd).abs() <= 1e-5 * fd.abs() + 10.0 * f64::EPSILON * f.abs() / h,
+                        "{src} at {x}: {} vs {fd}",
+                        d1.eps
+                    );
+                }
+                // In the large-argument forms the derivative is the function's own.
+                if src == "asinh(x)" && x.abs() > 1e8 && x.abs() < 1e150 {
+                    let exact = 1.0 / (1.0 + x * x).sqrt();
+                    assert!((d1.eps - exact).abs() <= 1e-15 * exact, "{src} at {x}");
+                }
+                if src == "tanh(x)" && x.abs() > 20.0 && x.abs() < 300.0 {
+                    let exact = 1.0 - x.tanh().powi(2);
+                    let c = 1.0 / x.cosh().powi(2);
+                    assert!(
+                        (d1.eps - c).abs() <= 1e-12 * c + 1e-300,
+                        "{src} at {x}: {} {c} {exact}",
+                        d1.eps
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_and_flat_chains_work() {
+        let names = vars(&["x"]);
+        let sym = Symbols {
+            variables: &names,
+            constants: &[],
+        };
+        let deep = format!("{}x{}", "(".repeat(9000), ")".repeat(9000));
+        let e = Expr::parse(&deep, &sym).unwrap_err();
+        assert!(e.message.contains("nested deeper than 200"), "{e}");
+        assert!(e.column <= 201 && e.column > 190, "{}", e.column);
+        let minus = format!("{}x", "-".repeat(20000));
+        assert!(Expr::parse(&minus, &sym).is_err());
+        let pow = format!("x{}", "^x".repeat(5000));
+        assert!(Expr::parse(&pow, &sym).is_err());
+        let ok = format!("{}x{}", "(".repeat(150), ")".repeat(150));
+        assert_eq!(Expr::parse(&ok, &sym).unwrap().eval(&[2.0]), 2.0);
+        let flat = vec!["x"; 50000].join(" + ");
+        let e = Expr::parse(&flat, &sym).unwrap();
+        assert_eq!(e.eval(&[1.0]), 50000.0);
+        let d = e.eval(&[num_dual::Dual64::new(1.0, 1.0)]);
+        assert_eq!(d.eps, 50000.0);
+        let prod = vec!["x"; 50000].join("*");
+        assert_eq!(Expr::parse(&prod, &sym).unwrap().eval(&[1.0]), 1.0);
+        let mixed = vec!["x"; 30000].join(" - ");
+        assert_eq!(
+            Expr::parse(&mixed, &sym).unwrap().eval(&[1.0]),
+            1.0 - 29999.0
+        );
     }
 
     #[test]

@@ -262,6 +262,24 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "constants",
         ),
         (
+            "expression nested 9000 deep",
+            r(
+                "y = \"2*cos(t)\"",
+                &format!("y = \"{}t{}\"", "(".repeat(9000), ")".repeat(9000)),
+            ),
+            "reference.y",
+            "y = \"(((",
+        ),
+        (
+            "20000 unary minus signs",
+            r(
+                "y = \"2*cos(t)\"",
+                &format!("y = \"{}t\"", "-".repeat(20000)),
+            ),
+            "reference.y",
+            "y = \"---",
+        ),
+        (
             "sample_time zero",
             im("sample_time = 0.0"),
             "implementation.sample_time",

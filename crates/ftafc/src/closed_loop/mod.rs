@@ -928,6 +928,17 @@ impl<F: Form> System for Recording<'_, F> {
         self.jacobians.set(self.jacobians.get() + 1);
         let mut du = vec![0.0; y.len()];
         match self.form.jacobian_u(t, y, jac, &mut du) {
+            // A derivative that is not finite (e.g. `0*sqrt(x - c)` at `x = c`) is a fault of
+            // the model at this point, not something a smaller step cures.
+            Ok(_) if jac.iter().any(|v| !v.is_finite()) => {
+                self.record(
+                    t,
+                    Fault::NonFinite {
+                        what: "closed-loop Jacobian",
+                    },
+                );
+                Err(Failure::Undefined)
+            }
             Ok(u) => {
                 *self.du.borrow_mut() = (u, du);
                 Ok(())
