@@ -19,6 +19,20 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// `ftafc run FILE --out OUT`.
+fn run_cli(
+    file: impl AsRef<std::ffi::OsStr>,
+    out: impl AsRef<std::ffi::OsStr>,
+) -> std::process::Output {
+    bin()
+        .arg("run")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -111,13 +125,7 @@ fn reproduce_backs_the_papers_claims() {
 fn stopped_run_keeps_partial_outputs_and_exits_3() {
     let out = tmp("stopped");
     let file = root().join("crates/ftafc-cli/tests/data/leaves-constraints.toml");
-    let o = bin()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&file, &out);
     assert_eq!(
         o.status.code(),
         Some(3),
@@ -154,13 +162,7 @@ fn identical_input_gives_identical_bytes() {
     let a = tmp("det-a");
     let b = tmp("det-b");
     for d in [&a, &b] {
-        let o = bin()
-            .arg("run")
-            .arg(&file)
-            .arg("--out")
-            .arg(d)
-            .output()
-            .unwrap();
+        let o = run_cli(&file, d);
         assert_eq!(o.status.code(), Some(0));
     }
     let ca = std::fs::read(a.join("trajectory.csv")).unwrap();
@@ -213,13 +215,7 @@ fn check_fails_with_location() {
         fail.contains("bad.toml:15:10: performance.lambda"),
         "{fail}"
     );
-    let o = bin()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(dir.join("o"))
-        .output()
-        .unwrap();
+    let o = run_cli(&file, dir.join("o"));
     assert_eq!(o.status.code(), Some(2));
     assert!(!dir.join("o").exists(), "nothing written on bad input");
 }
@@ -312,13 +308,7 @@ fn sampled_run_writes_applied_and_commanded_input_and_is_byte_identical() {
     let file = root().join("examples/sampled-1khz.toml");
     let run = |name: &str| {
         let out = tmp(name);
-        let o = bin()
-            .arg("run")
-            .arg(&file)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
+        let o = run_cli(&file, &out);
         assert_eq!(
             o.status.code(),
             Some(0),
@@ -424,13 +414,7 @@ fn run_warns_when_the_sample_time_is_beyond_the_estimate() {
         );
     let file = dir.join("ex1-1khz.toml");
     std::fs::write(&file, text).unwrap();
-    let o = bin()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
+    let o = run_cli(&file, dir.join("out"));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(3), "{stdout}");
     assert!(
@@ -468,13 +452,7 @@ fn planted_symlinks_and_a_second_run_touch_nothing_outside_out() {
         std::os::unix::fs::symlink(&outside, out.join(name)).unwrap();
     }
     let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 0.5");
-    let o = bin()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&file, &out);
     assert_eq!(
         o.status.code(),
         Some(0),
@@ -501,13 +479,7 @@ fn planted_symlinks_and_a_second_run_touch_nothing_outside_out() {
         .unwrap();
     lock.try_lock().unwrap();
     std::fs::remove_file(out.join("summary.json")).unwrap();
-    let o = bin()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&file, &out);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("in use by another ftafc run"));
     assert!(!out.join("summary.json").exists());
@@ -519,13 +491,7 @@ fn planted_symlinks_and_a_second_run_touch_nothing_outside_out() {
     let scenario = own.join("summary.json");
     std::fs::copy(&file, &scenario).unwrap();
     let before = std::fs::read(&scenario).unwrap();
-    let o = bin()
-        .arg("run")
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&own)
-        .output()
-        .unwrap();
+    let o = run_cli(&scenario, &own);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("would overwrite the scenario file"));
     assert_eq!(std::fs::read(&scenario).unwrap(), before);
@@ -601,13 +567,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "\"0.1*x1 + x2 + 0*sqrt(x1-2.5)\"",
     );
     let out = dir.join("nan");
-    let o = bin()
-        .arg("run")
-        .arg(&nan)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&nan, &out);
     assert_eq!(
         o.status.code(),
         Some(3),
@@ -624,13 +584,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "\"0.1*x1 + x2 + 0.01*abs(x1-2.5)^0.5\"",
     );
     let out = dir.join("abs");
-    let o = bin()
-        .arg("run")
-        .arg(&abs)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&abs, &out);
     assert_eq!(o.status.code(), Some(3));
     assert!(out.join("figures/stiffness.png").exists());
     // Constraints near f64's limit: the figures' axes stay finite.
@@ -643,13 +597,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         big
     };
     let out = dir.join("big");
-    let o = bin()
-        .arg("run")
-        .arg(&big)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_cli(&big, &out);
     assert_eq!(
         o.status.code(),
         Some(0),
