@@ -862,6 +862,7 @@ fn implementation(
             toml::Value::Integer(0) => Delay::None,
             toml::Value::Float(x) if *x == 0.0 => Delay::None,
             toml::Value::String(s) if s == "one-sample" => Delay::OneSample,
+            toml::Value::String(s) if s == "0" || s == "none" => Delay::None,
             other => {
                 return Err(cx.err(
                     "implementation.delay",
