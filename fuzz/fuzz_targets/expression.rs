@@ -14,6 +14,8 @@ fuzz_target!(|data: &[u8]| {
         let sym = ftafc::expr::Symbols { variables: &names, constants: &consts };
         if let Ok(e) = ftafc::expr::Expr::parse(src, &sym) {
             let _ = e.eval(&[x, x, -x]);
+            let d = num_dual::Dual64::new(x, 1.0);
+            let _ = e.eval(&[d, d, -d]);
             let mut out = [0.0; 6];
             e.time_derivatives(0, 3, x, &mut out);
         }

@@ -53,6 +53,39 @@ pub struct Figure {
     pub panels: Vec<Panel>,
     pub t0: f64,
     pub t_end: f64,
+    /// Where a stopped run stopped, and why (drawn as a marker in every panel).
+    pub stop: Option<(f64, String)>,
+}
+
+/// Colour of the stop marker.
+const STOP: RGBColor = RGBColor(200, 30, 30);
+
+/// The vertical markers of a panel: `T0`, and the stop of a stopped run.
+fn markers<DB: DrawingBackend, CT: plotters::coord::CoordTranslate<From = (f64, f64)>>(
+    chart: &mut ChartContext<'_, DB, CT>,
+    fig: &Figure,
+    lo: f64,
+    hi: f64,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(fig.t0, lo), (fig.t0, hi)],
+            6,
+            4,
+            BOUND.stroke_width(1),
+        ))?
+        .label(format!("T0 = {:.3} s", fig.t0))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BOUND));
+    if let Some((t, why)) = &fig.stop {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(*t, lo), (*t, hi)],
+                STOP.stroke_width(2),
+            ))?
+            .label(format!("stopped at t = {t:.6} s: {why}"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], STOP.stroke_width(2)));
+    }
+    Ok(())
 }
 
 /// Largest magnitude on a figure axis (an axis spanning more than f64 has no ticks).
@@ -147,16 +180,7 @@ where
                 .y_label_formatter(&|v| format!("{v:.0e}"))
                 .draw()
                 .map_err(e)?;
-            chart
-                .draw_series(DashedLineSeries::new(
-                    vec![(fig.t0, lo / 2.0), (fig.t0, hi * 2.0)],
-                    6,
-                    4,
-                    BOUND.stroke_width(1),
-                ))
-                .map_err(e)?
-                .label(format!("T0 = {:.3} s", fig.t0))
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BOUND));
+            markers(&mut chart, fig, lo / 2.0, hi * 2.0).map_err(e)?;
             for s in &panel.series {
                 let pts: Vec<(f64, f64)> = s
                     .points
@@ -222,16 +246,7 @@ where
             .light_line_style(RGBColor(238, 238, 238))
             .draw()
             .map_err(e)?;
-        chart
-            .draw_series(DashedLineSeries::new(
-                vec![(fig.t0, lo), (fig.t0, hi)],
-                6,
-                4,
-                BOUND.stroke_width(1),
-            ))
-            .map_err(e)?
-            .label(format!("T0 = {:.3} s", fig.t0))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BOUND));
+        markers(&mut chart, fig, lo, hi).map_err(e)?;
         for s in &panel.series {
             let c = s.color;
             // Clip to the view so off-scale spikes draw as a line to the border.
@@ -386,17 +401,26 @@ pub fn figures(
     let n = traj.n;
     let t0 = traj.design.performance().t0();
     // The time axis covers the horizon, or what was computed of a stopped run.
-    let t_end = if traj.completed() {
-        traj.options.t_end
-    } else {
-        traj.samples.last().map_or(0.0, |s| s.t).max(1e-9)
+    let t_end = match &traj.stop {
+        None => traj.options.t_end,
+        Some(r) => traj
+            .samples
+            .last()
+            .map_or(0.0, |s| s.t)
+            .max(if r.t().is_finite() { r.t() } else { 0.0 })
+            .max(1e-9),
     };
+    let stop = traj
+        .stop
+        .as_ref()
+        .map(|r| (r.t(), r.kind().replace('_', " ")));
     let kc = traj.design.k_c().to_vec();
     let fig = |title: String, panels: Vec<Panel>| Figure {
         title,
         panels,
         t0,
         t_end,
+        stop: stop.clone(),
     };
     let mut out = vec![
         (

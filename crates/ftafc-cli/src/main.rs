@@ -58,6 +58,9 @@ enum Command {
         /// Output folder (default: out/<file stem>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Run even when a check of `ftafc check` fails (Assumption 1, conditioning).
+        #[arg(long)]
+        force: bool,
     },
     /// Run both examples of the paper (built in) with all eleven figures.
     Reproduce {
@@ -157,9 +160,29 @@ fn main() -> ExitCode {
 }
 
 fn dispatch(cmd: Command) -> Result<u8> {
+    // The signal handler for every phase (see `WATCHED`).
+    interrupt_flag();
     match cmd {
-        Command::Run { file, out } => {
-            let scn = load(&file)?;
+        Command::Run { file, out, force } => {
+            let text = read(&file)?;
+            let parsed = scenario::parse(&text, &file.display().to_string())?;
+            let failed_assumptions = parsed.clone();
+            let mut scn = scenario::finish(parsed)?;
+            scn.name = printable(&scn.name);
+            let failed = scenario::failed_checks(&failed_assumptions, &scn);
+            if !failed.is_empty() {
+                for c in &failed {
+                    eprintln!("{}", check_line(&file.display().to_string(), c));
+                }
+                if force {
+                    eprintln!("--force: running although `ftafc check` fails");
+                } else {
+                    bail!(
+                        "{}: `ftafc check` fails (above); pass --force to run anyway",
+                        file.display()
+                    );
+                }
+            }
             let out = default_out(&file, out);
             let _lock =
                 report::prepare_out(&out, Some(&file), &["trajectory.csv", "summary.json"])?;
@@ -249,42 +272,44 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
         scn.options.t_end
     );
     let start = std::time::Instant::now();
-    let search = ftafc::implementation::largest_sample_time(
-        lo,
-        hi,
-        ftafc::implementation::SEARCH_RATIO,
-        |ts| {
-            let mut o = scn.options.clone();
-            let mut imp = base.clone();
-            imp.sample_time = ts;
-            o.implementation = Some(imp);
-            o.interrupt = Some(flag.clone());
-            let traj = scn.simulate_with(o);
-            let (holds, run) = match &traj {
-                Ok(t) => (t.held(), report::trial(t)),
-                Err(e) => (
-                    false,
-                    json!({ "status": "error", "message": e.to_string() }),
-                ),
-            };
-            let what = match &traj {
-                Ok(t) if t.completed() && holds => "holds".to_string(),
-                Ok(t) => t
-                    .stop
-                    .as_ref()
-                    .map_or("completed, but a margin is not positive".into(), |r| {
-                        format!("stopped: {r}")
-                    }),
-                Err(e) => format!("error: {e}"),
-            };
-            say!("  Ts = {ts:.4e} s: {what}");
-            ftafc::implementation::Trial {
-                sample_time: ts,
-                holds,
-                run,
-            }
-        },
-    );
+    let search = watched(|| {
+        ftafc::implementation::largest_sample_time(
+            lo,
+            hi,
+            ftafc::implementation::SEARCH_RATIO,
+            |ts| {
+                let mut o = scn.options.clone();
+                let mut imp = base.clone();
+                imp.sample_time = ts;
+                o.implementation = Some(imp);
+                o.interrupt = Some(flag.clone());
+                let traj = scn.simulate_with(o);
+                let (holds, run) = match &traj {
+                    Ok(t) => (t.held(), report::trial(t)),
+                    Err(e) => (
+                        false,
+                        json!({ "status": "error", "message": e.to_string() }),
+                    ),
+                };
+                let what = match &traj {
+                    Ok(t) if t.completed() && holds => "holds".to_string(),
+                    Ok(t) => t
+                        .stop
+                        .as_ref()
+                        .map_or("completed, but a margin is not positive".into(), |r| {
+                            format!("stopped: {r}")
+                        }),
+                    Err(e) => format!("error: {e}"),
+                };
+                say!("  Ts = {ts:.4e} s: {what}");
+                ftafc::implementation::Trial {
+                    sample_time: ts,
+                    holds,
+                    run,
+                }
+            },
+        )
+    });
     let interrupted = flag.load(Ordering::Relaxed);
     let wall = start.elapsed().as_secs_f64();
     let runs: Vec<serde_json::Value> = search
@@ -346,7 +371,9 @@ fn read(file: &Path) -> Result<String> {
 
 fn load(file: &Path) -> Result<Scenario> {
     let text = read(file)?;
-    Ok(scenario::load(&text, &file.display().to_string())?)
+    let mut scn = scenario::load(&text, &file.display().to_string())?;
+    scn.name = printable(&scn.name);
+    Ok(scn)
 }
 
 fn figure_kinds() -> [&'static str; 7] {
@@ -361,17 +388,40 @@ fn figure_kinds() -> [&'static str; 7] {
     ]
 }
 
+/// Whether the current phase watches the interrupt flag (a simulation, which then stops and
+/// writes what it computed). In any other phase SIGINT, SIGTERM or SIGHUP end the process at
+/// once (exit 130): every output is written atomically, so nothing is left half-written.
+static WATCHED: AtomicBool = AtomicBool::new(false);
+
+/// Exit code of a process ended by a signal outside a simulation.
+const EXIT_SIGNAL: i32 = 130;
+
 fn interrupt_flag() -> Arc<AtomicBool> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     FLAG.get_or_init(|| {
         let f = Arc::new(AtomicBool::new(false));
         let g = f.clone();
-        // Without a handler (e.g. another one is installed) Ctrl-C simply ends the process;
+        // Without a handler (e.g. another one is installed) a signal simply ends the process;
         // the atomic writes still leave no half-written file.
-        let _ = ctrlc::set_handler(move || g.store(true, Ordering::Relaxed));
+        let _ = ctrlc::set_handler(move || {
+            if WATCHED.load(Ordering::SeqCst) && !g.load(Ordering::SeqCst) {
+                g.store(true, Ordering::SeqCst);
+            } else {
+                eprintln!("interrupted");
+                std::process::exit(EXIT_SIGNAL);
+            }
+        });
         f
     })
     .clone()
+}
+
+/// Runs `f` as a phase that watches the interrupt flag (a second signal still ends the process).
+fn watched<T>(f: impl FnOnce() -> T) -> T {
+    WATCHED.store(true, Ordering::SeqCst);
+    let r = f();
+    WATCHED.store(false, Ordering::SeqCst);
+    r
 }
 
 /// Runs a scenario and writes its outputs into `out`; figure kinds map to file names.
@@ -383,9 +433,8 @@ fn run_to(
     let mut options = scn.options.clone();
     options.interrupt = Some(interrupt_flag());
     let start = std::time::Instant::now();
-    let traj = scn
-        .simulate_with(options)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let traj =
+        watched(|| scn.simulate_with(options)).map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
     let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
     let t0 = scn.design.performance().t0();
@@ -638,7 +687,9 @@ fn eval(file: &Path, t: f64, x: &[f64], theta: Option<Vec<f64>>, zeta: Option<f6
         bail!("--t, --x and --theta must be finite numbers");
     }
     let zeta = zeta.unwrap_or(scn.state0.zeta);
-    let st = ControllerState::from_raw(&theta, zeta);
+    // Validated like controller.theta0 and zeta0 (SPEC §7: thetahat >= 0, finite).
+    let st =
+        ControllerState::new(&theta, zeta).map_err(|e| anyhow::anyhow!("--theta/--zeta: {e}"))?;
     let mut yd = vec![0.0; n + 1];
     ftafc::Reference::derivatives(&scn.reference, t, &mut yd);
     let o = scn
@@ -680,25 +731,7 @@ fn check(file: &Path) -> Result<u8> {
     }
     let mut code = 0;
     for l in &lines {
-        let at = l.location.map_or(String::new(), |(line, col)| {
-            format!("{name}:{line}:{col}: ")
-        });
-        let key = if l.key.is_empty() {
-            String::new()
-        } else {
-            format!("{}: ", l.key)
-        };
-        let loc = if l.status == Status::Pass {
-            String::new()
-        } else {
-            at
-        };
-        say!(
-            "{:<5} {:<18} {loc}{key}{}",
-            l.status.name(),
-            l.rule,
-            l.message
-        );
+        say!("{}", check_line(&name, l));
         if l.status == Status::Fail {
             code = EXIT_BAD;
         }
@@ -706,12 +739,48 @@ fn check(file: &Path) -> Result<u8> {
     Ok(code)
 }
 
+/// One line of `ftafc check`: verdict, rule, the place (for a warning or failure), the key and
+/// the message.
+fn check_line(file: &str, l: &scenario::CheckLine) -> String {
+    let loc = match (l.status, l.location) {
+        (Status::Pass, _) | (_, None) => String::new(),
+        (_, Some((line, col))) => format!("{file}:{line}:{col}: "),
+    };
+    let key = if l.key.is_empty() {
+        String::new()
+    } else {
+        format!("{}: ", l.key)
+    };
+    format!(
+        "{:<5} {:<18} {loc}{key}{}",
+        l.status.name(),
+        l.rule,
+        l.message
+    )
+}
+
+/// A name as it may be shown on a terminal or in a figure: control characters escaped.
+fn printable(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_unicode().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBuf>) -> Result<u8> {
     use ftafc::feasibility::{Problem, funnel_fraction, simulate};
     let text = read(file)?;
-    let scn = scenario::load(&text, &file.display().to_string())?;
-    let (om, set, sim) = scenario::feasibility_setup(&scn)
-        .map_err(|(k, m)| anyhow::anyhow!("{}: {k}: {m}", file.display()))?;
+    let mut scn = scenario::load(&text, &file.display().to_string())?;
+    scn.name = printable(&scn.name);
+    let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|(k, m)| {
+        let (line, col) = scenario::locate_key(&text, &k).unwrap_or((1, 1));
+        anyhow::anyhow!("{}:{line}:{col}: {k}: {m}", file.display())
+    })?;
     let n = scn.design.order();
     let stem = file
         .file_stem()
@@ -837,18 +906,24 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
             for (i, m) in rep.alpha_margins.iter().enumerate() {
                 say!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
             }
+            let kc = scn.design.k_c();
             let ok = rep.all_completed
                 && rep
                     .state_margins
                     .iter()
-                    .chain(&rep.alpha_margins)
-                    .all(|&m| m > 0.0);
+                    .enumerate()
+                    .all(|(i, &m)| m >= sim.margin * kc[i] && m > 0.0)
+                && rep
+                    .alpha_margins
+                    .iter()
+                    .enumerate()
+                    .all(|(i, &m)| m >= sim.margin * kc[i + 1] && m > 0.0);
             let json = json!({
                 "mode": "simulate", "scenario": scn.name, "gains": rep.gains, "runs": rep.runs,
                 "all_completed": rep.all_completed, "feasible": ok,
                 "state_margins": rep.state_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
                 "alpha_margins": rep.alpha_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
-                "settings": { "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
+                "settings": { "margin": sim.margin, "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
             });
             (ok.then_some(rep.gains), json)
         }
@@ -859,23 +934,42 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
     json["ftafc_version"] = json!(env!("CARGO_PKG_VERSION"));
     json["paper_gains"] = json!(scn.design.k());
     let old = &scn.design.k()[..n - 1];
+    let bounds = match mode {
+        Mode::Set => set.k_bounds.clone(),
+        Mode::Simulate => sim.k_bounds.clone(),
+    };
     match &gains {
-        Some(g) => say!(
-            "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
-            n - 1,
-            g,
-            old,
-            wall
-        ),
+        Some(g) => {
+            say!(
+                "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
+                n - 1,
+                g,
+                old,
+                wall
+            );
+            let at: Vec<bool> = g
+                .iter()
+                .zip(&bounds)
+                .map(|(v, b)| (v - b[1]).abs() <= 1e-6 * b[1] || (v - b[0]).abs() <= 1e-6 * b[0])
+                .collect();
+            for (j, (&a, b)) in at.iter().zip(&bounds).enumerate() {
+                if a {
+                    say!(
+                        "  K_{} = {} sits at its search bound (k_bounds[{}] = [{}, {}]): the constraints may allow another value",
+                        j + 1,
+                        g[j],
+                        j + 1,
+                        b[0],
+                        b[1]
+                    );
+                }
+            }
+            json["at_bound"] = json!(at);
+        }
         None => say!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
     }
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let path = out.join("feasibility.json");
-    report::write_atomic(
-        &path,
-        (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
-    )?;
-    say!("wrote {}", path.display());
+    // The applied file is verified by its own simulation before anything is reported applied.
+    let mut applied: Option<(PathBuf, String)> = None;
     if let Some(dest) = apply {
         let Some(g) = gains.clone() else {
             bail!("--apply: no feasible gains to apply");
@@ -890,8 +984,55 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
             arr.push(v);
         }
         doc["controller"]["k"] = toml_edit::value(arr);
-        report::write_atomic(dest, doc.to_string().as_bytes())?;
-        say!("wrote {} with controller.k replaced", dest.display());
+        let new_text = doc.to_string();
+        let check = scenario::load(&new_text, &dest.display().to_string())?;
+        let mut o = check.options.clone();
+        o.interrupt = Some(interrupt_flag());
+        let run = watched(|| check.simulate_with(o))
+            .map_err(|e| anyhow::anyhow!("--apply: the applied file cannot run: {e}"))?;
+        let m = run.metrics();
+        let verdict = json!({
+            "file": dest.display().to_string(),
+            "status": if run.completed() { "completed" } else { "stopped" },
+            "stop_reason": run.stop.as_ref().map(|r| r.to_string()),
+            "held": run.held(),
+            "constraint_margin": m.constraint_margin.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+            "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+        });
+        json["applied"] = verdict;
+        if !run.held() {
+            let why = run
+                .stop
+                .as_ref()
+                .map_or("a margin is not positive".to_string(), |r| r.to_string());
+            json["verified_by_simulation"] = json!(false);
+            let path = out.join("feasibility.json");
+            report::write_atomic(
+                &path,
+                (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
+            )?;
+            bail!(
+                "--apply: the gains {g:?} fail in a simulation of the applied file ({why}); {} not written (see {})",
+                dest.display(),
+                path.display()
+            );
+        }
+        json["verified_by_simulation"] = json!(true);
+        applied = Some((dest.to_path_buf(), new_text));
+    }
+    let path = out.join("feasibility.json");
+    report::write_atomic(
+        &path,
+        (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
+    )?;
+    say!("wrote {}", path.display());
+    if let Some((dest, new_text)) = applied {
+        report::write_atomic(&dest, new_text.as_bytes())?;
+        say!(
+            "wrote {} with controller.k replaced; verified by a simulation of that file over {} s (completed, funnel and constraints held)",
+            dest.display(),
+            scn.options.t_end
+        );
     }
     Ok(if gains.is_some() { 0 } else { EXIT_BAD })
 }

@@ -279,6 +279,15 @@ fn feasibility_set_mode_writes_json_and_applies() {
         text.contains(&format!("k = [{k1:?}, 3.2]")) || text.contains(&format!("k = [{k1}, 3.2]")),
         "{text}"
     );
+    // The applied file was verified by its own simulation, with the stated margin.
+    assert_eq!(v["verified_by_simulation"], true, "{v}");
+    assert_eq!(v["applied"]["held"], true);
+    assert_eq!(v["settings"]["margin"], 0.05);
+    assert!(c["sup_abs_alpha"].as_f64().unwrap() <= 0.95 * c["k_c"].as_f64().unwrap() + 1e-9);
+    assert!(
+        stdout.contains("verified by a simulation of that file"),
+        "{stdout}"
+    );
     // The applied file is a valid scenario and keeps its comments.
     assert!(text.starts_with("# Example 1"));
     let o = bin().arg("check").arg(&applied).output().unwrap();
@@ -605,4 +614,129 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(out.join("figures/states.png").exists());
+}
+
+#[test]
+fn run_and_check_agree_and_small_inputs_are_validated() {
+    let dir = tmp("agree");
+    // An output step that gives too many rows with the default horizon: both refuse it, at its line.
+    let file = variant(
+        &dir,
+        "rows.toml",
+        "output_step = 0.005",
+        "output_step = 1e-9",
+    );
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replacen("t_end = 20.0\n", "", 1);
+    std::fs::write(&file, text).unwrap();
+    let c = bin().arg("check").arg(&file).output().unwrap();
+    let r = run_cli(&file, dir.join("o"));
+    assert_eq!((c.status.code(), r.status.code()), (Some(2), Some(2)));
+    let line = std::fs::read_to_string(&file)
+        .unwrap()
+        .lines()
+        .position(|l| l.contains("output_step"))
+        .unwrap()
+        + 1;
+    let needle = format!("rows.toml:{line}:");
+    assert!(String::from_utf8_lossy(&c.stdout).contains(&needle));
+    assert!(String::from_utf8_lossy(&r.stderr).contains(&needle));
+
+    // A design that `check` fails is refused by `run` unless --force: the input gain of
+    // Example 1 is positive, the file says negative.
+    let wrong = variant(
+        &dir,
+        "wrong.toml",
+        "direction = \"positive\"",
+        "direction = \"negative\"",
+    );
+    let t = std::fs::read_to_string(&wrong)
+        .unwrap()
+        .replacen("t_end = 20.0", "t_end = 0.01", 1);
+    std::fs::write(&wrong, t).unwrap();
+    let c = bin().arg("check").arg(&wrong).output().unwrap();
+    assert_eq!(c.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&c.stdout).contains("fail  assumption_gn"));
+    let r = run_cli(&wrong, dir.join("wrong"));
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("fail  assumption_gn") && err.contains("--force"),
+        "{err}"
+    );
+    assert!(!dir.join("wrong/summary.json").exists());
+    let f = bin()
+        .arg("run")
+        .arg(&wrong)
+        .arg("--force")
+        .arg("--out")
+        .arg(dir.join("wrong"))
+        .output()
+        .unwrap();
+    assert!(
+        matches!(f.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&f.stderr)
+    );
+    assert!(dir.join("wrong/summary.json").exists());
+
+    // eval --theta is validated like theta0.
+    let e = bin()
+        .arg("eval")
+        .arg(root().join("examples/paper-example-1.toml"))
+        .args(["--t", "0", "--x", "2.5,0.1", "--theta", "-1,0.2"])
+        .output()
+        .unwrap();
+    assert_eq!(e.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("--theta"));
+
+    // k_bounds of the wrong shape is an error with its line, not truncated.
+    let kb = dir.join("kb.toml");
+    let t = std::fs::read_to_string(root().join("examples/paper-example-1.toml")).unwrap()
+        + "\n[feasibility]\nk_bounds = [[0.1, 10.0, 20.0]]\n";
+    std::fs::write(&kb, &t).unwrap();
+    let o = bin()
+        .arg("feasibility")
+        .arg(&kb)
+        .arg("--out")
+        .arg(dir.join("kb"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let line = t.lines().position(|l| l.starts_with("k_bounds")).unwrap() + 1;
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("kb.toml:{line}:1: feasibility.k_bounds")),
+        "{err}"
+    );
+}
+
+#[test]
+fn stopped_runs_mark_the_stop_and_names_are_escaped() {
+    let dir = tmp("marked");
+    let file = dir.join("stop.toml");
+    let text =
+        std::fs::read_to_string(root().join("crates/ftafc/tests/data/state-constraint.toml"))
+            .unwrap()
+            .replacen(
+                "name = \"state-constraint\"",
+                "name = \"bell\\u0007name\"",
+                1,
+            );
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("o");
+    let r = run_cli(&file, &out);
+    assert_eq!(
+        r.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(stdout.contains("bell\\u{7}name"), "{stdout}");
+    assert!(!stdout.contains('\u{7}'));
+    let svg = std::fs::read_to_string(out.join("figures/states.svg")).unwrap();
+    assert!(svg.contains("stopped at t ="), "the stop is marked");
+    assert!(!svg.contains('\u{7}'));
 }

@@ -42,19 +42,21 @@ pub enum Sign {
 impl GainRange {
     /// Classifies with relative tolerance `rel` of the largest `|g|` (and absolute `1e-12`).
     pub fn sign(&self, rel: f64) -> Sign {
-        let scale = self.min.abs().max(self.max.abs());
-        let tol = (rel * scale).max(1e-12);
-        if self.min > 0.0 && self.max > 0.0 || self.min < 0.0 && self.max < 0.0 {
-            if self.min_abs <= tol {
-                Sign::NearZero
-            } else if self.min > 0.0 {
-                Sign::Positive
-            } else {
-                Sign::Negative
-            }
-        } else {
-            Sign::Either
+        let tol = self.tolerance(rel);
+        // Values within the tolerance of zero (rounding of a vanishing gain) count as zero.
+        let pos = self.max > tol;
+        let neg = self.min < -tol;
+        match (pos, neg) {
+            (true, true) => Sign::Either,
+            (true, false) if self.min_abs > tol && self.min > 0.0 => Sign::Positive,
+            (false, true) if self.min_abs > tol && self.max < 0.0 => Sign::Negative,
+            _ => Sign::NearZero,
         }
+    }
+
+    /// The tolerance of [`GainRange::sign`]: `rel` times the largest `|g|`, at least `1e-12`.
+    pub fn tolerance(&self, rel: f64) -> f64 {
+        (rel * self.min.abs().max(self.max.abs())).max(1e-12)
     }
 }
 

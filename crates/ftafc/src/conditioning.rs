@@ -133,6 +133,32 @@ pub fn along_reference<P: Plant, R: Reference>(
     Ok(out)
 }
 
+/// The largest `eps |x_i| |du/dx_i|` on the ideal manifold at `points` times spread over the
+/// horizon (more after `T0`, where the funnel is narrowest): the representability test of
+/// [`at`] without the eigenvalues (`n` dual evaluations per point). `None` where the loop
+/// cannot be evaluated.
+pub fn worst_rounding<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    state0: &ControllerState,
+    t_end: f64,
+    points: usize,
+) -> Option<f64> {
+    let lp = ClosedLoop::new(design, plant, reference);
+    let all = times(design.performance(), t_end);
+    let stride = (all.len() / points.max(1)).max(1);
+    let mut worst: f64 = 0.0;
+    for &t in all.iter().rev().step_by(stride) {
+        let y = lp.on_manifold(t, state0.theta(), state0.zeta).ok()?;
+        let g = lp.input_gains(t, &y).ok()?;
+        for (gi, xi) in g.iter().zip(&y) {
+            worst = worst.max(f64::EPSILON * xi.abs() * gi.abs());
+        }
+    }
+    Some(worst)
+}
+
 /// The conditioning along a simulated trajectory, at (at most about) `max_points` samples.
 pub fn along_trajectory<P: Plant, R: Reference>(
     traj: &Trajectory,

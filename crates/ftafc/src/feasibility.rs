@@ -442,6 +442,9 @@ pub struct SimulateSettings {
     pub seed: u64,
     /// Largest number of candidates (closed-loop run sets) COBYLA may try.
     pub max_candidates: usize,
+    /// Relative safety margin: feasible means every simulated `max |x_i|` and
+    /// `max |alpha_{i-1}|` stays at or below `(1 - margin) k_ci`.
+    pub margin: f64,
     /// Simulation settings of each run.
     pub options: SimulationOptions,
 }
@@ -528,8 +531,15 @@ pub fn simulate<P: Plant, R: Reference>(
         if let Some((_, v)) = cache.borrow().iter().find(|(k, _)| k.as_slice() == kk) {
             return v.clone();
         }
+        // Each margin less the required share of its bound.
+        let kc = design.k_c();
         let v = match margins(kk) {
-            Some((sm, am, _)) => sm.into_iter().chain(am).collect(),
+            Some((sm, am, _)) => sm
+                .iter()
+                .enumerate()
+                .map(|(i, m)| m - s.margin * kc[i])
+                .chain(am.iter().enumerate().map(|(i, m)| m - s.margin * kc[i + 1]))
+                .collect(),
             None => vec![-1.0; n + nk],
         };
         cache.borrow_mut().push((kk.to_vec(), v.clone()));

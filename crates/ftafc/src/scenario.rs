@@ -81,14 +81,14 @@ pub struct FeasibilityConfig {
     /// `|y_d^(j)| <= yd_bounds[j]`, `j = 0..n-1` (default: sampled over the horizon).
     pub yd_bounds: Option<Vec<f64>>,
     /// `[lo, hi]` per gain `K_1..K_{n-1}` (default `[0.01, 100]`).
-    pub k_bounds: Option<Vec<[f64; 2]>>,
+    pub k_bounds: Option<Vec<Vec<f64>>>,
     /// Quasi-random points per constraint and round (default 512).
     pub samples: Option<usize>,
     /// Points of the verification sample (default 8192).
     pub verify_samples: Option<usize>,
     /// Seed of the samples (default 1).
     pub seed: Option<u64>,
-    /// Relative safety margin on `k_ci` (default 1e-6).
+    /// Relative safety margin on `k_ci` (default 0.05: `sup |alpha| <= 0.95 k_c`).
     pub margin: Option<f64>,
     /// Simulate mode: perturbation of `x_i(0)` as a fraction of `k_ci` (default 0.02).
     pub initial_state_spread: Option<f64>,
@@ -754,13 +754,21 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 ),
             ));
         }
-        if let (Some(te), Some(os)) = (&s.t_end, &s.output_step)
-            && options.t_end / options.output_step > 1e8
-        {
+        // The same limit as the simulation, on the values in force (defaults included),
+        // blamed on the key of the file that sets it.
+        if options.t_end / options.output_step > 1e8 {
+            let (key, span) = match (&s.output_step, &s.t_end) {
+                (Some(os), _) => ("simulation.output_step", os.span()),
+                (None, Some(te)) => ("simulation.t_end", te.span()),
+                (None, None) => unreachable!("the defaults give 4000 rows"),
+            };
             return Err(cx.err(
-                "simulation.output_step",
-                &os.span(),
-                format!("gives more than 1e8 rows for t_end = {}", te.get_ref()),
+                key,
+                &span,
+                format!(
+                    "gives more than 1e8 rows (t_end = {} s, output_step = {} s)",
+                    options.t_end, options.output_step
+                ),
             ));
         }
     }
@@ -773,12 +781,13 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             let v = r.get_ref();
             let ok = v.len() == 2
                 && v.iter().all(|x| x.get_ref().is_finite())
-                && v[0].get_ref() < v[1].get_ref();
+                && v[0].get_ref() < v[1].get_ref()
+                && (v[1].get_ref() - v[0].get_ref()).is_finite();
             if !ok {
                 return Err(cx.err(
                     "check.u_range",
                     &r.span(),
-                    "must be [low, high] with finite low < high",
+                    "must be [low, high] with finite low < high (and a finite width high - low)",
                 ));
             }
             Some([*v[0].get_ref(), *v[1].get_ref()])
@@ -810,6 +819,45 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         u_range,
         feasibility: raw.feasibility.clone().unwrap_or_default(),
     })
+}
+
+/// How fast the Nussbaum argument leaves `zeta0`: at the initial rate `zeta'(0)`, the time to
+/// the overflow of `exp(zeta^2)`; a warning when that is under 1 % of `T0` (the gain then swings
+/// through `exp(zeta^2)` within the first milliseconds and the run stops).
+fn nussbaum_start(
+    p: &Parsed,
+    z: &Located<f64>,
+    o: &crate::controller::ControllerOutput,
+) -> CheckLine {
+    let limit = crate::nussbaum::max_abs_zeta();
+    let rate = o.zeta_dot;
+    let t0 = p.design().map_or(0.0, |d| d.performance().t0());
+    let reach = if rate == 0.0 {
+        f64::INFINITY
+    } else {
+        (limit - z.value.abs()).max(0.0) / rate.abs()
+    };
+    let msg = format!(
+        "zeta(0) = {}, zeta'(0) = {rate:.4e}, N(zeta0) = {:.4e}, u(0) = {:.4e}: at that rate |zeta| reaches the overflow limit {limit:.3} of exp(zeta^2) in {reach:.3e} s",
+        z.value, o.nussbaum, o.u
+    );
+    if reach < 0.01 * t0 {
+        p.line(
+            Status::Warn,
+            "nussbaum_start",
+            Some(z),
+            "controller.zeta0",
+            format!("{msg} (under 1 % of T0 = {t0:.3} s): the first evaluation drives the Nussbaum gain to blow up; reduce the initial error or the gains, or choose zeta0 where N(zeta0) has the right sign for the plant"),
+        )
+    } else {
+        p.line(
+            Status::Pass,
+            "nussbaum_start",
+            Some(z),
+            "controller.zeta0",
+            msg,
+        )
+    }
 }
 
 /// The `[implementation]` table (SPEC §5b): `None` when it is empty.
@@ -1203,13 +1251,19 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                         .collect::<Vec<_>>()
                         .join(", ");
                     out.push(p.line(Pass, "virtual_controls", None, "constraints.k", worst));
+                    if d.direction() == Direction::Unknown
+                        && let Some(z) = &p.zeta0
+                    {
+                        out.push(nussbaum_start(p, z, &o));
+                    }
                 }
                 Err(e) => {
                     let at = match &e {
                         crate::design::DesignError::InitialVirtualControl { next, .. } => {
                             Some(&p.k_c[next - 1])
                         }
-                        _ => None,
+                        // The controller fails at the initial point: name that point.
+                        _ => p.initial_state.first(),
                     };
                     out.push(p.line(Fail, "virtual_controls", at, "controller", e.to_string()));
                 }
@@ -1282,6 +1336,44 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
         feasibility: p.feasibility,
     })
 }
+
+/// The checks of `ftafc check` that can fail beyond the rules of [`load`]: Assumption 1 on the
+/// constraint box, and the representability of the gains on the ideal manifold (the same
+/// criterion as [`conditioning_checks`], without its bisection for a better `mu_t0`). Empty when
+/// nothing fails; `ftafc run` refuses a design with a failed line unless forced.
+pub fn failed_checks(p: &Parsed, s: &Scenario) -> Vec<CheckLine> {
+    let mut out: Vec<CheckLine> = assumption_checks(p)
+        .into_iter()
+        .filter(|c| c.status == Status::Fail)
+        .collect();
+    if let Some(rounding) = crate::conditioning::worst_rounding(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+        FAILED_CHECK_POINTS,
+    ) && rounding > 1.0
+    {
+        out.push(CheckLine {
+            status: Status::Fail,
+            rule: "conditioning",
+            key: "performance.mu_t0".into(),
+            location: None,
+            message: format!(
+                "the gains exceed what f64 represents on the ideal manifold (one ulp of x moves u by {rounding:.1e}); `ftafc check` bisects for the smallest mu_t0 that brings it back"
+            ),
+        });
+    }
+    out
+}
+
+/// Points of the ideal manifold at which [`failed_checks`] tests the gains.
+pub const FAILED_CHECK_POINTS: usize = 40;
+
+/// Default relative margin of `ftafc feasibility`: the gains keep `sup |alpha_{i-1}|` at or
+/// below `0.95 k_ci`.
+pub const DEFAULT_FEASIBILITY_MARGIN: f64 = 0.05;
 
 /// Default box for `u` in the assumption check when `check.u_range` is not given.
 pub const DEFAULT_U_RANGE: [f64; 2] = [-100.0, 100.0];
@@ -1369,7 +1461,7 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
             let observed = match sign {
                 Sign::Positive => "positive (direction \"positive\")",
                 Sign::Negative => "negative (direction \"negative\")",
-                Sign::NearZero => "of one sign but near zero",
+                Sign::NearZero => "approaches 0 (or vanishes): control authority is lost there",
                 Sign::Either => {
                     "of either sign (use direction \"unknown\", the Nussbaum controller)"
                 }
@@ -1379,12 +1471,20 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
                 (Sign::Positive, Direction::Positive) | (Sign::Negative, Direction::Negative) => {
                     false
                 }
-                (Sign::NearZero, Direction::Positive) => g.min < 0.0,
-                (Sign::NearZero, Direction::Negative) => g.max > 0.0,
+                (Sign::NearZero, Direction::Positive) => g.min < -g.tolerance(rel),
+                (Sign::NearZero, Direction::Negative) => g.max > g.tolerance(rel),
                 _ => true,
             };
+            let near = if sign == Sign::NearZero {
+                format!(
+                    " (min |g{i}| = {:.3e} at t = {}, x = {:?}, u = {})",
+                    g.min_abs, g.min_abs_at.0, g.min_abs_at.1, g.min_abs_at.2
+                )
+            } else {
+                String::new()
+            };
             let msg = format!(
-                "{range}: {observed}; the file says direction = \"{}\"{nf}",
+                "{range}: {observed}{near}; the file says direction = \"{}\"{nf}",
                 dir.name()
             );
             if contradicts {
@@ -1537,6 +1637,27 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
     (out, pts)
 }
 
+/// The 1-based line and column of `key` (`"feasibility.k_bounds"`: a table and a key in it) in
+/// `text`, for errors found after parsing.
+pub fn locate_key(text: &str, key: &str) -> Option<(usize, usize)> {
+    let (table, name) = key.rsplit_once('.')?;
+    let mut in_table = false;
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim_start();
+        if l.starts_with('[') {
+            in_table = l.trim_matches(|c| c == '[' || c == ']' || c == ' ') == table;
+            continue;
+        }
+        if in_table
+            && let Some(rest) = l.strip_prefix(name)
+            && rest.trim_start().starts_with('=')
+        {
+            return Some((i + 1, line.len() - l.len() + 1));
+        }
+    }
+    None
+}
+
 /// The set `Omega` and the search settings of `ftafc feasibility` from the `[feasibility]`
 /// table and the defaults; `Err((key, message))` for an out-of-range value.
 pub fn feasibility_setup(
@@ -1604,10 +1725,10 @@ pub fn feasibility_setup(
     }
     let k_bounds = match &f.k_bounds {
         Some(b) => {
-            if b.len() != n - 1
-                || b.iter()
-                    .any(|[lo, hi]| !(lo.is_finite() && hi.is_finite() && *lo > 0.0 && lo < hi))
-            {
+            let pair_ok = |p: &Vec<f64>| {
+                p.len() == 2 && p[0].is_finite() && p[1].is_finite() && p[0] > 0.0 && p[0] < p[1]
+            };
+            if b.len() != n - 1 || !b.iter().all(pair_ok) {
                 return Err(bad(
                     "k_bounds",
                     format!(
@@ -1617,7 +1738,7 @@ pub fn feasibility_setup(
                     ),
                 ));
             }
-            b.clone()
+            b.iter().map(|p| [p[0], p[1]]).collect()
         }
         None => vec![[0.01, 100.0]; n - 1],
     };
@@ -1635,7 +1756,7 @@ pub fn feasibility_setup(
         samples,
         verify_samples,
         seed,
-        margin: f.margin.unwrap_or(1e-6),
+        margin: f.margin.unwrap_or(DEFAULT_FEASIBILITY_MARGIN),
     };
     let mut options = s.options.clone();
     if let Some(t) = f.t_end {
@@ -1655,6 +1776,7 @@ pub fn feasibility_setup(
         runs,
         seed,
         max_candidates,
+        margin: f.margin.unwrap_or(DEFAULT_FEASIBILITY_MARGIN),
         options,
     };
     Ok((om, set, sim))

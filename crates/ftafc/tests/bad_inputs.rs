@@ -280,6 +280,18 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "y = \"---",
         ),
         (
+            "too many rows with the default horizon",
+            r("t_end = 20.0\noutput_step = 0.005", "output_step = 1e-9"),
+            "simulation.output_step",
+            "output_step",
+        ),
+        (
+            "u_range too wide for f64",
+            e("u_range = [-50.0, 50.0]", "u_range = [-1e308, 1e308]"),
+            "check.u_range",
+            "u_range",
+        ),
+        (
             "sample_time zero",
             im("sample_time = 0.0"),
             "implementation.sample_time",

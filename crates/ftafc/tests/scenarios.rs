@@ -116,3 +116,60 @@ fn assumption_check_sees_the_direction() {
         .unwrap();
     assert_ne!(c.status, Status::Pass, "{}", c.message);
 }
+
+fn text(name: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples")
+            .join(name),
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_vanishing_input_gain_is_named_not_called_either_sign() {
+    // g2 = 3 (1 - tanh(u)^2) on u in [-100, 100]: positive, but down to 0 (and rounding values
+    // of order -1e-16 where tanh(u) = 1 in f64).
+    let t = text("paper-example-1-expr.toml").replacen(
+        "0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u",
+        "0.1*x1*x2 - 0.2*x1 + 3*tanh(u)",
+        1,
+    );
+    let p = scenario::parse(&t, "tanh.toml").unwrap();
+    let lines = scenario::assumption_checks(&p);
+    let gn = lines.iter().find(|l| l.rule == "assumption_gn").unwrap();
+    assert_eq!(gn.status, Status::Warn, "{}", gn.message);
+    assert!(gn.message.contains("approaches 0"), "{}", gn.message);
+    assert!(gn.message.contains("control authority is lost"));
+    assert!(!gn.message.contains("either sign"), "{}", gn.message);
+}
+
+#[test]
+fn a_nussbaum_start_that_blows_up_is_warned_about() {
+    let line = |t: &str| {
+        let p = scenario::parse(t, "n.toml").unwrap();
+        scenario::rules(&p)
+            .into_iter()
+            .find(|l| l.rule == "nussbaum_start")
+            .unwrap()
+    };
+    let bundled = text("unknown-direction.toml");
+    assert_eq!(line(&bundled).status, Status::Pass);
+    let far = bundled.replacen(
+        "initial_state = [2.05, 0.0]",
+        "initial_state = [2.5, 0.1]",
+        1,
+    );
+    let l = line(&far);
+    assert_eq!(l.status, Status::Warn, "{}", l.message);
+    assert_eq!(l.key, "controller.zeta0");
+    assert!(l.location.is_some());
+    // The warning is right: that run stops within milliseconds.
+    let s = scenario::load(&far, "n.toml").unwrap();
+    let r = s.simulate().unwrap();
+    assert!(
+        !r.completed() && r.stop.as_ref().unwrap().t() < 0.01,
+        "{:?}",
+        r.stop
+    );
+}
