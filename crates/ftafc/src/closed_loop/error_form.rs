@@ -211,6 +211,9 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
     fn scaled(&self, k: usize) -> bool {
         (1..self.n).contains(&k)
     }
+    fn input_gain(&self, t: f64, x: &[f64], u: f64) -> f64 {
+        super::input_gain(self.plant, t, x, u)
+    }
     fn sample(&self, t: f64, w: &[f64]) -> Result<Sample, Fault> {
         let n = self.n;
         let ev = self.eval(rebuild_fn::<f64>(n), t, w)?;

@@ -196,6 +196,11 @@ pub enum StopReason {
         "t = {t}: step size underflow (h = {h:e}): the loop changes faster than the integrator can resolve"
     )]
     StepSizeUnderflow { t: f64, h: f64 },
+    /// The step size collapsed where the plant's input gain `g_n = df_n/du` vanishes.
+    #[error(
+        "t = {t}: control authority is lost: g_n = df_n/du = {gain:e} at u = {u:e} (the plant no longer responds to u; the steps collapsed)"
+    )]
+    ControlAuthorityLost { t: f64, gain: f64, u: f64 },
     /// The step limit was reached.
     #[error("t = {t}: step limit of {steps} accepted steps reached")]
     StepLimit { t: f64, steps: usize },
@@ -219,6 +224,7 @@ impl StopReason {
             StopReason::NonFinite { .. } => "non_finite",
             StopReason::SolverFailure { .. } => "solver_failure",
             StopReason::StepSizeUnderflow { .. } => "step_size_underflow",
+            StopReason::ControlAuthorityLost { .. } => "control_authority_lost",
             StopReason::StepLimit { .. } => "step_limit",
             StopReason::Interrupted { .. } => "interrupted",
             StopReason::MeasuredState { .. } => "measured_state",
@@ -234,6 +240,7 @@ impl StopReason {
             | StopReason::NonFinite { t, .. }
             | StopReason::SolverFailure { t, .. }
             | StopReason::StepSizeUnderflow { t, .. }
+            | StopReason::ControlAuthorityLost { t, .. }
             | StopReason::StepLimit { t, .. }
             | StopReason::MeasuredState { t, .. }
             | StopReason::Interrupted { t } => *t,
@@ -589,6 +596,21 @@ fn plant_rates<P: Plant, D: Scalar>(
     Ok(())
 }
 
+/// `g_n = df_n/du` of `plant` at `(t, x, u)`, exactly (one dual evaluation).
+pub(crate) fn input_gain<P: Plant>(plant: &P, t: f64, x: &[f64], u: f64) -> f64 {
+    let n = plant.order();
+    let mut xd = [Dual64::from(0.0); MAXN];
+    for i in 0..n {
+        xd[i] = Dual64::from(x[i]);
+    }
+    let mut dx = [Dual64::from(0.0); MAXN];
+    plant.f(t, &xd[..n], Dual64::new(u, 1.0), &mut dx[..n]);
+    dx[n - 1].eps
+}
+
+/// Below this `|g_n|` the plant no longer responds to `u` (SPEC §1, Assumption 1 fails).
+pub const LOST_AUTHORITY: f64 = 1e-8;
+
 /// A formulation of the loop as an ODE `y' = F(t, y)` for the integrators.
 pub(crate) trait Form {
     fn dim(&self) -> usize;
@@ -621,6 +643,8 @@ pub(crate) trait Form {
     fn scaled(&self, k: usize) -> bool;
     /// The output row at `(t, y)`, `Err` where the point is inadmissible.
     fn sample(&self, t: f64, y: &[f64]) -> Result<Sample, Fault>;
+    /// The plant's input gain `g_n = df_n/du` at `(t, x, u)`.
+    fn input_gain(&self, t: f64, x: &[f64], u: f64) -> f64;
 }
 
 impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
@@ -1061,6 +1085,15 @@ fn underflow<F: Form>(sys: &Recording<'_, F>, form: &F, t: f64, h: f64, y: &[f64
             return StopReason::from_fault(tf.max(t), f);
         }
     }
+    // Steps collapse where the plant stops responding to u (e.g. a saturating tanh(u)):
+    // say so rather than blame the integrator.
+    if let Ok(s) = form.sample(t, y) {
+        let n = form.order();
+        let g = form.input_gain(t, &s.x[..n], s.u);
+        if g.abs() < LOST_AUTHORITY {
+            return StopReason::ControlAuthorityLost { t, gain: g, u: s.u };
+        }
+    }
     StopReason::StepSizeUnderflow { t, h }
 }
 
@@ -1366,5 +1399,22 @@ impl Trajectory {
             max_abs_u: x.max_abs_u,
             max_abs_u_after_t0: x.max_abs_u_after_t0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::ExprPlant;
+
+    #[test]
+    fn input_gain_is_exact_and_sees_a_saturating_input() {
+        let p = ExprPlant::new(&["x2".into(), "x1*x2 + 3*tanh(u)".into()], &[], &[]).unwrap();
+        assert!((input_gain(&p, 0.0, &[0.3, 0.1], 0.0) - 3.0).abs() < 1e-15);
+        let g = input_gain(&p, 0.0, &[0.3, 0.1], 0.5);
+        assert!((g - 3.0 * (1.0 - 0.5f64.tanh().powi(2))).abs() < 1e-14);
+        // Where tanh saturates the plant no longer responds to u.
+        assert!(input_gain(&p, 0.0, &[0.3, 0.1], 1e3).abs() < LOST_AUTHORITY);
+        assert!(input_gain(&p, 0.0, &[0.3, 0.1], 5.0).abs() > LOST_AUTHORITY);
     }
 }

@@ -195,6 +195,9 @@ impl<P: Plant, R: Reference> Form for ClosedLoop<'_, P, R> {
     fn scaled(&self, _k: usize) -> bool {
         false
     }
+    fn input_gain(&self, t: f64, x: &[f64], u: f64) -> f64 {
+        super::input_gain(self.plant, t, x, u)
+    }
     fn sample(&self, t: f64, y: &[f64]) -> Result<Sample, Fault> {
         let n = self.n;
         let ev = self.eval(t, y)?;
