@@ -172,7 +172,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
             let failed = scenario::failed_checks(&failed_assumptions, &scn);
             if !failed.is_empty() {
                 for c in &failed {
-                    eprintln!("{}", check_line(&file.display().to_string(), c));
+                    eprintln!("{}", check_line(&file.display().to_string(), &text, c));
                 }
                 if force {
                     eprintln!("--force: running although `ftafc check` fails");
@@ -731,7 +731,7 @@ fn check(file: &Path) -> Result<u8> {
     }
     let mut code = 0;
     for l in &lines {
-        say!("{}", check_line(&name, l));
+        say!("{}", check_line(&name, &text, l));
         if l.status == Status::Fail {
             code = EXIT_BAD;
         }
@@ -741,8 +741,17 @@ fn check(file: &Path) -> Result<u8> {
 
 /// One line of `ftafc check`: verdict, rule, the place (for a warning or failure), the key and
 /// the message.
-fn check_line(file: &str, l: &scenario::CheckLine) -> String {
-    let loc = match (l.status, l.location) {
+fn check_line(file: &str, text: &str, l: &scenario::CheckLine) -> String {
+    // A line without its own place is placed at its key (`plant.f`, `controller.direction`).
+    let place = l.location.or_else(|| {
+        let key = if l.key == "plant" {
+            "plant.f"
+        } else {
+            l.key.as_str()
+        };
+        scenario::locate_key(text, key)
+    });
+    let loc = match (l.status, place) {
         (Status::Pass, _) | (_, None) => String::new(),
         (_, Some((line, col))) => format!("{file}:{line}:{col}: "),
     };

@@ -731,7 +731,7 @@ mod tests {
     #[test]
     fn functions_stay_finite_with_their_derivatives() {
         use num_dual::{Dual3_64, Dual64, HyperDual64};
-        let cases: [(&str, &[f64]); 7] = [
+        let cases: [(&str, &[f64]); 11] = [
             (
                 "tanh(x)",
                 &[
@@ -749,6 +749,11 @@ mod tests {
             ("cosh(x)", &[-700.0, 0.0, 1e-300, 700.0]),
             ("exp(x)", &[-1e4, -700.0, 0.0, 700.0]),
             ("atanh(x)", &[-0.999999, -1e-300, 0.0, 0.5, 0.999999]),
+            // (Where a derivative itself exceeds f64, e.g. sqrt'' at 1e-300, it is not tested.)
+            ("sqrt(x)", &[1e-100, 1e-10, 1.0, 1e300]),
+            ("x^2.5", &[1e-300, 3.0, 1e100]),
+            ("x^3", &[-1e100, -1e-300, 0.0, 2.0, 1e100]),
+            ("x^-2", &[-1e100, 1e-50, 3.0, 1e100]),
         ];
         let names = vars(&["x"]);
         let sym = Symbols {
@@ -766,6 +771,10 @@ mod tests {
                     "sinh(x)" => x.sinh(),
                     "cosh(x)" => x.cosh(),
                     "exp(x)" => x.exp(),
+                    "sqrt(x)" => x.sqrt(),
+                    "x^2.5" => x.powf(2.5),
+                    "x^3" => x.powi(3),
+                    "x^-2" => x.powi(-2),
                     _ => x.atanh(),
                 };
                 assert!(
@@ -788,14 +797,17 @@ mod tests {
                     assert!(v.is_finite(), "{src} at {x}: derivative {k} = {v}");
                 }
                 // First derivative against a central difference where one is meaningful.
-                let h = 1e-6 * x.abs().max(1e-3);
+                let h = 1e-6 * if x == 0.0 { 1e-3 } else { x.abs() };
                 if x.abs() < 1e6
                     && (src != "acosh(x)" || x - 1e3 * h > 1.0)
                     && (src != "atanh(x)" || x.abs() + 1e3 * h < 1.0)
                 {
                     let fd = (e.eval(&[x + h]) - e.eval(&[x - h])) / (2.0 * h);
+                    // (No difference across the edge of the domain, e.g. sqrt near 0.)
+                    let h = if fd.is_finite() { h } else { continue };
                     assert!(
-                        (d1.eps - fd).abs() <= 1e-5 * fd.abs() + 10.0 * f64::EPSILON * f.abs() / h,
+                        (d1.eps - fd).abs()
+                            <= 1e-5 * fd.abs() + 10.0 * f64::EPSILON * f.abs() / h + 10.0 * h * h,
                         "{src} at {x}: {} vs {fd}",
                         d1.eps
                     );
