@@ -20,10 +20,12 @@ macro_rules! say {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
         if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
-            stdout_failed(e)
+            $crate::stdout_failed(e)
         }
     }};
 }
+
+mod sweep;
 
 fn stdout_failed(e: std::io::Error) -> ! {
     eprintln!("error: cannot write to standard output: {e}");
@@ -108,6 +110,31 @@ enum Command {
         /// Output folder for feasibility.json (default: out/<file stem>).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Runs a grid or Monte Carlo set of scenarios in parallel: writes DIR/runs.csv and
+    /// DIR/sweep.json. `ftafc sweep merge DIR... --out DIR` joins shards.
+    Sweep {
+        /// The sweep file (TOML), or `merge` followed by the shard folders.
+        #[arg(required = true)]
+        args: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: every core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run only shard K of N (the indices i with i mod N = K - 1).
+        #[arg(long, value_parser = sweep::parse_shard)]
+        shard: Option<(usize, usize)>,
+        /// Continue a sweep stopped earlier in the same --out.
+        #[arg(long)]
+        resume: bool,
+        /// Write each run's trajectory.csv and summary.json under DIR/runs/<index>/.
+        #[arg(long)]
+        keep_trajectories: bool,
+        /// Run more than 1e7 runs.
+        #[arg(long)]
+        force: bool,
     },
     /// Largest sample period at which the design holds (SPEC §5b), by bisection with sampled
     /// runs; writes OUT/implementable.json.
@@ -222,6 +249,37 @@ fn dispatch(cmd: Command) -> Result<u8> {
             min,
             max,
         } => implementable(&file, out, min, max),
+        Command::Sweep {
+            args,
+            out,
+            jobs,
+            shard,
+            resume,
+            keep_trajectories,
+            force,
+        } => {
+            if args[0].as_os_str() == "merge" {
+                return sweep::merge(&args[1..], &out);
+            }
+            if args.len() > 1 {
+                bail!("sweep takes one sweep file (or `merge DIR...`)");
+            }
+            if jobs == Some(0) {
+                bail!("--jobs 0: needs at least one worker");
+            }
+            sweep::run(
+                sweep::Args {
+                    file: args[0].clone(),
+                    out,
+                    jobs,
+                    shard,
+                    resume,
+                    keep_trajectories,
+                    force,
+                },
+                interrupt_flag(),
+            )
+        }
     }
 }
 

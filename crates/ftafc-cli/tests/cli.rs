@@ -740,3 +740,248 @@ fn stopped_runs_mark_the_stop_and_names_are_escaped() {
     assert!(svg.contains("stopped at t ="), "the stop is marked");
     assert!(!svg.contains('\u{7}'));
 }
+
+/// A short Example 1 (2 s) in `dir`, and a sweep file over it with `body`.
+fn sweep_files(dir: &Path, body: &str) -> PathBuf {
+    let base = std::fs::read_to_string(root().join("examples/paper-example-1.toml"))
+        .unwrap()
+        .replacen("t_end = 20.0", "t_end = 2.0", 1);
+    std::fs::write(dir.join("base.toml"), base).unwrap();
+    let file = dir.join("sweep.toml");
+    std::fs::write(&file, format!("base = \"base.toml\"\n{body}")).unwrap();
+    file
+}
+
+fn sweep_cli(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    bin()
+        .arg("sweep")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// `runs.csv` without its last column (`wall_time_s`).
+fn runs_without_wall(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("runs.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .collect()
+}
+
+const GRID: &str =
+    "[grid]\n\"performance.mu_t0\" = [0.05, 0.1, 0.2]\n\"controller.k[1]\" = [4.0, 6.4, 8.0]\n";
+
+#[test]
+fn sweep_grid_rows_are_the_single_runs() {
+    let dir = tmp("sweep-grid");
+    let file = sweep_files(&dir, GRID);
+    let out = dir.join("o");
+    let o = sweep_cli(&file, &out, &["--jobs", "2"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 10);
+    let header: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(
+        &header[..4],
+        &["index", "performance.mu_t0", "controller.k[1]", "status"]
+    );
+    let base = std::fs::read_to_string(dir.join("base.toml")).unwrap();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for (i, line) in lines[1..].iter().enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f[0], i.to_string());
+        let mu: f64 = f[1].parse().unwrap();
+        let k1: f64 = f[2].parse().unwrap();
+        assert_eq!(mu, [0.05, 0.1, 0.2][i / 3]);
+        assert_eq!(k1, [4.0, 6.4, 8.0][i % 3]);
+        // The row is the single run of the same scenario.
+        use ftafc::sweep::{Value, apply};
+        let text = apply(
+            &base,
+            &[
+                ("performance.mu_t0".into(), Value::Num(mu)),
+                ("controller.k[1]".into(), Value::Num(k1)),
+            ],
+        )
+        .unwrap();
+        let s = ftafc::scenario::load(&text, "one.toml").unwrap();
+        let t = s.simulate().unwrap();
+        let m = t.metrics();
+        assert_eq!(f[col("status")], "completed");
+        assert_eq!(f[col("max_abs_u")], format!("{:?}", m.max_abs_u));
+        assert_eq!(
+            f[col("constraint_margin_x2")],
+            format!("{:?}", m.constraint_margin[1])
+        );
+        assert_eq!(f[col("steps")], t.stats.steps.to_string());
+    }
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(v["counts"]["completed"], 9);
+    assert_eq!(v["base_sha256"].as_str().unwrap().len(), 64);
+}
+
+#[test]
+fn sweep_shards_jobs_and_resume_give_the_same_rows() {
+    let dir = tmp("sweep-shards");
+    let file = sweep_files(
+        &dir,
+        &format!(
+            "{GRID}[random]\nsamples = 2\nseed = 3\n\"plant.initial_state[1]\" = {{ uniform = [2.45, 2.55] }}\n"
+        ),
+    );
+    let one = dir.join("one");
+    assert_eq!(
+        sweep_cli(&file, &one, &["--jobs", "1"]).status.code(),
+        Some(0)
+    );
+    let two = dir.join("two");
+    assert_eq!(
+        sweep_cli(&file, &two, &["--jobs", "2"]).status.code(),
+        Some(0)
+    );
+    let reference = runs_without_wall(&one);
+    assert_eq!(reference.lines().count(), 19);
+    assert_eq!(runs_without_wall(&two), reference);
+    // Two shards, merged.
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    assert_eq!(
+        sweep_cli(&file, &a, &["--shard", "1/2"]).status.code(),
+        Some(0)
+    );
+    assert_eq!(
+        sweep_cli(&file, &b, &["--shard", "2/2"]).status.code(),
+        Some(0)
+    );
+    let merged = dir.join("merged");
+    let m = bin()
+        .args(["sweep", "merge"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert_eq!(
+        m.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&m.stderr)
+    );
+    assert_eq!(runs_without_wall(&merged), reference);
+    // Killed halfway (the journal cut, the last line half-written), then resumed.
+    let journal = two.join("journal.csv");
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let kept: Vec<&str> = text.lines().take(8).collect();
+    let cut = kept.join("\n") + "\n" + &text.lines().nth(8).unwrap()[..10];
+    std::fs::write(&journal, cut).unwrap();
+    std::fs::remove_file(two.join("runs.csv")).unwrap();
+    let again = sweep_cli(&file, &two, &[]);
+    assert_eq!(again.status.code(), Some(2), "a journal needs --resume");
+    let resumed = sweep_cli(&file, &two, &["--resume"]);
+    assert_eq!(
+        resumed.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert!(String::from_utf8_lossy(&resumed.stderr).contains("7 already done"));
+    assert_eq!(runs_without_wall(&two), reference);
+}
+
+#[test]
+fn sweep_bad_inputs_exit_2_before_any_run() {
+    let dir = tmp("sweep-bad");
+    let cases: [(&str, &str, &str); 8] = [
+        (
+            "unknown key",
+            "[grid]\n\"controller.q\" = [1.0]\n",
+            "controller.q",
+        ),
+        (
+            "index beyond n",
+            "[grid]\n\"controller.k[3]\" = [1.0]\n",
+            "controller.k[3]",
+        ),
+        (
+            "wrong type",
+            "[grid]\n\"performance.mu_t0\" = [\"wide\"]\n",
+            "performance.mu_t0",
+        ),
+        (
+            "empty grid",
+            "[grid]\n\"performance.mu_t0\" = []\n",
+            "performance.mu_t0",
+        ),
+        (
+            "lo >= hi",
+            "[random]\nsamples = 4\n\"performance.mu_t0\" = { uniform = [0.2, 0.1] }\n",
+            "performance.mu_t0",
+        ),
+        (
+            "negative std",
+            "[random]\nsamples = 4\n\"performance.mu_t0\" = { normal = [0.1, -1.0] }\n",
+            "performance.mu_t0",
+        ),
+        (
+            "too many runs",
+            "[random]\nsamples = 20000000\n\"performance.mu_t0\" = { uniform = [0.1, 0.2] }\n",
+            "runs",
+        ),
+        (
+            "unknown table",
+            "[grids]\n\"performance.mu_t0\" = [0.1]\n",
+            "grids",
+        ),
+    ];
+    for (what, body, needle) in cases {
+        let file = sweep_files(&dir, body);
+        let out = dir.join(format!("o-{}", what.replace(' ', "-")));
+        let o = sweep_cli(&file, &out, &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert!(
+            err.contains("sweep.toml") && err.contains(needle),
+            "{what}: {err}"
+        );
+        if what != "too many runs" && what != "unknown table" {
+            assert!(err.contains("sweep.toml:"), "{what}: names the line: {err}");
+        }
+        assert!(!out.join("journal.csv").exists(), "{what}: a run started");
+    }
+    // A value the scenario's rules refuse is a row of its own, not the end of the sweep.
+    let file = sweep_files(&dir, "[grid]\n\"performance.mu_t0\" = [-0.1, 0.1]\n");
+    let out = dir.join("o-rules");
+    let o = sweep_cli(&file, &out, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows[0].starts_with("0,-0.1,refused,"), "{}", rows[0]);
+    assert!(rows[0].contains("performance.mu_t0"));
+    assert!(rows[1].starts_with("1,0.1,completed,"));
+    // A base that does not parse.
+    std::fs::write(dir.join("base.toml"), "[plant\n").unwrap();
+    std::fs::write(
+        dir.join("sweep.toml"),
+        format!("base = \"base.toml\"\n{GRID}"),
+    )
+    .unwrap();
+    let o = sweep_cli(&dir.join("sweep.toml"), &dir.join("o-base"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("base.toml:"));
+}

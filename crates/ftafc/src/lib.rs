@@ -62,6 +62,7 @@ mod radau;
 pub mod reference;
 mod sampling;
 pub mod scenario;
+pub mod sweep;
 
 pub use design::{Design, DesignBuilder, DesignError, Direction};
 pub use fuzzy::FuzzyBasis;

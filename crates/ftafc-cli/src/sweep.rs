@@ -1,0 +1,452 @@
+//! `ftafc sweep`: many runs of one base scenario, in parallel (rayon), sharded across machines,
+//! resumable, and `ftafc sweep merge`. Each finished run is appended to `DIR/journal.csv` as
+//! one line in a single write (the line is the run's row of `runs.csv`); `runs.csv` is written
+//! from the journal at the end, in index order.
+
+use crate::report;
+use anyhow::{Context, Result, bail};
+use ftafc::scenario;
+use ftafc::sweep::{MAX_RUNS, Sweep, csv_field};
+use rayon::prelude::*;
+use serde_json::json;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Options of one sweep invocation.
+pub struct Args {
+    pub file: PathBuf,
+    pub out: PathBuf,
+    pub jobs: Option<usize>,
+    pub shard: Option<(usize, usize)>,
+    pub resume: bool,
+    pub keep_trajectories: bool,
+    pub force: bool,
+}
+
+/// `K/N` with `1 <= K <= N`.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (k, n) = s.split_once('/').ok_or("--shard takes K/N, e.g. 2/8")?;
+    let k: usize = k
+        .trim()
+        .parse()
+        .map_err(|_| "--shard K/N: K is not a number")?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| "--shard K/N: N is not a number")?;
+    if n == 0 || k == 0 || k > n {
+        return Err(format!("--shard {k}/{n}: needs 1 <= K <= N"));
+    }
+    Ok((k, n))
+}
+
+/// The columns of `runs.csv` after the varied keys.
+fn metric_columns(n: usize) -> Vec<String> {
+    let mut h: Vec<String> = [
+        "status",
+        "stop_reason",
+        "t_stop",
+        "funnel_held",
+        "settled",
+        "max_abs_z1_after_T0",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    h.extend((1..=n).map(|i| format!("constraint_margin_x{i}")));
+    h.extend((1..n).map(|i| format!("virtual_control_margin_alpha{i}")));
+    h.extend(
+        ["max_abs_u", "u_error_estimate", "steps", "wall_time_s"]
+            .iter()
+            .map(|s| s.to_string()),
+    );
+    h
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |x| format!("{x:?}"))
+}
+
+/// One run of the sweep: its row of `runs.csv` (without the index) and its status.
+fn run_one(
+    sweep: &Sweep,
+    base_text: &str,
+    base_file: &str,
+    n: usize,
+    index: usize,
+    keep: Option<&Path>,
+    interrupt: &Arc<std::sync::atomic::AtomicBool>,
+) -> (String, &'static str) {
+    let start = std::time::Instant::now();
+    let point = sweep.point(index);
+    let mut fields: Vec<String> = point.iter().map(|(_, v)| v.to_field()).collect();
+    let blank = |fields: &mut Vec<String>, status: &'static str, why: String| {
+        fields.push(status.into());
+        fields.push(csv_field(&why));
+        let rest = metric_columns(n).len() - 3;
+        fields.extend(std::iter::repeat_n(String::new(), rest));
+    };
+    let scn = ftafc::sweep::apply(base_text, &point)
+        .map_err(|m| m.to_string())
+        .and_then(|t| scenario::load(&t, base_file).map_err(|e| e.to_string()));
+    let status = match scn {
+        Err(why) => {
+            blank(&mut fields, "refused", why);
+            "refused"
+        }
+        Ok(scn) => {
+            let mut o = scn.options.clone();
+            o.interrupt = Some(interrupt.clone());
+            match scn.simulate_with(o) {
+                Err(e) => {
+                    blank(&mut fields, "refused", e.to_string());
+                    "refused"
+                }
+                Ok(t) => {
+                    let m = t.metrics();
+                    let status = if t.completed() {
+                        "completed"
+                    } else {
+                        "stopped"
+                    };
+                    fields.push(status.into());
+                    fields.push(
+                        t.stop
+                            .as_ref()
+                            .map_or(String::new(), |r| r.kind().to_string()),
+                    );
+                    fields.push(opt(t.stop.as_ref().map(|r| r.t())));
+                    fields.push(m.funnel_held.to_string());
+                    fields.push(m.settled.to_string());
+                    fields.push(opt(m.max_abs_z1_after_t0));
+                    fields.extend(m.constraint_margin.iter().map(|v| format!("{v:?}")));
+                    fields.extend(m.virtual_control_margin.iter().map(|v| format!("{v:?}")));
+                    fields.push(format!("{:?}", m.max_abs_u));
+                    fields.push(opt(t.u_error.map(|e| e.max)));
+                    fields.push(t.stats.steps.to_string());
+                    if let Some(dir) = keep {
+                        let d = dir.join("runs").join(index.to_string());
+                        let _ = std::fs::create_dir_all(&d);
+                        let _ = report::write_atomic(
+                            &d.join("trajectory.csv"),
+                            report::csv(&t).as_bytes(),
+                        );
+                        let s = report::summary(
+                            &scn,
+                            &t,
+                            start.elapsed().as_secs_f64(),
+                            serde_json::Map::new(),
+                        );
+                        let text = serde_json::to_string_pretty(&s).unwrap_or_default() + "\n";
+                        let _ = report::write_atomic(&d.join("summary.json"), text.as_bytes());
+                    }
+                    status
+                }
+            }
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    fields.push(format!("{wall:.6}"));
+    (fields.join(","), status)
+}
+
+fn hash(text: &str) -> String {
+    let d = Sha256::digest(text.as_bytes());
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Reads the journal: index -> row. A line cut short by a kill (no newline) is ignored.
+fn read_journal(path: &Path) -> Result<(Option<String>, BTreeMap<usize, String>)> {
+    let mut rows = BTreeMap::new();
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok((None, rows));
+    };
+    let mut id = None;
+    let complete = match text.rfind('\n') {
+        Some(p) => &text[..=p],
+        None => "",
+    };
+    for line in complete.lines() {
+        if let Some(h) = line.strip_prefix("# sweep ") {
+            id = Some(h.to_string());
+            continue;
+        }
+        let Some((i, row)) = line.split_once(',') else {
+            continue;
+        };
+        if let Ok(i) = i.parse::<usize>() {
+            rows.insert(i, row.to_string());
+        }
+    }
+    Ok((id, rows))
+}
+
+/// `ftafc sweep FILE --out DIR ...`.
+pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8> {
+    let text = std::fs::read_to_string(&a.file)
+        .with_context(|| format!("cannot read sweep file {}", a.file.display()))?;
+    let sweep = Sweep::parse(&text, &a.file.display().to_string())?;
+    let base_path = a.file.parent().unwrap_or(Path::new(".")).join(&sweep.base);
+    let base_text = std::fs::read_to_string(&base_path).with_context(|| {
+        format!(
+            "{}: base = \"{}\": cannot read {}",
+            a.file.display(),
+            sweep.base,
+            base_path.display()
+        )
+    })?;
+    let base_file = base_path.display().to_string();
+    let base = scenario::load(&base_text, &base_file)?;
+    let n = base.design.order();
+    sweep.validate(&base_text, &base_file)?;
+    let total = sweep.len().unwrap_or(usize::MAX);
+    if total > MAX_RUNS && !a.force {
+        bail!(
+            "{}: {total} runs (more than {MAX_RUNS:e}); pass --force to run them",
+            a.file.display()
+        );
+    }
+    let (k, nshards) = a.shard.unwrap_or((1, 1));
+    let mine: Vec<usize> = (0..total).filter(|i| i % nshards == k - 1).collect();
+    let _lock = report::prepare_out(
+        &a.out,
+        Some(&a.file),
+        &["runs.csv", "sweep.json", "journal.csv"],
+    )?;
+    let id = format!("{} {} shard {k}/{nshards}", hash(&text), hash(&base_text));
+    let journal = a.out.join("journal.csv");
+    let (old_id, done) = read_journal(&journal)?;
+    if !done.is_empty() || old_id.is_some() {
+        if !a.resume {
+            bail!(
+                "{} holds a journal of an earlier sweep; pass --resume to continue it, or choose another --out",
+                a.out.display()
+            );
+        }
+        if old_id.as_deref() != Some(id.as_str()) {
+            bail!(
+                "--resume: {} is the journal of another sweep (file, base or shard differ)",
+                journal.display()
+            );
+        }
+    }
+    let pending: Vec<usize> = mine
+        .iter()
+        .copied()
+        .filter(|i| !done.contains_key(i))
+        .collect();
+    // A line cut short by a kill is dropped before new lines are appended after it.
+    if let Ok(bytes) = std::fs::read(&journal) {
+        let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
+        if keep < bytes.len() {
+            let f = std::fs::OpenOptions::new().write(true).open(&journal)?;
+            f.set_len(keep as u64)?;
+        }
+    }
+    let mut jf = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&journal)
+        .with_context(|| format!("cannot open {}", journal.display()))?;
+    if old_id.is_none() {
+        jf.write_all(format!("# sweep {id}\n").as_bytes())?;
+    }
+    let jf = Mutex::new(jf);
+    let keys = sweep.keys();
+    eprintln!(
+        "{}: {} runs of {} ({} in shard {k}/{nshards}, {} already done), varying {}",
+        a.file.display(),
+        total,
+        base.name,
+        mine.len(),
+        mine.len() - pending.len(),
+        keys.join(", ")
+    );
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .build()
+        .context("cannot start the worker threads")?;
+    let finished = AtomicUsize::new(0);
+    let failed = AtomicUsize::new(0);
+    let start = std::time::Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = tty.then(|| {
+        let b = indicatif::ProgressBar::new(pending.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {msg}, ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let step = (pending.len() / 10).max(1);
+    let keep = a.keep_trajectories.then_some(a.out.as_path());
+    let write_err: Mutex<Option<std::io::Error>> = Mutex::new(None);
+    crate::watched(|| {
+        pool.install(|| {
+            pending.par_iter().for_each(|&i| {
+                if interrupt.load(Ordering::Relaxed) {
+                    return;
+                }
+                let (row, status) = run_one(&sweep, &base_text, &base_file, n, i, keep, &interrupt);
+                if interrupt.load(Ordering::Relaxed) {
+                    return; // an interrupted run is not a finished one
+                }
+                if status != "completed" {
+                    failed.fetch_add(1, Ordering::Relaxed);
+                }
+                let line = format!("{i},{row}\n");
+                if let Ok(mut f) = jf.lock()
+                    && let Err(e) = f.write_all(line.as_bytes())
+                {
+                    *write_err.lock().expect("lock") = Some(e);
+                }
+                let c = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                let fails = failed.load(Ordering::Relaxed);
+                match &bar {
+                    Some(b) => {
+                        b.set_message(format!("{fails} not completed"));
+                        b.inc(1);
+                    }
+                    None if c.is_multiple_of(step) || c == pending.len() => {
+                        eprintln!(
+                            "  {c}/{} runs, {fails} not completed, {:.1} s",
+                            pending.len(),
+                            start.elapsed().as_secs_f64()
+                        );
+                    }
+                    None => {}
+                }
+            })
+        })
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if let Some(e) = write_err.lock().expect("lock").take() {
+        return Err(e).context(format!("cannot append to {}", journal.display()));
+    }
+    drop(jf);
+    let (_, rows) = read_journal(&journal)?;
+    let missing = mine.iter().filter(|i| !rows.contains_key(i)).count();
+    if interrupt.load(Ordering::Relaxed) || missing > 0 {
+        eprintln!(
+            "interrupted: {} of {} runs done; `ftafc sweep {} --out {} --resume` continues",
+            mine.len() - missing,
+            mine.len(),
+            a.file.display(),
+            a.out.display()
+        );
+        return Ok(3);
+    }
+    let header = header(&keys, n);
+    let mut csv = header.join(",") + "\n";
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    let status_col = keys.len();
+    for i in &mine {
+        let row = &rows[i];
+        let status = row.split(',').nth(status_col).unwrap_or("").to_string();
+        *counts.entry(status).or_default() += 1;
+        csv.push_str(&format!("{i},{row}\n"));
+    }
+    report::write_atomic(&a.out.join("runs.csv"), csv.as_bytes())?;
+    let space: Vec<serde_json::Value> = sweep
+        .grid
+        .iter()
+        .map(|(k, v)| json!({ "key": k, "grid": v.iter().map(|x| x.to_field()).collect::<Vec<_>>() }))
+        .chain(sweep.random.iter().map(|(k, d)| json!({ "key": k, "random": format!("{d:?}") })))
+        .collect();
+    let doc = json!({
+        "sweep": a.file.display().to_string(),
+        "base": base_file,
+        "base_sha256": hash(&base_text),
+        "sweep_sha256": hash(&text),
+        "runs": total,
+        "shard": [k, nshards],
+        "runs_in_shard": mine.len(),
+        "samples": sweep.samples,
+        "seed": sweep.seed,
+        "space": space,
+        "counts": counts,
+        "jobs": jobs,
+        "wall_time_s": start.elapsed().as_secs_f64(),
+        "ftafc_version": env!("CARGO_PKG_VERSION"),
+    });
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    report::write_atomic(&a.out.join("sweep.json"), text.as_bytes())?;
+    say!(
+        "{} runs in {:.2} s ({:.1} runs/s on {jobs} jobs): {}; wrote {}",
+        mine.len(),
+        start.elapsed().as_secs_f64(),
+        pending.len() as f64 / start.elapsed().as_secs_f64().max(1e-9),
+        counts
+            .iter()
+            .map(|(k, v)| format!("{v} {k}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        a.out.join("runs.csv").display()
+    );
+    Ok(0)
+}
+
+fn header(keys: &[&str], n: usize) -> Vec<String> {
+    let mut h = vec!["index".to_string()];
+    h.extend(keys.iter().map(|k| csv_field(k)));
+    h.extend(metric_columns(n));
+    h
+}
+
+/// `ftafc sweep merge DIR... --out DIR`: the shards' rows in index order, one `runs.csv`.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<u8> {
+    if dirs.is_empty() {
+        bail!("sweep merge: name the shard folders");
+    }
+    let mut header: Option<String> = None;
+    let mut rows: BTreeMap<usize, String> = BTreeMap::new();
+    for d in dirs {
+        let path = d.join("runs.csv");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let mut lines = text.lines();
+        let h = lines.next().unwrap_or("").to_string();
+        match &header {
+            None => header = Some(h),
+            Some(h0) if *h0 != h => bail!(
+                "{}: its columns differ from the first shard's",
+                path.display()
+            ),
+            _ => {}
+        }
+        for (ln, line) in lines.enumerate() {
+            let (i, _) = line
+                .split_once(',')
+                .with_context(|| format!("{}:{}: not a row", path.display(), ln + 2))?;
+            let i: usize = i
+                .parse()
+                .with_context(|| format!("{}:{}: bad index", path.display(), ln + 2))?;
+            if rows.insert(i, line.to_string()).is_some() {
+                bail!("{}: run {i} is in more than one shard", path.display());
+            }
+        }
+    }
+    let _lock = report::prepare_out(out, None, &[])?;
+    let mut csv = header.unwrap_or_default() + "\n";
+    for r in rows.values() {
+        csv.push_str(r);
+        csv.push('\n');
+    }
+    report::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
+    say!(
+        "merged {} runs from {} folders into {}",
+        rows.len(),
+        dirs.len(),
+        out.join("runs.csv").display()
+    );
+    Ok(0)
+}
