@@ -9,11 +9,11 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const WIDTH: u32 = 1000;
 const PANEL_HEIGHT: u32 = 340;
 
-const COLORS: [RGBColor; 6] = [
+pub(crate) const COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -289,27 +289,47 @@ where
     Ok(())
 }
 
+/// Something drawn into a PNG and an SVG of a given size.
+pub trait Drawable {
+    fn size(&self) -> (u32, u32);
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static;
+}
+
+impl Drawable for Figure {
+    fn size(&self) -> (u32, u32) {
+        (WIDTH, PANEL_HEIGHT * self.panels.len() as u32 + 40)
+    }
+    fn draw_on<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        draw(root, self)
+    }
+}
+
 /// Writes `stem.png` and `stem.svg` (each through a temporary file and a rename).
-pub fn write(fig: &Figure, stem: &Path) -> Result<()> {
+pub fn write<T: Drawable>(fig: &T, stem: &Path) -> Result<()> {
     register_font();
-    let h = PANEL_HEIGHT * fig.panels.len() as u32 + 40;
+    let (w, h) = fig.size();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     // Drawn in memory, encoded, and written like every other output (atomically).
-    let mut rgb = vec![0u8; (WIDTH * h * 3) as usize];
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, h)).into_drawing_area();
-        draw(root, fig)?;
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        fig.draw_on(root)?;
     }
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(&rgb, WIDTH, h, image::ColorType::Rgb8)
+        .write_image(&rgb, w, h, image::ColorType::Rgb8)
         .map_err(|e| anyhow!("cannot encode {}: {e}", png.display()))?;
     crate::report::write_atomic(&png, &bytes)?;
     let mut text = String::new();
     {
-        let root = SVGBackend::with_string(&mut text, (WIDTH, h)).into_drawing_area();
-        draw(root, fig)?;
+        let root = SVGBackend::with_string(&mut text, (w, h)).into_drawing_area();
+        fig.draw_on(root)?;
     }
     crate::report::write_atomic(&svg, text.as_bytes())?;
     Ok(())

@@ -26,6 +26,7 @@ macro_rules! say {
 }
 
 mod sweep;
+mod sweep_figures;
 
 fn stdout_failed(e: std::io::Error) -> ! {
     eprintln!("error: cannot write to standard output: {e}");
@@ -135,6 +136,9 @@ enum Command {
         /// Run more than 1e7 runs.
         #[arg(long)]
         force: bool,
+        /// The runs.csv column drawn in the map of a two-key grid (first of the histograms).
+        #[arg(long, default_value = "max_abs_z1_after_T0")]
+        metric: String,
     },
     /// Largest sample period at which the design holds (SPEC §5b), by bisection with sampled
     /// runs; writes OUT/implementable.json.
@@ -257,9 +261,10 @@ fn dispatch(cmd: Command) -> Result<u8> {
             resume,
             keep_trajectories,
             force,
+            metric,
         } => {
             if args[0].as_os_str() == "merge" {
-                return sweep::merge(&args[1..], &out);
+                return sweep::merge(&args[1..], &out, &metric);
             }
             if args.len() > 1 {
                 bail!("sweep takes one sweep file (or `merge DIR...`)");
@@ -276,6 +281,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
                     resume,
                     keep_trajectories,
                     force,
+                    metric,
                 },
                 interrupt_flag(),
             )

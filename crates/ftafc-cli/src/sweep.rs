@@ -25,6 +25,7 @@ pub struct Args {
     pub resume: bool,
     pub keep_trajectories: bool,
     pub force: bool,
+    pub metric: String,
 }
 
 /// `K/N` with `1 <= K <= N`.
@@ -90,9 +91,12 @@ fn run_one(
         let rest = metric_columns(n).len() - 3;
         fields.extend(std::iter::repeat_n(String::new(), rest));
     };
+    // The reason of a refused run names the key and the rule, not the base file's path.
     let scn = ftafc::sweep::apply(base_text, &point)
-        .map_err(|m| m.to_string())
-        .and_then(|t| scenario::load(&t, base_file).map_err(|e| e.to_string()));
+        .map_err(|m| format!("refused: {m}"))
+        .and_then(|t| {
+            scenario::load(&t, base_file).map_err(|e| format!("refused: {}: {}", e.key, e.message))
+        });
     let status = match scn {
         Err(why) => {
             blank(&mut fields, "refused", why);
@@ -103,7 +107,7 @@ fn run_one(
             o.interrupt = Some(interrupt.clone());
             match scn.simulate_with(o) {
                 Err(e) => {
-                    blank(&mut fields, "refused", e.to_string());
+                    blank(&mut fields, "refused", format!("refused: {e}"));
                     "refused"
                 }
                 Ok(t) => {
@@ -208,6 +212,12 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         bail!(
             "{}: {total} runs (more than {MAX_RUNS:e}); pass --force to run them",
             a.file.display()
+        );
+    }
+    if !header(&sweep.keys(), n).contains(&a.metric) || a.metric == "index" {
+        bail!(
+            "--metric {}: not a column of runs.csv (e.g. max_abs_z1_after_T0, max_abs_u, constraint_margin_x1, t_stop)",
+            a.metric
         );
     }
     let (k, nshards) = a.shard.unwrap_or((1, 1));
@@ -380,6 +390,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     });
     let text = serde_json::to_string_pretty(&doc)? + "\n";
     report::write_atomic(&a.out.join("sweep.json"), text.as_bytes())?;
+    crate::sweep_figures::write_figures(&a.out, &csv, &a.metric)?;
     say!(
         "{} runs in {:.2} s ({:.1} runs/s on {jobs} jobs): {}; wrote {}",
         mine.len(),
@@ -403,7 +414,7 @@ fn header(keys: &[&str], n: usize) -> Vec<String> {
 }
 
 /// `ftafc sweep merge DIR... --out DIR`: the shards' rows in index order, one `runs.csv`.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<u8> {
+pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     if dirs.is_empty() {
         bail!("sweep merge: name the shard folders");
     }
@@ -442,6 +453,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<u8> {
         csv.push('\n');
     }
     report::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
+    crate::sweep_figures::write_figures(out, &csv, metric)?;
     say!(
         "merged {} runs from {} folders into {}",
         rows.len(),

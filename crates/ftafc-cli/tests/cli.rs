@@ -829,6 +829,8 @@ fn sweep_grid_rows_are_the_single_runs() {
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(v["counts"]["completed"], 9);
     assert_eq!(v["base_sha256"].as_str().unwrap().len(), 64);
+    let map = std::fs::read_to_string(out.join("figures/map_max_abs_z1_after_T0.svg")).unwrap();
+    assert!(map.contains("performance.mu_t0") && map.contains("9 of 9 runs held the funnel"));
 }
 
 #[test]
@@ -853,6 +855,7 @@ fn sweep_shards_jobs_and_resume_give_the_same_rows() {
     let reference = runs_without_wall(&one);
     assert_eq!(reference.lines().count(), 19);
     assert_eq!(runs_without_wall(&two), reference);
+    assert!(two.join("figures/histograms.svg").exists(), "Monte Carlo: histograms");
     // Two shards, merged.
     let (a, b) = (dir.join("a"), dir.join("b"));
     assert_eq!(
@@ -959,6 +962,11 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
         }
         assert!(!out.join("journal.csv").exists(), "{what}: a run started");
     }
+    // A metric that is not a column: refused before any run.
+    let file = sweep_files(&dir, GRID);
+    let o = sweep_cli(&file, &dir.join("o-metric"), &["--metric", "max_u"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!dir.join("o-metric/journal.csv").exists());
     // A value the scenario's rules refuse is a row of its own, not the end of the sweep.
     let file = sweep_files(&dir, "[grid]\n\"performance.mu_t0\" = [-0.1, 0.1]\n");
     let out = dir.join("o-rules");
@@ -971,8 +979,11 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
     );
     let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
     let rows: Vec<&str> = csv.lines().skip(1).collect();
-    assert!(rows[0].starts_with("0,-0.1,refused,"), "{}", rows[0]);
-    assert!(rows[0].contains("performance.mu_t0"));
+    assert!(
+        rows[0].starts_with("0,-0.1,refused,refused: performance.mu_t0: "),
+        "{}",
+        rows[0]
+    );
     assert!(rows[1].starts_with("1,0.1,completed,"));
     // A base that does not parse.
     std::fs::write(dir.join("base.toml"), "[plant\n").unwrap();
