@@ -855,7 +855,10 @@ fn sweep_shards_jobs_and_resume_give_the_same_rows() {
     let reference = runs_without_wall(&one);
     assert_eq!(reference.lines().count(), 19);
     assert_eq!(runs_without_wall(&two), reference);
-    assert!(two.join("figures/histograms.svg").exists(), "Monte Carlo: histograms");
+    assert!(
+        two.join("figures/histograms.svg").exists(),
+        "Monte Carlo: histograms"
+    );
     // Two shards, merged.
     let (a, b) = (dir.join("a"), dir.join("b"));
     assert_eq!(
@@ -905,7 +908,7 @@ fn sweep_shards_jobs_and_resume_give_the_same_rows() {
 #[test]
 fn sweep_bad_inputs_exit_2_before_any_run() {
     let dir = tmp("sweep-bad");
-    let cases: [(&str, &str, &str); 8] = [
+    let cases: [(&str, &str, &str); 9] = [
         (
             "unknown key",
             "[grid]\n\"controller.q\" = [1.0]\n",
@@ -945,6 +948,11 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
             "unknown table",
             "[grids]\n\"performance.mu_t0\" = [0.1]\n",
             "grids",
+        ),
+        (
+            "a constant the base lacks",
+            "[grid]\n\"plant.constants.q\" = [1.0]\n",
+            "plant.constants.q",
         ),
     ];
     for (what, body, needle) in cases {

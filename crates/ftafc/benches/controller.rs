@@ -122,5 +122,30 @@ fn sampled(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, evaluation, closed_loop, sampled);
+/// The per-run overhead of a sweep beyond the simulation: writing two values into the base
+/// file's text and loading it with every check (`sweep/overhead (apply + load)`).
+fn sweep_overhead(c: &mut Criterion) {
+    use ftafc::sweep::{Value, apply};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+    let base = std::fs::read_to_string(dir.join("paper-example-1.toml")).unwrap();
+    let point = vec![
+        ("performance.mu_t0".to_string(), Value::Num(0.1)),
+        ("controller.k[1]".to_string(), Value::Num(5.0)),
+    ];
+    let mut g = c.benchmark_group("sweep");
+    g.bench_function("overhead (apply + load)", |b| {
+        b.iter(|| {
+            let t = apply(&base, &point).unwrap();
+            black_box(
+                ftafc::scenario::load(&t, "base.toml")
+                    .unwrap()
+                    .design
+                    .order(),
+            )
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, evaluation, closed_loop, sampled, sweep_overhead);
 criterion_main!(benches);

@@ -310,6 +310,17 @@ impl Sweep {
                 }
             }
         }
+        for k in self.keys() {
+            // A constant is a free-form key: one the base does not have would vary nothing.
+            if let Some(name) = k.strip_prefix("plant.constants.")
+                && !has_key(base_text, &["plant", "constants", name])
+            {
+                return Err(self.err(
+                    k,
+                    format!("the base scenario has no constant '{name}' in [plant] constants"),
+                ));
+            }
+        }
         for (k, v) in trials {
             let text = apply(base_text, &[(k.clone(), v.clone())]).map_err(|m| self.err(&k, m))?;
             crate::scenario::parse(&text, base_file).map_err(|e| {
@@ -396,6 +407,21 @@ fn dist(v: &toml::Value) -> Result<Dist, String> {
             "unknown distribution '{other}', expected uniform, normal or choice"
         )),
     }
+}
+
+/// Whether the TOML `text` has a value at the table path `path`.
+fn has_key(text: &str, path: &[&str]) -> bool {
+    let Ok(doc) = text.parse::<toml_edit::DocumentMut>() else {
+        return false;
+    };
+    let mut item = doc.as_item();
+    for p in path {
+        match item.as_table_like().and_then(|t| t.get(p)) {
+            Some(i) => item = i,
+            None => return false,
+        }
+    }
+    true
 }
 
 /// Splits `a.b[2]` into `(["a", "b"], Some(2))`.
