@@ -114,32 +114,7 @@ enum Command {
     },
     /// Runs a grid or Monte Carlo set of scenarios in parallel: writes DIR/runs.csv and
     /// DIR/sweep.json. `ftafc sweep merge DIR... --out DIR` joins shards.
-    Sweep {
-        /// The sweep file (TOML), or `merge` followed by the shard folders.
-        #[arg(required = true)]
-        args: Vec<PathBuf>,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Worker threads (default: every core).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// Run only shard K of N (the indices i with i mod N = K - 1).
-        #[arg(long, value_parser = sweep::parse_shard)]
-        shard: Option<(usize, usize)>,
-        /// Continue a sweep stopped earlier in the same --out.
-        #[arg(long)]
-        resume: bool,
-        /// Write each run's trajectory.csv and summary.json under DIR/runs/<index>/.
-        #[arg(long)]
-        keep_trajectories: bool,
-        /// Run more than 1e7 runs.
-        #[arg(long)]
-        force: bool,
-        /// The runs.csv column drawn in the map of a two-key grid (first of the histograms).
-        #[arg(long, default_value = "max_abs_z1_after_T0")]
-        metric: String,
-    },
+    Sweep(sweep::Args),
     /// Largest sample period at which the design holds (SPEC §5b), by bisection with sampled
     /// runs; writes OUT/implementable.json.
     Implementable {
@@ -253,38 +228,17 @@ fn dispatch(cmd: Command) -> Result<u8> {
             min,
             max,
         } => implementable(&file, out, min, max),
-        Command::Sweep {
-            args,
-            out,
-            jobs,
-            shard,
-            resume,
-            keep_trajectories,
-            force,
-            metric,
-        } => {
-            if args[0].as_os_str() == "merge" {
-                return sweep::merge(&args[1..], &out, &metric);
+        Command::Sweep(a) => {
+            if a.args[0].as_os_str() == "merge" {
+                return sweep::merge(&a.args[1..], &a.out, &a.metric);
             }
-            if args.len() > 1 {
+            if a.args.len() > 1 {
                 bail!("sweep takes one sweep file (or `merge DIR...`)");
             }
-            if jobs == Some(0) {
+            if a.jobs == Some(0) {
                 bail!("--jobs 0: needs at least one worker");
             }
-            sweep::run(
-                sweep::Args {
-                    file: args[0].clone(),
-                    out,
-                    jobs,
-                    shard,
-                    resume,
-                    keep_trajectories,
-                    force,
-                    metric,
-                },
-                interrupt_flag(),
-            )
+            sweep::run(a, interrupt_flag())
         }
     }
 }

@@ -16,15 +16,32 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-/// Options of one sweep invocation.
+/// The command line of `ftafc sweep`.
+#[derive(clap::Args)]
 pub struct Args {
-    pub file: PathBuf,
+    /// The sweep file (TOML), or `merge` followed by the shard folders.
+    #[arg(required = true)]
+    pub args: Vec<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
     pub out: PathBuf,
+    /// Worker threads (default: every core).
+    #[arg(long)]
     pub jobs: Option<usize>,
+    /// Run only shard K of N (the indices i with i mod N = K - 1).
+    #[arg(long, value_parser = parse_shard)]
     pub shard: Option<(usize, usize)>,
+    /// Continue a sweep stopped earlier in the same --out.
+    #[arg(long)]
     pub resume: bool,
+    /// Write each run's trajectory.csv and summary.json under DIR/runs/<index>/.
+    #[arg(long)]
     pub keep_trajectories: bool,
+    /// Run more than 1e7 runs.
+    #[arg(long)]
     pub force: bool,
+    /// The runs.csv column drawn in the map of a two-key grid (first of the histograms).
+    #[arg(long, default_value = "max_abs_z1_after_T0")]
     pub metric: String,
 }
 
@@ -191,14 +208,15 @@ fn read_journal(path: &Path) -> Result<(Option<String>, BTreeMap<usize, String>)
 
 /// `ftafc sweep FILE --out DIR ...`.
 pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8> {
-    let text = std::fs::read_to_string(&a.file)
-        .with_context(|| format!("cannot read sweep file {}", a.file.display()))?;
-    let sweep = Sweep::parse(&text, &a.file.display().to_string())?;
-    let base_path = a.file.parent().unwrap_or(Path::new(".")).join(&sweep.base);
+    let file = a.args[0].clone();
+    let text = std::fs::read_to_string(&file)
+        .with_context(|| format!("cannot read sweep file {}", file.display()))?;
+    let sweep = Sweep::parse(&text, &file.display().to_string())?;
+    let base_path = file.parent().unwrap_or(Path::new(".")).join(&sweep.base);
     let base_text = std::fs::read_to_string(&base_path).with_context(|| {
         format!(
             "{}: base = \"{}\": cannot read {}",
-            a.file.display(),
+            file.display(),
             sweep.base,
             base_path.display()
         )
@@ -211,7 +229,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     if total > MAX_RUNS && !a.force {
         bail!(
             "{}: {total} runs (more than {MAX_RUNS:e}); pass --force to run them",
-            a.file.display()
+            file.display()
         );
     }
     if !header(&sweep.keys(), n).contains(&a.metric) || a.metric == "index" {
@@ -224,7 +242,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let mine: Vec<usize> = (0..total).filter(|i| i % nshards == k - 1).collect();
     let _lock = report::prepare_out(
         &a.out,
-        Some(&a.file),
+        Some(&file),
         &["runs.csv", "sweep.json", "journal.csv"],
     )?;
     let id = format!("{} {} shard {k}/{nshards}", hash(&text), hash(&base_text));
@@ -269,7 +287,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let keys = sweep.keys();
     eprintln!(
         "{}: {} runs of {} ({} in shard {k}/{nshards}, {} already done), varying {}",
-        a.file.display(),
+        file.display(),
         total,
         base.name,
         mine.len(),
@@ -350,7 +368,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
             "interrupted: {} of {} runs done; `ftafc sweep {} --out {} --resume` continues",
             mine.len() - missing,
             mine.len(),
-            a.file.display(),
+            file.display(),
             a.out.display()
         );
         return Ok(3);
@@ -373,7 +391,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         .chain(sweep.random.iter().map(|(k, d)| json!({ "key": k, "random": format!("{d:?}") })))
         .collect();
     let doc = json!({
-        "sweep": a.file.display().to_string(),
+        "sweep": file.display().to_string(),
         "base": base_file,
         "base_sha256": hash(&base_text),
         "sweep_sha256": hash(&text),
