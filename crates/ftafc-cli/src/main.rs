@@ -425,6 +425,7 @@ fn interrupt_flag() -> Arc<AtomicBool> {
             if WATCHED.load(Ordering::SeqCst) && !g.load(Ordering::SeqCst) {
                 g.store(true, Ordering::SeqCst);
             } else {
+                report::remove_pending();
                 eprintln!("interrupted");
                 std::process::exit(EXIT_SIGNAL);
             }

@@ -10,20 +10,45 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
+/// Temporary files being written, so that a process ended by a signal removes them.
+static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Removes every temporary file still being written (called before the process exits on a
+/// signal).
+pub fn remove_pending() {
+    if let Ok(p) = PENDING.lock() {
+        for f in p.iter() {
+            let _ = std::fs::remove_file(f);
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically: into a new temporary file in the same folder (created
 /// exclusively, with an unpredictable name, never through a symlink), then renamed over
 /// `path` (a symlink at `path` is replaced, its target untouched). The temporary is removed on
-/// every failure path.
+/// every failure path, and by [`remove_pending`] when a signal ends the process.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let mut tmp = tempfile::Builder::new()
+    let tmp = tempfile::Builder::new()
         .prefix(".ftafc-")
         .suffix(".tmp")
         .tempfile_in(&dir)
         .with_context(|| format!("cannot create a temporary file in {}", dir.display()))?;
+    let registered = tmp.path().to_path_buf();
+    if let Ok(mut p) = PENDING.lock() {
+        p.push(registered.clone());
+    }
+    let r = finish_atomic(tmp, path, bytes);
+    if let Ok(mut p) = PENDING.lock() {
+        p.retain(|f| *f != registered);
+    }
+    r
+}
+
+fn finish_atomic(mut tmp: tempfile::NamedTempFile, path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.write_all(bytes)
         .and_then(|_| tmp.flush())
         .with_context(|| format!("cannot write {}", path.display()))?;
