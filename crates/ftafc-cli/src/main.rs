@@ -810,10 +810,7 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
         anyhow::anyhow!("{}:{line}:{col}: {k}: {m}", file.display())
     })?;
     let n = scn.design.order();
-    let stem = file
-        .file_stem()
-        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-    let out = out.unwrap_or_else(|| Path::new("out").join(stem));
+    let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), &["feasibility.json"])?;
     say!("Omega ([feasibility] table; defaults where not given):");
     say!(

@@ -89,7 +89,26 @@ fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x:?}"))
 }
 
-/// One run of the sweep: its row of `runs.csv` (without the index) and its status.
+/// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run.
+fn keep_run(
+    dir: &Path,
+    index: usize,
+    scn: &ftafc::scenario::Scenario,
+    t: &ftafc::Trajectory,
+    wall: f64,
+) -> Result<()> {
+    let d = dir.join("runs").join(index.to_string());
+    std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+    report::write_atomic(&d.join("trajectory.csv"), report::csv(t).as_bytes())?;
+    let s = report::summary(scn, t, wall, serde_json::Map::new());
+    report::write_atomic(
+        &d.join("summary.json"),
+        (serde_json::to_string_pretty(&s)? + "\n").as_bytes(),
+    )
+}
+
+/// One run of the sweep: its row of `runs.csv` (without the index), its status, and the error
+/// of writing its kept trajectory (`--keep-trajectories`), if any.
 fn run_one(
     sweep: &Sweep,
     base_text: &str,
@@ -98,8 +117,9 @@ fn run_one(
     index: usize,
     keep: Option<&Path>,
     interrupt: &Arc<std::sync::atomic::AtomicBool>,
-) -> (String, &'static str) {
+) -> (String, &'static str, Option<anyhow::Error>) {
     let start = std::time::Instant::now();
+    let mut kept = None;
     let point = sweep.point(index);
     let mut fields: Vec<String> = point.iter().map(|(_, v)| v.to_field()).collect();
     let blank = |fields: &mut Vec<String>, status: &'static str, why: String| {
@@ -150,20 +170,7 @@ fn run_one(
                     fields.push(opt(t.u_error.map(|e| e.max)));
                     fields.push(t.stats.steps.to_string());
                     if let Some(dir) = keep {
-                        let d = dir.join("runs").join(index.to_string());
-                        let _ = std::fs::create_dir_all(&d);
-                        let _ = report::write_atomic(
-                            &d.join("trajectory.csv"),
-                            report::csv(&t).as_bytes(),
-                        );
-                        let s = report::summary(
-                            &scn,
-                            &t,
-                            start.elapsed().as_secs_f64(),
-                            serde_json::Map::new(),
-                        );
-                        let text = serde_json::to_string_pretty(&s).unwrap_or_default() + "\n";
-                        let _ = report::write_atomic(&d.join("summary.json"), text.as_bytes());
+                        kept = keep_run(dir, index, &scn, &t, start.elapsed().as_secs_f64()).err();
                     }
                     status
                 }
@@ -172,7 +179,7 @@ fn run_one(
     };
     let wall = start.elapsed().as_secs_f64();
     fields.push(format!("{wall:.6}"));
-    (fields.join(","), status)
+    (fields.join(","), status, kept)
 }
 
 fn hash(text: &str) -> String {
@@ -315,14 +322,20 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     });
     let step = (pending.len() / 10).max(1);
     let keep = a.keep_trajectories.then_some(a.out.as_path());
-    let write_err: Mutex<Option<std::io::Error>> = Mutex::new(None);
+    let write_err: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     crate::watched(|| {
         pool.install(|| {
             pending.par_iter().for_each(|&i| {
                 if interrupt.load(Ordering::Relaxed) {
                     return;
                 }
-                let (row, status) = run_one(&sweep, &base_text, &base_file, n, i, keep, &interrupt);
+                let (row, status, kept) =
+                    run_one(&sweep, &base_text, &base_file, n, i, keep, &interrupt);
+                if let Some(e) = kept {
+                    // A run whose trajectory could not be kept is not finished: --resume redoes it.
+                    write_err.lock().expect("lock").get_or_insert(e);
+                    return;
+                }
                 if interrupt.load(Ordering::Relaxed) {
                     return; // an interrupted run is not a finished one
                 }
@@ -333,7 +346,10 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
                 if let Ok(mut f) = jf.lock()
                     && let Err(e) = f.write_all(line.as_bytes())
                 {
-                    *write_err.lock().expect("lock") = Some(e);
+                    *write_err.lock().expect("lock") = Some(
+                        anyhow::Error::new(e)
+                            .context(format!("cannot append to {}", journal.display())),
+                    );
                 }
                 let c = finished.fetch_add(1, Ordering::Relaxed) + 1;
                 let fails = failed.load(Ordering::Relaxed);
@@ -358,7 +374,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         b.finish_and_clear();
     }
     if let Some(e) = write_err.lock().expect("lock").take() {
-        return Err(e).context(format!("cannot append to {}", journal.display()));
+        return Err(e);
     }
     drop(jf);
     let (_, rows) = read_journal(&journal)?;

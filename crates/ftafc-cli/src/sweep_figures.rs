@@ -98,6 +98,16 @@ fn scale(f: f64) -> RGBColor {
     RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
 }
 
+/// The label of the cell centred at `v` (an integer), empty between cells.
+fn cell_label(labels: &[String], v: f64) -> String {
+    let i = v.round();
+    if (v - i).abs() < 1e-6 && i >= 0.0 {
+        labels.get(i as usize).cloned().unwrap_or_default()
+    } else {
+        String::new()
+    }
+}
+
 impl Drawable for GridMap {
     fn size(&self) -> (u32, u32) {
         (1000, 700)
@@ -122,8 +132,7 @@ impl Drawable for GridMap {
             .iter()
             .map(|v| tr(*v))
             .fold(f64::NEG_INFINITY, f64::max);
-        let xs = self.xs.clone();
-        let ys = self.ys.clone();
+        let (xs, ys) = (&self.xs, &self.ys);
         let mut chart = ChartBuilder::on(&root)
             .caption(&self.title, (FONT, 20))
             .margin(15)
@@ -137,22 +146,8 @@ impl Drawable for GridMap {
             .x_labels(nx.min(30))
             .y_labels(ny.min(30))
             // Cells are centred on integers; a tick away from one has no label.
-            .x_label_formatter(&move |v| {
-                let i = v.round();
-                if (v - i).abs() < 1e-6 && i >= 0.0 {
-                    xs.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
-            .y_label_formatter(&move |v| {
-                let i = v.round();
-                if (v - i).abs() < 1e-6 && i >= 0.0 {
-                    ys.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|v| cell_label(xs, *v))
+            .y_label_formatter(&|v| cell_label(ys, *v))
             .x_desc(self.x_key.as_str())
             .y_desc(self.y_key.as_str())
             .label_style((FONT, 14))

@@ -437,10 +437,19 @@ fn run_warns_when_the_sample_time_is_beyond_the_estimate() {
 
 /// A copy of Example 1 (expression form) with `from` replaced by `to`, in `dir`.
 fn variant(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("examples/paper-example-1-expr.toml")).unwrap();
-    assert!(text.contains(from), "{from}");
+    variant_edits(dir, name, &[(from, to)])
+}
+
+/// A copy of Example 1 (expression form) with each `(from, to)` replaced once, in `dir`.
+fn variant_edits(dir: &Path, name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text =
+        std::fs::read_to_string(root().join("examples/paper-example-1-expr.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{from}");
+        text = text.replacen(from, to, 1);
+    }
     let path = dir.join(name);
-    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    std::fs::write(&path, text).unwrap();
     path
 }
 
@@ -597,14 +606,14 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
     assert_eq!(o.status.code(), Some(3));
     assert!(out.join("figures/stiffness.png").exists());
     // Constraints near f64's limit: the figures' axes stay finite.
-    let big = variant(&dir, "big.toml", "k = [3.2, 8.0]", "k = [3.2, 1e150]");
-    let big = {
-        let t = std::fs::read_to_string(&big)
-            .unwrap()
-            .replacen("t_end = 20.0", "t_end = 1.0", 1);
-        std::fs::write(&big, t).unwrap();
-        big
-    };
+    let big = variant_edits(
+        &dir,
+        "big.toml",
+        &[
+            ("k = [3.2, 8.0]", "k = [3.2, 1e150]"),
+            ("t_end = 20.0", "t_end = 1.0"),
+        ],
+    );
     let out = dir.join("big");
     let o = run_cli(&big, &out);
     assert_eq!(
@@ -620,16 +629,14 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
 fn run_and_check_agree_and_small_inputs_are_validated() {
     let dir = tmp("agree");
     // An output step that gives too many rows with the default horizon: both refuse it, at its line.
-    let file = variant(
+    let file = variant_edits(
         &dir,
         "rows.toml",
-        "output_step = 0.005",
-        "output_step = 1e-9",
+        &[
+            ("output_step = 0.005", "output_step = 1e-9"),
+            ("t_end = 20.0\n", ""),
+        ],
     );
-    let text = std::fs::read_to_string(&file)
-        .unwrap()
-        .replacen("t_end = 20.0\n", "", 1);
-    std::fs::write(&file, text).unwrap();
     let c = bin().arg("check").arg(&file).output().unwrap();
     let r = run_cli(&file, dir.join("o"));
     assert_eq!((c.status.code(), r.status.code()), (Some(2), Some(2)));
@@ -645,16 +652,14 @@ fn run_and_check_agree_and_small_inputs_are_validated() {
 
     // A design that `check` fails is refused by `run` unless --force: the input gain of
     // Example 1 is positive, the file says negative.
-    let wrong = variant(
+    let wrong = variant_edits(
         &dir,
         "wrong.toml",
-        "direction = \"positive\"",
-        "direction = \"negative\"",
+        &[
+            ("direction = \"positive\"", "direction = \"negative\""),
+            ("t_end = 20.0", "t_end = 0.01"),
+        ],
     );
-    let t = std::fs::read_to_string(&wrong)
-        .unwrap()
-        .replacen("t_end = 20.0", "t_end = 0.01", 1);
-    std::fs::write(&wrong, t).unwrap();
     let c = bin().arg("check").arg(&wrong).output().unwrap();
     assert_eq!(c.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&c.stdout).contains("fail  assumption_gn"));

@@ -72,6 +72,13 @@ pub fn spectral_radius(jac: &[f64], m: usize) -> f64 {
     }
 }
 
+/// `max_i eps |x_i| |du/dx_i|` for the gains `g = du/dx` at the state `y`.
+fn rounding(g: &[f64], y: &[f64]) -> f64 {
+    g.iter().zip(y).fold(0.0f64, |a, (gi, xi)| {
+        a.max(f64::EPSILON * xi.abs() * gi.abs())
+    })
+}
+
 /// The conditioning at state `y` and time `t`.
 pub fn at<P: Plant, R: Reference>(
     lp: &ClosedLoop<'_, P, R>,
@@ -84,9 +91,7 @@ pub fn at<P: Plant, R: Reference>(
     let stiffness = spectral_radius(&jac, m);
     let g = lp.input_gains(t, y)?;
     let max_du_dx = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let rounding = g.iter().zip(y).fold(0.0f64, |a, (gi, xi)| {
-        a.max(f64::EPSILON * xi.abs() * gi.abs())
-    });
+    let rounding = rounding(&g, y);
     if !stiffness.is_finite() || !max_du_dx.is_finite() {
         return Err(Fault::NonFinite {
             what: "conditioning",
@@ -151,10 +156,7 @@ pub fn worst_rounding<P: Plant, R: Reference>(
     let mut worst: f64 = 0.0;
     for &t in all.iter().rev().step_by(stride) {
         let y = lp.on_manifold(t, state0.theta(), state0.zeta).ok()?;
-        let g = lp.input_gains(t, &y).ok()?;
-        for (gi, xi) in g.iter().zip(&y) {
-            worst = worst.max(f64::EPSILON * xi.abs() * gi.abs());
-        }
+        worst = worst.max(rounding(&lp.input_gains(t, &y).ok()?, &y));
     }
     Some(worst)
 }

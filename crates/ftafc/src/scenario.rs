@@ -828,10 +828,10 @@ fn nussbaum_start(
     p: &Parsed,
     z: &Located<f64>,
     o: &crate::controller::ControllerOutput,
+    t0: f64,
 ) -> CheckLine {
     let limit = crate::nussbaum::max_abs_zeta();
     let rate = o.zeta_dot;
-    let t0 = p.design().map_or(0.0, |d| d.performance().t0());
     let reach = if rate == 0.0 {
         f64::INFINITY
     } else {
@@ -1254,7 +1254,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                     if d.direction() == Direction::Unknown
                         && let Some(z) = &p.zeta0
                     {
-                        out.push(nussbaum_start(p, z, &o));
+                        out.push(nussbaum_start(p, z, &o, d.performance().t0()));
                     }
                 }
                 Err(e) => {

@@ -26,6 +26,14 @@ fn sampled(s: &Scenario, imp: Implementation) -> Trajectory {
     s.simulate_with(o).unwrap()
 }
 
+/// A sampled run with one output row per sample.
+fn row_per_sample(s: &Scenario, imp: Implementation) -> Trajectory {
+    let mut o = s.options.clone();
+    o.output_step = imp.sample_time;
+    o.implementation = Some(imp);
+    s.simulate_with(o).unwrap()
+}
+
 /// Largest difference of the states over the common output rows.
 fn max_state_diff(a: &Trajectory, b: &Trajectory) -> f64 {
     assert_eq!(a.samples.len(), b.samples.len());
@@ -138,16 +146,11 @@ fn quantization_rounds_the_measurement() {
 
 #[test]
 fn delay_shifts_u_by_exactly_one_sample() {
-    let s = mild(1.0);
-    let ts = 1e-3;
-    let mut o = s.options.clone();
-    o.output_step = ts;
-    let mut imp = Implementation::new(ts);
+    let mut imp = Implementation::new(1e-3);
     imp.delay = Delay::OneSample;
     imp.u_min = Some(-1.0);
     imp.u_max = Some(1.0);
-    o.implementation = Some(imp.clone());
-    let r = s.simulate_with(o).unwrap();
+    let r = row_per_sample(&mild(1.0), imp.clone());
     assert!(r.completed());
     assert_eq!(r.samples.len(), 1001);
     assert_eq!(
@@ -166,14 +169,10 @@ fn delay_shifts_u_by_exactly_one_sample() {
 
 #[test]
 fn slew_limit_bounds_the_change_per_sample() {
-    let s = mild(1.0);
     let ts = 1e-3;
-    let mut o = s.options.clone();
-    o.output_step = ts;
     let mut imp = Implementation::new(ts);
     imp.u_rate = Some(50.0);
-    o.implementation = Some(imp);
-    let r = s.simulate_with(o).unwrap();
+    let r = row_per_sample(&mild(1.0), imp);
     let mut prev = 0.0;
     for p in &r.samples {
         assert!(

@@ -464,26 +464,19 @@ impl Extremes {
     }
 
     fn observe(&mut self, s: &Sample, n: usize, t0: f64) {
-        for i in 0..n {
-            self.max_abs_x[i] = self.max_abs_x[i].max(s.x[i].abs());
-        }
+        self.observe_point(s.t, &s.x[..n], s.z[0], s.mu, t0);
         for i in 0..n - 1 {
             self.max_abs_alpha[i] = self.max_abs_alpha[i].max(s.alpha[i].abs());
         }
         self.max_abs_u = self.max_abs_u.max(s.u.abs());
-        if !(s.z[0].abs() < s.mu) {
-            self.funnel_held = false;
-        }
         if s.t >= t0 {
-            let up = |o: Option<f64>, v: f64| Some(o.map_or(v, |m: f64| m.max(v)));
-            self.max_abs_u_after_t0 = up(self.max_abs_u_after_t0, s.u.abs());
-            self.max_abs_z1_after_t0 = up(self.max_abs_z1_after_t0, s.z[0].abs());
+            let v = s.u.abs();
+            self.max_abs_u_after_t0 = Some(self.max_abs_u_after_t0.map_or(v, |m| m.max(v)));
             self.u_after_t0 = Some(match self.u_after_t0 {
                 None => (s.u, s.u),
                 Some((a, b)) => (a.min(s.u), b.max(s.u)),
             });
         }
-        self.t_last = self.t_last.max(s.t);
     }
 
     /// A point where only the plant state was checked (a sampled run between samples).
@@ -1214,6 +1207,69 @@ struct Drive {
     u_error: Option<UErrorEstimate>,
 }
 
+impl Drive {
+    fn new(g: &OutputGrid) -> Drive {
+        Drive {
+            // Rows are added as they come; never reserve the whole grid up front.
+            samples: Vec::with_capacity((g.last + 1).min(1 << 14)),
+            stop: None,
+            extremes: Extremes::new(),
+            u_error: None,
+        }
+    }
+
+    /// Ends a run: `last` (the last admissible point) becomes the last row if it is later than
+    /// the rows so far, and a stop's breaching value enters the extremes.
+    fn end(mut self, stop: Option<StopReason>, last: Option<Sample>, n: usize, t0: f64) -> Drive {
+        if let Some(s) = last
+            && self.samples.last().is_none_or(|p| s.t > p.t)
+        {
+            self.extremes.observe(&s, n, t0);
+            self.samples.push(s);
+        }
+        if let Some(r) = &stop {
+            self.extremes.observe_stop(r);
+        }
+        self.stop = stop;
+        self
+    }
+}
+
+/// The uniform output grid `k * output_step`, `k = 0..=last`, whose last row is `t_end`.
+#[derive(Clone, Copy, Debug)]
+struct OutputGrid {
+    step: f64,
+    t_end: f64,
+    len: usize,
+    /// Index of the last row.
+    last: usize,
+}
+
+impl OutputGrid {
+    fn new(o: &SimulationOptions) -> OutputGrid {
+        let len = (o.t_end / o.output_step + 1e-9).floor() as usize;
+        let mut g = OutputGrid {
+            step: o.output_step,
+            t_end: o.t_end,
+            len,
+            last: len,
+        };
+        if g.time(len) < o.t_end * (1.0 - 1e-12) {
+            g.last = len + 1;
+        }
+        g
+    }
+
+    /// Time of row `k`.
+    fn time(&self, k: usize) -> f64 {
+        if k > self.len {
+            self.t_end
+        } else {
+            (k as f64 * self.step).min(self.t_end)
+        }
+    }
+}
+
 /// Steps the integrator to `t_end`, sampling the uniform output grid from its dense output,
 /// checking the admissible set at every accepted step and output time, and keeping the
 /// extremes of every point computed.
@@ -1225,42 +1281,16 @@ fn drive<F: Form>(
     t0: f64,
 ) -> Drive {
     let n = form.order();
-    let grid_len = (o.t_end / o.output_step + 1e-9).floor() as usize;
-    let grid = |k: usize| -> f64 {
-        if k > grid_len {
-            o.t_end
-        } else {
-            (k as f64 * o.output_step).min(o.t_end)
-        }
-    };
-    let last_k = if grid(grid_len) < o.t_end * (1.0 - 1e-12) {
-        grid_len + 1
-    } else {
-        grid_len
-    };
-    let mut d = Drive {
-        // Rows are added as they come; never reserve the whole grid up front.
-        samples: Vec::with_capacity((last_k + 1).min(1 << 14)),
-        stop: None,
-        extremes: Extremes::new(),
-        u_error: None,
-    };
+    let g = OutputGrid::new(o);
+    let (grid, last_k) = (|k: usize| g.time(k), g.last);
+    let mut d = Drive::new(&g);
     let mut u_err_max: Option<f64> = None;
     let mut u_err_after: Option<f64> = None;
-    let finish = |mut d: Drive,
+    let finish = |d: Drive,
                   stop: Option<StopReason>,
                   last: Option<Sample>,
                   ue: (Option<f64>, Option<f64>)| {
-        if let Some(s) = last
-            && d.samples.last().is_none_or(|p| s.t > p.t)
-        {
-            d.extremes.observe(&s, n, t0);
-            d.samples.push(s);
-        }
-        if let Some(r) = &stop {
-            d.extremes.observe_stop(r);
-        }
-        d.stop = stop;
+        let mut d = d.end(stop, last, n, t0);
         d.u_error = ue.0.map(|max| UErrorEstimate {
             max,
             max_after_t0: ue.1,

@@ -12,7 +12,7 @@
 //!   outside the admissible set, the board cannot compute `u` and the run stops with
 //!   [`StopReason::MeasuredState`].
 
-use super::{Drive, Extremes, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
+use super::{Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
 use crate::MAX_ORDER;
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::design::{Design, Direction};
@@ -129,14 +129,15 @@ impl<R: Reference> Board<'_, R> {
         Ok((z1, mu))
     }
 
+    /// The controller at `(t, x)` with the adaptive state `(theta, zeta)`; `yd = y_d^(0..n)(t)`.
     fn evaluate(
         &self,
         t: f64,
+        yd: &[f64],
         x: &[f64],
         theta: &[f64],
         zeta: f64,
     ) -> Result<Evaluation<f64>, Fault> {
-        let yd = self.yd(t);
         self.design.evaluate(
             t,
             x,
@@ -145,13 +146,18 @@ impl<R: Reference> Board<'_, R> {
         )
     }
 
-    /// The output row at `(t, x)`: the controller at the true state with the board's adaptive
-    /// state, `u` as applied.
-    fn row_from(&self, t: f64, x: &[f64], ev: &Evaluation<f64>, reg: &Registers) -> Sample {
+    /// The output row at `(t, x)` from the controller `ev` there: `u` as applied, the board's
+    /// command, measurement and adaptive state.
+    fn row_from(
+        &self,
+        t: f64,
+        yd0: f64,
+        x: &[f64],
+        ev: &Evaluation<f64>,
+        reg: &Registers,
+    ) -> Sample {
         let n = self.n;
-        let mut yd = [0.0];
-        self.reference.derivatives(t, &mut yd);
-        let mut s = Sample::from_evaluation(t, yd[0], x, ev);
+        let mut s = Sample::from_evaluation(t, yd0, x, ev);
         s.u = reg.applied;
         s.u_cmd = reg.u_cmd;
         s.xm[..n].copy_from_slice(&reg.xm[..n]);
@@ -160,10 +166,16 @@ impl<R: Reference> Board<'_, R> {
         s
     }
 
-    fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
+    /// The output row at `(t, x)`: the controller at the true state with the board's adaptive
+    /// state (which also checks `|alpha_{i-1}| < k_ci` there).
+    fn row_at(&self, t: f64, yd: &[f64], x: &State, reg: &Registers) -> Result<Sample, Fault> {
         let n = self.n;
-        let ev = self.evaluate(t, &x[..n], &reg.theta[..n], reg.zeta)?;
-        Ok(self.row_from(t, &x[..n], &ev, reg))
+        let ev = self.evaluate(t, yd, &x[..n], &reg.theta[..n], reg.zeta)?;
+        Ok(self.row_from(t, yd[0], &x[..n], &ev, reg))
+    }
+
+    fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
+        self.row_at(t, &self.yd(t), x, reg)
     }
 
     /// The measured state `q(x + noise)`.
@@ -256,25 +268,9 @@ pub(super) fn run<P: Plant, R: Reference>(
         if (t - t_end).abs() <= eps_t { t_end } else { t }
     };
     let end_is_sample = (sample_t(k_last) - t_end).abs() <= eps_t;
-    let grid_len = (t_end / o.output_step + 1e-9).floor() as usize;
-    let grid = |k: usize| -> f64 {
-        if k > grid_len {
-            t_end
-        } else {
-            (k as f64 * o.output_step).min(t_end)
-        }
-    };
-    let last_row = if grid(grid_len) < t_end * (1.0 - 1e-12) {
-        grid_len + 1
-    } else {
-        grid_len
-    };
-    let mut d = Drive {
-        samples: Vec::with_capacity((last_row + 1).min(1 << 14)),
-        stop: None,
-        extremes: Extremes::new(),
-        u_error: None,
-    };
+    let g = OutputGrid::new(o);
+    let (grid, last_row) = (|k: usize| g.time(k), g.last);
+    let mut d = Drive::new(&g);
     let mut stats = SampledStats::default();
     let mut dopri = Dopri::new(n, o.rtol.min(PLANT_RTOL), o.atol.min(PLANT_ATOL));
     let u_held = Cell::new(0.0);
@@ -297,17 +293,6 @@ pub(super) fn run<P: Plant, R: Reference>(
     let mut last_ok: Option<Sample> = None;
     let mut next_row = 0usize;
 
-    let stop = |mut d: Drive, r: StopReason, last: Option<Sample>| {
-        if let Some(s) = last
-            && d.samples.last().is_none_or(|p| s.t > p.t)
-        {
-            d.extremes.observe(&s, n, t0);
-            d.samples.push(s);
-        }
-        d.extremes.observe_stop(&r);
-        d.stop = Some(r);
-        d
-    };
     let solver_stats = |dopri: &Dopri| SolverStats {
         steps: dopri.accepted,
         rhs_evaluations: dopri.evaluations,
@@ -317,7 +302,7 @@ pub(super) fn run<P: Plant, R: Reference>(
     macro_rules! halt {
         ($r:expr, $last:expr) => {{
             let r = $r;
-            let d = stop(d, r, $last);
+            let d = d.end(Some(r), $last, n, t0);
             return (d, solver_stats(&dopri), stats);
         }};
     }
@@ -337,7 +322,8 @@ pub(super) fn run<P: Plant, R: Reference>(
         }
         // The board: measure, compute, update its adaptive state.
         let xm = b.measure(&x, &mut rng);
-        let ev = match b.evaluate(tk, &xm[..n], &theta[..n], zeta) {
+        let yd = b.yd(tk);
+        let ev = match b.evaluate(tk, &yd, &xm[..n], &theta[..n], zeta) {
             Ok(ev) => ev,
             Err(fault) if inexact && b.check_state(tk, &x).is_ok() => {
                 halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
@@ -375,12 +361,12 @@ pub(super) fn run<P: Plant, R: Reference>(
         };
         // The true state at the sample, with the whole controller.
         let here = if inexact {
-            match b.row(tk, &x, &reg) {
+            match b.row_at(tk, &yd, &x, &reg) {
                 Ok(s) => s,
                 Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
             }
         } else {
-            b.row_from(tk, &x[..n], &ev, &reg)
+            b.row_from(tk, yd[0], &x[..n], &ev, &reg)
         };
         d.extremes.observe(&here, n, t0);
         last_ok = Some(here);
@@ -485,11 +471,5 @@ pub(super) fn run<P: Plant, R: Reference>(
             }
         }
     }
-    let st = solver_stats(&dopri);
-    if let Some(s) = last_ok
-        && d.samples.last().is_none_or(|p| s.t > p.t)
-    {
-        d.samples.push(s);
-    }
-    (d, st, stats)
+    (d.end(None, last_ok, n, t0), solver_stats(&dopri), stats)
 }
