@@ -947,7 +947,7 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
         (
             "too many runs",
             "[random]\nsamples = 20000000\n\"performance.mu_t0\" = { uniform = [0.1, 0.2] }\n",
-            "runs",
+            "20000000 runs (more than 1e7)",
         ),
         (
             "unknown table",
