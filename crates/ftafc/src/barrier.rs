@@ -2,16 +2,16 @@
 //! `c_i = (k_ci^2 - x_i^2) / k_ci^2`, `k_zi = k_ci^2 z_i / (k_ci^2 - x_i^2) = z_i / c_i`, and
 //! `rho_{i-1} = (k_ci / z_i) (atanh(x_i/k_ci) - atanh(alpha_{i-1}/k_ci))`.
 
-use crate::Scalar;
+use crate::{Real, Scalar};
 
 /// `c_i = (k^2 - x^2) / k^2`, evaluated as `1 - (x/k)^2` (no overflow for large `k`).
-pub fn c<D: Scalar>(k: f64, x: D) -> D {
+pub fn c<D: Real>(k: f64, x: D) -> D {
     let r = x / k;
     -(r * r) + 1.0
 }
 
 /// `k_zi = k^2 z / (k^2 - x^2) = z / c_i`.
-pub fn k_z<D: Scalar>(k: f64, x: D, z: D) -> D {
+pub fn k_z<D: Real>(k: f64, x: D, z: D) -> D {
     z / c(k, x)
 }
 
@@ -37,11 +37,51 @@ pub fn atanh_over<D: Scalar>(w: D) -> D {
 /// `rho_{i-1} = k^2 / (k^2 - x alpha) A(w)`, `w = k z / (k^2 - x alpha)`, `z = x - alpha`:
 /// the removable singularity at `z = 0` is gone. Evaluated in `x/k`, `alpha/k` so that no
 /// intermediate overflows for large `k`.
-pub fn rho<D: Scalar>(k: f64, x: D, alpha: D) -> D {
+pub fn rho<D: Real>(k: f64, x: D, alpha: D) -> D {
     let (xs, als) = (x / k, alpha / k);
     let den = -(xs * als) + 1.0;
     let w = (xs - als) / den;
-    atanh_over(w) / den
+    w.atanh_over() / den
+}
+
+/// The `k`-th derivative `A^(k)(w)` of [`atanh_over`] in `f64`, for the evaluation engine.
+/// `k = 0` is [`atanh_over`] itself. For `k >= 1` the series `sum_m w^(2m)/(2m+1)`,
+/// differentiated term by term, is used for `|w| < 1/2` (60 terms: the first neglected one is
+/// below `2^-118` times the leading one), and Leibniz's rule on `atanh(w) * (1/w)` beyond, where
+/// it does not cancel: `atanh^(j)(w) = (j-1)!/2 ((1-w)^-j + (-1)^(j-1) (1+w)^-j)`,
+/// `(1/w)^(i) = (-1)^i i! w^-(i+1)`.
+pub fn atanh_over_derivative(w: f64, k: usize) -> f64 {
+    if k == 0 {
+        return atanh_over(w);
+    }
+    if w.abs() < 0.5 {
+        let mut s = 0.0;
+        for m in (0..60usize).rev() {
+            let p = 2 * m;
+            if p < k {
+                continue;
+            }
+            let falling: f64 = (0..k).map(|j| (p - j) as f64).product();
+            s += falling * w.powi((p - k) as i32) / (p + 1) as f64;
+        }
+        return s;
+    }
+    let fact = |j: usize| (1..=j).map(|v| v as f64).product::<f64>();
+    let mut s = 0.0;
+    let mut binom = 1.0;
+    for j in 0..=k {
+        let f = if j == 0 {
+            w.atanh()
+        } else {
+            let sign = if (j - 1).is_multiple_of(2) { 1.0 } else { -1.0 };
+            fact(j - 1) / 2.0 * ((1.0 - w).powi(-(j as i32)) + sign * (1.0 + w).powi(-(j as i32)))
+        };
+        let i = k - j;
+        let g = if i.is_multiple_of(2) { 1.0 } else { -1.0 } * fact(i) * w.powi(-(i as i32 + 1));
+        s += binom * f * g;
+        binom = binom * (k - j) as f64 / (j + 1) as f64;
+    }
+    s
 }
 
 #[cfg(test)]

@@ -10,16 +10,17 @@
 //! Every numeric routine is written once, generic over [`Scalar`].
 
 use crate::barrier;
-use crate::design::{Design, DesignError, Direction};
+use crate::design::{Design, DesignError, Direction, Evaluator};
+use crate::engine::{Leaves, Tangent, Tape};
 use crate::nussbaum;
 use crate::performance::{phi_term, transformed_error, varphi};
-use crate::{MAX_ORDER, Scalar};
+use crate::{MAX_ORDER, Real, Scalar};
 use num_dual::DualSVec;
 use thiserror::Error;
 
 const MAXN: usize = MAX_ORDER;
 /// Size of the gradient of `alpha_{n-1}` for the largest `n`.
-const MAXV: usize = 4 * (MAXN - 1) + 2;
+pub(crate) const MAXV: usize = 4 * (MAXN - 1) + 2;
 
 /// Why the controller cannot be evaluated at a point (SPEC §5). Indices are 1-based.
 #[derive(Clone, Debug, Error, PartialEq)]
@@ -54,6 +55,43 @@ pub enum Fault {
         expected: usize,
         got: usize,
     },
+}
+
+/// An admissibility check of the recursion (SPEC §5), `|v| < bound`: where it fails the
+/// point is outside the controller's domain and the check names the [`Fault`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Guard {
+    /// `|z1| < mu(t)` (step 1).
+    Funnel,
+    /// `|x_i| < k_ci` (step `i`).
+    State(usize),
+    /// `|alpha_m| < k_c(m+1)` (step `m + 1`).
+    VirtualControl(usize),
+}
+
+impl Guard {
+    /// Checks `|v| < bound` (false for NaN) and names the fault where it fails.
+    pub fn check(self, v: f64, bound: f64) -> Result<(), Fault> {
+        if v.abs() < bound {
+            return Ok(());
+        }
+        Err(match (self, v.is_finite()) {
+            (Guard::Funnel, true) => Fault::FunnelExit { z1: v, mu: bound },
+            (Guard::Funnel, false) => Fault::NonFinite { what: "z1" },
+            (Guard::State(index), true) => Fault::StateConstraint {
+                index,
+                value: v,
+                bound,
+            },
+            (Guard::State(_), false) => Fault::NonFinite { what: "x" },
+            (Guard::VirtualControl(index), true) => Fault::VirtualControl {
+                index,
+                value: v,
+                bound,
+            },
+            (Guard::VirtualControl(_), false) => Fault::NonFinite { what: "alpha" },
+        })
+    }
 }
 
 /// Adaptive state of the controller: `thetahat_1..thetahat_n` and the Nussbaum argument
@@ -175,31 +213,31 @@ pub type ControllerOutput = Evaluation<f64>;
 /// The signals step `i` is a function of (only the first entries are used at a level).
 #[derive(Clone, Copy)]
 pub(crate) struct Signals<D> {
-    x: [D; MAXN],
-    yd: [D; MAXN + 1],
-    mu: [D; MAXN + 1],
-    th: [D; MAXN],
+    pub(crate) x: [D; MAXN],
+    pub(crate) yd: [D; MAXN + 1],
+    pub(crate) mu: [D; MAXN + 1],
+    pub(crate) th: [D; MAXN],
     /// Rounding corrections of the errors: step `i` uses `z_i = x_i - alpha_{i-1} + dz_i`.
     /// Zero in state coordinates; in error coordinates `dz_i` is the rounding error of the
     /// rebuilt `x_i = alpha_{i-1} + z_i`, so that `z_i` keeps its full relative precision.
-    dz: [D; MAXN],
+    pub(crate) dz: [D; MAXN],
 }
 
 /// What steps `1..i` produce, in the scalar they were evaluated in.
 #[derive(Clone, Copy)]
 pub(crate) struct StepOut<D> {
     /// `alpha_1..alpha_i`; the slot of step `i` holds `-B_i`.
-    alpha: [D; MAXN],
-    z: [D; MAXN],
-    theta_dot: [D; MAXN],
-    kz: D,
-    e: D,
+    pub(crate) alpha: [D; MAXN],
+    pub(crate) z: [D; MAXN],
+    pub(crate) theta_dot: [D; MAXN],
+    pub(crate) kz: D,
+    pub(crate) e: D,
 }
 
 /// Steps `1..i-1` seen from step `i`: values, and the gradient of `alpha_{i-1}`.
-struct Lower<D> {
-    out: StepOut<D>,
-    grad: [D; MAXV],
+pub(crate) struct Lower<D> {
+    pub(crate) out: StepOut<D>,
+    pub(crate) grad: [D; MAXV],
 }
 
 type Level<D> = fn(&Design, &Signals<D>) -> Result<StepOut<D>, Fault>;
@@ -207,19 +245,19 @@ type Level<D> = fn(&Design, &Signals<D>) -> Result<StepOut<D>, Fault>;
 /// Index of a signal in the gradient of `alpha_m`:
 /// `x_1..x_m`, `y_d^(0..m)`, `mu^(0..m)`, `thetahat_1..thetahat_m`.
 #[inline]
-fn idx_x(j: usize) -> usize {
+pub(crate) fn idx_x(j: usize) -> usize {
     j - 1
 }
 #[inline]
-fn idx_yd(m: usize, j: usize) -> usize {
+pub(crate) fn idx_yd(m: usize, j: usize) -> usize {
     m + j
 }
 #[inline]
-fn idx_mu(m: usize, j: usize) -> usize {
+pub(crate) fn idx_mu(m: usize, j: usize) -> usize {
     2 * m + 1 + j
 }
 #[inline]
-fn idx_th(m: usize, j: usize) -> usize {
+pub(crate) fn idx_th(m: usize, j: usize) -> usize {
     3 * m + 1 + j
 }
 
@@ -271,19 +309,10 @@ fn lift<D: Scalar, const M: usize>(
 }
 
 /// Step 1 (SPEC §4): `alpha_1` and `thetahat_1'`.
-fn level1<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+pub(crate) fn level1<D: Real>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
     let z1 = v.x[0] - v.yd[0];
     let mu = v.mu[0];
-    if !(z1.re().abs() < mu.re()) {
-        return Err(if z1.re().is_finite() {
-            Fault::FunnelExit {
-                z1: z1.re(),
-                mu: mu.re(),
-            }
-        } else {
-            Fault::NonFinite { what: "z1" }
-        });
-    }
+    D::guard(Guard::Funnel, z1, mu)?;
     let e = transformed_error(z1, mu);
     let vp = varphi(e, mu);
     let ph = phi_term(z1, mu, v.mu[1], vp);
@@ -313,7 +342,7 @@ fn level1<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
 }
 
 /// Step `i >= 2` (SPEC §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
-fn step<D: Scalar>(
+pub(crate) fn step<D: Real>(
     d: &Design,
     i: usize,
     v: &Signals<D>,
@@ -323,28 +352,8 @@ fn step<D: Scalar>(
     let k = d.k_c[i - 1];
     let xi = v.x[i - 1];
     let ap = lower.out.alpha[m - 1];
-    if !(xi.re().abs() < k) {
-        return Err(if xi.re().is_finite() {
-            Fault::StateConstraint {
-                index: i,
-                value: xi.re(),
-                bound: k,
-            }
-        } else {
-            Fault::NonFinite { what: "x" }
-        });
-    }
-    if !(ap.re().abs() < k) {
-        return Err(if ap.re().is_finite() {
-            Fault::VirtualControl {
-                index: m,
-                value: ap.re(),
-                bound: k,
-            }
-        } else {
-            Fault::NonFinite { what: "alpha" }
-        });
-    }
+    D::guard(Guard::State(i), xi, D::from(k))?;
+    D::guard(Guard::VirtualControl(m), ap, D::from(k))?;
     let g = &lower.grad;
     let z = xi - ap + v.dz[i - 1];
     let ci = barrier::c(k, xi);
@@ -416,7 +425,7 @@ pub struct ErrorEvaluation<D> {
     /// The controller output at the rebuilt state.
     pub ev: Evaluation<D>,
     /// `grads[m - 1]`: gradient of `alpha_m` in the signal layout of [`Design::virtual_control`].
-    grads: [[D; MAXV]; MAXN],
+    pub(crate) grads: [[D; MAXV]; MAXN],
     yd: [f64; MAXN + 1],
 }
 
@@ -534,11 +543,43 @@ impl Design {
         yd: &[f64],
         state: &ControllerState,
     ) -> Result<ControllerOutput, Fault> {
-        self.evaluate_generic(t, x, yd, state.theta(), state.zeta)
+        self.evaluate_in(t, x, yd, state.theta(), state.zeta)
     }
 
-    /// [`Design::evaluate`] over any scalar: with dual numbers in `x`, `theta` and `zeta`
-    /// it yields exact derivatives of the controller outputs (the closed-loop Jacobian).
+    /// The tape of the evaluation engine ([`crate::engine`]) if this design is evaluated by
+    /// it: always with [`Evaluator::Engine`], from order [`ENGINE_FROM`] on with
+    /// [`Evaluator::Auto`], never with [`Evaluator::Nested`]. Recorded on first use.
+    pub fn tape(&self) -> Option<&Tape> {
+        let engine = match self.evaluator {
+            Evaluator::Nested => false,
+            Evaluator::Engine => true,
+            Evaluator::Auto => self.n >= ENGINE_FROM,
+        };
+        if engine { self.engine.get(self) } else { None }
+    }
+
+    /// [`Design::evaluate`] over `f64` or a first-order dual number, by the evaluation engine
+    /// where the design uses it ([`Design::tape`]) and by nested dual numbers otherwise.
+    pub fn evaluate_in<T: Tangent>(
+        &self,
+        t: f64,
+        x: &[T],
+        yd: &[f64],
+        theta: &[T],
+        zeta: T,
+    ) -> Result<Evaluation<T>, Fault> {
+        let Some(tape) = self.tape() else {
+            return self.evaluate_generic(t, x, yd, theta, zeta);
+        };
+        let n = self.n;
+        let (s, mu) = self.signals(t, x, n, yd, theta, zeta)?;
+        let o = tape.run(Leaves::State(&s.x[..n]), yd, &mu, theta, false)?;
+        self.finish(o.out, mu, zeta)
+    }
+
+    /// [`Design::evaluate`] over any scalar by nested dual numbers (the reference path): with
+    /// dual numbers in `x`, `theta` and `zeta` it yields exact derivatives of the controller
+    /// outputs (the closed-loop Jacobian).
     pub fn evaluate_generic<D: Scalar>(
         &self,
         t: f64,
@@ -575,8 +616,66 @@ impl Design {
         self.evaluate_error_with(rebuild_fn::<D>(self.n), t, x1, z, yd, theta, zeta)
     }
 
-    /// [`Design::evaluate_error_generic`] with the recursion of the design's order given
-    /// explicitly, so that a caller over a wide dual number instantiates only that order.
+    /// [`Design::evaluate_error_generic`] over `f64` or a first-order dual number, by the
+    /// evaluation engine where the design uses it ([`Design::tape`]), else by `rebuild` (the
+    /// nested recursion of the design's order, given explicitly so that a caller over a wide
+    /// dual number instantiates only that order).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn evaluate_error_in<T: Tangent>(
+        &self,
+        rebuild: Rebuild<T>,
+        t: f64,
+        x1: T,
+        z: &[T],
+        yd: &[f64],
+        theta: &[T],
+        zeta: T,
+    ) -> Result<ErrorEvaluation<T>, Fault> {
+        let Some(tape) = self.tape() else {
+            return self.evaluate_error_with(rebuild, t, x1, z, yd, theta, zeta);
+        };
+        let (_, mu, zz) = self.error_signals(t, x1, z, yd, theta, zeta)?;
+        let o = tape.run(Leaves::Error(x1, &zz), yd, &mu, theta, true)?;
+        let ev = self.finish(o.out, mu, zeta)?;
+        Ok(ErrorEvaluation {
+            x: o.x,
+            ev,
+            grads: o.grads,
+            yd: pad_yd(yd),
+        })
+    }
+
+    /// The checked inputs of an error-coordinate evaluation: signals, `mu^(0..n)` and
+    /// `z` laid out as `[_, z_2..z_n]`.
+    #[allow(clippy::type_complexity)]
+    fn error_signals<D: Scalar>(
+        &self,
+        t: f64,
+        x1: D,
+        z: &[D],
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<(Signals<D>, [f64; MAXN + 1], [D; MAXN]), Fault> {
+        let n = self.n;
+        if z.len() != n - 1 {
+            return Err(Fault::Length {
+                what: "z",
+                expected: n - 1,
+                got: z.len(),
+            });
+        }
+        if z.iter().any(|v| !v.re().is_finite()) {
+            return Err(Fault::NonFinite { what: "z" });
+        }
+        let (s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
+        let mut zz = [D::from(0.0); MAXN];
+        zz[1..n].copy_from_slice(z);
+        Ok((s, mu, zz))
+    }
+
+    /// [`Design::evaluate_error_generic`] by nested dual numbers, with the recursion of the
+    /// design's order given explicitly.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn evaluate_error_with<D: Scalar>(
         &self,
@@ -589,20 +688,8 @@ impl Design {
         zeta: D,
     ) -> Result<ErrorEvaluation<D>, Fault> {
         let n = self.n;
-        if z.len() != n - 1 {
-            return Err(Fault::Length {
-                what: "z",
-                expected: n - 1,
-                got: z.len(),
-            });
-        }
-        if z.iter().any(|v| !v.re().is_finite()) {
-            return Err(Fault::NonFinite { what: "z" });
-        }
-        let (mut s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
+        let (mut s, mu, zz) = self.error_signals(t, x1, z, yd, theta, zeta)?;
         let zero = D::from(0.0);
-        let mut zz = [zero; MAXN];
-        zz[1..n].copy_from_slice(z);
         let mut grads = [[zero; MAXV]; MAXN];
         let o = on_stack::<D, _>(n, || rebuild(self, &mut s, &zz, &mut grads))?;
         let ev = self.finish(o, mu, zeta)?;
@@ -612,11 +699,7 @@ impl Design {
             x,
             ev,
             grads,
-            yd: {
-                let mut a = [0.0; MAXN + 1];
-                a[..n + 1].copy_from_slice(yd);
-                a
-            },
+            yd: pad_yd(yd),
         })
     }
 
@@ -783,6 +866,16 @@ impl Design {
         }
     }
 }
+
+/// `y_d^(0..n)` in a fixed-size array.
+fn pad_yd(yd: &[f64]) -> [f64; MAXN + 1] {
+    let mut a = [0.0; MAXN + 1];
+    a[..yd.len()].copy_from_slice(yd);
+    a
+}
+
+/// The lowest order [`Evaluator::Auto`] evaluates by the engine.
+pub const ENGINE_FROM: usize = 3;
 
 /// Number of signals `alpha_m` depends on: `4m + 2`.
 pub fn signal_count(m: usize) -> usize {

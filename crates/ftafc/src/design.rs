@@ -111,9 +111,37 @@ pub struct Design {
     pub(crate) sigma: Vec<f64>,
     pub(crate) fuzzy: FuzzyBasis,
     pub(crate) direction: Direction,
+    pub(crate) evaluator: Evaluator,
+    pub(crate) engine: crate::engine::EngineCell,
+}
+
+/// How the controller and its exact derivatives are computed (the results agree to rounding).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Evaluator {
+    /// The evaluation engine for orders where it is faster, nested dual numbers otherwise.
+    #[default]
+    Auto,
+    /// Nested num-dual gradients, one layer per step: the reference path.
+    Nested,
+    /// The recorded expression graph of [`crate::engine`], at every order.
+    Engine,
 }
 
 impl Design {
+    /// The same design computed by `evaluator`.
+    pub fn with_evaluator(&self, evaluator: Evaluator) -> Design {
+        Design {
+            evaluator,
+            engine: Default::default(),
+            ..self.clone()
+        }
+    }
+
+    /// How this design is evaluated.
+    pub fn evaluator(&self) -> Evaluator {
+        self.evaluator
+    }
+
     /// Starts a builder for a plant of order `n`.
     pub fn builder(n: usize) -> DesignBuilder {
         DesignBuilder {
@@ -330,6 +358,8 @@ impl DesignBuilder {
             sigma,
             fuzzy,
             direction: self.direction.unwrap_or(Direction::Positive),
+            evaluator: Evaluator::Auto,
+            engine: Default::default(),
         })
     }
 }

@@ -5,7 +5,7 @@
 //! Only `S_i^T S_i` enters the controller; for a tensor grid it factorises exactly as
 //! `S_i^T S_i = prod_{k<=i} r_k(x_k)`, `r_k = (sum_m g_km^2) / (sum_m g_km)^2`.
 
-use crate::Scalar;
+use crate::Real;
 
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]
@@ -58,19 +58,15 @@ impl FuzzyBasis {
     }
 
     /// Factor `r_k(x_k) = (sum_m g_km^2) / (sum_m g_km)^2` of dimension `k` (0-based). The
-    /// exponents are shifted by the largest one (a constant, so derivatives stay exact), which
-    /// keeps the ratio finite however far `x_k` lies from the centres.
-    pub fn factor<D: Scalar>(&self, k: usize, x: D) -> D {
+    /// exponents are shifted by the largest one ([`FuzzyBasis::shift`], a constant, so
+    /// derivatives stay exact), which keeps the ratio finite however far `x_k` lies from the
+    /// centres.
+    pub fn factor<D: Real>(&self, k: usize, x: D) -> D {
         let w2 = self.widths[k] * self.widths[k];
-        let c = &self.centers[k];
-        let xr = x.re();
-        let shift = c
-            .iter()
-            .map(|&cm| -(xr - cm) * (xr - cm) / w2)
-            .fold(f64::NEG_INFINITY, f64::max);
+        let shift = D::fuzzy_shift(self, k, x);
         let mut s1 = D::from(0.0);
         let mut s2 = D::from(0.0);
-        for &cm in c {
+        for &cm in &self.centers[k] {
             let d = x - cm;
             let g = (-(d * d) / w2 - shift).exp();
             s1 += g;
@@ -79,8 +75,18 @@ impl FuzzyBasis {
         s2 / (s1 * s1)
     }
 
+    /// The largest exponent `max_m -(x - c_km)^2 / sigma_k^2` of dimension `k` at `x`: the
+    /// shift [`FuzzyBasis::factor`] subtracts, which cancels in the ratio.
+    pub fn shift(&self, k: usize, x: f64) -> f64 {
+        let w2 = self.widths[k] * self.widths[k];
+        self.centers[k]
+            .iter()
+            .map(|&cm| -(x - cm) * (x - cm) / w2)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     /// `S_i^T S_i` for `Z_i = x[..i]`.
-    pub fn sts<D: Scalar>(&self, x: &[D]) -> D {
+    pub fn sts<D: Real>(&self, x: &[D]) -> D {
         let mut p = D::from(1.0);
         for (k, &xk) in x.iter().enumerate() {
             p *= self.factor(k, xk);

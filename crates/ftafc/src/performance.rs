@@ -5,7 +5,7 @@
 //! transformed error `e = tan(pi z1 / (2 mu))`, the inverse of `z1 = mu Psi(e)`,
 //! `Psi(e) = (2/pi) atan(e)`.
 
-use crate::Scalar;
+use crate::{Real, Scalar};
 use std::f64::consts::PI;
 
 /// The finite-time performance function `mu(t)` of the paper (SPEC §2).
@@ -64,17 +64,17 @@ pub fn psi<D: Scalar>(e: D) -> D {
 }
 
 /// Transformed error `e = tan(pi z1 / (2 mu))` (inverse of `z1 = mu Psi(e)`); needs `|z1| < mu`.
-pub fn transformed_error<D: Scalar>(z1: D, mu: D) -> D {
+pub fn transformed_error<D: Real>(z1: D, mu: D) -> D {
     (z1 / mu * (PI / 2.0)).tan()
 }
 
 /// `varphi = 1 / (mu Psi'(e)) = pi (1 + e^2) / (2 mu)`.
-pub fn varphi<D: Scalar>(e: D, mu: D) -> D {
+pub fn varphi<D: Real>(e: D, mu: D) -> D {
     (e * e + 1.0) / mu * (PI / 2.0)
 }
 
 /// `Phi = -mu' Psi(e) / (mu Psi'(e)) = -mu' (z1/mu) varphi`.
-pub fn phi_term<D: Scalar>(z1: D, mu: D, dmu: D, varphi: D) -> D {
+pub fn phi_term<D: Real>(z1: D, mu: D, dmu: D, varphi: D) -> D {
     -(dmu * z1 / mu * varphi)
 }
 

@@ -164,8 +164,10 @@ fn check_jacobian(s: &Scenario, t_end: f64) {
         for c in 0..m {
             // Richardson-extrapolated central differences.
             let n = s.design.order();
+            // An error z_i that is zero (on the manifold) still gets a step well above the
+            // rounding of the right-hand side (1e-13 would leave differences of rounding).
             let h = if (1..n).contains(&c) {
-                1e-3 * w[c].abs().max(1e-10)
+                1e-4 * w[c].abs().max(1e-7)
             } else {
                 1e-5 * w[c].abs().max(1e-2)
             };
@@ -227,3 +229,4 @@ fn error_and_state_coordinates_map_into_each_other() {
         }
     }
 }
+

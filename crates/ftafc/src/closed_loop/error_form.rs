@@ -18,11 +18,12 @@
 //! recursion of the design's order is instantiated over that type alone).
 
 use super::{Form, Sample, plant_rates};
+use crate::MAX_ORDER;
 use crate::controller::{ErrorEvaluation, Fault, Rebuild, rebuild_fn};
 use crate::design::{Design, Direction};
+use crate::engine::Tangent;
 use crate::plant::Plant;
 use crate::reference::Reference;
-use crate::{MAX_ORDER, Scalar};
 use num_dual::{Dual64, DualSVec};
 
 const MAXN: usize = MAX_ORDER;
@@ -65,9 +66,9 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     pub fn from_state(&self, t: f64, y: &[f64]) -> Result<Vec<f64>, Fault> {
         let n = self.n;
         let zeta = if self.nussbaum { y[2 * n] } else { 0.0 };
-        let ev =
-            self.design
-                .evaluate_generic(t, &y[..n], &self.yd(t)[..n + 1], &y[n..2 * n], zeta)?;
+        let ev = self
+            .design
+            .evaluate_in(t, &y[..n], &self.yd(t)[..n + 1], &y[n..2 * n], zeta)?;
         let mut w = y.to_vec();
         w[1..n].copy_from_slice(&ev.z()[1..n]);
         Ok(w)
@@ -81,7 +82,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         Ok(y)
     }
 
-    fn eval<D: Scalar>(
+    fn eval<D: Tangent>(
         &self,
         rb: Rebuild<D>,
         t: f64,
@@ -93,7 +94,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         } else {
             D::from(0.0)
         };
-        self.design.evaluate_error_with(
+        self.design.evaluate_error_in(
             rb,
             t,
             w[0],
@@ -105,7 +106,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     }
 
     /// `w' = F(t, w)` and `u`, over any scalar; `Err` where the controller or plant faults.
-    fn rhs_with<D: Scalar>(
+    fn rhs_with<D: Tangent>(
         &self,
         rb: Rebuild<D>,
         t: f64,

@@ -3,11 +3,12 @@
 //! "state"`) and for the conditioning diagnostics, which are stated in `x`.
 
 use super::{Form, Sample, plant_rates};
+use crate::MAX_ORDER;
 use crate::controller::{Evaluation, Fault};
 use crate::design::{Design, Direction};
+use crate::engine::Tangent;
 use crate::plant::Plant;
 use crate::reference::Reference;
-use crate::{MAX_ORDER, Scalar};
 use num_dual::Dual64;
 
 const MAXN: usize = MAX_ORDER;
@@ -80,7 +81,7 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         yd
     }
 
-    fn eval<D: Scalar>(&self, t: f64, y: &[D]) -> Result<Evaluation<D>, Fault> {
+    fn eval<D: Tangent>(&self, t: f64, y: &[D]) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
         let zeta = if self.nussbaum {
             y[2 * n]
@@ -88,11 +89,11 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
             D::from(0.0)
         };
         self.design
-            .evaluate_generic(t, &y[..n], &self.yd(t)[..n + 1], &y[n..2 * n], zeta)
+            .evaluate_in(t, &y[..n], &self.yd(t)[..n + 1], &y[n..2 * n], zeta)
     }
 
     /// The closed-loop right-hand side and `u`; `Err` where the controller or plant faults.
-    fn rhs<D: Scalar>(&self, t: f64, y: &[D], dy: &mut [D]) -> Result<D, Fault> {
+    fn rhs<D: Tangent>(&self, t: f64, y: &[D], dy: &mut [D]) -> Result<D, Fault> {
         let n = self.n;
         let ev = self.eval(t, y)?;
         plant_rates(self.plant, t, &y[..n], ev.u, &mut dy[..n])?;
@@ -151,7 +152,8 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         let mut z_rest = [0.0; MAXN];
         z_rest[..n - 1].copy_from_slice(&z[1..n]);
         let zeta = if self.nussbaum { out[2 * n] } else { 0.0 };
-        let ev = self.design.evaluate_error_generic(
+        let ev = self.design.evaluate_error_in(
+            crate::controller::rebuild_fn::<f64>(n),
             t1,
             out[0],
             &z_rest[..n - 1],
