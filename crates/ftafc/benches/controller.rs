@@ -1,10 +1,13 @@
 //! One controller evaluation (u, every alpha_i, thetahat') for n = 2..5 with the default fuzzy
-//! grid, and the closed loop of the bundled scenarios in both coordinate forms.
+//! grid (`controller_evaluate/n=..` as the design runs it, `controller_evaluate_nested/n=..` by
+//! the nested-dual reference path), one exact closed-loop Jacobian in error coordinates
+//! (`closed_loop_jacobian/n=..`, both paths), the cost of recording the evaluation engine's
+//! tape for a design (`engine_record/n=..`), and the closed loop of the bundled scenarios.
 //!
 //! `cargo bench -p ftafc --bench controller`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ftafc::{ControllerState, Coordinates, Design};
+use ftafc::{ControllerState, Coordinates, Design, ErrorLoop, Evaluator};
 use std::hint::black_box;
 
 /// A design and an admissible point for order `n` (errors small, inside every constraint).
@@ -39,18 +42,123 @@ pub fn point(n: usize) -> (Design, Vec<f64>, Vec<f64>, ControllerState) {
 }
 
 fn evaluation(c: &mut Criterion) {
-    let mut g = c.benchmark_group("controller_evaluate");
-    for n in 2..=5 {
-        let (d, x, yd, st) = point(n);
-        if n == 5 {
-            g.sample_size(10);
+    for (group, evaluator) in [
+        ("controller_evaluate", Evaluator::Auto),
+        ("controller_evaluate_nested", Evaluator::Nested),
+        ("controller_evaluate_engine", Evaluator::Engine),
+    ] {
+        let mut g = c.benchmark_group(group);
+        // The engine against the nested path at n = 2, where Auto chooses between them.
+        let orders = if evaluator == Evaluator::Engine {
+            2..=2
+        } else {
+            2..=5
+        };
+        for n in orders {
+            let (d, x, yd, st) = point(n);
+            let d = d.with_evaluator(evaluator);
+            if n == 5 && evaluator == Evaluator::Nested {
+                g.sample_size(10);
+            }
+            g.bench_function(format!("n={n}"), |b| {
+                b.iter(|| {
+                    black_box(
+                        d.evaluate(black_box(0.5), black_box(&x), &yd, &st)
+                            .unwrap()
+                            .u,
+                    )
+                })
+            });
         }
+        g.finish();
+    }
+}
+
+/// A pure-feedback chain of order `n` for the Jacobian benchmark:
+/// `x_i' = x_{i+1} + 0.1 x_i^2 / (1 + x_i^2)`, `x_n' = (1 + 0.1 x_1^2) u + 0.1 sin x_n`.
+struct Chain(usize);
+
+impl ftafc::Plant for Chain {
+    fn order(&self) -> usize {
+        self.0
+    }
+    fn f<D: ftafc::Scalar>(&self, _t: f64, x: &[D], u: D, dx: &mut [D]) {
+        let n = self.0;
+        for i in 0..n - 1 {
+            dx[i] = x[i + 1] + x[i] * x[i] / (x[i] * x[i] + 1.0) * 0.1;
+        }
+        dx[n - 1] = (x[0] * x[0] * 0.1 + 1.0) * u + x[n - 1].sin() * 0.1;
+    }
+    fn disturbance(&self, _t: f64, d: &mut [f64]) {
+        d.fill(0.0);
+    }
+    fn name(&self) -> &str {
+        "chain"
+    }
+}
+
+/// The reference of the benchmark point: `y_d^(j)` fixed at the point's values.
+struct Fixed(Vec<f64>);
+
+impl ftafc::Reference for Fixed {
+    fn derivatives(&self, _t: f64, out: &mut [f64]) {
+        let k = out.len();
+        out.copy_from_slice(&self.0[..k]);
+    }
+}
+
+/// The exact Jacobian of the error-coordinate closed loop (SPEC §5a) at the benchmark point:
+/// one pass over gradient numbers seeded in all `2n` states.
+fn jacobian(c: &mut Criterion) {
+    for (group, evaluator) in [
+        ("closed_loop_jacobian", Evaluator::Auto),
+        ("closed_loop_jacobian_nested", Evaluator::Nested),
+        ("closed_loop_jacobian_engine", Evaluator::Engine),
+    ] {
+        let mut g = c.benchmark_group(group);
+        let orders = if evaluator == Evaluator::Engine {
+            2..=2
+        } else {
+            2..=5
+        };
+        for n in orders {
+            if n == 5 && evaluator == Evaluator::Nested {
+                // Minutes per sample: the nested Jacobian of order 5 is the reason the
+                // engine exists.
+                continue;
+            }
+            let (d, x, yd, st) = point(n);
+            let d = d.with_evaluator(evaluator);
+            let plant = Chain(n);
+            let reference = Fixed(yd);
+            let lp = ErrorLoop::new(&d, &plant, &reference);
+            let mut y = x.clone();
+            y.extend_from_slice(st.theta());
+            let w = lp.from_state(0.5, &y).unwrap();
+            lp.jacobian(0.5, &w).unwrap();
+            if n >= 4 && evaluator == Evaluator::Nested {
+                g.sample_size(10);
+            }
+            g.bench_function(format!("n={n}"), |b| {
+                b.iter(|| black_box(lp.jacobian(black_box(0.5), black_box(&w)).unwrap()[0]))
+            });
+        }
+        g.finish();
+    }
+}
+
+/// Recording, differentiating and compiling the recursion of a design into the engine's tape
+/// (once per design and run).
+fn record(c: &mut Criterion) {
+    let mut g = c.benchmark_group("engine_record");
+    for n in 2..=5 {
+        let (d, ..) = point(n);
         g.bench_function(format!("n={n}"), |b| {
             b.iter(|| {
                 black_box(
-                    d.evaluate(black_box(0.5), black_box(&x), &yd, &st)
+                    ftafc::engine::Tape::record(black_box(&d))
                         .unwrap()
-                        .u,
+                        .instructions(),
                 )
             })
         });
@@ -69,8 +177,14 @@ fn closed_loop(c: &mut Criterion) {
         ("paper-example-1.toml", true),
         ("paper-example-2.toml", true),
         ("third-order.toml", false),
+        (
+            "../crates/ftafc/tests/data/third-order-large-error.toml",
+            false,
+        ),
+        ("../crates/ftafc/tests/data/fourth-order-mu1.toml", false),
     ] {
         let text = std::fs::read_to_string(dir.join(file)).unwrap();
+        let file = file.rsplit('/').next().unwrap();
         let s = ftafc::scenario::load(&text, file).unwrap();
         let mut forms = vec![(Coordinates::Error, file.to_string())];
         if state_too {
@@ -147,5 +261,13 @@ fn sweep_overhead(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, evaluation, closed_loop, sampled, sweep_overhead);
+criterion_group!(
+    benches,
+    evaluation,
+    jacobian,
+    record,
+    closed_loop,
+    sampled,
+    sweep_overhead
+);
 criterion_main!(benches);

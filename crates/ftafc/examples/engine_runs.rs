@@ -8,7 +8,12 @@ fn main() {
         let mut s = ftafc::scenario::load(&text, &f).unwrap();
         let base = s.design.clone();
         let mut runs = Vec::new();
-        for ev in [Evaluator::Nested, Evaluator::Engine] {
+        let evs = match std::env::var("EVAL").as_deref() {
+            Ok("engine") => vec![Evaluator::Engine],
+            Ok("nested") => vec![Evaluator::Nested],
+            _ => vec![Evaluator::Nested, Evaluator::Engine],
+        };
+        for ev in evs {
             s.design = base.with_evaluator(ev);
             let t0 = Instant::now();
             let r = s.simulate();

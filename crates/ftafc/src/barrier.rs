@@ -45,26 +45,34 @@ pub fn rho<D: Real>(k: f64, x: D, alpha: D) -> D {
 }
 
 /// The `k`-th derivative `A^(k)(w)` of [`atanh_over`] in `f64`, for the evaluation engine.
-/// `k = 0` is [`atanh_over`] itself. For `k >= 1` the series `sum_m w^(2m)/(2m+1)`,
-/// differentiated term by term, is used for `|w| < 1/2` (60 terms: the first neglected one is
-/// below `2^-118` times the leading one), and Leibniz's rule on `atanh(w) * (1/w)` beyond, where
-/// it does not cancel: `atanh^(j)(w) = (j-1)!/2 ((1-w)^-j + (-1)^(j-1) (1+w)^-j)`,
-/// `(1/w)^(i) = (-1)^i i! w^-(i+1)`.
+/// `k = 0` is [`atanh_over`] itself. For `k >= 1` and `|w| < 1/2` the series
+/// `sum_m w^(2m)/(2m+1)` differentiated term by term, `sum_m (2m)_k w^(2m-k)/(2m+1)` with the
+/// falling factorial `(2m)_k`, summed until the terms fall below `2^-60` of the sum (each term
+/// from the last); beyond, Leibniz's rule on `atanh(w) * (1/w)`, which does not cancel there:
+/// `atanh^(j)(w) = (j-1)!/2 ((1-w)^-j + (-1)^(j-1) (1+w)^-j)`, `(1/w)^(i) = (-1)^i i! w^-(i+1)`.
 pub fn atanh_over_derivative(w: f64, k: usize) -> f64 {
     if k == 0 {
         return atanh_over(w);
     }
     if w.abs() < 0.5 {
-        let mut s = 0.0;
-        for m in (0..60usize).rev() {
-            let p = 2 * m;
-            if p < k {
-                continue;
+        // First term: the smallest m with 2m >= k.
+        let m0 = k.div_ceil(2);
+        let p0 = 2 * m0;
+        let falling: f64 = (0..k).map(|j| (p0 - j) as f64).product();
+        let w2 = w * w;
+        let mut term = falling * w.powi((p0 - k) as i32) / (p0 + 1) as f64;
+        let mut sum = term;
+        let mut m = m0;
+        loop {
+            // term_{m+1} / term_m = w^2 (2m+2)(2m+1)/((2m+2-k)(2m+1-k)) (2m+1)/(2m+3).
+            let (a, b) = ((2 * m + 2) as f64, (2 * m + 1) as f64);
+            term *= w2 * a * b / ((a - k as f64) * (b - k as f64)) * b / (a + 1.0);
+            sum += term;
+            m += 1;
+            if term.abs() <= 8.7e-19 * sum.abs() && m > m0 + k || m > 200 {
+                return sum;
             }
-            let falling: f64 = (0..k).map(|j| (p - j) as f64).product();
-            s += falling * w.powi((p - k) as i32) / (p + 1) as f64;
         }
-        return s;
     }
     let fact = |j: usize| (1..=j).map(|v| v as f64).product::<f64>();
     let mut s = 0.0;

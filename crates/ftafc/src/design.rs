@@ -127,6 +127,19 @@ pub enum Evaluator {
     Engine,
 }
 
+impl Evaluator {
+    /// The evaluator named `auto`, `engine` or `nested` (the scenario key
+    /// `simulation.evaluator`).
+    pub fn from_name(s: &str) -> Option<Evaluator> {
+        match s {
+            "auto" => Some(Evaluator::Auto),
+            "engine" => Some(Evaluator::Engine),
+            "nested" => Some(Evaluator::Nested),
+            _ => None,
+        }
+    }
+}
+
 impl Design {
     /// The same design computed by `evaluator`.
     pub fn with_evaluator(&self, evaluator: Evaluator) -> Design {

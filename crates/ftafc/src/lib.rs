@@ -13,6 +13,7 @@
 //! | [`nussbaum`] | Nussbaum gain `N(zeta)` (§6) |
 //! | [`design`] | design constants and their checks (§7) |
 //! | [`controller`] | backstepping recursion with exact derivatives (§4, §6) |
+//! | [`engine`] | the recursion recorded once per design as an expression graph, with its derivatives, and evaluated from a flat tape (§4) |
 //! | [`plant`] | the plant class (§1) and the paper's two plants (§9) |
 //! | [`reference`] | reference signals `y_d` and their derivatives |
 //! | [`closed_loop`] | simulation of plant + controller, in error coordinates (§5a) or plant coordinates (§5), or sampled (§5b) |

@@ -162,6 +162,7 @@ struct RawSimulation {
     max_steps: Option<Spanned<i64>>,
     method: Option<Spanned<String>>,
     coordinates: Option<Spanned<String>>,
+    evaluator: Option<Spanned<String>>,
     newton_tolerance: Option<SNum>,
 }
 
@@ -227,6 +228,7 @@ pub struct Parsed {
     theta0: Vec<Located<f64>>,
     zeta0: Option<Located<f64>>,
     fuzzy: FuzzyChoice,
+    evaluator: crate::Evaluator,
     /// Simulation settings.
     pub options: SimulationOptions,
     /// `check.u_range`.
@@ -697,6 +699,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
     };
 
     let mut options = SimulationOptions::default();
+    let mut evaluator = crate::Evaluator::Auto;
     if let Some(s) = &raw.simulation {
         if let Some(v) = &s.t_end {
             options.t_end = cx.finite_positive("simulation.t_end", v)?;
@@ -739,6 +742,15 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 Coordinates::from_name,
                 "coordinates",
                 "\"error\" or \"state\"",
+            )?;
+        }
+        if let Some(e) = &s.evaluator {
+            evaluator = cx.named(
+                "simulation.evaluator",
+                e,
+                crate::design::Evaluator::from_name,
+                "evaluator",
+                "\"auto\", \"engine\" or \"nested\"",
             )?;
         }
         if let Some(v) = &s.rtol
@@ -815,6 +827,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         theta0,
         zeta0,
         fuzzy,
+        evaluator,
         options,
         u_range,
         feasibility: raw.feasibility.clone().unwrap_or_default(),
@@ -1044,7 +1057,7 @@ impl Parsed {
             FuzzyChoice::Uniform(p) => b.centers_per_state(*p),
             FuzzyChoice::Explicit(c, w) => b.fuzzy_explicit(c.clone(), w.clone()),
         };
-        b.build().ok()
+        b.build().ok().map(|d| d.with_evaluator(self.evaluator))
     }
 }
 

@@ -244,6 +244,12 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "coordinates",
         ),
         (
+            "unknown evaluator",
+            r("atol = 1e-8", "atol = 1e-8\nevaluator = \"jit\""),
+            "simulation.evaluator",
+            "evaluator",
+        ),
+        (
             "rtol below machine precision",
             r("rtol = 1e-6", "rtol = 1e-300"),
             "simulation.rtol",

@@ -230,3 +230,21 @@ fn error_and_state_coordinates_map_into_each_other() {
     }
 }
 
+/// The third-order example run by the evaluation engine (the default from n = 3) and by the
+/// nested-dual reference path: the same run up to the solver's tolerances (their Jacobians and
+/// right-hand sides differ in the last bits, so Newton's iterates do), with `u` resolved by
+/// both.
+#[test]
+fn engine_and_nested_runs_agree_on_the_third_order_example() {
+    let s = load("../../examples/third-order.toml");
+    assert!(s.design.tape().is_some(), "Auto uses the engine at n = 3");
+    let a = with(&s, Coordinates::Error, 1e-8, 1e-10);
+    let mut nested = s.clone();
+    nested.design = s.design.with_evaluator(ftafc::Evaluator::Nested);
+    assert!(nested.design.tape().is_none());
+    let b = with(&nested, Coordinates::Error, 1e-8, 1e-10);
+    let gap = state_gap(&a, &b);
+    assert!(gap < 1e-6, "states differ by {gap:e}");
+    let ug = u_gap_after_t0(&a, &b);
+    assert!(ug < 1e-5, "u after T0 differs by {ug:e} of its range");
+}
