@@ -10,7 +10,8 @@ fn main() {
         let mut runs = Vec::new();
         let evs = match std::env::var("EVAL").as_deref() {
             Ok("engine") => vec![Evaluator::Engine],
-            Ok("nested") => vec![Evaluator::Nested], Ok("auto") => vec![Evaluator::Auto],
+            Ok("nested") => vec![Evaluator::Nested],
+            Ok("auto") => vec![Evaluator::Auto],
             _ => vec![Evaluator::Nested, Evaluator::Engine],
         };
         for ev in evs {

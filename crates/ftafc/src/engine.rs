@@ -359,15 +359,34 @@ impl Real for Sym<'_> {
     }
 }
 
-/// One instruction: the op and the slots of its operands; it writes the next slot.
+/// What an instruction computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Op {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Neg,
+    Exp,
+    Tan,
+    /// `A^(k)(a)`.
+    AtanhOver,
+    /// The fuzzy shift of dimension `k` at `a`.
+    Shift,
+    /// `x_k` from `alpha_{k-1}` (slot `a`) and the leaves.
+    X,
+    /// The rounding error of `alpha_{k-1} + z_k` (slot `a` holds `alpha_{k-1}`).
+    Dz,
+}
+
+/// One instruction: the op, its parameter and the slots of its operands; it writes the next
+/// slot. Every operand slot is below the instruction's own (checked when the tape is built).
 #[derive(Clone, Copy, Debug)]
-enum Instr {
-    Un(Un, u32),
-    Bin(Bin, u32, u32),
-    /// `x_i` from `alpha_{i-1}` (slot) and the leaves.
-    X(u8, u32),
-    /// Rounding error of `alpha_{i-1} + z_i`.
-    Dz(u8, u32),
+struct Instr {
+    op: Op,
+    k: u8,
+    a: u32,
+    b: u32,
 }
 
 /// The slots of the recursion's outputs.
@@ -628,19 +647,41 @@ impl Tape {
                 continue;
             }
             let sl = |a: u32| slot[a as usize];
+            let ins = |op, k, a, b| Instr { op, k, a, b };
             let (ins, act) = match *node {
-                Node::Un(op, a) => (
-                    Instr::Un(op, sl(a)),
-                    !matches!(op, Un::Shift(_)) && active[sl(a) as usize],
-                ),
-                Node::Bin(op, a, b) => (
-                    Instr::Bin(op, sl(a), sl(b)),
-                    active[sl(a) as usize] || active[sl(b) as usize],
-                ),
-                Node::X(k, a) => (Instr::X(k, sl(a)), true),
-                Node::Dz(k, a) => (Instr::Dz(k, sl(a)), false),
+                Node::Un(op, a) => {
+                    let (op, k) = match op {
+                        Un::Neg => (Op::Neg, 0),
+                        Un::Exp => (Op::Exp, 0),
+                        Un::Tan => (Op::Tan, 0),
+                        Un::AtanhOver(k) => (Op::AtanhOver, k),
+                        Un::Shift(k) => (Op::Shift, k),
+                    };
+                    (
+                        ins(op, k, sl(a), sl(a)),
+                        op != Op::Shift && active[sl(a) as usize],
+                    )
+                }
+                Node::Bin(op, a, b) => {
+                    let op = match op {
+                        Bin::Add => Op::Add,
+                        Bin::Sub => Op::Sub,
+                        Bin::Mul => Op::Mul,
+                        Bin::Div => Op::Div,
+                    };
+                    (
+                        ins(op, 0, sl(a), sl(b)),
+                        active[sl(a) as usize] || active[sl(b) as usize],
+                    )
+                }
+                Node::X(k, a) => (ins(Op::X, k, sl(a), sl(a)), true),
+                Node::Dz(k, a) => (ins(Op::Dz, k, sl(a), sl(a)), false),
                 _ => continue,
             };
+            assert!(
+                ins.a < next && ins.b < next,
+                "an operand is computed before its instruction"
+            );
             slot[i] = next;
             next += 1;
             code.push(ins);
@@ -793,47 +834,31 @@ impl Tape {
                     if a == 0.0 {
                         continue;
                     }
-                    match *ins {
-                        Instr::Bin(op, p, q) => {
-                            let (p, q) = (p as usize, q as usize);
-                            match op {
-                                Bin::Add => {
-                                    adj[p] += a;
-                                    adj[q] += a;
-                                }
-                                Bin::Sub => {
-                                    adj[p] += a;
-                                    adj[q] -= a;
-                                }
-                                Bin::Mul => {
-                                    adj[p] += a * v[q];
-                                    adj[q] += a * v[p];
-                                }
-                                Bin::Div => {
-                                    adj[p] += a / v[q];
-                                    adj[q] -= a * v[me] / v[q];
-                                }
-                            }
+                    let (p, q) = (ins.a as usize, ins.b as usize);
+                    match ins.op {
+                        Op::Add => {
+                            adj[p] += a;
+                            adj[q] += a;
                         }
-                        Instr::Un(op, p) => {
-                            let f = match op {
-                                Un::Neg => -1.0,
-                                Un::Exp => v[me],
-                                Un::Tan => 1.0 + v[me] * v[me],
-                                Un::AtanhOver(d) => crate::barrier::atanh_over_derivative(
-                                    v[p as usize],
-                                    d as usize + 1,
-                                ),
-                                Un::Shift(_) => 0.0,
-                            };
-                            adj[p as usize] += a * f;
+                        Op::Sub => {
+                            adj[p] += a;
+                            adj[q] -= a;
                         }
-                        Instr::X(_, al) => {
+                        Op::Mul => {
+                            adj[p] += a * v[q];
+                            adj[q] += a * v[p];
+                        }
+                        Op::Div => {
+                            adj[p] += a / v[q];
+                            adj[q] -= a * v[me] / v[q];
+                        }
+                        Op::X => {
                             if let Leaves::Error(..) = leaves {
-                                adj[al as usize] += a;
+                                adj[p] += a;
                             }
                         }
-                        Instr::Dz(..) => {}
+                        Op::Dz => {}
+                        op => adj[p] += a * unary_derivative(op, ins.k, v[p], v[me]),
                     }
                 }
                 f64::EPSILON * v.iter().zip(&adj).map(|(v, a)| (v * a).abs()).sum::<f64>()
@@ -864,43 +889,42 @@ impl Tape {
             };
         }
         let first = self.first as usize;
+        assert_eq!(v.len(), first + self.code.len());
         for (k, ins) in self.code.iter().enumerate() {
-            let r = |s: u32| v[s as usize];
-            let val = match *ins {
-                Instr::Bin(op, a, b) => {
-                    let (a, b) = (r(a), r(b));
-                    match op {
-                        Bin::Add => a + b,
-                        Bin::Sub => a - b,
-                        Bin::Mul => a * b,
-                        Bin::Div => a / b,
-                    }
-                }
-                Instr::Un(op, a) => {
-                    let a = r(a);
-                    match op {
-                        Un::Neg => -a,
-                        Un::Exp => a.exp(),
-                        Un::Tan => a.tan(),
-                        Un::AtanhOver(d) => crate::barrier::atanh_over_derivative(a, d as usize),
-                        Un::Shift(dim) => self.fuzzy.shift(dim as usize, a),
-                    }
-                }
-                Instr::X(i, al) => match leaves {
-                    Leaves::State(x) => x[i as usize - 1].re(),
-                    Leaves::Error(_, z) => r(al) + z[i as usize - 1].re(),
+            // SAFETY: `compile` asserts that every operand slot is below the slot the
+            // instruction writes, `first + k`, which is below `v.len()` (asserted above).
+            let (a, b) = unsafe {
+                (
+                    *v.get_unchecked(ins.a as usize),
+                    *v.get_unchecked(ins.b as usize),
+                )
+            };
+            let val = match ins.op {
+                Op::Add => a + b,
+                Op::Sub => a - b,
+                Op::Mul => a * b,
+                Op::Div => a / b,
+                Op::Neg => -a,
+                Op::Exp => a.exp(),
+                Op::Tan => a.tan(),
+                Op::AtanhOver => crate::barrier::atanh_over_derivative(a, ins.k as usize),
+                Op::Shift => self.fuzzy.shift(ins.k as usize, a),
+                Op::X => match leaves {
+                    Leaves::State(x) => x[ins.k as usize - 1].re(),
+                    Leaves::Error(_, z) => a + z[ins.k as usize - 1].re(),
                 },
-                Instr::Dz(i, al) => match leaves {
+                Op::Dz => match leaves {
                     Leaves::State(_) => 0.0,
                     Leaves::Error(_, z) => {
-                        let (a, z) = (r(al), z[i as usize - 1].re());
+                        let z = z[ins.k as usize - 1].re();
                         let x = a + z;
                         let bz = x - a;
                         (a - (x - bz)) + (z - bz)
                     }
                 },
             };
-            v[first + k] = val;
+            // SAFETY: as above, `first + k < v.len()`.
+            unsafe { *v.get_unchecked_mut(first + k) = val };
         }
     }
 
@@ -912,6 +936,7 @@ impl Tape {
         t: &mut [f64],
         k: usize,
     ) {
+        assert!(v.len() == self.slots && t.len() == self.slots * k);
         for &(s, inp) in &self.inputs {
             let dst = &mut t[s as usize * k..(s as usize + 1) * k];
             match inp {
@@ -932,71 +957,74 @@ impl Tape {
             }
             let (lo, hi) = t.split_at_mut(me * k);
             let dst = &mut hi[..k];
-            let ta = |s: u32| &lo[s as usize * k..(s as usize + 1) * k];
-            match *ins {
-                Instr::Bin(op, a, b) => {
-                    let (va, vb) = (v[a as usize], v[b as usize]);
-                    let (da, db) = (ta(a), ta(b));
-                    match op {
-                        Bin::Add => {
-                            for c in 0..k {
-                                dst[c] = da[c] + db[c];
-                            }
-                        }
-                        Bin::Sub => {
-                            for c in 0..k {
-                                dst[c] = da[c] - db[c];
-                            }
-                        }
-                        Bin::Mul => {
-                            for c in 0..k {
-                                dst[c] = da[c] * vb + va * db[c];
-                            }
-                        }
-                        Bin::Div => {
-                            let inv = 1.0 / vb;
-                            let q = v[me];
-                            for c in 0..k {
-                                dst[c] = (da[c] - q * db[c]) * inv;
-                            }
-                        }
-                    }
-                }
-                Instr::Un(op, a) => {
-                    let va = v[a as usize];
-                    let f = match op {
-                        Un::Neg => -1.0,
-                        Un::Exp => v[me],
-                        Un::Tan => 1.0 + v[me] * v[me],
-                        Un::AtanhOver(d) => {
-                            crate::barrier::atanh_over_derivative(va, d as usize + 1)
-                        }
-                        Un::Shift(_) => 0.0,
-                    };
-                    let da = ta(a);
+            // SAFETY: operand slots are below `me` (asserted by `compile`), so their tangents
+            // lie in `lo`, which holds `me * k` values; `v` has a value for every slot.
+            let ta = |s: u32| unsafe { lo.get_unchecked(s as usize * k..(s as usize + 1) * k) };
+            let (va, vb) = unsafe {
+                (
+                    *v.get_unchecked(ins.a as usize),
+                    *v.get_unchecked(ins.b as usize),
+                )
+            };
+            let (da, db) = (ta(ins.a), ta(ins.b));
+            match ins.op {
+                Op::Add => {
                     for c in 0..k {
-                        dst[c] = f * da[c];
+                        dst[c] = da[c] + db[c];
                     }
                 }
-                Instr::X(i, al) => {
+                Op::Sub => {
+                    for c in 0..k {
+                        dst[c] = da[c] - db[c];
+                    }
+                }
+                Op::Mul => {
+                    for c in 0..k {
+                        dst[c] = da[c] * vb + va * db[c];
+                    }
+                }
+                Op::Div => {
+                    let inv = 1.0 / vb;
+                    let q = v[me];
+                    for c in 0..k {
+                        dst[c] = (da[c] - q * db[c]) * inv;
+                    }
+                }
+                Op::X => {
                     let s = &mut seed[..k];
                     match leaves {
-                        Leaves::State(x) => x[i as usize - 1].tangent(s),
-                        Leaves::Error(_, z) => z[i as usize - 1].tangent(s),
-                    }
-                    let da = ta(al);
-                    match leaves {
-                        Leaves::State(_) => dst.copy_from_slice(s),
-                        Leaves::Error(..) => {
+                        Leaves::State(x) => {
+                            x[ins.k as usize - 1].tangent(s);
+                            dst.copy_from_slice(s);
+                        }
+                        Leaves::Error(_, z) => {
+                            z[ins.k as usize - 1].tangent(s);
                             for c in 0..k {
                                 dst[c] = da[c] + s[c];
                             }
                         }
                     }
                 }
-                Instr::Dz(..) => {}
+                Op::Dz => {}
+                op => {
+                    let f = unary_derivative(op, ins.k, va, v[me]);
+                    for c in 0..k {
+                        dst[c] = f * da[c];
+                    }
+                }
             }
         }
+    }
+}
+
+/// The derivative of a unary op at operand `a` with result `r`.
+fn unary_derivative(op: Op, k: u8, a: f64, r: f64) -> f64 {
+    match op {
+        Op::Neg => -1.0,
+        Op::Exp => r,
+        Op::Tan => 1.0 + r * r,
+        Op::AtanhOver => crate::barrier::atanh_over_derivative(a, k as usize + 1),
+        _ => 0.0,
     }
 }
 
