@@ -891,14 +891,7 @@ impl Tape {
         let first = self.first as usize;
         assert_eq!(v.len(), first + self.code.len());
         for (k, ins) in self.code.iter().enumerate() {
-            // SAFETY: `compile` asserts that every operand slot is below the slot the
-            // instruction writes, `first + k`, which is below `v.len()` (asserted above).
-            let (a, b) = unsafe {
-                (
-                    *v.get_unchecked(ins.a as usize),
-                    *v.get_unchecked(ins.b as usize),
-                )
-            };
+            let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
             let val = match ins.op {
                 Op::Add => a + b,
                 Op::Sub => a - b,
@@ -923,8 +916,7 @@ impl Tape {
                     }
                 },
             };
-            // SAFETY: as above, `first + k < v.len()`.
-            unsafe { *v.get_unchecked_mut(first + k) = val };
+            v[first + k] = val;
         }
     }
 
@@ -957,15 +949,8 @@ impl Tape {
             }
             let (lo, hi) = t.split_at_mut(me * k);
             let dst = &mut hi[..k];
-            // SAFETY: operand slots are below `me` (asserted by `compile`), so their tangents
-            // lie in `lo`, which holds `me * k` values; `v` has a value for every slot.
-            let ta = |s: u32| unsafe { lo.get_unchecked(s as usize * k..(s as usize + 1) * k) };
-            let (va, vb) = unsafe {
-                (
-                    *v.get_unchecked(ins.a as usize),
-                    *v.get_unchecked(ins.b as usize),
-                )
-            };
+            let ta = |s: u32| &lo[s as usize * k..(s as usize + 1) * k];
+            let (va, vb) = (v[ins.a as usize], v[ins.b as usize]);
             let (da, db) = (ta(ins.a), ta(ins.b));
             match ins.op {
                 Op::Add => {

@@ -42,6 +42,7 @@
 //! assert!(run.completed() && run.metrics().funnel_held);
 //! ```
 
+#![forbid(unsafe_code)]
 // Index loops mirror the paper's subscripts; `!(a < b)` is deliberate: it also catches NaN.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 

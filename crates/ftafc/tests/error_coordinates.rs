@@ -204,6 +204,8 @@ fn error_form_jacobian_matches_central_differences() {
     check_jacobian(&example(1), 5.0);
     check_jacobian(&example(2), 5.0);
     check_jacobian(&load("../../examples/third-order.toml"), 5.0);
+    // Fourth order: the evaluation engine's tangents through three recorded gradient layers.
+    check_jacobian(&load("tests/data/fourth-order-mu1.toml"), 5.0);
 }
 
 #[test]
