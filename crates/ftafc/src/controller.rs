@@ -223,6 +223,19 @@ pub(crate) struct Signals<D> {
     pub(crate) dz: [D; MAXN],
 }
 
+impl<D: Copy> Signals<D> {
+    /// Every signal set to `v`.
+    pub(crate) fn splat(v: D) -> Self {
+        Signals {
+            x: [v; MAXN],
+            yd: [v; MAXN + 1],
+            mu: [v; MAXN + 1],
+            th: [v; MAXN],
+            dz: [v; MAXN],
+        }
+    }
+}
+
 /// What steps `1..i` produce, in the scalar they were evaluated in.
 #[derive(Clone, Copy)]
 pub(crate) struct StepOut<D> {
@@ -765,14 +778,7 @@ impl Design {
         }
         let mut mu = [0.0; MAXN + 1];
         self.performance.derivatives(t, &mut mu[..n + 1]);
-        let zero = D::from(0.0);
-        let mut s = Signals {
-            x: [zero; MAXN],
-            yd: [zero; MAXN + 1],
-            mu: [zero; MAXN + 1],
-            th: [zero; MAXN],
-            dz: [zero; MAXN],
-        };
+        let mut s = Signals::splat(D::from(0.0));
         s.x[..x.len()].copy_from_slice(x);
         s.th[..n].copy_from_slice(theta);
         for j in 0..=n {
@@ -894,13 +900,7 @@ pub fn signal_count(m: usize) -> usize {
 }
 
 fn signals_from_slice(m: usize, v: &[f64]) -> Signals<f64> {
-    let mut s = Signals {
-        x: [0.0; MAXN],
-        yd: [0.0; MAXN + 1],
-        mu: [0.0; MAXN + 1],
-        th: [0.0; MAXN],
-        dz: [0.0; MAXN],
-    };
+    let mut s = Signals::splat(0.0);
     for j in 1..=m {
         s.x[j - 1] = v[idx_x(j)];
         s.th[j - 1] = v[idx_th(m, j)];

@@ -531,13 +531,7 @@ impl Tape {
         let n = design.order();
         let rec = Recorder::default();
         let zero = Sym::C(0.0);
-        let mut s = Signals {
-            x: [zero; MAXN],
-            yd: [zero; MAXN + 1],
-            mu: [zero; MAXN + 1],
-            th: [zero; MAXN],
-            dz: [zero; MAXN],
-        };
+        let mut s = Signals::splat(zero);
         s.x[0] = rec.input(Input::X1);
         for j in 0..=n {
             s.yd[j] = rec.input(Input::Yd(j as u8));
