@@ -571,17 +571,6 @@ impl Design {
         if engine { self.engine.get(self) } else { None }
     }
 
-    /// The tape for an evaluation over `T`: as [`Design::tape`], except that with
-    /// [`Evaluator::Auto`] derivatives (a `T` with tangents) always go through the engine,
-    /// which computes them faster at every order.
-    fn tape_for<T: Tangent>(&self) -> Option<&Tape> {
-        if T::K > 0 && self.evaluator == Evaluator::Auto {
-            self.engine.get(self)
-        } else {
-            self.tape()
-        }
-    }
-
     /// [`Design::evaluate`] over `f64` or a first-order dual number, by the evaluation engine
     /// where the design uses it ([`Design::tape`]) and by nested dual numbers otherwise.
     pub fn evaluate_in<T: Tangent>(
@@ -592,7 +581,7 @@ impl Design {
         theta: &[T],
         zeta: T,
     ) -> Result<Evaluation<T>, Fault> {
-        let Some(tape) = self.tape_for::<T>() else {
+        let Some(tape) = self.tape() else {
             return self.evaluate_generic(t, x, yd, theta, zeta);
         };
         let n = self.n;
@@ -655,7 +644,7 @@ impl Design {
         theta: &[T],
         zeta: T,
     ) -> Result<ErrorEvaluation<T>, Fault> {
-        let Some(tape) = self.tape_for::<T>() else {
+        let Some(tape) = self.tape() else {
             return self.evaluate_error_with(rebuild, t, x1, z, yd, theta, zeta);
         };
         let (_, mu, zz) = self.error_signals(t, x1, z, yd, theta, zeta)?;

@@ -81,6 +81,7 @@ fn u_after_t0_is_resolved_at_the_default_tolerances() {
         let default = with(&s, Coordinates::Error, s.options.rtol, s.options.atol);
         let gap = u_gap_after_t0(&default, &fine);
         assert!(gap < 1e-3, "example {n}: u off by {gap:e} of its range");
+        eprintln!("example {n}: u after T0 off by {gap:.2e} of its range");
         // The estimate says so too, and the state form's u is flagged as unresolved.
         let est = default.u_error.unwrap();
         assert_eq!(est.resolved(), Some(true), "example {n}: {est:?}");
