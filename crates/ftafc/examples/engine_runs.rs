@@ -1,3 +1,10 @@
+//! Runs scenario files with the nested-dual and the engine evaluators and prints the wall time,
+//! the solver statistics and how far the two trajectories are apart.
+//!
+//! `cargo run --release -p ftafc --example engine_runs -- examples/third-order.toml`
+//! (`EVAL=engine|nested|auto` runs one evaluator; `RHS=<file>` times one error-coordinate
+//! right-hand side and one Jacobian at the initial point instead.)
+
 use ftafc::Evaluator;
 use std::time::Instant;
 
