@@ -522,7 +522,7 @@ thread_local! {
 }
 
 /// Largest graph the recorder builds before it gives up (the nested path is then used).
-const MAX_NODES: usize = 20_000_000;
+const MAX_NODES: usize = 2_000_000;
 
 impl Tape {
     /// Records and compiles the recursion of `design`. `None` if the recording finds the
