@@ -584,9 +584,8 @@ impl Design {
         let Some(tape) = self.tape() else {
             return self.evaluate_generic(t, x, yd, theta, zeta);
         };
-        let n = self.n;
-        let (s, mu) = self.signals(t, x, n, yd, theta, zeta)?;
-        let o = tape.run(Leaves::State(&s.x[..n]), yd, &mu, theta, false)?;
+        let mu = self.check_inputs(t, x, self.n, yd, theta, zeta)?;
+        let o = tape.run(Leaves::State(x), yd, &mu, theta, None)?;
         self.finish(o.out, mu, zeta)
     }
 
@@ -647,29 +646,22 @@ impl Design {
         let Some(tape) = self.tape() else {
             return self.evaluate_error_with(rebuild, t, x1, z, yd, theta, zeta);
         };
-        let (_, mu, zz) = self.error_signals(t, x1, z, yd, theta, zeta)?;
-        let o = tape.run(Leaves::Error(x1, &zz), yd, &mu, theta, true)?;
+        let zz = self.check_errors(z)?;
+        let mu = self.check_inputs(t, &[x1], 1, yd, theta, zeta)?;
+        let mut grads = [[T::from(0.0); MAXV]; MAXN];
+        let o = tape.run(Leaves::Error(x1, &zz), yd, &mu, theta, Some(&mut grads))?;
         let ev = self.finish(o.out, mu, zeta)?;
         Ok(ErrorEvaluation {
             x: o.x,
             ev,
-            grads: o.grads,
+            grads,
             yd: pad_yd(yd),
         })
     }
 
-    /// The checked inputs of an error-coordinate evaluation: signals, `mu^(0..n)` and
-    /// `z` laid out as `[_, z_2..z_n]`.
-    #[allow(clippy::type_complexity)]
-    fn error_signals<D: Scalar>(
-        &self,
-        t: f64,
-        x1: D,
-        z: &[D],
-        yd: &[f64],
-        theta: &[D],
-        zeta: D,
-    ) -> Result<(Signals<D>, [f64; MAXN + 1], [D; MAXN]), Fault> {
+    /// Checks the errors `z = [z_2..z_n]` of an error-coordinate evaluation and lays them out
+    /// as `[_, z_2..z_n]`.
+    fn check_errors<D: Scalar>(&self, z: &[D]) -> Result<[D; MAXN], Fault> {
         let n = self.n;
         if z.len() != n - 1 {
             return Err(Fault::Length {
@@ -681,10 +673,9 @@ impl Design {
         if z.iter().any(|v| !v.re().is_finite()) {
             return Err(Fault::NonFinite { what: "z" });
         }
-        let (s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
         let mut zz = [D::from(0.0); MAXN];
         zz[1..n].copy_from_slice(z);
-        Ok((s, mu, zz))
+        Ok(zz)
     }
 
     /// [`Design::evaluate_error_generic`] by nested dual numbers, with the recursion of the
@@ -701,7 +692,8 @@ impl Design {
         zeta: D,
     ) -> Result<ErrorEvaluation<D>, Fault> {
         let n = self.n;
-        let (mut s, mu, zz) = self.error_signals(t, x1, z, yd, theta, zeta)?;
+        let zz = self.check_errors(z)?;
+        let (mut s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
         let zero = D::from(0.0);
         let mut grads = [[zero; MAXV]; MAXN];
         let o = on_stack::<D, _>(n, || rebuild(self, &mut s, &zz, &mut grads))?;
@@ -716,10 +708,10 @@ impl Design {
         })
     }
 
-    /// Checks the inputs of an evaluation and lays out its signals; `x` may hold only the
-    /// leading states (the rest are rebuilt by the caller). Returns the signals and
+    /// Checks the inputs of an evaluation (lengths, finiteness, `|x_i| < k_ci`); `x` may hold
+    /// only the leading `nx` states (the rest are rebuilt by the caller). Returns
     /// `mu^(0..n)(t)`.
-    fn signals<D: Scalar>(
+    fn check_inputs<D: Scalar>(
         &self,
         t: f64,
         x: &[D],
@@ -727,7 +719,7 @@ impl Design {
         yd: &[f64],
         theta: &[D],
         zeta: D,
-    ) -> Result<(Signals<D>, [f64; MAXN + 1]), Fault> {
+    ) -> Result<[f64; MAXN + 1], Fault> {
         let n = self.n;
         for (what, got, expected) in [
             ("x", x.len(), nx),
@@ -767,6 +759,21 @@ impl Design {
         }
         let mut mu = [0.0; MAXN + 1];
         self.performance.derivatives(t, &mut mu[..n + 1]);
+        Ok(mu)
+    }
+
+    /// [`Design::check_inputs`] and the signals laid out for the nested recursion.
+    fn signals<D: Scalar>(
+        &self,
+        t: f64,
+        x: &[D],
+        nx: usize,
+        yd: &[f64],
+        theta: &[D],
+        zeta: D,
+    ) -> Result<(Signals<D>, [f64; MAXN + 1]), Fault> {
+        let n = self.n;
+        let mu = self.check_inputs(t, x, nx, yd, theta, zeta)?;
         let mut s = Signals::splat(D::from(0.0));
         s.x[..x.len()].copy_from_slice(x);
         s.th[..n].copy_from_slice(theta);

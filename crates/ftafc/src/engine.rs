@@ -205,20 +205,16 @@ impl Recorder {
                         }
                     }
                 }
-                Node::Un(op, p) => {
-                    let sp = self.sym(p);
-                    match op {
-                        Un::Neg => acc(&mut adj, p, -a),
-                        Un::Exp => acc(&mut adj, p, a * me),
-                        Un::Tan => acc(&mut adj, p, a * (me * me + 1.0)),
-                        Un::AtanhOver(k) => {
-                            let d = Sym::N(self.push(Node::Un(Un::AtanhOver(k + 1), p)), self);
-                            acc(&mut adj, p, a * d)
-                        }
-                        Un::Shift(_) => {}
+                Node::Un(op, p) => match op {
+                    Un::Neg => acc(&mut adj, p, -a),
+                    Un::Exp => acc(&mut adj, p, a * me),
+                    Un::Tan => acc(&mut adj, p, a * (me * me + 1.0)),
+                    Un::AtanhOver(k) => {
+                        let d = Sym::N(self.push(Node::Un(Un::AtanhOver(k + 1), p)), self);
+                        acc(&mut adj, p, a * d)
                     }
-                    let _ = sp;
-                }
+                    Un::Shift(_) => {}
+                },
                 _ => {}
             }
         }
@@ -513,7 +509,6 @@ impl<const K: usize> Tangent for DualSVec<f64, K> {
 pub(crate) struct TapeOut<T> {
     pub(crate) out: StepOut<T>,
     pub(crate) x: [T; MAXN],
-    pub(crate) grads: [[T; MAXV]; MAXN],
 }
 
 thread_local! {
@@ -730,15 +725,16 @@ impl Tape {
     }
 
     /// Evaluates the recursion at the leaves, `y_d^(0..n)` and `mu^(0..n)`, with thetahat
-    /// `th`; in the scalar `T` (its tangents carried forward). Returns the first failed check
-    /// in the order of the recursion, as the reference path does.
+    /// `th`; in the scalar `T` (its tangents carried forward), writing the gradient of every
+    /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
+    /// recursion, as the reference path does.
     pub(crate) fn run<T: Tangent>(
         &self,
         leaves: Leaves<'_, T>,
         yd: &[f64],
         mu: &[f64],
         th: &[T],
-        want_grads: bool,
+        grads: Option<&mut [[T; MAXV]; MAXN]>,
     ) -> Result<TapeOut<T>, Fault> {
         SCRATCH.with(|cell| {
             let mut scratch = cell.borrow_mut();
@@ -780,15 +776,14 @@ impl Tape {
                 o.theta_dot[i] = get(self.out.theta_dot[i]);
                 x[i] = get(self.out.x[i]);
             }
-            let mut grads = [[zero; MAXV]; MAXN];
-            if want_grads {
+            if let Some(grads) = grads {
                 for (m, g) in self.out.grads.iter().enumerate() {
                     for (c, &s) in g.iter().enumerate() {
                         grads[m][c] = get(s);
                     }
                 }
             }
-            Ok(TapeOut { out: o, x, grads })
+            Ok(TapeOut { out: o, x })
         })
     }
 
