@@ -6,8 +6,9 @@ mod report;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use ftafc::Trajectory;
+use ftafc::output;
 use ftafc::scenario::{self, Scenario, Status};
-use ftafc::{ControllerState, Trajectory};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -174,7 +175,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
             let parsed = scenario::parse(&text, &file.display().to_string())?;
             let failed_assumptions = parsed.clone();
             let mut scn = scenario::finish(parsed)?;
-            scn.name = printable(&scn.name);
+            scn.name = output::printable(&scn.name);
             let failed = scenario::failed_checks(&failed_assumptions, &scn);
             if !failed.is_empty() {
                 for c in &failed {
@@ -303,7 +304,7 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
                 o.interrupt = Some(flag.clone());
                 let traj = scn.simulate_with(o);
                 let (holds, run) = match &traj {
-                    Ok(t) => (t.held(), report::trial(t)),
+                    Ok(t) => (t.held(), output::trial(t)),
                     Err(e) => (
                         false,
                         json!({ "status": "error", "message": e.to_string() }),
@@ -348,10 +349,10 @@ fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Result<
         "t_end": scn.options.t_end,
         "bounds": [lo, hi],
         "ratio": ftafc::implementation::SEARCH_RATIO,
-        "implementation": report::implementation(Some(&base)),
+        "implementation": output::implementation(Some(&base)),
         "largest_sample_time": largest,
         "smallest_failing_sample_time": if interrupted { None } else { search.smallest_failing },
-        "estimate_2_over_lambda_max": estimate.map(report::num),
+        "estimate_2_over_lambda_max": estimate.map(output::num),
         "interrupted": interrupted,
         "runs": runs,
         "wall_time_s": wall,
@@ -390,7 +391,7 @@ fn read(file: &Path) -> Result<String> {
 fn load(file: &Path) -> Result<Scenario> {
     let text = read(file)?;
     let mut scn = scenario::load(&text, &file.display().to_string())?;
-    scn.name = printable(&scn.name);
+    scn.name = output::printable(&scn.name);
     Ok(scn)
 }
 
@@ -455,31 +456,15 @@ fn run_to(
     let traj =
         watched(|| scn.simulate_with(options)).map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
-    let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
-    let t0 = scn.design.performance().t0();
-    let worst = |after: bool| {
-        cond.iter()
-            .filter(|p| !after || p.t >= t0)
-            .fold((0.0f64, 0.0f64), |(a, b), p| {
-                (a.max(p.stiffness), b.max(p.max_du_dx))
-            })
-    };
-    let (stiff, gain) = worst(false);
-    let (stiff_after, gain_after) = worst(true);
-    let mut extra = serde_json::Map::new();
-    extra.insert("max_stiffness".into(), report::num(stiff));
-    extra.insert("max_abs_du_dx".into(), report::num(gain));
-    extra.insert("max_stiffness_after_T0".into(), report::num(stiff_after));
-    extra.insert("max_abs_du_dx_after_T0".into(), report::num(gain_after));
-    extra.insert("conditioning_points".into(), json!(cond.len()));
     let figdir = out.join("figures");
     std::fs::create_dir_all(&figdir)
         .with_context(|| format!("cannot create {}", figdir.display()))?;
-    report::write_atomic(&out.join("trajectory.csv"), report::csv(&traj).as_bytes())?;
-    let summary = report::summary(scn, &traj, wall, extra);
+    report::write_atomic(&out.join("trajectory.csv"), output::csv(&traj).as_bytes())?;
+    let summary = output::run_summary(scn, &traj, wall);
     let text = serde_json::to_string_pretty(&summary)? + "\n";
     report::write_atomic(&out.join("summary.json"), text.as_bytes())?;
     if !traj.samples.is_empty() {
+        let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
         let st: Vec<(f64, f64)> = cond.iter().map(|p| (p.t, p.stiffness)).collect();
         for (kind, fig) in figures::figures(&traj, &scn.name, Some(&st)) {
             if let Some((_, file)) = names.iter().find(|(k, _)| *k == kind) {
@@ -694,39 +679,7 @@ fn reproduce(out: &Path) -> Result<u8> {
 
 fn eval(file: &Path, t: f64, x: &[f64], theta: Option<Vec<f64>>, zeta: Option<f64>) -> Result<u8> {
     let scn = load(file)?;
-    let n = scn.design.order();
-    if x.len() != n {
-        bail!("--x has {} values, expected n = {n}", x.len());
-    }
-    let theta = theta.unwrap_or_else(|| scn.state0.theta().to_vec());
-    if theta.len() != n {
-        bail!("--theta has {} values, expected n = {n}", theta.len());
-    }
-    if !t.is_finite() || x.iter().chain(&theta).any(|v| !v.is_finite()) {
-        bail!("--t, --x and --theta must be finite numbers");
-    }
-    let zeta = zeta.unwrap_or(scn.state0.zeta);
-    // Validated like controller.theta0 and zeta0 (SPEC §7: thetahat >= 0, finite).
-    let st =
-        ControllerState::new(&theta, zeta).map_err(|e| anyhow::anyhow!("--theta/--zeta: {e}"))?;
-    let mut yd = vec![0.0; n + 1];
-    ftafc::Reference::derivatives(&scn.reference, t, &mut yd);
-    let o = scn
-        .design
-        .evaluate(t, x, &yd, &st)
-        .map_err(|f| anyhow::anyhow!("the controller cannot be evaluated at t = {t}: {f}"))?;
-    let v = json!({
-        "t": t,
-        "u": o.u,
-        "alpha": o.alpha(),
-        "z": o.z(),
-        "e": o.e,
-        "mu": o.mu()[0],
-        "mu_derivatives": o.mu(),
-        "yd_derivatives": yd,
-        "theta_dot": o.theta_dot(),
-        "zeta_dot": o.zeta_dot,
-    });
+    let v = output::evaluation(&scn, t, x, theta.as_deref(), zeta)?;
     say!("{}", serde_json::to_string_pretty(&v)?);
     Ok(0)
 }
@@ -734,20 +687,13 @@ fn eval(file: &Path, t: f64, x: &[f64], theta: Option<Vec<f64>>, zeta: Option<f6
 fn check(file: &Path) -> Result<u8> {
     let text = read(file)?;
     let name = file.display().to_string();
-    let parsed = match scenario::parse(&text, &name) {
-        Ok(p) => p,
+    let lines = match scenario::check(&text, &name) {
+        Ok(l) => l,
         Err(e) => {
             say!("fail  {:<18} {e}", "parse");
             return Ok(EXIT_BAD);
         }
     };
-    let mut lines = scenario::rules(&parsed);
-    lines.extend(scenario::assumption_checks(&parsed));
-    if !lines.iter().any(|l| l.status == Status::Fail)
-        && let Ok(scn) = scenario::finish(parsed.clone())
-    {
-        lines.extend(scenario::conditioning_checks(&scn).0);
-    }
     let mut code = 0;
     for l in &lines {
         say!("{}", check_line(&name, &text, l));
@@ -761,16 +707,9 @@ fn check(file: &Path) -> Result<u8> {
 /// One line of `ftafc check`: verdict, rule, the place (for a warning or failure), the key and
 /// the message.
 fn check_line(file: &str, text: &str, l: &scenario::CheckLine) -> String {
-    // A line without its own place is placed at its key (`plant.f`, `controller.direction`).
-    let place = l.location.or_else(|| {
-        let key = if l.key == "plant" {
-            "plant.f"
-        } else {
-            l.key.as_str()
-        };
-        scenario::locate_key(text, key)
-    });
-    let loc = match (l.status, place) {
+    let mut l = l.clone();
+    scenario::place(text, &mut l);
+    let loc = match (l.status, l.location) {
         (Status::Pass, _) | (_, None) => String::new(),
         (_, Some((line, col))) => format!("{file}:{line}:{col}: "),
     };
@@ -787,24 +726,11 @@ fn check_line(file: &str, text: &str, l: &scenario::CheckLine) -> String {
     )
 }
 
-/// A name as it may be shown on a terminal or in a figure: control characters escaped.
-fn printable(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_control() {
-                c.escape_unicode().to_string()
-            } else {
-                c.to_string()
-            }
-        })
-        .collect()
-}
-
 fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBuf>) -> Result<u8> {
     use ftafc::feasibility::{Problem, funnel_fraction, simulate};
     let text = read(file)?;
     let mut scn = scenario::load(&text, &file.display().to_string())?;
-    scn.name = printable(&scn.name);
+    scn.name = output::printable(&scn.name);
     let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|(k, m)| {
         let (line, col) = scenario::locate_key(&text, &k).unwrap_or((1, 1));
         anyhow::anyhow!("{}:{line}:{col}: {k}: {m}", file.display())
@@ -894,7 +820,7 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
                 },
                 "settings": { "k_bounds": set.k_bounds, "samples": set.samples, "verify_samples": set.verify_samples, "seed": set.seed, "margin": set.margin },
                 "constraints": rep.constraints.iter().map(|c| json!({
-                    "index": c.index, "k_c": c.bound, "sup_abs_alpha": report::num(c.sup), "margin": report::num(c.margin),
+                    "index": c.index, "k_c": c.bound, "sup_abs_alpha": output::num(c.sup), "margin": output::num(c.margin),
                     "worst_point": c.worst_point, "worst_signals": c.worst_signals,
                 })).collect::<Vec<_>>(),
             });
@@ -946,8 +872,8 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
             let json = json!({
                 "mode": "simulate", "scenario": scn.name, "gains": rep.gains, "runs": rep.runs,
                 "all_completed": rep.all_completed, "feasible": ok,
-                "state_margins": rep.state_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
-                "alpha_margins": rep.alpha_margins.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+                "state_margins": rep.state_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+                "alpha_margins": rep.alpha_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
                 "settings": { "margin": sim.margin, "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
             });
             (ok.then_some(rep.gains), json)
@@ -1021,8 +947,8 @@ fn feasibility(file: &Path, mode: Mode, apply: Option<&Path>, out: Option<PathBu
             "status": if run.completed() { "completed" } else { "stopped" },
             "stop_reason": run.stop.as_ref().map(|r| r.to_string()),
             "held": run.held(),
-            "constraint_margin": m.constraint_margin.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
-            "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| report::num(v)).collect::<Vec<_>>(),
+            "constraint_margin": m.constraint_margin.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+            "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
         });
         json["applied"] = verdict;
         if !run.held() {

@@ -6,7 +6,7 @@
 use crate::report;
 use anyhow::{Context, Result, bail};
 use ftafc::scenario;
-use ftafc::sweep::{MAX_RUNS, Sweep, csv_field};
+use ftafc::sweep::{MAX_RUNS, RunStatus, Sweep, header};
 use rayon::prelude::*;
 use serde_json::json;
 use sha2::{Digest, Sha256};
@@ -62,33 +62,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((k, n))
 }
 
-/// The columns of `runs.csv` after the varied keys.
-fn metric_columns(n: usize) -> Vec<String> {
-    let mut h: Vec<String> = [
-        "status",
-        "stop_reason",
-        "t_stop",
-        "funnel_held",
-        "settled",
-        "max_abs_z1_after_T0",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    h.extend((1..=n).map(|i| format!("constraint_margin_x{i}")));
-    h.extend((1..n).map(|i| format!("virtual_control_margin_alpha{i}")));
-    h.extend(
-        ["max_abs_u", "u_error_estimate", "steps", "wall_time_s"]
-            .iter()
-            .map(|s| s.to_string()),
-    );
-    h
-}
-
-fn opt(v: Option<f64>) -> String {
-    v.map_or(String::new(), |x| format!("{x:?}"))
-}
-
 /// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run.
 fn keep_run(
     dir: &Path,
@@ -99,8 +72,8 @@ fn keep_run(
 ) -> Result<()> {
     let d = dir.join("runs").join(index.to_string());
     std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
-    report::write_atomic(&d.join("trajectory.csv"), report::csv(t).as_bytes())?;
-    let s = report::summary(scn, t, wall, serde_json::Map::new());
+    report::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
+    let s = ftafc::output::summary(scn, t, wall, serde_json::Map::new());
     report::write_atomic(
         &d.join("summary.json"),
         (serde_json::to_string_pretty(&s)? + "\n").as_bytes(),
@@ -117,69 +90,21 @@ fn run_one(
     index: usize,
     keep: Option<&Path>,
     interrupt: &Arc<std::sync::atomic::AtomicBool>,
-) -> (String, &'static str, Option<anyhow::Error>) {
-    let start = std::time::Instant::now();
-    let mut kept = None;
-    let point = sweep.point(index);
-    let mut fields: Vec<String> = point.iter().map(|(_, v)| v.to_field()).collect();
-    let blank = |fields: &mut Vec<String>, status: &'static str, why: String| {
-        fields.push(status.into());
-        fields.push(csv_field(&why));
-        let rest = metric_columns(n).len() - 3;
-        fields.extend(std::iter::repeat_n(String::new(), rest));
+) -> (String, RunStatus, Option<anyhow::Error>) {
+    let r = ftafc::sweep::run_row(
+        sweep,
+        base_text,
+        base_file,
+        n,
+        index,
+        Some(interrupt.clone()),
+    );
+    let wall: f64 = r.fields.last().and_then(|w| w.parse().ok()).unwrap_or(0.0);
+    let kept = match (keep, &r.run) {
+        (Some(dir), Some((scn, t))) => keep_run(dir, index, scn, t, wall).err(),
+        _ => None,
     };
-    // The reason of a refused run names the key and the rule, not the base file's path.
-    let scn = ftafc::sweep::apply(base_text, &point)
-        .map_err(|m| format!("refused: {m}"))
-        .and_then(|t| {
-            scenario::load(&t, base_file).map_err(|e| format!("refused: {}: {}", e.key, e.message))
-        });
-    let status = match scn {
-        Err(why) => {
-            blank(&mut fields, "refused", why);
-            "refused"
-        }
-        Ok(scn) => {
-            let mut o = scn.options.clone();
-            o.interrupt = Some(interrupt.clone());
-            match scn.simulate_with(o) {
-                Err(e) => {
-                    blank(&mut fields, "refused", format!("refused: {e}"));
-                    "refused"
-                }
-                Ok(t) => {
-                    let m = t.metrics();
-                    let status = if t.completed() {
-                        "completed"
-                    } else {
-                        "stopped"
-                    };
-                    fields.push(status.into());
-                    fields.push(
-                        t.stop
-                            .as_ref()
-                            .map_or(String::new(), |r| r.kind().to_string()),
-                    );
-                    fields.push(opt(t.stop.as_ref().map(|r| r.t())));
-                    fields.push(m.funnel_held.to_string());
-                    fields.push(m.settled.to_string());
-                    fields.push(opt(m.max_abs_z1_after_t0));
-                    fields.extend(m.constraint_margin.iter().map(|v| format!("{v:?}")));
-                    fields.extend(m.virtual_control_margin.iter().map(|v| format!("{v:?}")));
-                    fields.push(format!("{:?}", m.max_abs_u));
-                    fields.push(opt(t.u_error.map(|e| e.max)));
-                    fields.push(t.stats.steps.to_string());
-                    if let Some(dir) = keep {
-                        kept = keep_run(dir, index, &scn, &t, start.elapsed().as_secs_f64()).err();
-                    }
-                    status
-                }
-            }
-        }
-    };
-    let wall = start.elapsed().as_secs_f64();
-    fields.push(format!("{wall:.6}"));
-    (fields.join(","), status, kept)
+    (r.fields.join(","), r.status, kept)
 }
 
 fn hash(text: &str) -> String {
@@ -339,7 +264,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
                 if interrupt.load(Ordering::Relaxed) {
                     return; // an interrupted run is not a finished one
                 }
-                if status != "completed" {
+                if status != RunStatus::Completed {
                     failed.fetch_add(1, Ordering::Relaxed);
                 }
                 let line = format!("{i},{row}\n");
@@ -438,13 +363,6 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         a.out.join("runs.csv").display()
     );
     Ok(0)
-}
-
-fn header(keys: &[&str], n: usize) -> Vec<String> {
-    let mut h = vec!["index".to_string()];
-    h.extend(keys.iter().map(|k| csv_field(k)));
-    h.extend(metric_columns(n));
-    h
 }
 
 /// `ftafc sweep merge DIR... --out DIR`: the shards' rows in index order, one `runs.csv`.

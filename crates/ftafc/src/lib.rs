@@ -59,6 +59,7 @@ pub mod feasibility;
 pub mod fuzzy;
 pub mod implementation;
 pub mod nussbaum;
+pub mod output;
 pub mod performance;
 pub mod plant;
 mod radau;

@@ -1650,6 +1650,36 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
     (out, pts)
 }
 
+/// Every line of `ftafc check` for a scenario text, in order: the rules of SPEC §7, the
+/// assumption checks, then (when no rule fails) the conditioning checks. A line without a
+/// place of its own is placed at its key. `Err` when the text does not parse.
+pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {
+    let parsed = parse(text, file)?;
+    let mut lines = rules(&parsed);
+    lines.extend(assumption_checks(&parsed));
+    if !lines.iter().any(|l| l.status == Status::Fail)
+        && let Ok(scn) = finish(parsed)
+    {
+        lines.extend(conditioning_checks(&scn).0);
+    }
+    for l in &mut lines {
+        place(text, l);
+    }
+    Ok(lines)
+}
+
+/// Places a check line without a place of its own at its key (`plant.f` for the plant).
+pub fn place(text: &str, l: &mut CheckLine) {
+    if l.location.is_none() {
+        let key = if l.key == "plant" {
+            "plant.f"
+        } else {
+            l.key.as_str()
+        };
+        l.location = locate_key(text, key);
+    }
+}
+
 /// The 1-based line and column of `key` (`"feasibility.k_bounds"`: a table and a key in it) in
 /// `text`, for errors found after parsing.
 pub fn locate_key(text: &str, key: &str) -> Option<(usize, usize)> {

@@ -502,6 +502,145 @@ pub fn apply(text: &str, values: &[(String, Value)]) -> Result<String, String> {
     Ok(doc.to_string())
 }
 
+/// The columns of `runs.csv` after `index` and the varied keys.
+pub fn metric_columns(n: usize) -> Vec<String> {
+    let mut h: Vec<String> = [
+        "status",
+        "stop_reason",
+        "t_stop",
+        "funnel_held",
+        "settled",
+        "max_abs_z1_after_T0",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    h.extend((1..=n).map(|i| format!("constraint_margin_x{i}")));
+    h.extend((1..n).map(|i| format!("virtual_control_margin_alpha{i}")));
+    h.extend(
+        ["max_abs_u", "u_error_estimate", "steps", "wall_time_s"]
+            .iter()
+            .map(|s| s.to_string()),
+    );
+    h
+}
+
+/// The header of `runs.csv`: `index`, the varied keys as written, the [`metric_columns`].
+pub fn header(keys: &[&str], n: usize) -> Vec<String> {
+    let mut h = vec!["index".to_string()];
+    h.extend(keys.iter().map(|k| csv_field(k)));
+    h.extend(metric_columns(n));
+    h
+}
+
+/// How a run of a sweep ended (the `status` column of `runs.csv`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunStatus {
+    /// The whole horizon was simulated.
+    Completed,
+    /// The run stopped early (a fault, a breach, an interrupt); `stop_reason` says why.
+    Stopped,
+    /// The scenario's rules refused the values; no simulation ran.
+    Refused,
+}
+
+impl RunStatus {
+    /// The name written in `runs.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunStatus::Completed => "completed",
+            RunStatus::Stopped => "stopped",
+            RunStatus::Refused => "refused",
+        }
+    }
+}
+
+/// One run of a sweep: its row of `runs.csv` and, where it ran, its scenario and trajectory.
+#[derive(Clone, Debug)]
+pub struct RunRow {
+    /// The run's fields of `runs.csv` after the index, every one CSV-quoted where it must be,
+    /// `wall_time_s` last.
+    pub fields: Vec<String>,
+    /// The `status` column.
+    pub status: RunStatus,
+    /// The scenario and trajectory of a run that was simulated (`None` when refused).
+    pub run: Option<(crate::scenario::Scenario, crate::Trajectory)>,
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |x| format!("{x:?}"))
+}
+
+/// Runs run `index` of `sweep` over the base scenario `base_text` (`base_file` names it in
+/// messages; `n` is its order) and builds its row of `runs.csv`. A refused or stopped run is a
+/// row with its reason, never an error. `interrupt`, when set, stops the simulation early.
+pub fn run_row(
+    sweep: &Sweep,
+    base_text: &str,
+    base_file: &str,
+    n: usize,
+    index: usize,
+    interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+) -> RunRow {
+    let start = std::time::Instant::now();
+    let point = sweep.point(index);
+    let mut fields: Vec<String> = point.iter().map(|(_, v)| v.to_field()).collect();
+    let refused = |mut fields: Vec<String>, why: String| {
+        fields.push(RunStatus::Refused.name().into());
+        fields.push(csv_field(&why));
+        let rest = metric_columns(n).len() - 3;
+        fields.extend(std::iter::repeat_n(String::new(), rest));
+        (fields, RunStatus::Refused, None)
+    };
+    // The reason of a refused run names the key and the rule, not the base file's path.
+    let scn = apply(base_text, &point)
+        .map_err(|m| format!("refused: {m}"))
+        .and_then(|t| {
+            crate::scenario::load(&t, base_file)
+                .map_err(|e| format!("refused: {}: {}", e.key, e.message))
+        });
+    let (mut fields, status, run) = match scn {
+        Err(why) => refused(fields, why),
+        Ok(scn) => {
+            let mut o = scn.options.clone();
+            o.interrupt = interrupt;
+            match scn.simulate_with(o) {
+                Err(e) => refused(fields, format!("refused: {e}")),
+                Ok(t) => {
+                    let m = t.metrics();
+                    let status = if t.completed() {
+                        RunStatus::Completed
+                    } else {
+                        RunStatus::Stopped
+                    };
+                    fields.push(status.name().into());
+                    fields.push(
+                        t.stop
+                            .as_ref()
+                            .map_or(String::new(), |r| r.kind().to_string()),
+                    );
+                    fields.push(opt(t.stop.as_ref().map(|r| r.t())));
+                    fields.push(m.funnel_held.to_string());
+                    fields.push(m.settled.to_string());
+                    fields.push(opt(m.max_abs_z1_after_t0));
+                    fields.extend(m.constraint_margin.iter().map(|v| format!("{v:?}")));
+                    fields.extend(m.virtual_control_margin.iter().map(|v| format!("{v:?}")));
+                    fields.push(format!("{:?}", m.max_abs_u));
+                    fields.push(opt(t.u_error.map(|e| e.max)));
+                    fields.push(t.stats.steps.to_string());
+                    (fields, status, Some((scn, t)))
+                }
+            }
+        }
+    };
+    fields.push(format!("{:.6}", start.elapsed().as_secs_f64()));
+    RunRow {
+        fields,
+        status,
+        run,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,354 @@
+//! A run's outputs as text and JSON values, the one definition that the command line (which
+//! writes them to files) and the Python package (which hands them to NumPy and dicts) share:
+//! the columns and text of `trajectory.csv`, `summary.json`, `implementable.json`'s trials and
+//! the answer of `ftafc eval`. Building a value is not I/O: nothing here reads or writes a file.
+
+use crate::controller::ControllerState;
+use crate::scenario::{PlantSource, Scenario};
+use crate::{Direction, Trajectory};
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+
+/// Which optional columns a run's CSV has: `u_cmd` where the actuator can clip the command,
+/// `xm1..xmn` where the measured state can differ from the true one (sampled runs).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Columns {
+    pub u_cmd: bool,
+    pub measured: bool,
+}
+
+impl Columns {
+    pub fn of(traj: &Trajectory) -> Columns {
+        traj.options
+            .implementation
+            .as_ref()
+            .map_or(Columns::default(), |i| Columns {
+                u_cmd: i.limits_input() || i.delay != crate::Delay::None,
+                measured: i.measures_inexactly(),
+            })
+    }
+}
+
+/// The CSV columns: `t, x1..xn, yd, z1, mu, e, alpha1..alpha{n-1}, z2..zn, u`, then `u_cmd`
+/// and `xm1..xmn` where [`Columns`] says so, `theta1..thetan`, then `zeta, N` for the Nussbaum
+/// controller.
+pub fn csv_header(n: usize, nussbaum: bool, c: Columns) -> Vec<String> {
+    let mut h = vec!["t".to_string()];
+    h.extend((1..=n).map(|i| format!("x{i}")));
+    h.extend(["yd", "z1", "mu", "e"].map(String::from));
+    h.extend((1..n).map(|i| format!("alpha{i}")));
+    h.extend((2..=n).map(|i| format!("z{i}")));
+    h.push("u".into());
+    if c.u_cmd {
+        h.push("u_cmd".into());
+    }
+    if c.measured {
+        h.extend((1..=n).map(|i| format!("xm{i}")));
+    }
+    h.extend((1..=n).map(|i| format!("theta{i}")));
+    if nussbaum {
+        h.push("zeta".into());
+        h.push("N".into());
+    }
+    h
+}
+
+/// The trajectory as a table: the [`csv_header`] columns and the values row by row (row-major,
+/// `header.len()` values per output row), exactly the numbers of `trajectory.csv`.
+pub fn table(traj: &Trajectory) -> (Vec<String>, Vec<f64>) {
+    let n = traj.n;
+    let c = Columns::of(traj);
+    let header = csv_header(n, traj.nussbaum, c);
+    let mut v: Vec<f64> = Vec::with_capacity(header.len() * traj.samples.len());
+    for s in &traj.samples {
+        v.push(s.t);
+        v.extend_from_slice(&s.x[..n]);
+        v.extend([s.yd, s.z[0], s.mu, s.e]);
+        v.extend_from_slice(&s.alpha[..n - 1]);
+        v.extend_from_slice(&s.z[1..n]);
+        v.push(s.u);
+        if c.u_cmd {
+            v.push(s.u_cmd);
+        }
+        if c.measured {
+            v.extend_from_slice(&s.xm[..n]);
+        }
+        v.extend_from_slice(&s.theta[..n]);
+        if traj.nussbaum {
+            v.push(s.zeta);
+            v.push(s.nussbaum);
+        }
+    }
+    debug_assert_eq!(v.len(), header.len() * traj.samples.len());
+    (header, v)
+}
+
+/// The trajectory as CSV text, every number in its shortest round-trip form (full precision).
+pub fn csv(traj: &Trajectory) -> String {
+    let (header, values) = table(traj);
+    let mut out = header.join(",");
+    out.push('\n');
+    for row in values.chunks(header.len()) {
+        for (i, v) in row.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            let _ = write!(out, "{v:?}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// The `[implementation]` settings as JSON (`null` in continuous time).
+pub fn implementation(i: Option<&crate::Implementation>) -> Value {
+    let Some(i) = i else { return Value::Null };
+    json!({
+        "sample_time": i.sample_time,
+        "u_min": i.u_min,
+        "u_max": i.u_max,
+        "u_rate": i.u_rate,
+        "noise_std": i.noise_std,
+        "noise_seed": i.noise_seed,
+        "delay": match i.delay {
+            crate::Delay::None => json!(0),
+            crate::Delay::OneSample => json!("one-sample"),
+        },
+        "quantization": i.quantization,
+    })
+}
+
+/// The parameters a run used, as JSON (for `summary.json`).
+pub fn parameters(s: &Scenario) -> Value {
+    let d = &s.design;
+    let p = d.performance();
+    let plant = match &s.plant_source {
+        PlantSource::Builtin(b) => json!({ "builtin": b }),
+        PlantSource::Expressions { f, disturbance } => json!({
+            "f": f,
+            "disturbance": disturbance,
+            "constants": s.constants.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        }),
+    };
+    let fuzzy: Vec<Value> = (0..d.order())
+        .map(|k| json!({ "centers": d.fuzzy().centers(k), "width": d.fuzzy().width(k) }))
+        .collect();
+    json!({
+        "n": d.order(),
+        "plant": plant,
+        "initial_state": s.x0,
+        "reference": { "y": s.reference_source },
+        "constraints": { "k": d.k_c() },
+        "performance": { "lambda": p.lambda, "mu0": p.mu0, "mu_t0": p.mu_t0, "tau": p.tau },
+        "controller": {
+            "direction": d.direction().name(),
+            "k": d.k(), "a": d.a(), "beta": d.beta(), "sigma": d.sigma(),
+            "theta0": s.state0.theta(),
+            "zeta0": if d.direction() == Direction::Unknown { json!(s.state0.zeta) } else { Value::Null },
+            "fuzzy": fuzzy,
+        },
+        "simulation": {
+            "t_end": s.options.t_end, "output_step": s.options.output_step,
+            "rtol": s.options.rtol, "atol": s.options.atol,
+            "method": s.options.method.name(), "newton_tolerance": s.options.newton_tolerance,
+            "max_steps": s.options.max_steps,
+            "coordinates": s.options.coordinates.name(),
+        },
+        "implementation": implementation(s.options.implementation.as_ref()),
+    })
+}
+
+/// What `implementable.json` keeps of one sampled run.
+pub fn trial(t: &Trajectory) -> Value {
+    let stop = t.stop.as_ref().map_or(
+        Value::Null,
+        |r| json!({ "kind": r.kind(), "t": num(r.t()), "message": r.to_string() }),
+    );
+    json!({
+        "status": if t.completed() { "completed" } else { "stopped" },
+        "stop_reason": stop,
+        "t_stop": t.stop.as_ref().map_or(Value::Null, |r| num(r.t())),
+        "funnel_held": t.metrics().funnel_held,
+        "controller_samples": t.sampled.map(|s| s.samples),
+        "saturated_fraction": t.sampled.map_or(Value::Null, |s| num(s.saturated_fraction())),
+        "max_abs_u": num(t.metrics().max_abs_u),
+    })
+}
+
+/// JSON numbers must be finite; anything else becomes null.
+pub fn num(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+/// The `stop_reason` of `summary.json`: `kind`, `t`, `index` and `message` of the stop, or
+/// `null` for a run that completed.
+pub fn stop_reason(traj: &Trajectory) -> Value {
+    match &traj.stop {
+        None => Value::Null,
+        Some(r) => {
+            json!({ "kind": r.kind(), "t": num(r.t()), "index": r.index(), "message": r.to_string() })
+        }
+    }
+}
+
+/// `summary.json`.
+pub fn summary(
+    s: &Scenario,
+    traj: &Trajectory,
+    wall: f64,
+    extra: serde_json::Map<String, Value>,
+) -> Value {
+    let m = traj.metrics();
+    let stop = stop_reason(traj);
+    let mut v = json!({
+        "scenario": s.name,
+        "status": if traj.completed() { "completed" } else { "stopped" },
+        "stop_reason": stop,
+        "T0": num(m.t0),
+        "mu_t0": num(m.mu_t0),
+        "max_abs_z1_after_T0": m.max_abs_z1_after_t0.map_or(Value::Null, num),
+        "settled": m.settled,
+        "funnel_held": m.funnel_held,
+        "constraint_margin": m.constraint_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
+        "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
+        "max_abs_u": num(m.max_abs_u),
+        "max_abs_u_after_T0": m.max_abs_u_after_t0.map_or(Value::Null, num),
+        "u_error_estimate": traj.u_error.map_or(Value::Null, |e| json!({
+            "max": num(e.max),
+            "max_after_T0": e.max_after_t0.map_or(Value::Null, num),
+            "range_after_T0": e.range_after_t0.map_or(Value::Null, num),
+            "relative_after_T0": e.relative_after_t0().map_or(Value::Null, num),
+            "resolved": e.resolved(),
+        })),
+        "implementation": implementation(traj.options.implementation.as_ref()),
+        "saturated_fraction": traj.sampled.map_or(Value::Null, |st| num(st.saturated_fraction())),
+        "rate_limited_fraction": traj.sampled.map_or(Value::Null, |st| num(st.rate_limited_fraction())),
+        "controller_samples": traj.sampled.map_or(Value::Null, |st| json!(st.samples)),
+        "samples": traj.samples.len(),
+        "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
+        "steps": traj.stats.steps,
+        "rhs_evaluations": traj.stats.rhs_evaluations,
+        "jacobian_evaluations": traj.stats.jacobian_evaluations,
+        "jvp_evaluations": traj.stats.jvp_evaluations,
+        "linear_solver_setups": traj.stats.linear_solver_setups,
+        "error_test_failures": traj.stats.error_test_failures,
+        "newton_failures": traj.stats.newton_failures,
+        "newton_iterations": traj.stats.newton_iterations,
+        "t_stop": traj.stop.as_ref().map_or(Value::Null, |r| num(r.t())),
+        "wall_time_s": wall,
+        "ftafc_version": env!("CARGO_PKG_VERSION"),
+        "parameters": parameters(s),
+    });
+    if let Value::Object(map) = &mut v {
+        map.extend(extra);
+    }
+    v
+}
+
+/// A name as it may be shown on a terminal or in a figure: control characters escaped.
+pub fn printable(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_unicode().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
+/// The conditioning of the closed loop along a run (SPEC §5a diagnostics, at most 400 points):
+/// the largest stiffness estimate and `|du/dx|`, over the run and after `T0`. `ftafc run` adds
+/// these keys to `summary.json`.
+pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, Value> {
+    let cond = crate::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400);
+    let t0 = s.design.performance().t0();
+    let worst = |after: bool| {
+        cond.iter()
+            .filter(|p| !after || p.t >= t0)
+            .fold((0.0f64, 0.0f64), |(a, b), p| {
+                (a.max(p.stiffness), b.max(p.max_du_dx))
+            })
+    };
+    let (stiff, gain) = worst(false);
+    let (stiff_after, gain_after) = worst(true);
+    let mut extra = serde_json::Map::new();
+    extra.insert("max_stiffness".into(), num(stiff));
+    extra.insert("max_abs_du_dx".into(), num(gain));
+    extra.insert("max_stiffness_after_T0".into(), num(stiff_after));
+    extra.insert("max_abs_du_dx_after_T0".into(), num(gain_after));
+    extra.insert("conditioning_points".into(), json!(cond.len()));
+    extra
+}
+
+/// `summary.json` of `ftafc run`: [`summary`] with the [`conditioning`] keys.
+pub fn run_summary(s: &Scenario, traj: &Trajectory, wall: f64) -> Value {
+    summary(s, traj, wall, conditioning(s, traj))
+}
+
+/// Why [`evaluation`] gave no answer.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EvaluationError {
+    /// An argument has the wrong length or value; the message names it.
+    #[error("{0}")]
+    Input(String),
+    /// The controller is not defined at the point (SPEC §5 admissibility).
+    #[error("the controller cannot be evaluated at t = {t}: {fault}")]
+    Fault {
+        /// The time asked for.
+        t: f64,
+        /// The check that failed.
+        fault: crate::Fault,
+    },
+}
+
+/// The controller of a scenario at one point, as `ftafc eval` prints it: `u`, the virtual
+/// controls `alpha_i`, the errors `z_i`, `e = z_1 / mu`, `mu` and its derivatives, the
+/// reference's derivatives, `thetahat'` and `zeta'` (SPEC §4, §6). `theta` and `zeta` default
+/// to the scenario's `controller.theta0` and `zeta0`.
+pub fn evaluation(
+    s: &Scenario,
+    t: f64,
+    x: &[f64],
+    theta: Option<&[f64]>,
+    zeta: Option<f64>,
+) -> Result<Value, EvaluationError> {
+    let bad = |m: String| Err(EvaluationError::Input(m));
+    let n = s.design.order();
+    if x.len() != n {
+        return bad(format!("--x has {} values, expected n = {n}", x.len()));
+    }
+    let theta = theta.unwrap_or(s.state0.theta());
+    if theta.len() != n {
+        return bad(format!(
+            "--theta has {} values, expected n = {n}",
+            theta.len()
+        ));
+    }
+    if !t.is_finite() || x.iter().chain(theta).any(|v| !v.is_finite()) {
+        return bad("--t, --x and --theta must be finite numbers".into());
+    }
+    let zeta = zeta.unwrap_or(s.state0.zeta);
+    // Validated like controller.theta0 and zeta0 (SPEC §7: thetahat >= 0, finite).
+    let st = ControllerState::new(theta, zeta)
+        .map_err(|e| EvaluationError::Input(format!("--theta/--zeta: {e}")))?;
+    let mut yd = vec![0.0; n + 1];
+    crate::Reference::derivatives(&s.reference, t, &mut yd);
+    let o = s
+        .design
+        .evaluate(t, x, &yd, &st)
+        .map_err(|fault| EvaluationError::Fault { t, fault })?;
+    Ok(json!({
+        "t": t,
+        "u": o.u,
+        "alpha": o.alpha(),
+        "z": o.z(),
+        "e": o.e,
+        "mu": o.mu()[0],
+        "mu_derivatives": o.mu(),
+        "yd_derivatives": yd,
+        "theta_dot": o.theta_dot(),
+        "zeta_dot": o.zeta_dot,
+    }))
+}
