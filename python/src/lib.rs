@@ -1,0 +1,789 @@
+//! `ftafc._native`: the Python extension module over the `ftafc` library crate.
+//!
+//! Everything numeric happens in the library; this module only converts. Scenario files are
+//! parsed and checked by `ftafc::scenario`, runs are `Scenario::simulate_with`, the tables and
+//! JSON documents are those of `ftafc::output` and `ftafc::sweep`, so what Python sees is what
+//! the command line writes: the same columns, the same numbers, the same messages. The GIL is
+//! released around every simulation; a run keeps answering Ctrl-C through the library's
+//! interrupt flag.
+
+#![forbid(unsafe_code)]
+
+use ftafc::output;
+use ftafc::scenario::{self, CheckLine, Scenario, ScenarioError, Status};
+use ftafc::sweep::{self, Sweep};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
+
+/// `ftafc.ScenarioError` (defined in `ftafc/_errors.py`).
+fn raise_scenario(
+    py: Python<'_>,
+    text: String,
+    file: &str,
+    key: &str,
+    place: Option<(usize, usize)>,
+) -> PyErr {
+    let made = (|| -> PyResult<PyErr> {
+        let cls = py.import("ftafc._errors")?.getattr("ScenarioError")?;
+        let v = cls.call1((text, file, key, place.map(|p| p.0), place.map(|p| p.1)))?;
+        Ok(PyErr::from_value(v))
+    })();
+    made.unwrap_or_else(|err| err)
+}
+
+/// `ftafc.ScenarioError` from the library's located error, with the command line's message.
+fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
+    let place = (e.line > 0).then_some((e.line, e.column));
+    raise_scenario(py, e.to_string(), &e.file, &e.key, place)
+}
+
+/// `ftafc.ScenarioError` for a value that has no place in a file (it came from a Python dict):
+/// `line` and `column` are `None`.
+fn key_error(py: Python<'_>, file: &str, key: &str, message: String) -> PyErr {
+    let text = if key.is_empty() {
+        format!("{file}: {message}")
+    } else {
+        format!("{file}: {key}: {message}")
+    };
+    raise_scenario(py, text, file, key, None)
+}
+
+/// `ftafc.SimulationError` with the command line's message.
+fn simulation_error(py: Python<'_>, message: String) -> PyErr {
+    let made = (|| -> PyResult<PyErr> {
+        let cls = py.import("ftafc._errors")?.getattr("SimulationError")?;
+        Ok(PyErr::from_value(cls.call1((message,))?))
+    })();
+    made.unwrap_or_else(|err| err)
+}
+
+/// A JSON document as Python objects (`json.loads` of its text, so a dict equals what
+/// `json.load` gives for the file the command line writes).
+fn to_python<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(v).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// Runs `f` with the GIL released, polling for Ctrl-C every 50 ms: a `KeyboardInterrupt`
+/// raises the flag `f` watches, and is raised once `f` has returned.
+fn detached<T: Send>(
+    py: Python<'_>,
+    flag: &Arc<AtomicBool>,
+    f: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    let mut signal: Option<PyErr> = None;
+    let out = py.detach(|| {
+        let me = std::thread::current();
+        std::thread::scope(|s| {
+            // The worker wakes this thread when it is done, so a short run returns at once.
+            let worker = s.spawn(move || {
+                let out = f();
+                me.unpark();
+                out
+            });
+            while !worker.is_finished() {
+                std::thread::park_timeout(Duration::from_millis(50));
+                if signal.is_none()
+                    && let Err(e) = Python::attach(|py| py.check_signals())
+                {
+                    flag.store(true, Ordering::SeqCst);
+                    signal = Some(e);
+                }
+            }
+            worker.join()
+        })
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    out.map_err(|_| simulation_error(py, "internal error: the run panicked".into()))
+}
+
+/// A scenario: the TOML text of a scenario file, loaded and checked as `ftafc run` loads it.
+#[pyclass(frozen, module = "ftafc", name = "Scenario")]
+pub struct ScenarioPy {
+    text: String,
+    file: String,
+    scn: Scenario,
+    /// The lines of `ftafc check` that fail beyond the rules of loading (`ftafc run` refuses
+    /// to run them unless forced), found at the first `simulate`.
+    failed: OnceLock<Result<Vec<CheckLine>, ScenarioError>>,
+}
+
+impl ScenarioPy {
+    fn new(py: Python<'_>, text: String, file: String) -> PyResult<ScenarioPy> {
+        let mut scn = scenario::load(&text, &file).map_err(|e| scenario_error(py, &e))?;
+        scn.name = output::printable(&scn.name);
+        Ok(ScenarioPy {
+            text,
+            file,
+            scn,
+            failed: OnceLock::new(),
+        })
+    }
+}
+
+/// A Python value of a dotted key, as a sweep writes it into a scenario.
+fn value_of(py: Python<'_>, file: &str, key: &str, v: &Bound<'_, PyAny>) -> PyResult<sweep::Value> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(key_error(
+            py,
+            file,
+            key,
+            format!("'{key}': a value must be a number or a string, got a bool"),
+        ));
+    }
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(sweep::Value::Int(i));
+    }
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(sweep::Value::Num(x));
+    }
+    if let Ok(s) = v.extract::<String>() {
+        return Ok(sweep::Value::Str(s));
+    }
+    Err(key_error(
+        py,
+        file,
+        key,
+        format!(
+            "'{key}': a value must be a number or a string, got {}",
+            v.get_type().name()?
+        ),
+    ))
+}
+
+#[pymethods]
+impl ScenarioPy {
+    /// Loads a scenario from its TOML text; `file` names it in error messages.
+    #[staticmethod]
+    #[pyo3(signature = (text, file = "<string>".to_string()))]
+    fn from_toml(py: Python<'_>, text: String, file: String) -> PyResult<ScenarioPy> {
+        ScenarioPy::new(py, text, file)
+    }
+
+    /// The scenario's name (`name` in the file).
+    #[getter]
+    fn name(&self) -> &str {
+        &self.scn.name
+    }
+
+    /// The plant order `n`.
+    #[getter]
+    fn order(&self) -> usize {
+        self.scn.design.order()
+    }
+
+    /// The TOML text the scenario was loaded from.
+    #[getter]
+    fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// The file name used in messages.
+    #[getter]
+    fn file(&self) -> &str {
+        &self.file
+    }
+
+    /// Pickles as its text and file name (so a scenario can be sent to another process).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String, String))> {
+        let this = slf.get();
+        Ok((
+            slf.get_type().getattr("from_toml")?,
+            (this.text.clone(), this.file.clone()),
+        ))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scenario(name={:?}, n={}, file={:?})",
+            self.scn.name,
+            self.scn.design.order(),
+            self.file
+        )
+    }
+
+    /// A copy with the named values written in, by the dotted keys of a sweep file
+    /// (`"performance.mu_t0"`, `"controller.k[1]"`, `"plant.constants.m"`, ...), loaded with
+    /// every check.
+    fn with_values(&self, py: Python<'_>, values: &Bound<'_, PyDict>) -> PyResult<ScenarioPy> {
+        let mut vals = Vec::with_capacity(values.len());
+        for (k, v) in values.iter() {
+            let key: String = k
+                .extract()
+                .map_err(|_| PyTypeError::new_err("with_values: keys must be strings"))?;
+            let val = value_of(py, &self.file, &key, &v)?;
+            vals.push((key, val));
+        }
+        let first = vals.first().map_or("", |(k, _)| k.as_str()).to_string();
+        let text =
+            sweep::apply(&self.text, &vals).map_err(|m| key_error(py, &self.file, &first, m))?;
+        // The values come from Python, so an error names the key, not a line of the file.
+        let mut scn = scenario::load(&text, &self.file).map_err(|e| {
+            let key = if e.key.is_empty() {
+                first.as_str()
+            } else {
+                e.key.as_str()
+            };
+            key_error(py, &self.file, key, e.message.clone())
+        })?;
+        scn.name = output::printable(&scn.name);
+        Ok(ScenarioPy {
+            text,
+            file: self.file.clone(),
+            scn,
+            failed: OnceLock::new(),
+        })
+    }
+
+    /// The lines of `ftafc check`.
+    fn check(&self, py: Python<'_>) -> PyResult<Vec<CheckLinePy>> {
+        check_lines(py, &self.text, &self.file)
+    }
+
+    /// Simulates the closed loop (the GIL is released while it runs).
+    #[pyo3(signature = (force = false))]
+    fn simulate(slf: &Bound<'_, Self>, force: bool) -> PyResult<SimulationResult> {
+        let py = slf.py();
+        let this = slf.get();
+        if !force {
+            let failed = this
+                .failed
+                .get_or_init(|| {
+                    scenario::parse(&this.text, &this.file)
+                        .map(|p| scenario::failed_checks(&p, &this.scn))
+                })
+                .as_ref()
+                .map_err(|e| scenario_error(py, e))?;
+            if let Some(l) = failed.first() {
+                let mut l = l.clone();
+                scenario::place(&this.text, &mut l);
+                return Err(simulation_error(
+                    py,
+                    format!(
+                        "{}: `ftafc check` fails: {} {}: {} (pass force=True to run anyway)",
+                        this.file, l.rule, l.key, l.message
+                    ),
+                ));
+            }
+        }
+        let flag = Arc::new(AtomicBool::new(false));
+        let mut options = this.scn.options.clone();
+        options.interrupt = Some(flag.clone());
+        let scn = &this.scn;
+        let (res, wall) = detached(py, &flag, move || {
+            let start = Instant::now();
+            let r = scn.simulate_with(options);
+            (r, start.elapsed().as_secs_f64())
+        })?;
+        let traj = res.map_err(|e| simulation_error(py, format!("{}: {e}", scn.name)))?;
+        SimulationResult::new(py, traj, slf.clone().unbind(), wall)
+    }
+
+    /// The controller at one point, as `ftafc eval` prints it (a dict).
+    #[pyo3(signature = (t, x, theta = None, zeta = None))]
+    fn evaluate<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        x: Vec<f64>,
+        theta: Option<Vec<f64>>,
+        zeta: Option<f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        match output::evaluation(&self.scn, t, &x, theta.as_deref(), zeta) {
+            Ok(v) => to_python(py, &v),
+            Err(output::EvaluationError::Input(m)) => {
+                Err(PyValueError::new_err(m.replace("--", "")))
+            }
+            Err(e) => Err(simulation_error(py, e.to_string())),
+        }
+    }
+}
+
+/// One line of `ftafc check`.
+#[pyclass(frozen, get_all, module = "ftafc", name = "CheckLine")]
+pub struct CheckLinePy {
+    /// The rule's short name (`lambda`, `assumption-1`, `conditioning`, ...).
+    name: String,
+    /// `"pass"`, `"warn"` or `"fail"`.
+    verdict: String,
+    /// What was checked, with the numbers.
+    message: String,
+    /// The dotted key concerned (may be empty).
+    key: String,
+    /// 1-based line in the scenario text, when the line has a place.
+    line: Option<usize>,
+    /// 1-based column, when the line has a place.
+    column: Option<usize>,
+}
+
+#[pymethods]
+impl CheckLinePy {
+    fn __repr__(&self) -> String {
+        format!(
+            "CheckLine(name={:?}, verdict={:?}, key={:?}, line={}, message={:?})",
+            self.name,
+            self.verdict,
+            self.key,
+            self.line.map_or("None".to_string(), |l| l.to_string()),
+            self.message
+        )
+    }
+}
+
+fn check_line(l: &CheckLine) -> CheckLinePy {
+    CheckLinePy {
+        name: l.rule.to_string(),
+        verdict: l.status.name().to_string(),
+        message: l.message.clone(),
+        key: l.key.clone(),
+        line: l.location.map(|p| p.0),
+        column: l.location.map(|p| p.1),
+    }
+}
+
+fn check_lines(py: Python<'_>, text: &str, file: &str) -> PyResult<Vec<CheckLinePy>> {
+    let lines = scenario::check(text, file).map_err(|e| scenario_error(py, &e))?;
+    Ok(lines.iter().map(check_line).collect())
+}
+
+/// The check lines of a scenario text that need not load (a failing design is reported line by
+/// line instead of raising); a text that does not parse raises `ScenarioError`.
+#[pyfunction]
+#[pyo3(signature = (text, file = "<string>".to_string()))]
+fn check_toml(py: Python<'_>, text: String, file: String) -> PyResult<Vec<CheckLinePy>> {
+    check_lines(py, &text, &file)
+}
+
+/// Whether any line fails.
+#[pyfunction]
+fn any_failed(lines: Vec<PyRef<'_, CheckLinePy>>) -> bool {
+    lines.iter().any(|l| l.verdict == Status::Fail.name())
+}
+
+/// The result of a run: the columns of `trajectory.csv` as NumPy arrays and `summary.json` as a
+/// dict.
+#[pyclass(frozen, module = "ftafc")]
+pub struct SimulationResult {
+    /// The column names of `trajectory.csv`, in order.
+    #[pyo3(get)]
+    columns: Vec<String>,
+    /// Every column, one row per output time (`len(t)` x `len(columns)`).
+    #[pyo3(get)]
+    data: Py<PyArray2<f64>>,
+    /// Output times (s).
+    #[pyo3(get)]
+    t: Py<PyArray1<f64>>,
+    /// Plant state, one column per state `x1..xn`.
+    #[pyo3(get)]
+    x: Py<PyArray2<f64>>,
+    /// Control input `u` (the applied input in a sampled run).
+    #[pyo3(get)]
+    u: Py<PyArray1<f64>>,
+    /// Errors `z1..zn`.
+    #[pyo3(get)]
+    z: Py<PyArray2<f64>>,
+    /// Virtual controls `alpha1..alpha{n-1}`.
+    #[pyo3(get)]
+    alpha: Py<PyArray2<f64>>,
+    /// Adaptive parameters `thetahat1..thetahatn`.
+    #[pyo3(get)]
+    theta: Py<PyArray2<f64>>,
+    /// Performance function `mu(t)`.
+    #[pyo3(get)]
+    mu: Py<PyArray1<f64>>,
+    /// Reference `y_d(t)`.
+    #[pyo3(get)]
+    yd: Py<PyArray1<f64>>,
+    /// `e = z1 / mu`.
+    #[pyo3(get)]
+    e: Py<PyArray1<f64>>,
+    /// Nussbaum variable `zeta` (unknown control direction only).
+    #[pyo3(get)]
+    zeta: Option<Py<PyArray1<f64>>>,
+    /// `"completed"` or `"stopped"`.
+    #[pyo3(get)]
+    status: String,
+    /// Why the run stopped (`kind`, `t`, `index`, `message`), or `None`.
+    #[pyo3(get)]
+    stop_reason: Py<PyAny>,
+    /// What `summary` is made from, on first access.
+    run: (ftafc::Trajectory, Py<ScenarioPy>, f64),
+    summary: OnceLock<Py<PyAny>>,
+}
+
+impl SimulationResult {
+    fn new(
+        py: Python<'_>,
+        traj: ftafc::Trajectory,
+        scenario: Py<ScenarioPy>,
+        wall: f64,
+    ) -> PyResult<SimulationResult> {
+        let (columns, values) = output::table(&traj);
+        let cols = columns.len();
+        let rows = values.len() / cols;
+        let n = traj.n;
+        let pick = |names: &[String]| -> PyResult<Py<PyArray2<f64>>> {
+            let idx: Vec<usize> = names
+                .iter()
+                .map(|c| columns.iter().position(|h| h == c).expect("a column"))
+                .collect();
+            let mut out = Vec::with_capacity(rows * idx.len());
+            for r in values.chunks(cols) {
+                out.extend(idx.iter().map(|&i| r[i]));
+            }
+            let a = Array2::from_shape_vec((rows, idx.len()), out)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            Ok(a.into_pyarray(py).unbind())
+        };
+        let one = |name: &str| -> Py<PyArray1<f64>> {
+            let i = columns.iter().position(|h| h == name).expect("a column");
+            let v: Vec<f64> = values.chunks(cols).map(|r| r[i]).collect();
+            PyArray1::from_vec(py, v).unbind()
+        };
+        let names = |p: &str, r: std::ops::RangeInclusive<usize>| -> Vec<String> {
+            r.map(|i| format!("{p}{i}")).collect()
+        };
+        let data = Array2::from_shape_vec((rows, cols), values.clone())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?
+            .into_pyarray(py)
+            .unbind();
+        let mut z = vec!["z1".to_string()];
+        z.extend(names("z", 2..=n));
+        Ok(SimulationResult {
+            data,
+            t: one("t"),
+            x: pick(&names("x", 1..=n))?,
+            u: one("u"),
+            z: pick(&z)?,
+            alpha: pick(&names("alpha", 1..=n - 1))?,
+            theta: pick(&names("theta", 1..=n))?,
+            mu: one("mu"),
+            yd: one("yd"),
+            e: one("e"),
+            zeta: traj.nussbaum.then(|| one("zeta")),
+            status: if traj.completed() {
+                "completed"
+            } else {
+                "stopped"
+            }
+            .to_string(),
+            stop_reason: to_python(py, &output::stop_reason(&traj))?.unbind(),
+            columns,
+            run: (traj, scenario, wall),
+            summary: OnceLock::new(),
+        })
+    }
+}
+
+#[pymethods]
+impl SimulationResult {
+    /// `summary.json` of `ftafc run` as a dict (made on first access: the conditioning along
+    /// the run that it reports takes a few milliseconds).
+    #[getter]
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        if let Some(s) = self.summary.get() {
+            return Ok(s.bind(py).clone());
+        }
+        let (traj, scn, wall) = &self.run;
+        let v = output::run_summary(&scn.get().scn, traj, *wall);
+        let d = to_python(py, &v)?.unbind();
+        Ok(self.summary.get_or_init(|| d).bind(py).clone())
+    }
+
+    /// One column of `trajectory.csv` by name (`result["x1"]`).
+    fn __getitem__<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+        let i = self.columns.iter().position(|c| c == name).ok_or_else(|| {
+            pyo3::exceptions::PyKeyError::new_err(format!(
+                "{name:?}: not a column (columns: {})",
+                self.columns.join(", ")
+            ))
+        })?;
+        self.data
+            .bind(py)
+            .as_any()
+            .get_item((pyo3::types::PySlice::full(py), i))
+    }
+
+    /// Whether the run reached `t_end`.
+    #[getter]
+    fn completed(&self) -> bool {
+        self.status == "completed"
+    }
+
+    fn __len__(&self, py: Python<'_>) -> usize {
+        self.t.bind(py).len().unwrap_or(0)
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let name = &self.run.1.get().scn.name;
+        format!(
+            "SimulationResult(scenario={name:?}, status={:?}, rows={}, columns={})",
+            self.status,
+            self.__len__(py),
+            self.columns.len()
+        )
+    }
+
+    /// The table as a pandas `DataFrame`, one column per `trajectory.csv` column (needs pandas).
+    fn to_pandas<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let pd = py.import("pandas").map_err(|_| {
+            pyo3::exceptions::PyImportError::new_err("to_pandas needs pandas: pip install pandas")
+        })?;
+        let kw = PyDict::new(py);
+        kw.set_item("columns", PyList::new(py, &self.columns)?)?;
+        pd.getattr("DataFrame")?
+            .call((self.data.bind(py),), Some(&kw))
+    }
+}
+
+/// Loads a scenario file.
+#[pyfunction]
+fn load(py: Python<'_>, path: std::path::PathBuf) -> PyResult<ScenarioPy> {
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        key_error(
+            py,
+            &path.display().to_string(),
+            "",
+            format!("cannot read {}: {e}", path.display()),
+        )
+    })?;
+    ScenarioPy::new(py, text, path.display().to_string())
+}
+
+/// A Python value as TOML (numbers, strings, lists and dicts of them) for a sweep table.
+fn toml_of(key: &str, v: &Bound<'_, PyAny>) -> Result<toml_edit::Value, String> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(format!("'{key}': a bool is not a value a sweep can vary"));
+    }
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(i.into());
+    }
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(x.into());
+    }
+    if let Ok(s) = v.extract::<String>() {
+        return Ok(s.into());
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut t = toml_edit::InlineTable::new();
+        for (k, x) in d.iter() {
+            let k: String = k
+                .extract()
+                .map_err(|_| format!("'{key}': keys must be strings"))?;
+            t.insert(&k, toml_of(key, &x)?);
+        }
+        return Ok(toml_edit::Value::InlineTable(t));
+    }
+    if let Ok(it) = v.try_iter() {
+        let mut a = toml_edit::Array::new();
+        for x in it {
+            let x = x.map_err(|e| e.to_string())?;
+            a.push(toml_of(key, &x)?);
+        }
+        return Ok(toml_edit::Value::Array(a));
+    }
+    Err(format!(
+        "'{key}': {} is not a number, a string, a list or a dict",
+        v.get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_default()
+    ))
+}
+
+/// The sweep file text of Python's `grid` / `random` dicts (`samples` and `seed` go into
+/// `[random]`), parsed and validated against the scenario; returns `(text, runs, header)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, grid = None, random = None, samples = None, seed = None))]
+fn sweep_plan(
+    py: Python<'_>,
+    scenario: &ScenarioPy,
+    grid: Option<&Bound<'_, PyDict>>,
+    random: Option<&Bound<'_, PyDict>>,
+    samples: Option<i64>,
+    seed: Option<i64>,
+) -> PyResult<(String, usize, Vec<String>)> {
+    let mut doc = toml_edit::DocumentMut::new();
+    doc["base"] = toml_edit::value(scenario.file.clone());
+    let file = "<sweep>";
+    let mut table = |name: &str,
+                     d: Option<&Bound<'_, PyDict>>,
+                     extra: &[(&str, Option<i64>)]|
+     -> PyResult<()> {
+        let mut t = toml_edit::Table::new();
+        for (k, v) in extra {
+            if let Some(v) = v {
+                t.insert(k, toml_edit::value(*v));
+            }
+        }
+        if let Some(d) = d {
+            for (k, v) in d.iter() {
+                let k: String = k
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("sweep: keys must be strings"))?;
+                let v = toml_of(&k, &v).map_err(|m| key_error(py, file, &k, m))?;
+                t.insert(&k, toml_edit::Item::Value(v));
+            }
+        }
+        if !t.is_empty() {
+            doc[name] = toml_edit::Item::Table(t);
+        }
+        Ok(())
+    };
+    table("grid", grid, &[])?;
+    if random.is_some() || samples.is_some() || seed.is_some() {
+        table("random", random, &[("samples", samples), ("seed", seed)])?;
+    }
+    let text = doc.to_string();
+    let sw = Sweep::parse(&text, file).map_err(|e| scenario_error(py, &e))?;
+    sw.validate(&scenario.text, &scenario.file)
+        .map_err(|e| scenario_error(py, &e))?;
+    let runs = sw.len().filter(|&r| r <= sweep::MAX_RUNS).ok_or_else(|| {
+        key_error(
+            py,
+            file,
+            "",
+            format!("more than {:e} runs", sweep::MAX_RUNS as f64),
+        )
+    })?;
+    let header = sweep::header(&sw.keys(), scenario.scn.design.order());
+    Ok((text, runs, header))
+}
+
+/// A field of `runs.csv` as a Python value: `None` when empty, a bool, an int or a float by
+/// its column, a varied value as the sweep wrote it, a string otherwise.
+fn field<'py>(
+    py: Python<'py>,
+    column: &str,
+    raw: &str,
+    varied: Option<&sweep::Value>,
+) -> PyResult<Bound<'py, PyAny>> {
+    if let Some(v) = varied {
+        return Ok(match v {
+            sweep::Value::Num(x) => x.into_pyobject(py)?.into_any(),
+            sweep::Value::Int(i) => i.into_pyobject(py)?.into_any(),
+            sweep::Value::Str(s) => s.into_pyobject(py)?.into_any(),
+        });
+    }
+    if raw.is_empty() {
+        return Ok(py.None().into_bound(py));
+    }
+    Ok(match column {
+        "status" | "stop_reason" => {
+            let s = if raw.starts_with('"') {
+                raw[1..raw.len() - 1].replace("\"\"", "\"")
+            } else {
+                raw.to_string()
+            };
+            s.into_pyobject(py)?.into_any()
+        }
+        "funnel_held" | "settled" => pyo3::types::PyBool::new(py, raw == "true")
+            .to_owned()
+            .into_any(),
+        "steps" => raw
+            .parse::<u64>()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?
+            .into_pyobject(py)?
+            .into_any(),
+        _ => raw
+            .parse::<f64>()
+            .map_err(|e| PyValueError::new_err(format!("{column}: {e}")))?
+            .into_pyobject(py)?
+            .into_any(),
+    })
+}
+
+/// Runs the sweep runs `indices` (on `jobs` threads, default every core, with the GIL
+/// released) and returns their rows of `runs.csv` as dicts, in the order of `indices`;
+/// `wall_time_s` only with `timings`.
+#[pyfunction]
+#[pyo3(signature = (scenario_text, scenario_file, sweep_text, indices, jobs = None, timings = false))]
+fn sweep_rows<'py>(
+    py: Python<'py>,
+    scenario_text: String,
+    scenario_file: String,
+    sweep_text: String,
+    indices: Vec<usize>,
+    jobs: Option<usize>,
+    timings: bool,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let sw = Sweep::parse(&sweep_text, "<sweep>").map_err(|e| scenario_error(py, &e))?;
+    let base =
+        scenario::load(&scenario_text, &scenario_file).map_err(|e| scenario_error(py, &e))?;
+    let n = base.design.order();
+    let total = sw.len().unwrap_or(usize::MAX);
+    if let Some(&bad) = indices.iter().find(|&&i| i >= total) {
+        return Err(PyValueError::new_err(format!(
+            "run {bad} is beyond the sweep's {total} runs"
+        )));
+    }
+    let jobs = jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let flag = Arc::new(AtomicBool::new(false));
+    let (sw_ref, text, file, idx) = (&sw, &scenario_text, &scenario_file, &indices);
+    let flag2 = flag.clone();
+    let rows = detached(py, &flag, move || {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build();
+        let run = || {
+            idx.par_iter()
+                .map(|&i| {
+                    let r = sweep::run_row(sw_ref, text, file, n, i, Some(flag2.clone()));
+                    (sw_ref.point(i), r.fields)
+                })
+                .collect::<Vec<_>>()
+        };
+        pool.map(|p| p.install(run))
+    })?
+    .map_err(|e| simulation_error(py, format!("cannot start the worker threads: {e}")))?;
+    if flag.load(Ordering::SeqCst) {
+        return Err(PyKeyboardInterrupt::new_err("sweep interrupted"));
+    }
+    let header = sweep::header(&sw.keys(), n);
+    let nkeys = sw.keys().len();
+    let mut out = Vec::with_capacity(rows.len());
+    for (&i, (point, fields)) in indices.iter().zip(&rows) {
+        let d = PyDict::new(py);
+        d.set_item("index", i)?;
+        for (c, (col, raw)) in header[1..].iter().zip(fields).enumerate() {
+            if col == "wall_time_s" && !timings {
+                continue;
+            }
+            let varied = (c < nkeys).then(|| &point[c].1);
+            // A varied key's column is the key as written (unquoted).
+            let name = if c < nkeys { point[c].0.as_str() } else { col };
+            d.set_item(name, field(py, col, raw, varied)?)?;
+        }
+        out.push(d);
+    }
+    Ok(out)
+}
+
+/// The ftafc library's version.
+#[pyfunction]
+fn version() -> &'static str {
+    env!("CARGO_PKG_VERSION")
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<ScenarioPy>()?;
+    m.add_class::<CheckLinePy>()?;
+    m.add_class::<SimulationResult>()?;
+    m.add_function(wrap_pyfunction!(load, m)?)?;
+    m.add_function(wrap_pyfunction!(check_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(any_failed, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
+    m.add_function(wrap_pyfunction!(version, m)?)?;
+    Ok(())
+}

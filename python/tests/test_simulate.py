@@ -1,0 +1,177 @@
+"""simulate(): the same table and summary as `ftafc run`, NumPy views, pandas, the GIL."""
+
+import csv
+import json
+import threading
+
+import numpy as np
+import pytest
+
+import ftafc
+from conftest import EXAMPLES
+
+
+def run_cli(cli, tmp_path, name):
+    out = tmp_path / name
+    cli("run", EXAMPLES / f"{name}.toml", "--out", out)
+    with open(out / "trajectory.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:], json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("name", ["paper-example-1", "paper-example-2", "unknown-direction"])
+def test_result_equals_trajectory_csv(cli, tmp_path, name):
+    header, rows, summary = run_cli(cli, tmp_path, name)
+    r = ftafc.load(EXAMPLES / f"{name}.toml").simulate()
+    assert r.columns == header
+    assert r.data.shape == (len(rows), len(header))
+    # Column by column, every printed digit: the CSV holds shortest round-trip decimals, so
+    # equal doubles print the same digits.
+    for j, col in enumerate(header):
+        want = np.array([float(row[j]) for row in rows])
+        got = r[col]
+        bad = np.flatnonzero(got != want)
+        assert bad.size == 0, f"{name}: column {col} differs first at row {bad[:1]}"
+    # The named views are the same numbers.
+    n = r.x.shape[1]
+    assert np.array_equal(r.t, r["t"]) and np.array_equal(r.u, r["u"])
+    assert np.array_equal(r.mu, r["mu"]) and np.array_equal(r.e, r["e"])
+    assert np.array_equal(r.yd, r["yd"])
+    for i in range(n):
+        assert np.array_equal(r.x[:, i], r[f"x{i + 1}"])
+        assert np.array_equal(r.z[:, i], r[f"z{i + 1}"])
+        assert np.array_equal(r.theta[:, i], r[f"theta{i + 1}"])
+    for i in range(n - 1):
+        assert np.array_equal(r.alpha[:, i], r[f"alpha{i + 1}"])
+    assert (r.zeta is not None) == ("zeta" in header)
+    # summary.json, the wall-clock time aside.
+    got = dict(r.summary)
+    assert got.pop("wall_time_s") > 0 and summary.pop("wall_time_s") > 0
+    assert got == summary
+    assert r.status == summary["status"] == "completed" and r.stop_reason is None
+
+
+def test_unknown_column(example1):
+    r = example1.with_values({"simulation.t_end": 0.1}).simulate()
+    with pytest.raises(KeyError, match="not a column"):
+        r["x9"]
+
+
+def test_stopped_run_is_a_result_not_an_error(cli, tmp_path):
+    # A funnel far too narrow for the design: the run stops and says why.
+    text = (EXAMPLES / "paper-example-1.toml").read_text()
+    scn = ftafc.Scenario.from_toml(text, "p.toml").with_values(
+        {"simulation.max_steps": 50, "simulation.t_end": 5.0})
+    r = scn.simulate()
+    assert r.status == "stopped" and not r.completed
+    assert r.stop_reason["kind"] == r.summary["stop_reason"]["kind"]
+    assert r.summary["t_stop"] == r.stop_reason["t"] < 5.0
+    assert len(r.t) == r.summary["samples"] and r.t[-1] == r.summary["t_last"]
+
+
+def test_failed_check_refuses_unless_forced():
+    # Example 1 with the wrong control direction: `ftafc check` fails Assumption 2 (the sign
+    # of the input gain), so `run` refuses it without --force; so does simulate().
+    text = (EXAMPLES / "paper-example-1.toml").read_text()
+    scn = ftafc.Scenario.from_toml(text, "p.toml").with_values(
+        {"controller.direction": "negative", "simulation.t_end": 0.01})
+    fails = [l for l in scn.check() if l.verdict == "fail"]
+    assert [l.name for l in fails] == ["assumption_gn"]
+    with pytest.raises(ftafc.SimulationError, match="force=True") as e:
+        scn.simulate()
+    assert "assumption_gn" in str(e.value)
+    assert scn.simulate(force=True).status in ("completed", "stopped")
+
+
+def test_to_pandas(example1):
+    pd = pytest.importorskip("pandas")
+    r = example1.with_values({"simulation.t_end": 1.0}).simulate()
+    df = r.to_pandas()
+    assert isinstance(df, pd.DataFrame)
+    assert list(df.columns) == r.columns and len(df) == len(r)
+    assert np.array_equal(df["z1"].to_numpy(), r["z1"])
+
+
+def test_simulate_releases_the_gil(example1):
+    """While one thread runs a long simulation, another Python thread keeps counting."""
+    import time
+
+    long = example1.with_values({"simulation.t_end": 400.0})
+    counter = [0]
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            counter[0] += 1
+
+    # How fast the counter moves on its own.
+    t = threading.Thread(target=count)
+    t.start()
+    time.sleep(0.2)
+    stop.set()
+    t.join()
+    rate = counter[0] / 0.2
+
+    counter[0] = 0
+    stop.clear()
+    seen = {}
+
+    def simulate():
+        seen["before"] = counter[0]
+        seen["result"] = long.simulate()
+        seen["after"] = counter[0]
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        s = threading.Thread(target=simulate)
+        s.start()
+        s.join()
+    finally:
+        stop.set()
+        t.join()
+    wall = seen["result"].summary["wall_time_s"]
+    assert seen["result"].completed and wall > 0.2
+    moved = seen["after"] - seen["before"]
+    # Holding the GIL for the whole run, the counter could move only in the switch intervals
+    # (5 ms) at the call's edges: rate * 0.01 at most. Released, it counts through the run.
+    assert moved > 0.2 * rate * wall, (
+        f"the counter moved {moved} times during a {wall:.2f} s run ({rate:.3g}/s alone)")
+
+
+def test_results_are_deterministic(example1):
+    a = example1.with_values({"simulation.t_end": 2.0}).simulate()
+    b = example1.with_values({"simulation.t_end": 2.0}).simulate()
+    assert np.array_equal(a.data, b.data)
+
+
+def test_ctrl_c_stops_a_long_run(tmp_path):
+    """SIGINT during simulate() raises KeyboardInterrupt instead of waiting for the run."""
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import EXAMPLES
+
+    script = tmp_path / "long.py"
+    script.write_text(
+        "import ftafc, sys\n"
+        f"s = ftafc.load({str(EXAMPLES / 'paper-example-1.toml')!r})\n"
+        "s = s.with_values({'simulation.t_end': 1e6, 'simulation.output_step': 1.0})\n"
+        "print('started', flush=True)\n"
+        "s.simulate()\n"
+        "print('finished', flush=True)\n"
+    )
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    import time
+
+    time.sleep(0.3)  # inside the run (a million seconds of simulated time take minutes)
+    p.send_signal(signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        raise AssertionError("simulate() ignored Ctrl-C")
+    assert "KeyboardInterrupt" in err and "finished" not in out
