@@ -6,6 +6,7 @@ mod report;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use figures::{Kind, RunData};
 use ftafc::Trajectory;
 use ftafc::output;
 use ftafc::scenario::{self, Scenario, Status};
@@ -26,6 +27,8 @@ macro_rules! say {
     }};
 }
 
+mod html;
+mod plot;
 mod sweep;
 mod sweep_figures;
 
@@ -65,6 +68,34 @@ enum Command {
         /// Run even when a check of `ftafc check` fails (Assumption 1, conditioning).
         #[arg(long)]
         force: bool,
+        /// Also write DIR/report.html (as `ftafc report DIR`).
+        #[arg(long)]
+        report: bool,
+    },
+    /// Redraw every figure of a past run from DIR/trajectory.csv and DIR/summary.json (no
+    /// simulation).
+    Plot {
+        /// The run's output folder.
+        dir: PathBuf,
+        /// Where the figures go (default: DIR/figures).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Overlay the figures of several runs, each in its own colour, and tabulate their
+    /// summary metrics side by side: writes OUT/figures/ and OUT/compare.csv.
+    Compare {
+        /// The runs' output folders.
+        #[arg(required = true, num_args = 1..)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write DIR/report.html: one self-contained page with the scenario, the check lines, the
+    /// paper's claims against the measured values, the metrics and every figure.
+    Report {
+        /// The run's output folder.
+        dir: PathBuf,
     },
     /// Run both examples of the paper (built in) with all eleven figures.
     Reproduce {
@@ -170,7 +201,12 @@ fn dispatch(cmd: Command) -> Result<u8> {
     // The signal handler for every phase (see `WATCHED`).
     interrupt_flag();
     match cmd {
-        Command::Run { file, out, force } => {
+        Command::Run {
+            file,
+            out,
+            force,
+            report: with_report,
+        } => {
             let text = read(&file)?;
             let parsed = scenario::parse(&text, &file.display().to_string())?;
             let failed_assumptions = parsed.clone();
@@ -191,8 +227,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
                 }
             }
             let out = default_out(&file, out);
-            let _lock =
-                report::prepare_out(&out, Some(&file), &["trajectory.csv", "summary.json"])?;
+            let _lock = report::prepare_out(&out, Some(&file), RUN_OUTPUTS)?;
             if let Some(imp) = &scn.options.implementation
                 && let Some(bound) = sample_period_estimate(&scn)
                 && imp.sample_time > bound
@@ -202,13 +237,19 @@ fn dispatch(cmd: Command) -> Result<u8> {
                     imp.sample_time
                 );
             }
-            let names: Vec<(&str, String)> =
-                figure_kinds().iter().map(|k| (*k, k.to_string())).collect();
-            let (traj, _) = run_to(&scn, &out, &names)?;
+            let (traj, _, data) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
             print_run(&scn, &traj, &out);
+            if with_report {
+                let page = html::report(&[html::Run::read(&out, data)?], None)?;
+                report::write_atomic(&out.join("report.html"), page.as_bytes())?;
+                say!("  wrote {}", out.join("report.html").display());
+            }
             Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
         }
         Command::Reproduce { out } => reproduce(&out),
+        Command::Plot { dir, out } => plot::plot(&dir, out.as_deref()),
+        Command::Compare { dirs, out } => plot::compare(&dirs, &out),
+        Command::Report { dir } => html::write_report(&dir),
         Command::Eval {
             file,
             t,
@@ -395,17 +436,14 @@ fn load(file: &Path) -> Result<Scenario> {
     Ok(scn)
 }
 
-fn figure_kinds() -> [&'static str; 7] {
-    [
-        "tracking_error",
-        "transformed_error",
-        "states",
-        "adaptive_parameters",
-        "nussbaum_argument",
-        "virtual_control_and_input",
-        "stiffness",
-    ]
-}
+/// The files `ftafc run` writes into its folder (none may be the scenario file itself).
+const RUN_OUTPUTS: &[&str] = &[
+    "trajectory.csv",
+    "summary.json",
+    "conditioning.csv",
+    "scenario.toml",
+    "report.html",
+];
 
 /// Whether the current phase watches the interrupt flag (a simulation, which then stops and
 /// writes what it computed). In any other phase SIGINT, SIGTERM or SIGHUP end the process at
@@ -444,35 +482,35 @@ fn watched<T>(f: impl FnOnce() -> T) -> T {
     r
 }
 
-/// Runs a scenario and writes its outputs into `out`; figure kinds map to file names.
+/// Runs a scenario and writes its outputs into `out`: `trajectory.csv`, `summary.json`,
+/// `conditioning.csv`, `scenario.toml` (the scenario's text, for `ftafc report`) and the
+/// figures, each under the file stem `stem` gives its kind (none for `None`). The figures are
+/// drawn from the written texts, exactly as `ftafc plot` redraws them.
 fn run_to(
     scn: &Scenario,
+    text: &str,
     out: &Path,
-    names: &[(&str, String)],
-) -> Result<(Trajectory, serde_json::Value)> {
+    stem: &dyn Fn(Kind) -> Option<String>,
+) -> Result<(Trajectory, serde_json::Value, RunData)> {
     let mut options = scn.options.clone();
     options.interrupt = Some(interrupt_flag());
     let start = std::time::Instant::now();
     let traj =
         watched(|| scn.simulate_with(options)).map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
-    let figdir = out.join("figures");
-    std::fs::create_dir_all(&figdir)
-        .with_context(|| format!("cannot create {}", figdir.display()))?;
-    report::write_atomic(&out.join("trajectory.csv"), output::csv(&traj).as_bytes())?;
-    let summary = output::run_summary(scn, &traj, wall);
-    let text = serde_json::to_string_pretty(&summary)? + "\n";
-    report::write_atomic(&out.join("summary.json"), text.as_bytes())?;
-    if !traj.samples.is_empty() {
-        let cond = ftafc::conditioning::along_trajectory(&traj, &scn.plant, &scn.reference, 400);
-        let st: Vec<(f64, f64)> = cond.iter().map(|p| (p.t, p.stiffness)).collect();
-        for (kind, fig) in figures::figures(&traj, &scn.name, Some(&st)) {
-            if let Some((_, file)) = names.iter().find(|(k, _)| *k == kind) {
-                figures::write(&fig, &figdir.join(file))?;
-            }
-        }
-    }
-    Ok((traj, summary))
+    let points = output::conditioning_points(scn, &traj);
+    let extra = output::conditioning_summary(&points, scn.design.performance().t0());
+    let csv = output::csv(&traj);
+    let cond = output::conditioning_csv(&points);
+    let summary = output::summary(scn, &traj, wall, extra);
+    report::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
+    let json = serde_json::to_string_pretty(&summary)? + "\n";
+    report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
+    report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
+    let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
+    figures::write_all(&figures::figures(&data), &out.join("figures"), stem)?;
+    Ok((traj, summary, data))
 }
 
 fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
@@ -555,109 +593,64 @@ fn yes(b: bool) -> &'static str {
 }
 
 fn reproduce(out: &Path) -> Result<u8> {
+    use figures::Kind::*;
     let cases = [
         (
             EXAMPLE_1,
             "paper-example-1",
             [
-                "fig01_tracking_error",
-                "fig02_transformed_error",
-                "fig03_states",
-                "fig04_adaptive_parameters",
-                "",
-                "fig05_virtual_control_and_input",
-                "stiffness",
-            ],
+                (TrackingError, "fig01_tracking_error"),
+                (TransformedError, "fig02_transformed_error"),
+                (States, "fig03_states"),
+                (AdaptiveParameters, "fig04_adaptive_parameters"),
+                (VirtualControlAndInput, "fig05_virtual_control_and_input"),
+                (Stiffness, "stiffness"),
+            ]
+            .to_vec(),
         ),
         (
             EXAMPLE_2,
             "paper-example-2",
             [
-                "fig06_tracking_error",
-                "fig07_transformed_error",
-                "fig08_states",
-                "fig09_adaptive_parameters",
-                "fig10_nussbaum_argument",
-                "fig11_virtual_control_and_input",
-                "stiffness",
-            ],
+                (TrackingError, "fig06_tracking_error"),
+                (TransformedError, "fig07_transformed_error"),
+                (States, "fig08_states"),
+                (AdaptiveParameters, "fig09_adaptive_parameters"),
+                (NussbaumArgument, "fig10_nussbaum_argument"),
+                (VirtualControlAndInput, "fig11_virtual_control_and_input"),
+                (Stiffness, "stiffness"),
+            ]
+            .to_vec(),
         ),
     ];
+    let _lock = report::prepare_out(out, None, &["report.html"])?;
     let mut rows: Vec<(String, Vec<String>)> = Vec::new();
+    let mut runs = Vec::new();
     let mut code = 0;
     for (col, (text, name, figs)) in cases.iter().enumerate() {
         let scn = scenario::load(text, &format!("<built-in {name}.toml>"))?;
-        let names: Vec<(&str, String)> = figure_kinds()
-            .iter()
-            .zip(figs.iter())
-            .filter(|(_, f)| !f.is_empty())
-            .map(|(k, f)| (*k, f.to_string()))
-            .collect();
         let dir = out.join(name);
         let _lock = report::prepare_out(&dir, None, &[])?;
-        let (traj, _) = run_to(&scn, &dir, &names)?;
+        let stem = |k: figures::Kind| {
+            figs.iter()
+                .find(|(kind, _)| *kind == k)
+                .map(|(_, f)| f.to_string())
+        };
+        let (traj, summary, data) = run_to(&scn, text, &dir, &stem)?;
         print_run(&scn, &traj, &dir);
         if !traj.completed() {
             code = EXIT_STOPPED;
         }
-        let m = traj.metrics();
-        let d = &scn.design;
-        let mut claims: Vec<(String, String)> = vec![
-            (
-                "run completes to t_end".into(),
-                yes(traj.completed()).into(),
-            ),
-            ("|z1| < mu(t) for all t".into(), yes(m.funnel_held).into()),
-            (
-                format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", m.t0),
-                format!(
-                    "{} (max {} vs {})",
-                    yes(m.settled),
-                    m.max_abs_z1_after_t0
-                        .map_or("n/a".into(), |v| format!("{v:.2e}")),
-                    d.performance().mu_t0
-                ),
-            ),
-        ];
-        for i in 0..d.order() {
-            let maxx = d.k_c()[i] - m.constraint_margin[i];
-            claims.push((
-                format!("|x{}| < k_c{}", i + 1, i + 1),
-                format!(
-                    "{} (max {maxx:.3} < {})",
-                    yes(m.constraint_margin[i] > 0.0),
-                    d.k_c()[i]
-                ),
-            ));
-        }
-        for i in 0..d.order() - 1 {
-            let maxa = d.k_c()[i + 1] - m.virtual_control_margin[i];
-            claims.push((
-                format!("|alpha{}| < k_c{}", i + 1, i + 2),
-                format!(
-                    "{} (max {maxa:.3} < {})",
-                    yes(m.virtual_control_margin[i] > 0.0),
-                    d.k_c()[i + 1]
-                ),
-            ));
-        }
-        claims.push((
-            "u bounded: max |u| (after T0)".into(),
-            format!(
-                "{:.3e} ({:.3e})",
-                m.max_abs_u,
-                m.max_abs_u_after_t0.unwrap_or(f64::NAN)
-            ),
-        ));
-        for (k, (claim, val)) in claims.into_iter().enumerate() {
+        for (k, c) in html::claims(&summary).into_iter().enumerate() {
             if col == 0 {
-                rows.push((claim, vec![val]));
+                rows.push((c.claim, vec![c.measured]));
             } else if let Some(r) = rows.get_mut(k) {
-                r.1.push(val);
+                r.1.push(c.measured);
             } else {
-                rows.push((claim, vec!["".into(), val]));
+                rows.push((c.claim, vec!["".into(), c.measured]));
             }
         }
+        runs.push(html::Run::read(&dir, data)?);
     }
     say!();
     say!(
@@ -674,6 +667,9 @@ fn reproduce(out: &Path) -> Result<u8> {
             vals.get(1).cloned().unwrap_or_default()
         );
     }
+    let page = html::report(&runs, Some("The paper's two examples"))?;
+    report::write_atomic(&out.join("report.html"), page.as_bytes())?;
+    say!("wrote {}", out.join("report.html").display());
     Ok(code)
 }
 

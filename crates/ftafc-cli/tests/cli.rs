@@ -54,6 +54,15 @@ fn reproduce_backs_the_papers_claims() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(stdout.contains("paper's claim"), "{stdout}");
+    // One report for both examples: the claims side by side (one row per claim), then each
+    // run with its 6 and 7 figures.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert_eq!(html.matches("<table id=\"claims\">").count(), 1);
+    assert_eq!(html.matches("<tr class=\"claim\">").count(), 7);
+    assert!(
+        html.contains("paper-example-1 (measured)") && html.contains("paper-example-2 (measured)")
+    );
+    chromium_check(&out.join("report.html"), 13, 7);
     for (ex, kc, mu_t0, figs) in [
         (
             "paper-example-1",
@@ -1008,4 +1017,480 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
     let o = sweep_cli(&dir.join("sweep.toml"), &dir.join("o-base"), &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("base.toml:"));
+}
+
+// ---- Figures, `plot`, `compare` and the report ----
+
+/// The text elements of a plotters SVG: `(x, y, text-anchor, text)`.
+fn svg_texts(svg: &str) -> Vec<(f64, f64, String, String)> {
+    let mut out = Vec::new();
+    let mut rest = svg;
+    while let Some(i) = rest.find("<text ") {
+        let r = &rest[i..];
+        let end = r.find("</text>").unwrap();
+        let el = &r[..end];
+        let attr = |name: &str| -> String {
+            let key = format!(" {name}=\"");
+            el.find(&key)
+                .map(|p| {
+                    let s = &el[p + key.len()..];
+                    s[..s.find('"').unwrap()].to_string()
+                })
+                .unwrap_or_default()
+        };
+        let body = el[el.find('>').unwrap() + 1..].trim().to_string();
+        let body = body
+            .replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&quot;", "\"")
+            .replace("&amp;", "&");
+        out.push((
+            attr("x").parse().unwrap_or(f64::NAN),
+            attr("y").parse().unwrap_or(f64::NAN),
+            attr("text-anchor"),
+            body,
+        ));
+        rest = &r[end..];
+    }
+    out
+}
+
+/// The polylines of a plotters SVG: their points.
+fn svg_polylines(svg: &str) -> Vec<Vec<(f64, f64)>> {
+    svg.match_indices("<polyline ")
+        .map(|(i, _)| {
+            let r = &svg[i..];
+            let p = r.find("points=\"").unwrap() + 8;
+            let pts = &r[p..p + r[p..].find('"').unwrap()];
+            pts.split_whitespace()
+                .map(|xy| {
+                    let (x, y) = xy.split_once(',').unwrap();
+                    (x.parse().unwrap(), y.parse().unwrap())
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Width of the figures (SVG pixels) and of the legend column at their right.
+const FIG_WIDTH: f64 = 1100.0;
+const LEGEND_X: f64 = 1100.0 - 270.0;
+
+fn is_number(s: &str) -> bool {
+    s.parse::<f64>().is_ok()
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[1..4], b"PNG", "{}", path.display());
+    let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    (be(16), be(20))
+}
+
+fn svg_size(svg: &str) -> (u32, u32) {
+    let attr = |name: &str| -> u32 {
+        let key = format!(" {name}=\"");
+        let p = svg.find(&key).unwrap() + key.len();
+        svg[p..p + svg[p..].find('"').unwrap()].parse().unwrap()
+    };
+    (attr("width"), attr("height"))
+}
+
+/// Column `name` of a trajectory.csv.
+fn csv_column(dir: &Path, name: &str) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let mut lines = text.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let i = h.iter().position(|c| *c == name).unwrap();
+    lines
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[0], f[i])
+        })
+        .collect()
+}
+
+#[test]
+fn figures_fix_what_a_reviewer_sent_back() {
+    let out = tmp("figs");
+    let (e1, e2) = (out.join("ex1"), out.join("ex2"));
+    for (ex, dir) in [("paper-example-1", &e1), ("paper-example-2", &e2)] {
+        let o = run_cli(root().join(format!("examples/{ex}.toml")), dir);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    for dir in [&e1, &e2] {
+        for entry in std::fs::read_dir(dir.join("figures")).unwrap() {
+            let p = entry.unwrap().path();
+            if p.extension().is_none_or(|e| e != "svg") {
+                continue;
+            }
+            let svg = std::fs::read_to_string(&p).unwrap();
+            let name = p.display().to_string();
+            // PNG at twice the resolution of the SVG.
+            let (w, h) = svg_size(&svg);
+            assert_eq!(png_size(&p.with_extension("png")), (2 * w, 2 * h), "{name}");
+            let texts = svg_texts(&svg);
+            let numbers: Vec<&(f64, f64, String, String)> =
+                texts.iter().filter(|t| is_number(&t.3)).collect();
+            assert!(!numbers.is_empty(), "{name}: no tick labels");
+            for (x, _, anchor, t) in &numbers {
+                // No "-0.0", no "20.0", no "100000.0": the digits a tick needs.
+                assert!(
+                    !(t.starts_with('-') && t[1..].chars().all(|c| c == '0' || c == '.')),
+                    "{name}: tick label {t}"
+                );
+                assert!(!t.ends_with(".0"), "{name}: tick label {t}");
+                assert!(t.len() <= 7, "{name}: tick label {t} is too long");
+                // Every tick label inside the figure, left of the legend column.
+                let half = if anchor == "middle" {
+                    4.5 * t.len() as f64
+                } else {
+                    0.0
+                };
+                assert!(
+                    *x + half <= LEGEND_X,
+                    "{name}: tick {t} at x = {x} is cut off"
+                );
+            }
+            // The last time tick is there, whole: 20 s for the paper's horizon.
+            assert!(
+                numbers.iter().any(|t| t.3 == "20" && t.2 == "middle"),
+                "{name}: no tick at t = 20"
+            );
+            // The y description sits left of its tick labels, never over them.
+            for (x, y, _, t) in texts.iter().filter(|t| t.3 == "t (s)") {
+                assert!(*x < LEGEND_X && *y > 100.0, "{name}: {t}");
+            }
+            // Legend: every entry in the legend column (off the data), and its swatch drawn in
+            // the style of its curve: three dashes for a dashed one, one line for a solid one.
+            let lines = svg_polylines(&svg);
+            for (x, y, _, t) in texts.iter().filter(|t| t.0 > LEGEND_X && !t.3.is_empty()) {
+                let swatch: Vec<&Vec<(f64, f64)>> = lines
+                    .iter()
+                    .filter(|l| {
+                        l.len() == 2
+                            && l.iter().all(|p| {
+                                p.0 >= x - 40.0 && p.0 <= x - 6.0 && (p.1 - (y + 7.0)).abs() <= 1.0
+                            })
+                    })
+                    .collect();
+                let dashed =
+                    t.starts_with("±") || t.starts_with("T0") || t == "y_d" || t == "mu(t)";
+                let solid = [
+                    "z1",
+                    "|z1|",
+                    "e",
+                    "x1",
+                    "x2",
+                    "u",
+                    "alpha1",
+                    "zeta",
+                    "thetahat1",
+                ]
+                .contains(&t.as_str());
+                if dashed {
+                    assert_eq!(swatch.len(), 3, "{name}: legend '{t}' should be dashed");
+                } else if solid {
+                    assert_eq!(swatch.len(), 1, "{name}: legend '{t}' should be solid");
+                }
+            }
+            for label in ["z1", "±mu(t)", "x1", "u"] {
+                for t in texts.iter().filter(|t| t.3 == label && t.2 == "start") {
+                    assert!(t.0 > LEGEND_X, "{name}: legend '{label}' over the data");
+                }
+            }
+            assert!(texts.iter().all(|t| t.0 <= FIG_WIDTH));
+        }
+    }
+    // The tracking error after T0 is visible: a second panel with |z1| on a log axis.
+    let te = std::fs::read_to_string(e1.join("figures/tracking_error.svg")).unwrap();
+    let t = svg_texts(&te);
+    assert!(t.iter().any(|t| t.3 == "|z1|"), "no |z1| panel");
+    assert!(t.iter().any(|t| t.3 == "1e-3"), "no log ticks");
+    // Off-scale notes tell the true extreme, off the axis, with spaces around the numbers.
+    let zeta = std::fs::read_to_string(e2.join("figures/nussbaum_argument.svg")).unwrap();
+    let notes: Vec<String> = svg_texts(&zeta)
+        .into_iter()
+        .map(|t| t.3)
+        .filter(|t| t.contains(" at t = "))
+        .collect();
+    let zmin = csv_column(&e2, "zeta")
+        .into_iter()
+        .fold((0.0, f64::INFINITY), |a, p| if p.1 < a.1 { p } else { a });
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.contains(&format!("{} at t = {} s", zmin.1, zmin.0))),
+        "the lowest zeta ({zmin:?}) is not reported: {notes:?}"
+    );
+    assert!(notes.iter().all(|n| !n.contains("e0at")));
+    let vc = std::fs::read_to_string(e1.join("figures/virtual_control_and_input.svg")).unwrap();
+    let joined: String = svg_texts(&vc).into_iter().map(|t| t.3 + " ").collect();
+    assert!(joined.contains("-3158 at t = 0 s"), "{joined}");
+    // The peak of u between output rows is stated (max_abs_u of summary.json).
+    let m = summary(&e1)["max_abs_u"].as_f64().unwrap();
+    assert!(
+        joined.contains(&format!("reaches {}", m.round())),
+        "{joined}"
+    );
+}
+
+#[test]
+fn state_names_and_units_label_every_figure() {
+    let dir = tmp("labels");
+    let file = variant(
+        &dir,
+        "named.toml",
+        "initial_state = [2.5, 0.1]",
+        "initial_state = [2.5, 0.1]\nstate_names = [\"position\", \"velocity\"]\nunits = [\"m\", \"m/s\"]\ninput_name = \"F\"\ninput_unit = \"N\"",
+    );
+    let file = {
+        let t = std::fs::read_to_string(&file)
+            .unwrap()
+            .replace("t_end = 20.0", "t_end = 1.0");
+        std::fs::write(&file, t).unwrap();
+        file
+    };
+    let o = run_cli(&file, dir.join("out"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |f: &str| std::fs::read_to_string(dir.join("out/figures").join(f)).unwrap();
+    let texts = |f: &str| -> Vec<String> { svg_texts(&read(f)).into_iter().map(|t| t.3).collect() };
+    let st = texts("states.svg");
+    assert!(st.contains(&"position (m)".to_string()), "{st:?}");
+    assert!(st.contains(&"velocity (m/s)".to_string()));
+    assert!(st.contains(&"position = x1".to_string()));
+    let vc = texts("virtual_control_and_input.svg");
+    assert!(vc.contains(&"F (N)".to_string()), "{vc:?}");
+    assert!(vc.contains(&"alpha1 (m/s)".to_string()));
+    let te = texts("tracking_error.svg");
+    assert!(
+        te.contains(&"z1 = position - y_d (m)".to_string()),
+        "{te:?}"
+    );
+    assert!(te.contains(&"t (s)".to_string()));
+    let p = &summary(&dir.join("out"))["parameters"]["plant"];
+    assert_eq!(p["state_names"][1], "velocity");
+    assert_eq!(p["input_unit"], "N");
+    // A bad label is refused at its place.
+    let bad = variant(
+        &dir,
+        "bad.toml",
+        "initial_state = [2.5, 0.1]",
+        "initial_state = [2.5, 0.1]\nunits = [\"m\"]",
+    );
+    let c = bin().arg("check").arg(&bad).output().unwrap();
+    let s = String::from_utf8_lossy(&c.stdout);
+    assert_eq!(c.status.code(), Some(2));
+    assert!(
+        s.contains("plant.units") && s.contains("has 1 entries, expected 2"),
+        "{s}"
+    );
+}
+
+#[test]
+fn a_stopped_run_has_figures_of_what_it_computed() {
+    let out = tmp("stopfigs");
+    let o = run_cli(
+        root().join("crates/ftafc-cli/tests/data/leaves-constraints.toml"),
+        &out,
+    );
+    assert_eq!(o.status.code(), Some(3));
+    let svg = std::fs::read_to_string(out.join("figures/states.svg")).unwrap();
+    let texts = svg_texts(&svg);
+    // The axes fit the data, not the constraint k_c2 = 1e6 far beyond it.
+    assert!(
+        !texts.iter().any(|t| t.3 == "1e6" || t.3 == "5e5"),
+        "axis fitted to the bound"
+    );
+    assert!(texts.iter().any(|t| t.3.contains("(beyond the axis)")));
+    assert!(texts.iter().any(|t| t.3.starts_with("stopped at t = ")));
+    // The curves are drawn: polylines with the rows computed before the stop.
+    let rows = csv_column(&out, "x2").len();
+    assert!(rows > 20);
+    let longest = svg_polylines(&svg).iter().map(Vec::len).max().unwrap();
+    assert!(
+        longest >= rows / 2,
+        "longest curve {longest} of {rows} rows"
+    );
+}
+
+#[test]
+fn plot_compare_and_report() {
+    let out = tmp("plot");
+    let run = out.join("ex2");
+    let o = bin()
+        .arg("run")
+        .arg(root().join("examples/paper-example-2.toml"))
+        .arg("--out")
+        .arg(&run)
+        .arg("--report")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // `plot` redraws every figure of `run`, byte for byte, from the saved files.
+    let redrawn = out.join("redrawn");
+    let p = bin()
+        .args(["plot"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&redrawn)
+        .output()
+        .unwrap();
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    let mut n = 0;
+    for e in std::fs::read_dir(run.join("figures")).unwrap() {
+        let f = e.unwrap().path();
+        let name = f.file_name().unwrap();
+        assert_eq!(
+            std::fs::read(&f).unwrap(),
+            std::fs::read(redrawn.join(name)).unwrap(),
+            "{} differs",
+            name.to_string_lossy()
+        );
+        n += 1;
+    }
+    assert_eq!(n, 14, "7 figures, SVG and PNG");
+    // `compare` of a run with itself: one legend entry per run in every panel.
+    let cmp = out.join("cmp");
+    let c = bin()
+        .arg("compare")
+        .arg(&run)
+        .arg(&run)
+        .arg("--out")
+        .arg(&cmp)
+        .output()
+        .unwrap();
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let svg = std::fs::read_to_string(cmp.join("figures/tracking_error.svg")).unwrap();
+    let entries: Vec<String> = svg_texts(&svg)
+        .into_iter()
+        .filter(|t| t.0 > LEGEND_X && t.3.starts_with("paper-example-2"))
+        .map(|t| t.3)
+        .collect();
+    assert_eq!(entries.len(), 4, "2 runs x 2 panels: {entries:?}");
+    assert_ne!(entries[0], entries[1], "the two runs have distinct labels");
+    let table = std::fs::read_to_string(cmp.join("compare.csv")).unwrap();
+    let first = table.lines().next().unwrap();
+    assert_eq!(first.split(',').count(), 3, "{first}");
+    assert!(
+        table
+            .lines()
+            .any(|l| l.starts_with("funnel_held,true,true"))
+    );
+    // The report: one self-contained page.
+    let html = std::fs::read_to_string(run.join("report.html")).unwrap();
+    for banned in ["<script", "http://", "https://", "src=", "<link", "@import"] {
+        assert!(!html.contains(banned), "report.html holds {banned}");
+    }
+    assert_eq!(html.matches("<figure class=\"fig\"").count(), 7);
+    assert_eq!(html.matches("<svg").count(), 7);
+    assert_eq!(
+        html.matches("<tr class=\"claim\">").count(),
+        7,
+        "one row per claim"
+    );
+    assert!(html.contains("assumption_gn") && html.contains("[performance]"));
+    // `ftafc report DIR` writes the same page (but for the wall time in the metrics).
+    let before = html.clone();
+    let r = bin().arg("report").arg(&run).output().unwrap();
+    assert!(r.status.success());
+    let after = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert_eq!(before.len(), after.len());
+    chromium_check(&run.join("report.html"), 7, 7);
+}
+
+/// Opens a report in headless Chromium: a screenshot, no console message, every figure with a
+/// non-zero size, `claims` rows in the claims table. Without Chromium the check is skipped
+/// with a message, unless `FTAFC_REQUIRE_CHROMIUM` is set (as `.ci/run` sets it).
+fn chromium_check(report: &Path, figures: usize, claims: usize) {
+    let exe = ["chromium", "chromium-browser", "google-chrome"]
+        .iter()
+        .find(|c| {
+            Command::new(c)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        });
+    let Some(exe) = exe else {
+        assert!(
+            std::env::var_os("FTAFC_REQUIRE_CHROMIUM").is_none(),
+            "FTAFC_REQUIRE_CHROMIUM is set but no chromium is installed"
+        );
+        eprintln!(
+            "SKIPPED: the Chromium check of report.html (no chromium; apt-get install chromium)"
+        );
+        return;
+    };
+    let dir = report.parent().unwrap();
+    let probe = dir.join("probe.html");
+    let html = std::fs::read_to_string(report).unwrap();
+    let script = "<script>window.addEventListener('load',function(){var s=[];\
+        document.querySelectorAll('figure.fig svg').forEach(function(f){var r=f.getBoundingClientRect();s.push([r.width,r.height]);});\
+        var p=document.createElement('pre');p.id='ftafc-probe';\
+        p.textContent=JSON.stringify({figures:s,claims:document.querySelectorAll('#claims tbody tr').length});\
+        document.body.appendChild(p);});</script>";
+    std::fs::write(&probe, html.replace("</body>", &format!("{script}</body>"))).unwrap();
+    let flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--hide-scrollbars",
+        "--enable-logging=stderr",
+        "--v=0",
+        "--window-size=1280,4000",
+    ];
+    let url = format!(
+        "file://{}",
+        std::fs::canonicalize(&probe).unwrap().display()
+    );
+    let profile = dir.join("chromium-profile");
+    let o = Command::new(exe)
+        .args(flags)
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg("--virtual-time-budget=5000")
+        .arg("--dump-dom")
+        .arg(&url)
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    let console: Vec<&str> = err.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    assert!(console.is_empty(), "console messages: {console:?}");
+    let start = dom.find("<pre id=\"ftafc-probe\">").expect("the probe ran") + 22;
+    let json: Value = serde_json::from_str(
+        &dom[start..start + dom[start..].find('<').unwrap()].replace("&quot;", "\""),
+    )
+    .unwrap();
+    let figs = json["figures"].as_array().unwrap();
+    assert_eq!(figs.len(), figures);
+    for f in figs {
+        assert!(
+            f[0].as_f64().unwrap() > 100.0 && f[1].as_f64().unwrap() > 100.0,
+            "{f}"
+        );
+    }
+    assert_eq!(json["claims"].as_u64().unwrap() as usize, claims);
+    // A screenshot of the page itself.
+    let shot = dir.join("report.png");
+    let s = Command::new(exe)
+        .args(flags)
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!(
+            "file://{}",
+            std::fs::canonicalize(report).unwrap().display()
+        ))
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    assert_eq!(png_size(&shot), (1280, 4000));
+    assert!(
+        std::fs::metadata(&shot).unwrap().len() > 50_000,
+        "a blank screenshot"
+    );
 }

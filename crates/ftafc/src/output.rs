@@ -130,6 +130,13 @@ pub fn parameters(s: &Scenario) -> Value {
             "constants": s.constants.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         }),
     };
+    let mut plant = plant;
+    if let Value::Object(m) = &mut plant {
+        m.insert("state_names".into(), json!(s.labels.state_names));
+        m.insert("units".into(), json!(s.labels.units));
+        m.insert("input_name".into(), json!(s.labels.input_name));
+        m.insert("input_unit".into(), json!(s.labels.input_unit));
+    }
     let fuzzy: Vec<Value> = (0..d.order())
         .map(|k| json!({ "centers": d.fuzzy().centers(k), "width": d.fuzzy().width(k) }))
         .collect();
@@ -258,14 +265,20 @@ pub fn printable(s: &str) -> String {
         .collect()
 }
 
-/// The conditioning of the closed loop along a run (SPEC §5a diagnostics, at most 400 points):
-/// the largest stiffness estimate and `|du/dx|`, over the run and after `T0`. `ftafc run` adds
-/// these keys to `summary.json`.
-pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, Value> {
-    let cond = crate::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400);
-    let t0 = s.design.performance().t0();
+/// The conditioning of the closed loop at (at most) 400 rows of a run (SPEC §5a diagnostics).
+pub fn conditioning_points(s: &Scenario, traj: &Trajectory) -> Vec<crate::conditioning::Point> {
+    crate::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400)
+}
+
+/// What `summary.json` says of the conditioning along a run: the largest stiffness estimate and
+/// `|du/dx|`, over the run and after `T0`.
+pub fn conditioning_summary(
+    points: &[crate::conditioning::Point],
+    t0: f64,
+) -> serde_json::Map<String, Value> {
     let worst = |after: bool| {
-        cond.iter()
+        points
+            .iter()
             .filter(|p| !after || p.t >= t0)
             .fold((0.0f64, 0.0f64), |(a, b), p| {
                 (a.max(p.stiffness), b.max(p.max_du_dx))
@@ -278,8 +291,28 @@ pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, 
     extra.insert("max_abs_du_dx".into(), num(gain));
     extra.insert("max_stiffness_after_T0".into(), num(stiff_after));
     extra.insert("max_abs_du_dx_after_T0".into(), num(gain_after));
-    extra.insert("conditioning_points".into(), json!(cond.len()));
+    extra.insert("conditioning_points".into(), json!(points.len()));
     extra
+}
+
+/// `conditioning.csv`: `t, max_abs_eig, max_abs_du_dx, rounding` at the conditioning points
+/// (the stiffness figure is drawn from it).
+pub fn conditioning_csv(points: &[crate::conditioning::Point]) -> String {
+    let mut out = String::from("t,max_abs_eig,max_abs_du_dx,rounding\n");
+    for p in points {
+        let _ = writeln!(
+            out,
+            "{:?},{:?},{:?},{:?}",
+            p.t, p.stiffness, p.max_du_dx, p.rounding
+        );
+    }
+    out
+}
+
+/// The conditioning keys of `summary.json` for a run ([`conditioning_summary`] of
+/// [`conditioning_points`]).
+pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, Value> {
+    conditioning_summary(&conditioning_points(s, traj), s.design.performance().t0())
 }
 
 /// `summary.json` of `ftafc run`: [`summary`] with the [`conditioning`] keys.

@@ -108,7 +108,40 @@ struct RawPlant {
     disturbance: Option<Spanned<Vec<Spanned<String>>>>,
     constants: Option<Spanned<BTreeMap<String, SNum>>>,
     initial_state: SVec,
+    state_names: Option<Spanned<Vec<Spanned<String>>>>,
+    units: Option<Spanned<Vec<Spanned<String>>>>,
+    input_name: Option<Spanned<String>>,
+    input_unit: Option<Spanned<String>>,
 }
+
+/// What the states and the input are called, and their units (`[plant] state_names`, `units`,
+/// `input_name`, `input_unit`): used in every label of the figures and the report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Labels {
+    /// One name per state (default `x1..xn`).
+    pub state_names: Vec<String>,
+    /// One unit per state (default: none, an empty string).
+    pub units: Vec<String>,
+    /// The input's name (default `u`).
+    pub input_name: String,
+    /// The input's unit (default: none).
+    pub input_unit: String,
+}
+
+impl Labels {
+    /// The default labels of an order-`n` plant: `x1..xn` and `u`, without units.
+    pub fn default_for(n: usize) -> Labels {
+        Labels {
+            state_names: (1..=n).map(|i| format!("x{i}")).collect(),
+            units: vec![String::new(); n],
+            input_name: "u".into(),
+            input_unit: String::new(),
+        }
+    }
+}
+
+/// Longest name or unit of [`Labels`] (characters).
+const MAX_LABEL: usize = 40;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -218,6 +251,8 @@ pub struct Parsed {
     /// Source of the reference.
     pub reference_source: String,
     initial_state: Vec<Located<f64>>,
+    /// State and input names and units.
+    pub labels: Labels,
     k_c: Vec<Located<f64>>,
     lambda: Located<f64>,
     mu0: Located<f64>,
@@ -262,6 +297,8 @@ pub struct Scenario {
     pub design: Design,
     /// `x(0)`.
     pub x0: Vec<f64>,
+    /// State and input names and units.
+    pub labels: Labels,
     /// `thetahat(0)`, `zeta(0)`.
     pub state0: ControllerState,
     /// Simulation settings.
@@ -386,6 +423,64 @@ impl Ctx<'_> {
                 span: x.span(),
             })
             .collect())
+    }
+
+    /// A name or unit: at most [`MAX_LABEL`] characters, no control characters; a name is not
+    /// empty.
+    fn label(&self, key: &str, v: &Spanned<String>, name: bool) -> Result<String, ScenarioError> {
+        let s = v.get_ref();
+        let why = if name && s.trim().is_empty() {
+            Some("must not be empty".to_string())
+        } else if s.chars().count() > MAX_LABEL {
+            Some(format!("is longer than {MAX_LABEL} characters"))
+        } else if s.chars().any(char::is_control) {
+            Some("must not hold control characters".to_string())
+        } else {
+            None
+        };
+        match why {
+            Some(m) => Err(self.err(key, &v.span(), m)),
+            None => Ok(s.clone()),
+        }
+    }
+
+    fn labels(&self, p: &RawPlant, n: usize, from: &str) -> Result<Labels, ScenarioError> {
+        let mut l = Labels::default_for(n);
+        let list = |key: &str,
+                    v: &Option<Spanned<Vec<Spanned<String>>>>,
+                    out: &mut Vec<String>,
+                    name: bool|
+         -> Result<(), ScenarioError> {
+            let Some(v) = v else { return Ok(()) };
+            if v.get_ref().len() != n {
+                return Err(self.err(
+                    key,
+                    &v.span(),
+                    format!(
+                        "has {} entries, expected {n} (one per state; n = {n} from {from})",
+                        v.get_ref().len()
+                    ),
+                ));
+            }
+            for (i, x) in v.get_ref().iter().enumerate() {
+                out[i] = self.label(&format!("{key}[{}]", i + 1), x, name)?;
+            }
+            Ok(())
+        };
+        list(
+            "plant.state_names",
+            &p.state_names,
+            &mut l.state_names,
+            true,
+        )?;
+        list("plant.units", &p.units, &mut l.units, false)?;
+        if let Some(v) = &p.input_name {
+            l.input_name = self.label("plant.input_name", v, true)?;
+        }
+        if let Some(v) = &p.input_unit {
+            l.input_unit = self.label("plant.input_unit", v, false)?;
+        }
+        Ok(l)
     }
 
     fn num(&self, key: &str, v: &SNum) -> Located<f64> {
@@ -601,6 +696,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
     })?;
 
     let initial_state = cx.vec("plant.initial_state", &plant_raw.initial_state, n, &from)?;
+    let labels = cx.labels(plant_raw, n, &from)?;
     let k_c = cx.vec("constraints.k", &raw.constraints.get_ref().k, n, &from)?;
     let perf = raw.performance.get_ref();
     let c = raw.controller.get_ref();
@@ -817,6 +913,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         reference: ReferenceModel::Expression(reference),
         reference_source: yraw.get_ref().clone(),
         initial_state,
+        labels,
         k_c,
         lambda: cx.num("performance.lambda", &perf.lambda),
         mu0: cx.num("performance.mu0", &perf.mu0),
@@ -1343,6 +1440,7 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
         reference_source: p.reference_source,
         design,
         x0: p.initial_state.iter().map(|l| l.value).collect(),
+        labels: p.labels,
         state0,
         options: p.options,
         u_range: p.u_range,

@@ -1,0 +1,672 @@
+//! The figures of a run, or of several runs compared: built from what a run writes
+//! (`trajectory.csv`, `summary.json`, `conditioning.csv`), so `ftafc plot` redraws the figures of
+//! a past run exactly as `ftafc run` drew them, and `ftafc compare` overlays runs.
+
+pub mod axis;
+mod draw;
+
+pub use draw::{COLORS, Drawable, FONT, Figure, Panel, Series, Style, svg, write};
+
+use anyhow::{Context, Result, anyhow, bail};
+use draw::{BOUND, Marker, STOP};
+use serde_json::Value;
+use std::path::Path;
+
+/// The figures a run has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    TrackingError,
+    TransformedError,
+    States,
+    AdaptiveParameters,
+    NussbaumArgument,
+    VirtualControlAndInput,
+    Stiffness,
+}
+
+impl Kind {
+    /// Every kind, in the order of the paper's figures.
+    pub const ALL: [Kind; 7] = [
+        Kind::TrackingError,
+        Kind::TransformedError,
+        Kind::States,
+        Kind::AdaptiveParameters,
+        Kind::NussbaumArgument,
+        Kind::VirtualControlAndInput,
+        Kind::Stiffness,
+    ];
+
+    /// The file stem `ftafc run` writes it under.
+    pub fn stem(self) -> &'static str {
+        match self {
+            Kind::TrackingError => "tracking_error",
+            Kind::TransformedError => "transformed_error",
+            Kind::States => "states",
+            Kind::AdaptiveParameters => "adaptive_parameters",
+            Kind::NussbaumArgument => "nussbaum_argument",
+            Kind::VirtualControlAndInput => "virtual_control_and_input",
+            Kind::Stiffness => "stiffness",
+        }
+    }
+}
+
+/// What the figures show of one run: its columns and what `summary.json` says about it.
+#[derive(Clone, Debug)]
+pub struct RunData {
+    /// The scenario's name.
+    pub name: String,
+    /// The name in a comparison's legend (the name, made unique).
+    pub label: String,
+    columns: Vec<String>,
+    /// Column-major values.
+    values: Vec<Vec<f64>>,
+    pub n: usize,
+    pub t0: f64,
+    /// The horizon, or what was computed of a stopped run.
+    pub t_end: f64,
+    /// Where and why the run stopped.
+    pub stop: Option<(f64, String)>,
+    pub k_c: Vec<f64>,
+    pub state_names: Vec<String>,
+    pub units: Vec<String>,
+    pub input_name: String,
+    pub input_unit: String,
+    /// `[implementation]`: sample time, `u_min`, `u_max`, whether the actuator limits `u`.
+    pub sampled: Option<(f64, Option<f64>, Option<f64>, bool)>,
+    pub saturated_fraction: Option<f64>,
+    /// `max_abs_u` of `summary.json`: the largest `|u|` the run saw (between rows too).
+    pub max_abs_u: Option<f64>,
+    /// `(t, max |eig(J)|)` along the run, from `conditioning.csv`.
+    pub stiffness: Option<Vec<(f64, f64)>>,
+}
+
+fn parse_csv(text: &str, what: &str) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .ok_or_else(|| anyhow!("{what}: empty"))?
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let mut cols = vec![Vec::new(); header.len()];
+    for (i, l) in lines.enumerate() {
+        let f: Vec<&str> = l.split(',').collect();
+        if f.len() != header.len() {
+            bail!(
+                "{what}:{}: {} fields, expected {}",
+                i + 2,
+                f.len(),
+                header.len()
+            );
+        }
+        for (c, v) in cols.iter_mut().zip(f) {
+            c.push(
+                v.parse::<f64>()
+                    .with_context(|| format!("{what}:{}: not a number: {v}", i + 2))?,
+            );
+        }
+    }
+    Ok((header, cols))
+}
+
+impl RunData {
+    /// From the texts of `trajectory.csv` and `conditioning.csv` (optional) and `summary.json`
+    /// as a value; `what` names the run in errors.
+    pub fn new(
+        csv: &str,
+        summary: &Value,
+        conditioning: Option<&str>,
+        what: &str,
+    ) -> Result<RunData> {
+        let (columns, values) = parse_csv(csv, &format!("{what}/trajectory.csv"))?;
+        let p = &summary["parameters"];
+        let num = |v: &Value, k: &str| -> Result<f64> {
+            v.as_f64()
+                .ok_or_else(|| anyhow!("{what}/summary.json: {k} is missing or not a number"))
+        };
+        let n = p["n"]
+            .as_u64()
+            .ok_or_else(|| anyhow!("{what}/summary.json: parameters.n is missing"))?
+            as usize;
+        if !(2..=ftafc::MAX_ORDER).contains(&n) {
+            bail!("{what}/summary.json: parameters.n = {n} is not an order ftafc supports");
+        }
+        let strings = |v: &Value, default: Vec<String>| -> Vec<String> {
+            v.as_array()
+                .map(|a| {
+                    a.iter()
+                        .map(|x| x.as_str().unwrap_or("").to_string())
+                        .collect::<Vec<_>>()
+                })
+                .filter(|a| a.len() == n)
+                .unwrap_or(default)
+        };
+        let plant = &p["plant"];
+        let k_c: Vec<f64> = p["constraints"]["k"]
+            .as_array()
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        if k_c.len() != n {
+            bail!("{what}/summary.json: parameters.constraints.k must have {n} numbers");
+        }
+        let t_horizon = num(&p["simulation"]["t_end"], "parameters.simulation.t_end")?;
+        let stop = match &summary["stop_reason"] {
+            Value::Object(o) => Some((
+                o.get("t").and_then(Value::as_f64).unwrap_or(f64::NAN),
+                o.get("kind")
+                    .and_then(Value::as_str)
+                    .unwrap_or("stopped")
+                    .replace('_', " "),
+            )),
+            _ => None,
+        };
+        let imp = &p["implementation"];
+        let sampled = imp["sample_time"].as_f64().map(|ts| {
+            let lim =
+                !imp["u_min"].is_null() || !imp["u_max"].is_null() || !imp["u_rate"].is_null();
+            (ts, imp["u_min"].as_f64(), imp["u_max"].as_f64(), lim)
+        });
+        let stiffness = match conditioning {
+            None => None,
+            Some(text) => {
+                let (h, c) = parse_csv(text, &format!("{what}/conditioning.csv"))?;
+                let it = h.iter().position(|x| x == "t");
+                let is = h.iter().position(|x| x == "max_abs_eig");
+                match (it, is) {
+                    (Some(a), Some(b)) => {
+                        Some(c[a].iter().copied().zip(c[b].iter().copied()).collect())
+                    }
+                    _ => bail!("{what}/conditioning.csv: needs the columns t and max_abs_eig"),
+                }
+            }
+        };
+        let mut d = RunData {
+            name: summary["scenario"].as_str().unwrap_or("run").to_string(),
+            label: String::new(),
+            columns,
+            values,
+            n,
+            t0: num(&summary["T0"], "T0")?,
+            t_end: t_horizon,
+            stop,
+            k_c,
+            state_names: strings(
+                &plant["state_names"],
+                (1..=n).map(|i| format!("x{i}")).collect(),
+            ),
+            units: strings(&plant["units"], vec![String::new(); n]),
+            input_name: plant["input_name"].as_str().unwrap_or("u").to_string(),
+            input_unit: plant["input_unit"].as_str().unwrap_or("").to_string(),
+            sampled,
+            saturated_fraction: summary["saturated_fraction"].as_f64(),
+            max_abs_u: summary["max_abs_u"].as_f64(),
+            stiffness,
+        };
+        d.label = d.name.clone();
+        for c in ["t", "z1", "mu", "e", "u", "yd"] {
+            if d.col(c).is_none() {
+                bail!("{what}/trajectory.csv: no column {c}");
+            }
+        }
+        // The time axis covers the horizon, or what was computed of a stopped run.
+        if let Some((ts, _)) = &d.stop {
+            let last = d.col("t").and_then(|t| t.last().copied()).unwrap_or(0.0);
+            d.t_end = last.max(if ts.is_finite() { *ts } else { 0.0 }).max(1e-9);
+        }
+        Ok(d)
+    }
+
+    /// From a run folder: `trajectory.csv`, `summary.json`, and `conditioning.csv` if present.
+    pub fn load(dir: &Path) -> Result<RunData> {
+        let read = |f: &str| {
+            std::fs::read_to_string(dir.join(f))
+                .with_context(|| format!("cannot read {}", dir.join(f).display()))
+        };
+        let csv = read("trajectory.csv")?;
+        let summary: Value = serde_json::from_str(&read("summary.json")?)
+            .with_context(|| format!("{}: not JSON", dir.join("summary.json").display()))?;
+        let cond = std::fs::read_to_string(dir.join("conditioning.csv")).ok();
+        RunData::new(&csv, &summary, cond.as_deref(), &dir.display().to_string())
+    }
+
+    /// A column by name.
+    pub fn col(&self, name: &str) -> Option<&[f64]> {
+        self.columns
+            .iter()
+            .position(|c| c == name)
+            .map(|i| self.values[i].as_slice())
+    }
+
+    fn has(&self, name: &str) -> bool {
+        self.col(name).is_some()
+    }
+
+    fn points(&self, name: &str) -> Vec<(f64, f64)> {
+        match (self.col("t"), self.col(name)) {
+            (Some(t), Some(v)) => t.iter().copied().zip(v.iter().copied()).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    fn map(&self, name: &str, f: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
+        self.points(name)
+            .into_iter()
+            .map(|(t, v)| (t, f(v)))
+            .collect()
+    }
+
+    fn constant(&self, v: f64) -> Vec<(f64, f64)> {
+        match self.col("t") {
+            Some(t) if !t.is_empty() => vec![(t[0], v), (*t.last().unwrap_or(&t[0]), v)],
+            _ => Vec::new(),
+        }
+    }
+
+    /// A zero-order hold drawn as steps: each row's value held until the next row.
+    fn steps(&self, name: &str) -> Vec<(f64, f64)> {
+        let p = self.points(name);
+        let mut out = Vec::with_capacity(2 * p.len());
+        for w in p.windows(2) {
+            out.push(w[0]);
+            out.push((w[1].0, w[0].1));
+        }
+        if let Some(l) = p.last() {
+            out.push(*l);
+        }
+        out
+    }
+
+    /// `name (unit)`, or the name alone.
+    fn with_unit(name: &str, unit: &str) -> String {
+        if unit.is_empty() {
+            name.to_string()
+        } else {
+            format!("{name} ({unit})")
+        }
+    }
+
+    /// The label of state `i` (0-based): `theta (rad)`, or `x1`.
+    pub fn state(&self, i: usize) -> String {
+        RunData::with_unit(&self.state_names[i], &self.units[i])
+    }
+
+    /// The label of the input: `tau (N m)`, or `u`.
+    pub fn input(&self) -> String {
+        RunData::with_unit(&self.input_name, &self.input_unit)
+    }
+}
+
+fn series(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Series {
+    Series {
+        label: label.into(),
+        points,
+        color: COLORS[color % COLORS.len()],
+        style: Style::Solid,
+        bound: false,
+    }
+}
+
+fn bound(label: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
+    Series {
+        label: label.into(),
+        points,
+        color: BOUND,
+        style: Style::Dashed,
+        bound: true,
+    }
+}
+
+fn panel(y_label: impl Into<String>, series: Vec<Series>) -> Panel {
+    Panel {
+        y_label: y_label.into(),
+        series,
+        log_y: false,
+        keys: Vec::new(),
+        note: None,
+        robust: true,
+    }
+}
+
+/// The curves of the input panel: `u`, and for a sampled run the held `u` as steps, the
+/// command where the actuator clips it, and the actuator's limits.
+fn input_series(r: &RunData) -> Vec<Series> {
+    let u = r.input_name.clone();
+    let Some((ts, lo, hi, limits)) = r.sampled else {
+        return vec![series(u, r.points("u"), 1)];
+    };
+    let mut out = vec![series(
+        format!("{u} applied (held, Ts = {ts} s)"),
+        r.steps("u"),
+        1,
+    )];
+    if limits && r.has("u_cmd") {
+        let share = r.saturated_fraction.unwrap_or(0.0);
+        let mut c = series(format!("{u}_cmd (controller)"), r.steps("u_cmd"), 0);
+        c.style = Style::Dashed;
+        out.push(c);
+        let mut first = true;
+        for v in [lo, hi].into_iter().flatten() {
+            out.push(bound(
+                if first {
+                    format!(
+                        "{u}_min/{u}_max: saturated in {:.1} % of samples",
+                        100.0 * share
+                    )
+                } else {
+                    String::new()
+                },
+                r.constant(v),
+            ));
+            first = false;
+        }
+    }
+    out
+}
+
+/// The panels of one figure of one run (`None` where the run has no such figure).
+fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
+    let n = r.n;
+    let x1 = &r.state_names[0];
+    let u1 = &r.units[0];
+    let z1 = RunData::with_unit(&format!("z1 = {x1} - y_d"), u1);
+    Some(match kind {
+        Kind::TrackingError => {
+            let mut log = panel(
+                RunData::with_unit("|z1|", u1),
+                vec![
+                    series("|z1|", r.map("z1", f64::abs), 0),
+                    bound("mu(t)", r.points("mu")),
+                ],
+            );
+            log.log_y = true;
+            (
+                format!("tracking error {z1} in the funnel ±mu(t); below, |z1| on a log axis"),
+                vec![
+                    Panel {
+                        robust: false,
+                        ..panel(
+                            z1.clone(),
+                            vec![
+                                series("z1", r.points("z1"), 0),
+                                bound("±mu(t)", r.points("mu")),
+                                bound("", r.map("mu", |v| -v)),
+                            ],
+                        )
+                    },
+                    log,
+                ],
+            )
+        }
+        Kind::TransformedError => (
+            "transformed error e = tan(pi z1 / (2 mu))".into(),
+            vec![panel("e", vec![series("e", r.points("e"), 0)])],
+        ),
+        Kind::States => (
+            "states and constraints ±k_ci".into(),
+            (0..n)
+                .map(|i| {
+                    let k = r.k_c[i];
+                    let x = format!("x{}", i + 1);
+                    let name = if r.state_names[i] == x {
+                        x.clone()
+                    } else {
+                        format!("{} = {x}", r.state_names[i])
+                    };
+                    let mut s = vec![series(name, r.points(&x), i)];
+                    if i == 0 {
+                        let mut yd = series("y_d", r.points("yd"), 3);
+                        yd.style = Style::Dashed;
+                        s.push(yd);
+                    }
+                    s.push(bound(format!("±k_c{} = ±{k}", i + 1), r.constant(k)));
+                    s.push(bound("", r.constant(-k)));
+                    Panel {
+                        robust: false,
+                        ..panel(r.state(i), s)
+                    }
+                })
+                .collect(),
+        ),
+        Kind::AdaptiveParameters => (
+            "adaptive parameters thetahat_i".into(),
+            vec![panel(
+                "thetahat",
+                (0..n)
+                    .map(|i| {
+                        let c = format!("theta{}", i + 1);
+                        series(format!("thetahat{}", i + 1), r.points(&c), i)
+                    })
+                    .collect(),
+            )],
+        ),
+        Kind::NussbaumArgument => {
+            if !r.has("zeta") {
+                return None;
+            }
+            (
+                "Nussbaum argument zeta and gain N(zeta)".into(),
+                vec![
+                    panel("zeta", vec![series("zeta", r.points("zeta"), 4)]),
+                    panel(
+                        "N(zeta)",
+                        vec![series(
+                            "N(zeta) = exp(zeta^2) cos(pi zeta / 2)",
+                            r.points("N"),
+                            5,
+                        )],
+                    ),
+                ],
+            )
+        }
+        Kind::VirtualControlAndInput => {
+            let mut v: Vec<Panel> = (0..n - 1)
+                .map(|i| {
+                    let a = format!("alpha{}", i + 1);
+                    let k = r.k_c[i + 1];
+                    let unit = &r.units[i + 1];
+                    panel(
+                        RunData::with_unit(&a, unit),
+                        vec![
+                            series(a.clone(), r.points(&a), i),
+                            bound(format!("±k_c{} = ±{k}", i + 2), r.constant(k)),
+                            bound("", r.constant(-k)),
+                        ],
+                    )
+                })
+                .collect();
+            let mut up = panel(r.input(), input_series(r));
+            // The output rows can miss the peak of u between them: say what the run saw.
+            let rows = r
+                .col("u")
+                .map_or(0.0, |u| u.iter().fold(0.0f64, |a, v| a.max(v.abs())));
+            if let Some(m) = r.max_abs_u
+                && m > 1.01 * rows
+            {
+                up.note = Some(format!(
+                    "between output rows |{}| reaches {} (max_abs_u of summary.json); the rows peak at {}",
+                    r.input_name,
+                    axis::value(m),
+                    axis::value(rows)
+                ));
+            }
+            v.push(up);
+            ("virtual control(s) and control input".into(), v)
+        }
+        Kind::Stiffness => {
+            let st = r.stiffness.as_ref()?;
+            let mut p = panel(
+                "max |eig(J)| (1/s)",
+                vec![series("max |eig(J)|", st.clone(), 0)],
+            );
+            p.log_y = true;
+            (
+                "largest closed-loop Jacobian eigenvalue magnitude (1/s)".into(),
+                vec![p],
+            )
+        }
+    })
+}
+
+/// The markers of a run: `T0` (dashed) and, for a stopped run, where it stopped.
+fn markers(r: &RunData, label_prefix: &str) -> Vec<Marker> {
+    let mut m = vec![Marker {
+        t: r.t0,
+        label: format!("{label_prefix}T0 = {} s", axis::value(r.t0)),
+        color: BOUND,
+        style: Style::Dashed,
+    }];
+    if let Some((t, why)) = &r.stop {
+        m.push(Marker {
+            t: *t,
+            label: format!("{label_prefix}stopped at t = {} s: {why}", axis::value(*t)),
+            color: STOP,
+            style: Style::Solid,
+        });
+    }
+    m
+}
+
+/// The figures of one run, by kind.
+pub fn figures(r: &RunData) -> Vec<(Kind, Figure)> {
+    Kind::ALL
+        .iter()
+        .filter_map(|&k| {
+            let (title, panels) = panels(r, k)?;
+            Some((
+                k,
+                Figure {
+                    title: format!("{}: {title}", r.name),
+                    panels,
+                    t_end: r.t_end,
+                    markers: markers(r, ""),
+                },
+            ))
+        })
+        .collect()
+}
+
+/// The figures of several runs overlaid: each run in its own colour, named in the legend by
+/// its label; bounds drawn dashed in the run's colour and named once as a style key.
+pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
+    let names: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    let t_end = runs.iter().map(|r| r.t_end).fold(0.0, f64::max);
+    let mut out = Vec::new();
+    for &kind in &Kind::ALL {
+        let per: Vec<(usize, (String, Vec<Panel>))> = runs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| panels(r, kind).map(|p| (i, p)))
+            .collect();
+        let Some((_, (title, first))) = per.first() else {
+            continue;
+        };
+        let count = per.iter().map(|(_, (_, p))| p.len()).max().unwrap_or(0);
+        let mut merged: Vec<Panel> = (0..count)
+            .map(|k| Panel {
+                y_label: first.get(k).map_or(String::new(), |p| p.y_label.clone()),
+                series: Vec::new(),
+                log_y: first.get(k).is_some_and(|p| p.log_y),
+                keys: Vec::new(),
+                note: None,
+                robust: first.get(k).is_none_or(|p| p.robust),
+            })
+            .collect();
+        for (i, (_, ps)) in &per {
+            let color = COLORS[*i % COLORS.len()];
+            for (k, p) in ps.iter().enumerate() {
+                let m = &mut merged[k];
+                let mut named = false;
+                for s in &p.series {
+                    let mut s = s.clone();
+                    if s.style == Style::Dashed {
+                        if !s.label.is_empty() {
+                            let key = format!("dashed: {}", s.label);
+                            if !m.keys.iter().any(|(l, _)| *l == key) {
+                                m.keys.push((key, Style::Dashed));
+                            }
+                        }
+                        s.label = String::new();
+                    } else if named {
+                        s.label = String::new();
+                    } else {
+                        s.label = runs[*i].label.clone();
+                        named = true;
+                    }
+                    s.color = color;
+                    m.series.push(s);
+                }
+            }
+        }
+        let mut marks: Vec<Marker> = Vec::new();
+        for r in runs {
+            for mut m in markers(r, &format!("{}: ", r.label)) {
+                if m.style == Style::Dashed
+                    && let Some(prev) = marks
+                        .iter_mut()
+                        .find(|p| p.t == m.t && p.style == Style::Dashed)
+                {
+                    // One T0 line for every run that shares it.
+                    if !prev.label.starts_with("T0") {
+                        prev.label = format!("T0 = {} s", axis::value(m.t));
+                    }
+                    continue;
+                }
+                if m.style == Style::Solid {
+                    m.color = STOP;
+                }
+                marks.push(m);
+            }
+        }
+        out.push((
+            kind,
+            Figure {
+                title: format!("{} runs compared: {title}", names.len()),
+                panels: merged,
+                t_end,
+                markers: marks,
+            },
+        ));
+    }
+    out
+}
+
+/// Gives every run a distinct legend label: its scenario name, with its folder's name where
+/// two runs share a name (and a number where they share that too).
+pub fn label_runs(runs: &mut [RunData], dirs: &[&Path]) {
+    for i in 0..runs.len() {
+        let dup = runs
+            .iter()
+            .enumerate()
+            .any(|(j, r)| j != i && r.name == runs[i].name);
+        runs[i].label = if dup {
+            let last = dirs[i].file_name().map_or_else(
+                || dirs[i].display().to_string(),
+                |f| f.to_string_lossy().into_owned(),
+            );
+            format!("{} ({last})", runs[i].name)
+        } else {
+            runs[i].name.clone()
+        };
+    }
+    // Still equal (the same folder twice): number them.
+    for i in 0..runs.len() {
+        if runs[..i].iter().any(|r| r.label == runs[i].label) {
+            runs[i].label = format!("{} #{}", runs[i].label, i + 1);
+        }
+    }
+}
+
+/// Writes every figure into `dir` as `<stem>.svg` and `<stem>.png`, the stem from `name`.
+pub fn write_all(
+    figs: &[(Kind, Figure)],
+    dir: &Path,
+    name: impl Fn(Kind) -> Option<String>,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (k, f) in figs {
+        if let Some(stem) = name(*k) {
+            write(f, &dir.join(stem))?;
+        }
+    }
+    Ok(())
+}

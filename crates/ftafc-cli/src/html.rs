@@ -1,0 +1,401 @@
+//! `ftafc report DIR` (and `run --report`, `reproduce`): one self-contained HTML page per run
+//! folder (or for both of the paper's examples): the scenario, the lines of `ftafc check`, the
+//! paper's claims against the measured values, the summary metrics, the stop reason if any,
+//! and every figure as inline SVG. No script, no network, no external file: the page is
+//! complete on its own and renders the same everywhere.
+
+use crate::figures::{self, RunData};
+use anyhow::{Context, Result};
+use ftafc::scenario::{self, Status};
+use serde_json::Value;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// One of the paper's claims and what the run measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Claim {
+    pub claim: String,
+    pub measured: String,
+    /// Whether the run backs the claim (`None`: a figure, not a yes/no claim).
+    pub holds: Option<bool>,
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "NO" }
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+/// The paper's claims (Theorem 1: the run completes, `|z1| < mu(t)` always, `|z1| <= mu_t0`
+/// after `T0`, the state and virtual-control constraints hold, `u` stays bounded) against the
+/// values of a run's `summary.json`, as `ftafc reproduce` prints them.
+pub fn claims(s: &Value) -> Vec<Claim> {
+    let p = &s["parameters"];
+    let k_c: Vec<f64> = p["constraints"]["k"]
+        .as_array()
+        .map(|a| a.iter().map(f).collect())
+        .unwrap_or_default();
+    let n = k_c.len();
+    let b = |v: &Value| v.as_bool().unwrap_or(false);
+    let completed = s["status"] == "completed";
+    let mut out = vec![
+        Claim {
+            claim: "run completes to t_end".into(),
+            measured: yes(completed).into(),
+            holds: Some(completed),
+        },
+        Claim {
+            claim: "|z1| < mu(t) for all t".into(),
+            measured: yes(b(&s["funnel_held"])).into(),
+            holds: Some(b(&s["funnel_held"])),
+        },
+        Claim {
+            claim: format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", f(&s["T0"])),
+            measured: format!(
+                "{} (max {} vs {})",
+                yes(b(&s["settled"])),
+                s["max_abs_z1_after_T0"]
+                    .as_f64()
+                    .map_or("n/a".into(), |v| format!("{v:.2e}")),
+                f(&s["mu_t0"])
+            ),
+            holds: Some(b(&s["settled"])),
+        },
+    ];
+    let margin = |key: &str, i: usize| f(&s[key][i]);
+    for (i, &k) in k_c.iter().enumerate() {
+        let m = margin("constraint_margin", i);
+        out.push(Claim {
+            claim: format!("|x{}| < k_c{}", i + 1, i + 1),
+            measured: format!("{} (max {:.3} < {})", yes(m > 0.0), k - m, k),
+            holds: Some(m > 0.0),
+        });
+    }
+    for i in 0..n.saturating_sub(1) {
+        let m = margin("virtual_control_margin", i);
+        out.push(Claim {
+            claim: format!("|alpha{}| < k_c{}", i + 1, i + 2),
+            measured: format!(
+                "{} (max {:.3} < {})",
+                yes(m > 0.0),
+                k_c[i + 1] - m,
+                k_c[i + 1]
+            ),
+            holds: Some(m > 0.0),
+        });
+    }
+    out.push(Claim {
+        claim: "u bounded: max |u| (after T0)".into(),
+        measured: format!(
+            "{:.3e} ({:.3e})",
+            f(&s["max_abs_u"]),
+            f(&s["max_abs_u_after_T0"])
+        ),
+        holds: None,
+    });
+    out
+}
+
+/// What a report shows of one run folder.
+pub struct Run {
+    pub dir: PathBuf,
+    pub summary: Value,
+    pub scenario: Option<String>,
+    pub data: RunData,
+}
+
+impl Run {
+    /// The run in `dir`, with its figure data already built.
+    pub fn read(dir: &Path, data: RunData) -> Result<Run> {
+        let s = dir.join("summary.json");
+        let summary: Value = serde_json::from_str(
+            &std::fs::read_to_string(&s).with_context(|| format!("cannot read {}", s.display()))?,
+        )
+        .with_context(|| format!("{}: not JSON", s.display()))?;
+        Ok(Run {
+            dir: dir.to_path_buf(),
+            summary,
+            scenario: std::fs::read_to_string(dir.join("scenario.toml")).ok(),
+            data,
+        })
+    }
+}
+
+/// Text safe inside HTML.
+pub fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+const STYLE: &str = "body{font-family:'DejaVu Sans',Verdana,sans-serif;margin:2em auto;max-width:1180px;color:#222;line-height:1.4}\
+h1{font-size:1.6em}h2{font-size:1.3em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}\
+table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #ccc;padding:.25em .6em;text-align:left;vertical-align:top}\
+th{background:#f3f3f3}td.num{font-family:'DejaVu Sans Mono',monospace}.yes{color:#1a7f37}.no{color:#c62828;font-weight:bold}\
+.warn{color:#9a6700}.stop{border:2px solid #c62828;background:#fff4f4;padding:.6em}\
+pre{background:#f7f7f7;border:1px solid #ddd;padding:.8em;overflow-x:auto;font-size:.9em}\
+figure.fig{margin:1.2em 0}figure.fig svg{width:100%;height:auto;display:block}figcaption{font-size:.9em;color:#555}";
+
+fn td(s: &str) -> String {
+    format!("<td>{}</td>", esc(s))
+}
+
+fn verdict(h: Option<bool>) -> &'static str {
+    match h {
+        Some(true) => "<td class=\"yes\">backed</td>",
+        Some(false) => "<td class=\"no\">NOT backed</td>",
+        None => "<td>measured</td>",
+    }
+}
+
+/// The claims of several runs side by side: one row per claim.
+fn claims_table(runs: &[&Run]) -> String {
+    let cols: Vec<Vec<Claim>> = runs.iter().map(|r| claims(&r.summary)).collect();
+    let rows = cols.iter().map(Vec::len).max().unwrap_or(0);
+    let mut h = String::from("<table id=\"claims\"><thead><tr><th>paper's claim</th>");
+    for r in runs {
+        let _ = write!(
+            h,
+            "<th>{} (measured)</th><th>verdict</th>",
+            esc(&r.data.name)
+        );
+    }
+    h.push_str("</tr></thead><tbody>");
+    for k in 0..rows {
+        let claim = cols
+            .iter()
+            .find_map(|c| c.get(k).map(|c| c.claim.clone()))
+            .unwrap_or_default();
+        let _ = write!(h, "<tr class=\"claim\">{}", td(&claim));
+        for c in &cols {
+            match c.get(k) {
+                Some(c) => {
+                    let _ = write!(h, "{}{}", td(&c.measured), verdict(c.holds));
+                }
+                None => h.push_str("<td></td><td></td>"),
+            }
+        }
+        h.push_str("</tr>");
+    }
+    h.push_str("</tbody></table>");
+    h
+}
+
+/// The metrics of `summary.json` worth a reader's eye, in a fixed order.
+fn metrics_table(s: &Value) -> String {
+    let mut h = String::from("<table class=\"metrics\"><tbody>");
+    let show = |v: &Value| -> String {
+        match v {
+            Value::Null => "n/a".into(),
+            Value::Number(x) => x
+                .as_f64()
+                .map_or(x.to_string(), crate::figures::axis::value),
+            Value::Array(a) => a
+                .iter()
+                .map(|x| x.as_f64().map_or("n/a".into(), crate::figures::axis::value))
+                .collect::<Vec<_>>()
+                .join(", "),
+            Value::String(t) => t.clone(),
+            other => other.to_string(),
+        }
+    };
+    let ue = &s["u_error_estimate"];
+    let mut rows: Vec<(&str, String)> = vec![
+        ("status", show(&s["status"])),
+        ("T0 (s)", show(&s["T0"])),
+        ("mu_t0", show(&s["mu_t0"])),
+        ("max |z1| after T0", show(&s["max_abs_z1_after_T0"])),
+        ("funnel held", show(&s["funnel_held"])),
+        ("settled within mu_t0 after T0", show(&s["settled"])),
+        (
+            "constraint margins k_ci - max |x_i|",
+            show(&s["constraint_margin"]),
+        ),
+        (
+            "virtual-control margins k_c(i+1) - max |alpha_i|",
+            show(&s["virtual_control_margin"]),
+        ),
+        ("max |u|", show(&s["max_abs_u"])),
+        ("max |u| after T0", show(&s["max_abs_u_after_T0"])),
+        (
+            "estimated error of u after T0 (relative to its range)",
+            show(&ue["relative_after_T0"]),
+        ),
+        ("u resolved", show(&ue["resolved"])),
+        (
+            "largest closed-loop eigenvalue (1/s)",
+            show(&s["max_stiffness"]),
+        ),
+        ("largest |du/dx|", show(&s["max_abs_du_dx"])),
+        ("integrator steps", show(&s["steps"])),
+        ("right-hand-side evaluations", show(&s["rhs_evaluations"])),
+        ("output rows", show(&s["samples"])),
+        ("wall time (s)", show(&s["wall_time_s"])),
+    ];
+    if !s["implementation"].is_null() {
+        rows.push(("sample time (s)", show(&s["implementation"]["sample_time"])));
+        rows.push(("controller samples", show(&s["controller_samples"])));
+        rows.push(("saturated fraction", show(&s["saturated_fraction"])));
+    }
+    for (k, v) in rows {
+        let _ = write!(
+            h,
+            "<tr><th>{}</th><td class=\"num\">{}</td></tr>",
+            esc(k),
+            esc(&v)
+        );
+    }
+    h.push_str("</tbody></table>");
+    h
+}
+
+fn check_table(text: &str, file: &str) -> String {
+    let lines = match scenario::check(text, file) {
+        Ok(l) => l,
+        Err(e) => {
+            return format!(
+                "<p class=\"no\">the scenario does not parse: {}</p>",
+                esc(&e.to_string())
+            );
+        }
+    };
+    let mut h = String::from(
+        "<table class=\"check\"><thead><tr><th>verdict</th><th>rule</th><th>key</th><th>line</th><th>message</th></tr></thead><tbody>",
+    );
+    for l in &lines {
+        let class = match l.status {
+            Status::Pass => "yes",
+            Status::Warn => "warn",
+            Status::Fail => "no",
+        };
+        let _ = write!(
+            h,
+            "<tr><td class=\"{class}\">{}</td>{}{}{}{}</tr>",
+            l.status.name(),
+            td(l.rule),
+            td(&l.key),
+            td(&l.location.map_or(String::new(), |p| p.0.to_string())),
+            td(&l.message)
+        );
+    }
+    h.push_str("</tbody></table>");
+    h
+}
+
+/// The SVG of a figure, ready to inline: no XML prolog, and no namespace declaration (HTML
+/// gives inline SVG its namespace), so the page names no address at all.
+fn inline_svg(svg: &str) -> String {
+    let s = match svg.find("<svg") {
+        Some(i) => &svg[i..],
+        None => svg,
+    };
+    s.replacen(" xmlns=\"http://www.w3.org/2000/svg\"", "", 1)
+}
+
+fn run_section(r: &Run, with_claims: bool) -> Result<String> {
+    let s = &r.summary;
+    let name = &r.data.name;
+    let mut h = String::new();
+    let _ = write!(h, "<section class=\"run\"><h2>{}</h2>", esc(name));
+    let status = s["status"].as_str().unwrap_or("?");
+    let _ = write!(
+        h,
+        "<p>Folder <code>{}</code>: <b>{}</b>, t = 0 .. {} s.</p>",
+        esc(&r.dir.display().to_string()),
+        esc(status),
+        crate::figures::axis::value(r.data.t_end)
+    );
+    if let Value::Object(stop) = &s["stop_reason"] {
+        let _ = write!(
+            h,
+            "<div class=\"stop\"><b>Stopped</b> at t = {} s ({}): {}</div>",
+            stop.get("t").map_or("?".into(), |v| v.to_string()),
+            esc(stop.get("kind").and_then(Value::as_str).unwrap_or("")),
+            esc(stop.get("message").and_then(Value::as_str).unwrap_or(""))
+        );
+    }
+    if with_claims {
+        h.push_str("<h3>The paper's claims</h3>");
+        h.push_str(&claims_table(&[r]));
+    }
+    h.push_str("<h3>Metrics</h3>");
+    h.push_str(&metrics_table(s));
+    match &r.scenario {
+        Some(text) => {
+            h.push_str("<h3>Checks (<code>ftafc check</code>)</h3>");
+            h.push_str(&check_table(text, &format!("{}/scenario.toml", r.dir.display())));
+            h.push_str("<h3>Scenario</h3>");
+            let _ = write!(h, "<pre class=\"scenario\">{}</pre>", esc(text));
+        }
+        None => h.push_str(
+            "<p class=\"warn\">No scenario.toml in the folder (a run of an older ftafc): no checks and no scenario text.</p>",
+        ),
+    }
+    h.push_str("<h3>Figures</h3>");
+    for (kind, fig) in figures::figures(&r.data) {
+        let svg = figures::svg(&fig)?;
+        let _ = write!(
+            h,
+            "<figure class=\"fig\" id=\"{}-{}\">{}<figcaption>{}</figcaption></figure>",
+            esc(name),
+            kind.stem(),
+            inline_svg(&svg).trim_end(),
+            esc(&fig.title)
+        );
+    }
+    h.push_str("</section>");
+    Ok(h)
+}
+
+/// The report page of `runs` (one run, or the paper's examples side by side with `title`).
+pub fn report(runs: &[Run], title: Option<&str>) -> Result<String> {
+    let names: Vec<&str> = runs.iter().map(|r| r.data.name.as_str()).collect();
+    let heading = title.map_or_else(
+        || format!("ftafc report: {}", names.join(", ")),
+        |t| t.to_string(),
+    );
+    let mut h = String::from("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
+    let _ = write!(
+        h,
+        "<title>{}</title><style>{STYLE}</style></head><body><h1>{}</h1>",
+        esc(&heading),
+        esc(&heading)
+    );
+    let _ = write!(
+        h,
+        "<p>Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems; written by ftafc {}.</p>",
+        env!("CARGO_PKG_VERSION")
+    );
+    let several = runs.len() > 1;
+    if several {
+        h.push_str("<h2>The paper's claims</h2>");
+        h.push_str(&claims_table(&runs.iter().collect::<Vec<_>>()));
+    }
+    for r in runs {
+        h.push_str(&run_section(r, !several)?);
+    }
+    h.push_str("</body></html>\n");
+    Ok(h)
+}
+
+/// `ftafc report DIR`: writes `DIR/report.html`.
+pub fn write_report(dir: &Path) -> Result<u8> {
+    let data = RunData::load(dir)?;
+    let run = Run::read(dir, data)?;
+    let page = report(&[run], None)?;
+    let path = dir.join("report.html");
+    crate::report::write_atomic(&path, page.as_bytes())?;
+    say!("wrote {} ({} bytes)", path.display(), page.len());
+    Ok(0)
+}
