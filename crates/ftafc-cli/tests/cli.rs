@@ -177,6 +177,19 @@ fn identical_input_gives_identical_bytes() {
     let ca = std::fs::read(a.join("trajectory.csv")).unwrap();
     let cb = std::fs::read(b.join("trajectory.csv")).unwrap();
     assert!(ca == cb, "trajectory.csv differs between identical runs");
+    // So do conditioning.csv and every figure, SVG and PNG.
+    let mut names = vec![std::path::PathBuf::from("conditioning.csv")];
+    for e in std::fs::read_dir(a.join("figures")).unwrap() {
+        names.push(Path::new("figures").join(e.unwrap().file_name()));
+    }
+    assert_eq!(names.len(), 1 + 14);
+    for f in names {
+        assert!(
+            std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(),
+            "{} differs between identical runs",
+            f.display()
+        );
+    }
 }
 
 #[test]

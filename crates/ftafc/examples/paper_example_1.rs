@@ -1,6 +1,8 @@
 //! Runs the paper's Example 1 (SPEC §9) and prints the headline metrics.
 //!
-//! `cargo run --release -p ftafc --example paper_example_1 [bdf|tr-bdf2|esdirk34]`
+//! `cargo run --release -p ftafc --example paper_example_1 [radau5|bdf|tr-bdf2|esdirk34]`
+//! (diffsol's `bdf`, `tr-bdf2`, `esdirk34` with `--features diffsol`; the default is Radau IIA,
+//! the method `ftafc run` uses).
 
 use ftafc::plant::PaperExample1;
 use ftafc::reference::Sinusoid;
@@ -11,7 +13,13 @@ fn main() {
     let method = std::env::args()
         .nth(1)
         .and_then(|s| Method::from_name(&s))
-        .unwrap_or(Method::Esdirk34);
+        .filter(|m| {
+            m.available() || {
+                eprintln!("{} needs --features diffsol; running radau5", m.name());
+                false
+            }
+        })
+        .unwrap_or(Method::Radau5);
     let design = ftafc::plant::PaperExample1::paper_design();
     let state = ControllerState::new(&[0.2, 0.2], 0.0).expect("valid state");
     let newton_tolerance = std::env::args()

@@ -830,6 +830,16 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 "method",
                 "\"radau5\", \"bdf\", \"tr-bdf2\" or \"esdirk34\"",
             )?;
+            if !options.method.available() {
+                return Err(cx.err(
+                    "simulation.method",
+                    &m.span(),
+                    format!(
+                        "\"{}\" is one of diffsol's methods: it needs ftafc built with the `diffsol` cargo feature (cargo build --release --features ftafc/diffsol); this build has \"radau5\"",
+                        m.get_ref()
+                    ),
+                ));
+            }
         }
         if let Some(c) = &s.coordinates {
             options.coordinates = cx.named(

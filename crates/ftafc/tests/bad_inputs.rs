@@ -237,6 +237,13 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "simulation.method",
             "method",
         ),
+        #[cfg(not(feature = "diffsol"))]
+        (
+            "a diffsol method in a build without diffsol",
+            r("atol = 1e-8", "atol = 1e-8\nmethod = \"bdf\""),
+            "simulation.method",
+            "method",
+        ),
         (
             "unknown coordinates",
             r("atol = 1e-8", "atol = 1e-8\ncoordinates = \"polar\""),
@@ -370,6 +377,20 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "u_range",
         ),
     ]
+}
+
+#[cfg(not(feature = "diffsol"))]
+#[test]
+fn a_diffsol_method_says_which_feature_it_needs() {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples/paper-example-1.toml"),
+    )
+    .unwrap()
+    .replace("[simulation]", "[simulation]\nmethod = \"esdirk34\"");
+    let e = scenario::load(&text, "m.toml").unwrap_err();
+    assert_eq!(e.key, "simulation.method");
+    assert!(e.message.contains("`diffsol` cargo feature"), "{e}");
 }
 
 #[test]

@@ -24,7 +24,9 @@ use crate::design::{Design, Direction};
 use crate::engine::Tangent;
 use crate::plant::Plant;
 use crate::reference::Reference;
-use num_dual::{Dual64, DualSVec};
+#[cfg(feature = "diffsol")]
+use num_dual::Dual64;
+use num_dual::DualSVec;
 
 const MAXN: usize = MAX_ORDER;
 const MAXDIM: usize = 2 * MAXN + 1;
@@ -205,6 +207,7 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
     fn jacobian_u(&self, t: f64, w: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault> {
         ErrorLoop::jacobian_u(self, t, w, jac, du)
     }
+    #[cfg(feature = "diffsol")]
     fn rhs_dual(&self, t: f64, w: &[Dual64], dw: &mut [Dual64]) -> Result<(), Fault> {
         self.rhs_with(rebuild_fn::<Dual64>(self.n), t, w, dw)
             .map(|_| ())

@@ -15,6 +15,8 @@
 //! integrator's dense output, and the last admissible point is the last row. The metrics cover
 //! every accepted step and the stop, not only the output rows.
 
+#[cfg(feature = "diffsol")]
+mod diffsol_adapter;
 mod error_form;
 mod sampled;
 mod state_form;
@@ -30,10 +32,6 @@ use crate::plant::Plant;
 use crate::radau::{Failure, Radau, RadauError, System};
 use crate::reference::Reference;
 use crate::{MAX_ORDER, Scalar};
-use diffsol::{
-    NalgebraLU, NalgebraMat, OdeBuilder, OdeEquationsImplicit, OdeSolverMethod,
-    OdeSolverStopReason, Vector,
-};
 use num_dual::Dual64;
 use std::cell::{Cell, RefCell};
 use std::sync::Arc;
@@ -67,6 +65,12 @@ pub enum Method {
 }
 
 impl Method {
+    /// Whether this build has the method: Radau IIA always, diffsol's methods with the
+    /// `diffsol` cargo feature.
+    pub fn available(self) -> bool {
+        self == Method::Radau5 || cfg!(feature = "diffsol")
+    }
+
     /// Name used in scenario files.
     pub fn name(self) -> &'static str {
         match self {
@@ -612,9 +616,11 @@ pub(crate) trait Form {
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), Fault>;
     /// The Jacobian (row-major) and `du/dy`; returns `u`.
     fn jacobian_u(&self, t: f64, y: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault>;
-    /// `F` over forward-mode dual numbers (for Jacobian-vector products).
+    /// `F` over forward-mode dual numbers (for diffsol's Jacobian-vector products).
+    #[cfg(feature = "diffsol")]
     fn rhs_dual(&self, t: f64, y: &[Dual64], dy: &mut [Dual64]) -> Result<(), Fault>;
     /// `J v` by one evaluation of [`Form::rhs_dual`] seeded in the direction `v`.
+    #[cfg(feature = "diffsol")]
     fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault> {
         let m = y.len();
         let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
@@ -782,64 +788,13 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 let r = drive(&mut st, form, y0, o, t0);
                 Ok((r, st.stats()))
             }
-            method => self.run_diffsol(method, &sys, y0, t0),
-        }
-    }
-
-    fn run_diffsol<F: Form>(
-        &self,
-        method: Method,
-        sys: &Recording<'_, F>,
-        y0: &[f64],
-        t0: f64,
-    ) -> Result<(Drive, SolverStats), SimulationError> {
-        let o = &self.options;
-        let dim = y0.len();
-        let y0c = y0.to_vec();
-        let atol = sys.tolerances(0.0, y0, o);
-        let mut problem = OdeBuilder::<NalgebraMat<f64>>::new()
-            .rtol(o.rtol)
-            .atol(atol)
-            .rhs_implicit(
-                |y: &[f64], _p: &[f64], t: f64, dy: &mut [f64]| {
-                    if System::rhs(sys, t, y, dy).is_err() {
-                        dy.fill(f64::NAN);
-                    }
-                },
-                |y: &[f64], _p: &[f64], t: f64, v: &[f64], jv: &mut [f64]| {
-                    if sys.jvp(t, y, v, jv).is_err() {
-                        jv.fill(f64::NAN);
-                    }
-                },
-            )
-            .init(
-                move |_p: &[f64], _t: f64, y: &mut [f64]| y.copy_from_slice(&y0c),
-                dim,
-            )
-            .build()
-            .map_err(|e| SimulationError::Setup(e.to_string()))?;
-        problem.ode_options.max_number_timesteps = o.max_steps;
-        problem.ode_options.nonlinear_solver_tolerance = o.newton_tolerance;
-        let setup = |e: diffsol::DiffsolError| SimulationError::Setup(e.to_string());
-        macro_rules! go {
-            ($solver:expr) => {{
-                let mut st = DiffsolStepper {
-                    solver: $solver.map_err(setup)?,
-                    sys,
-                    max_steps: o.max_steps,
-                    started: false,
-                    t_end: o.t_end,
-                    _eqn: std::marker::PhantomData,
-                };
-                let r = drive(&mut st, sys.form, y0, o, t0);
-                Ok((r, st.stats()))
-            }};
-        }
-        match method {
-            Method::Bdf => go!(problem.bdf::<NalgebraLU<f64>>()),
-            Method::TrBdf2 => go!(problem.tr_bdf2::<NalgebraLU<f64>>()),
-            Method::Esdirk34 => go!(problem.esdirk34::<NalgebraLU<f64>>()),
-            Method::Radau5 => unreachable!("handled by run_form"),
+            #[cfg(feature = "diffsol")]
+            method => diffsol_adapter::run(method, o, &sys, y0, t0),
+            #[cfg(not(feature = "diffsol"))]
+            method => Err(SimulationError::Setup(format!(
+                "simulation.method = \"{}\" needs ftafc built with the `diffsol` cargo feature",
+                method.name()
+            ))),
         }
     }
 }
@@ -885,6 +840,7 @@ impl<'f, F: Form> Recording<'f, F> {
         self.interrupted.get()
     }
 
+    #[cfg(feature = "diffsol")]
     fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Failure> {
         if self.stopping() {
             return Err(Failure::Stop);
@@ -1088,88 +1044,6 @@ fn underflow<F: Form>(sys: &Recording<'_, F>, form: &F, t: f64, h: f64, y: &[f64
         }
     }
     StopReason::StepSizeUnderflow { t, h }
-}
-
-struct DiffsolStepper<'s, 'f, 'e, Eqn, S, F: Form> {
-    solver: S,
-    sys: &'s Recording<'f, F>,
-    max_steps: usize,
-    started: bool,
-    t_end: f64,
-    _eqn: std::marker::PhantomData<&'e Eqn>,
-}
-
-impl<'e, Eqn, S, F: Form> DiffsolStepper<'_, '_, 'e, Eqn, S, F>
-where
-    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'e,
-    S: OdeSolverMethod<'e, Eqn>,
-{
-    fn stats(&self) -> SolverStats {
-        let s = self.solver.get_statistics();
-        let dim = self.sys.form.dim();
-        SolverStats {
-            steps: s.number_of_steps,
-            rhs_evaluations: self.sys.rhs.get(),
-            jvp_evaluations: self.sys.jvp.get(),
-            jacobian_evaluations: self.sys.jvp.get() / dim,
-            linear_solver_setups: s.number_of_linear_solver_setups,
-            error_test_failures: s.number_of_error_test_failures,
-            newton_failures: s.number_of_nonlinear_solver_fails,
-            newton_iterations: 0,
-        }
-    }
-}
-
-impl<'e, Eqn, S, F: Form> Integrator for DiffsolStepper<'_, '_, 'e, Eqn, S, F>
-where
-    Eqn: OdeEquationsImplicit<T = f64, V = diffsol::NalgebraVec<f64>> + 'e,
-    S: OdeSolverMethod<'e, Eqn>,
-{
-    fn advance(&mut self) -> Result<bool, StopReason> {
-        let t_prev = self.solver.state().t;
-        if !self.started {
-            self.started = true;
-            self.solver
-                .set_stop_time(self.t_end)
-                .map_err(|e| StopReason::SolverFailure {
-                    t: 0.0,
-                    message: e.to_string(),
-                })?;
-        }
-        match self.solver.step() {
-            Ok(OdeSolverStopReason::TstopReached) => Ok(true),
-            Ok(_) => Ok(false),
-            Err(e) => {
-                let steps = self.solver.get_statistics().number_of_steps;
-                Err(if self.sys.interrupted.get() {
-                    StopReason::Interrupted { t: t_prev }
-                } else if steps >= self.max_steps {
-                    StopReason::StepLimit { t: t_prev, steps }
-                } else {
-                    let y = self.state();
-                    match underflow(self.sys, self.sys.form, t_prev, 0.0, &y) {
-                        StopReason::StepSizeUnderflow { .. } => StopReason::SolverFailure {
-                            t: t_prev,
-                            message: e.to_string(),
-                        },
-                        r => r,
-                    }
-                })
-            }
-        }
-    }
-    fn time(&self) -> f64 {
-        self.solver.state().t
-    }
-    fn state(&self) -> Vec<f64> {
-        self.solver.state().y.clone_as_vec()
-    }
-    fn dense(&self, t: f64) -> Option<Vec<f64>> {
-        self.solver.interpolate(t).ok().map(|v| v.clone_as_vec())
-    }
-    fn clear_fault(&self) {
-        self.sys.last_fault.borrow_mut().take();
-    }
 }
 
 /// Locates the first time in `(t_ok, t_bad]` where the loop faults, by bisection on the

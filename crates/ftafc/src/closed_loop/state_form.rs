@@ -182,6 +182,7 @@ impl<P: Plant, R: Reference> Form for ClosedLoop<'_, P, R> {
     fn jacobian_u(&self, t: f64, y: &[f64], jac: &mut [f64], du: &mut [f64]) -> Result<f64, Fault> {
         ClosedLoop::jacobian_u(self, t, y, jac, du)
     }
+    #[cfg(feature = "diffsol")]
     fn rhs_dual(&self, t: f64, y: &[Dual64], dy: &mut [Dual64]) -> Result<(), Fault> {
         ClosedLoop::rhs(self, t, y, dy).map(|_| ())
     }
