@@ -1,10 +1,7 @@
 //! SPEC §9 conformance values: Example 1 at t = 0, pure function evaluation.
 
+use crate::common::example1;
 use ftafc::{ControllerState, Design};
-
-fn example1() -> Design {
-    ftafc::plant::PaperExample1::paper_design()
-}
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()

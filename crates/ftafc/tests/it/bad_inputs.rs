@@ -2,8 +2,8 @@
 
 use ftafc::scenario;
 
-const BASE: &str = include_str!("../../../examples/paper-example-1.toml");
-const EXPR: &str = include_str!("../../../examples/third-order.toml");
+const BASE: &str = include_str!("../../../../examples/paper-example-1.toml");
+const EXPR: &str = include_str!("../../../../examples/third-order.toml");
 
 /// `(what, text, key, needle)`: the error must name `key`, and its line must be the first line
 /// of `text` containing `needle` (or 0 to skip the line check).

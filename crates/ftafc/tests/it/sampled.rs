@@ -5,8 +5,8 @@ use ftafc::implementation::{Trial, largest_sample_time};
 use ftafc::scenario::{self, Scenario};
 use ftafc::{Delay, Implementation, Trajectory};
 
-const MILD: &str = include_str!("../../../examples/sampled-1khz.toml");
-const EXAMPLE_1: &str = include_str!("../../../examples/paper-example-1.toml");
+const MILD: &str = include_str!("../../../../examples/sampled-1khz.toml");
+const EXAMPLE_1: &str = include_str!("../../../../examples/paper-example-1.toml");
 
 /// The mild design without its `[implementation]` table, over `t_end`.
 fn mild(t_end: f64) -> Scenario {

@@ -2,15 +2,9 @@
 //! coordinates on the states, a resolved `u`, higher orders that complete, the exact Jacobian
 //! of the new right-hand side, and the estimate of the error of `u`.
 
-use ftafc::scenario::{self, Scenario};
+use crate::common::load;
+use ftafc::scenario::Scenario;
 use ftafc::{Coordinates, ErrorLoop, Trajectory};
-use std::path::Path;
-
-fn load(path: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    let text = std::fs::read_to_string(&p).unwrap();
-    scenario::load(&text, path).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn example(n: usize) -> Scenario {
     load(&format!("../../examples/paper-example-{n}.toml"))

@@ -1,18 +1,9 @@
 //! Feasibility and gain design (issue 5).
 
+use crate::common::example_text as example;
 use ftafc::feasibility::{Omega, Problem, Settings, default_omega};
 use ftafc::scenario;
 use ftafc::{Design, Simulation};
-use std::path::Path;
-
-fn example(name: &str) -> String {
-    std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../examples")
-            .join(name),
-    )
-    .unwrap()
-}
 
 fn settings(n: usize) -> Settings {
     Settings {

@@ -1,16 +1,12 @@
 //! Numerical faults stop a run with a typed reason, its time and context, and keep the
 //! trajectory computed so far; none of them panics or writes a NaN into the samples.
 
+use crate::common::{example1, load};
 use ftafc::scenario::{self, Scenario};
-use ftafc::{ControllerState, Design, Direction, Fault, StopReason, Trajectory};
+use ftafc::{ControllerState, Direction, Fault, StopReason, Trajectory};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-
-fn load(rel: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(rel);
-    scenario::load(&std::fs::read_to_string(&p).unwrap(), rel).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn run(s: &Scenario) -> Trajectory {
     let t = s.simulate().unwrap();
@@ -102,10 +98,6 @@ fn step_size_underflow_when_the_loop_outruns_the_integrator() {
         }
         other => panic!("{other:?}"),
     }
-}
-
-fn example1() -> Design {
-    ftafc::plant::PaperExample1::paper_design()
 }
 
 #[test]

@@ -1,29 +1,11 @@
 //! Conditioning diagnostics (issue 7): the stiffness measured along simulated runs, the
 //! pre-run estimate of `check`, its growth with 1/mu, and the flag on a third-order design.
 
-use ftafc::Trajectory;
+use crate::common::{example_text as example, load_text, run};
 use ftafc::conditioning::{
     self, along_reference, along_trajectory, growth_exponent, suggest_mu_t0,
 };
-use ftafc::scenario::{self, Scenario, Status};
-use std::path::Path;
-
-fn load_text(text: &str) -> Scenario {
-    scenario::load(text, "t.toml").unwrap_or_else(|e| panic!("{e}"))
-}
-
-fn example(name: &str) -> String {
-    std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../examples")
-            .join(name),
-    )
-    .unwrap()
-}
-
-fn run(s: &Scenario) -> Trajectory {
-    s.simulate().unwrap()
-}
+use ftafc::scenario::{self, Status};
 
 fn check_example(file: &str, lo: f64, hi: f64) {
     let s = load_text(&example(file));

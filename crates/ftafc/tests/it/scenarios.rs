@@ -1,20 +1,9 @@
 //! Whole runs of the bundled scenario files through the library.
 
+use crate::common::{example as load, run};
 use ftafc::Trajectory;
-use ftafc::scenario::{self, Scenario, Status};
+use ftafc::scenario::{self, Status};
 use std::path::Path;
-
-fn load(name: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../examples")
-        .join(name);
-    let text = std::fs::read_to_string(&p).unwrap();
-    scenario::load(&text, name).unwrap_or_else(|e| panic!("{e}"))
-}
-
-fn run(s: &Scenario) -> Trajectory {
-    s.simulate().unwrap()
-}
 
 fn assert_claims(name: &str, t: &Trajectory) {
     let m = t.metrics();

@@ -1,0 +1,16 @@
+//! The library's integration tests, in one test binary (one link at opt-level 3 instead of
+//! eleven), with the helpers they share in `common`.
+
+mod common;
+
+mod bad_inputs;
+mod conditioning;
+mod conformance;
+mod error_coordinates;
+mod faults;
+mod feasibility;
+mod gradients;
+mod jacobian;
+mod properties;
+mod sampled;
+mod scenarios;
