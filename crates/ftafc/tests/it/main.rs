@@ -9,6 +9,7 @@ mod conformance;
 mod error_coordinates;
 mod faults;
 mod feasibility;
+mod golden;
 mod gradients;
 mod jacobian;
 mod properties;

@@ -6,12 +6,15 @@
 //! expressions), then [`rules`] applies the checks of SPEC §7, each as one [`CheckLine`];
 //! [`load`] does both and fails on the first failed rule.
 
-use crate::closed_loop::{Coordinates, Method, SimulationOptions};
+pub mod output;
+pub mod sweep;
+
 use crate::controller::ControllerState;
-use crate::design::{Design, Direction};
-use crate::implementation::{Delay, Implementation};
-use crate::plant::{ExprPlant, Plant, PlantModel};
-use crate::reference::{ExprReference, Reference, ReferenceModel, sup_derivatives};
+use crate::controller::design::{Design, Direction};
+use crate::model::plant::{ExprPlant, Plant, PlantModel};
+use crate::model::reference::{ExprReference, Reference, ReferenceModel, sup_derivatives};
+use crate::sim::closed_loop::{Coordinates, Method, SimulationOptions};
+use crate::sim::implementation::{Delay, Implementation};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -263,7 +266,7 @@ pub struct Parsed {
     theta0: Vec<Located<f64>>,
     zeta0: Option<Located<f64>>,
     fuzzy: FuzzyChoice,
-    evaluator: crate::Evaluator,
+    evaluator: crate::controller::design::Evaluator,
     /// Simulation settings.
     pub options: SimulationOptions,
     /// `check.u_range`.
@@ -315,7 +318,7 @@ impl Scenario {
     pub fn simulate_with(
         &self,
         options: SimulationOptions,
-    ) -> Result<crate::Trajectory, crate::closed_loop::SimulationError> {
+    ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
         crate::Simulation::new(
             &self.design,
             &self.plant,
@@ -328,7 +331,9 @@ impl Scenario {
     }
 
     /// Runs the scenario's closed loop with its own simulation settings.
-    pub fn simulate(&self) -> Result<crate::Trajectory, crate::closed_loop::SimulationError> {
+    pub fn simulate(
+        &self,
+    ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
         self.simulate_with(self.options.clone())
     }
 }
@@ -564,7 +569,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                         format!("must be a finite number, got {}", v.get_ref()),
                     ));
                 }
-                let reserved = ExprPlant::variable_names(crate::MAX_ORDER)
+                let reserved = ExprPlant::variable_names(crate::scalar::MAX_ORDER)
                     .iter()
                     .any(|n| n == k)
                     || k == "pi"
@@ -626,13 +631,13 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         (None, Some(f)) => {
             let rows: Vec<String> = f.get_ref().iter().map(|s| s.get_ref().clone()).collect();
             let n = rows.len();
-            if !(2..=crate::MAX_ORDER).contains(&n) {
+            if !(2..=crate::scalar::MAX_ORDER).contains(&n) {
                 return Err(cx.err(
                     "plant.f",
                     &f.span(),
                     format!(
                         "has {n} rows; the controller handles orders 2..={}",
-                        crate::MAX_ORDER
+                        crate::scalar::MAX_ORDER
                     ),
                 ));
             }
@@ -854,13 +859,13 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             evaluator = cx.named(
                 "simulation.evaluator",
                 e,
-                crate::design::Evaluator::from_name,
+                crate::controller::design::Evaluator::from_name,
                 "evaluator",
                 "\"auto\", \"engine\" or \"nested\"",
             )?;
         }
         if let Some(v) = &s.rtol
-            && options.rtol < crate::closed_loop::MIN_RTOL
+            && options.rtol < crate::sim::closed_loop::MIN_RTOL
         {
             return Err(cx.err(
                 "simulation.rtol",
@@ -868,7 +873,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 format!(
                     "rtol = {:e} is below machine precision (at least {:e})",
                     options.rtol,
-                    crate::closed_loop::MIN_RTOL
+                    crate::sim::closed_loop::MIN_RTOL
                 ),
             ));
         }
@@ -950,7 +955,7 @@ fn nussbaum_start(
     o: &crate::controller::ControllerOutput,
     t0: f64,
 ) -> CheckLine {
-    let limit = crate::nussbaum::max_abs_zeta();
+    let limit = crate::law::nussbaum::max_abs_zeta();
     let rate = o.zeta_dot;
     let reach = if rate == 0.0 {
         f64::INFINITY
@@ -1014,7 +1019,7 @@ fn implementation(
     let noise_std = vec("noise_std", &r.noise_std);
     let quantization = vec("quantization", &r.quantization);
     let noise_seed = match &r.noise_seed {
-        None => crate::implementation::DEFAULT_NOISE_SEED,
+        None => crate::sim::implementation::DEFAULT_NOISE_SEED,
         Some(v) if *v.get_ref() >= 0 => *v.get_ref() as u64,
         Some(v) => {
             return Err(cx.err(
@@ -1268,7 +1273,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     }
     if let Some(z) = &p.zeta0 {
         out.push(
-            if z.value.is_finite() && z.value.abs() <= crate::nussbaum::max_abs_zeta() {
+            if z.value.is_finite() && z.value.abs() <= crate::law::nussbaum::max_abs_zeta() {
                 p.line(
                     Pass,
                     "zeta0",
@@ -1321,7 +1326,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
         ));
     }
     // Funnel at t = 0.
-    let mut yd = [0.0; crate::MAX_ORDER + 1];
+    let mut yd = [0.0; crate::scalar::MAX_ORDER + 1];
     p.reference.derivatives(0.0, &mut yd[..n + 1]);
     let mu_at0 = p.mu_t0.value + p.mu0.value;
     let z1 = p.initial_state[0].value - yd[0];
@@ -1379,9 +1384,10 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                 }
                 Err(e) => {
                     let at = match &e {
-                        crate::design::DesignError::InitialVirtualControl { next, .. } => {
-                            Some(&p.k_c[next - 1])
-                        }
+                        crate::controller::design::DesignError::InitialVirtualControl {
+                            next,
+                            ..
+                        } => Some(&p.k_c[next - 1]),
                         // The controller fails at the initial point: name that point.
                         _ => p.initial_state.first(),
                     };
@@ -1467,7 +1473,7 @@ pub fn failed_checks(p: &Parsed, s: &Scenario) -> Vec<CheckLine> {
         .into_iter()
         .filter(|c| c.status == Status::Fail)
         .collect();
-    if let Some(rounding) = crate::conditioning::worst_rounding(
+    if let Some(rounding) = crate::analysis::conditioning::worst_rounding(
         &s.design,
         &s.plant,
         &s.reference,
@@ -1506,7 +1512,7 @@ pub const ASSUMPTION_SAMPLES: usize = 4096;
 /// constraint box (SPEC §1, Assumption 1), what it says about the control direction, and the
 /// reference bounds `A_j`.
 pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
-    use crate::assumptions::{Sign, control_gains, reference_bounds};
+    use crate::analysis::assumptions::{Sign, control_gains, reference_bounds};
     use Status::*;
     let n = p.n;
     let kc: Vec<f64> = p.k_c.iter().map(|l| l.value).collect();
@@ -1642,8 +1648,10 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
 
 /// The conditioning lines of `ftafc check` (issue 7): stiffness and `du/dx` along the
 /// reference on the ideal manifold, their growth with `1/mu`, and a suggested `mu_t0`.
-pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditioning::Point>) {
-    use crate::conditioning::{
+pub fn conditioning_checks(
+    s: &Scenario,
+) -> (Vec<CheckLine>, Vec<crate::analysis::conditioning::Point>) {
+    use crate::analysis::conditioning::{
         F64_LIMIT, SAMPLED_LIMIT, along_reference, growth_exponent, suggest_mu_t0, worst,
     };
     use Status::*;
@@ -1721,7 +1729,7 @@ pub fn conditioning_checks(s: &Scenario) -> (Vec<CheckLine>, Vec<crate::conditio
             ),
         ));
     }
-    let bound = crate::conditioning::sample_period_bound(stiff);
+    let bound = crate::analysis::conditioning::sample_period_bound(stiff);
     let at = pts
         .iter()
         .max_by(|a, b| a.stiffness.total_cmp(&b.stiffness))
@@ -1815,13 +1823,13 @@ pub fn feasibility_setup(
     s: &Scenario,
 ) -> Result<
     (
-        crate::feasibility::Omega,
-        crate::feasibility::Settings,
-        crate::feasibility::SimulateSettings,
+        crate::analysis::feasibility::Omega,
+        crate::analysis::feasibility::Settings,
+        crate::analysis::feasibility::SimulateSettings,
     ),
     (String, String),
 > {
-    use crate::feasibility::{Settings, SimulateSettings, default_omega};
+    use crate::analysis::feasibility::{Settings, SimulateSettings, default_omega};
     let f = &s.feasibility;
     let n = s.design.order();
     let bad = |k: &str, m: String| (format!("feasibility.{k}"), m);
@@ -1860,9 +1868,9 @@ pub fn feasibility_setup(
             }
             v.clone()
         }
-        None => {
-            crate::assumptions::reference_bounds(&s.reference, s.options.t_end, n)[..n].to_vec()
-        }
+        None => crate::analysis::assumptions::reference_bounds(&s.reference, s.options.t_end, n)
+            [..n]
+            .to_vec(),
     };
     let mut om = default_omega(&s.design, yd, s.state0.theta());
     if let Some(v) = f.e_max {

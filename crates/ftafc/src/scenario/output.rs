@@ -4,8 +4,9 @@
 //! the answer of `ftafc eval`. Building a value is not I/O: nothing here reads or writes a file.
 
 use crate::controller::ControllerState;
+use crate::controller::design::Direction;
 use crate::scenario::{PlantSource, Scenario};
-use crate::{Direction, Trajectory};
+use crate::sim::closed_loop::Trajectory;
 use serde_json::{Value, json};
 use std::fmt::Write as _;
 
@@ -101,7 +102,7 @@ pub fn csv(traj: &Trajectory) -> String {
 }
 
 /// The `[implementation]` settings as JSON (`null` in continuous time).
-pub fn implementation(i: Option<&crate::Implementation>) -> Value {
+pub fn implementation(i: Option<&crate::sim::implementation::Implementation>) -> Value {
     let Some(i) = i else { return Value::Null };
     json!({
         "sample_time": i.sample_time,
@@ -266,14 +267,17 @@ pub fn printable(s: &str) -> String {
 }
 
 /// The conditioning of the closed loop at (at most) 400 rows of a run (SPEC §5a diagnostics).
-pub fn conditioning_points(s: &Scenario, traj: &Trajectory) -> Vec<crate::conditioning::Point> {
-    crate::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400)
+pub fn conditioning_points(
+    s: &Scenario,
+    traj: &Trajectory,
+) -> Vec<crate::analysis::conditioning::Point> {
+    crate::analysis::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400)
 }
 
 /// What `summary.json` says of the conditioning along a run: the largest stiffness estimate and
 /// `|du/dx|`, over the run and after `T0`.
 pub fn conditioning_summary(
-    points: &[crate::conditioning::Point],
+    points: &[crate::analysis::conditioning::Point],
     t0: f64,
 ) -> serde_json::Map<String, Value> {
     let worst = |after: bool| {
@@ -297,7 +301,7 @@ pub fn conditioning_summary(
 
 /// `conditioning.csv`: `t, max_abs_eig, max_abs_du_dx, rounding` at the conditioning points
 /// (the stiffness figure is drawn from it).
-pub fn conditioning_csv(points: &[crate::conditioning::Point]) -> String {
+pub fn conditioning_csv(points: &[crate::analysis::conditioning::Point]) -> String {
     let mut out = String::from("t,max_abs_eig,max_abs_du_dx,rounding\n");
     for p in points {
         let _ = writeln!(
@@ -332,7 +336,7 @@ pub enum EvaluationError {
         /// The time asked for.
         t: f64,
         /// The check that failed.
-        fault: crate::Fault,
+        fault: crate::controller::Fault,
     },
 }
 

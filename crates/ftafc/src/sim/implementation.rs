@@ -1,6 +1,6 @@
 //! The controller as it runs on hardware (SPEC §5b): a sample period, the actuator's limits,
 //! the sensor's noise and resolution, and a computation delay. The settings only; the sampled
-//! loop itself is in [`crate::closed_loop`].
+//! loop itself is in [`crate::sim::closed_loop`].
 
 use thiserror::Error;
 

@@ -18,12 +18,12 @@
 //! recursion of the design's order is instantiated over that type alone).
 
 use super::{Form, Sample, plant_rates};
-use crate::MAX_ORDER;
+use crate::controller::design::{Design, Direction};
+use crate::controller::engine::Tangent;
 use crate::controller::{ErrorEvaluation, Fault, Rebuild, rebuild_fn};
-use crate::design::{Design, Direction};
-use crate::engine::Tangent;
-use crate::plant::Plant;
-use crate::reference::Reference;
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::scalar::MAX_ORDER;
 #[cfg(feature = "diffsol")]
 use num_dual::Dual64;
 use num_dual::DualSVec;

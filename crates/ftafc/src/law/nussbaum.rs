@@ -1,7 +1,7 @@
 //! Nussbaum gain (SPEC §6): `N(zeta) = exp(zeta^2) cos(pi zeta / 2)`, used when the sign of
 //! `g_n` is unknown: `u = N(zeta) B_n`, `zeta' = k_zn B_n`.
 
-use crate::Scalar;
+use crate::scalar::Scalar;
 use std::f64::consts::PI;
 
 /// `N(zeta) = exp(zeta^2) cos(pi zeta / 2)`.

@@ -13,13 +13,13 @@
 //!   [`StopReason::MeasuredState`].
 
 use super::{Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
-use crate::MAX_ORDER;
+use crate::controller::design::{Design, Direction};
 use crate::controller::{ControllerState, Evaluation, Fault};
-use crate::design::{Design, Direction};
-use crate::dopri::{Dopri, State, StepError};
-use crate::implementation::{Delay, Implementation};
-use crate::plant::Plant;
-use crate::reference::Reference;
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::scalar::MAX_ORDER;
+use crate::sim::dopri::{Dopri, State, StepError};
+use crate::sim::implementation::{Delay, Implementation};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -5,7 +5,7 @@
 //! Only `S_i^T S_i` enters the controller; for a tensor grid it factorises exactly as
 //! `S_i^T S_i = prod_{k<=i} r_k(x_k)`, `r_k = (sum_m g_km^2) / (sum_m g_km)^2`.
 
-use crate::Real;
+use crate::scalar::Real;
 
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]
@@ -37,7 +37,7 @@ impl FuzzyBasis {
         FuzzyBasis { centers, widths }
     }
 
-    /// Explicit centres and widths per state dimension (checked by [`crate::DesignBuilder`]).
+    /// Explicit centres and widths per state dimension (checked by [`crate::controller::design::DesignBuilder`]).
     pub fn explicit(centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
         FuzzyBasis { centers, widths }
     }

@@ -5,7 +5,8 @@
 //! transformed error `e = tan(pi z1 / (2 mu))`, the inverse of `z1 = mu Psi(e)`,
 //! `Psi(e) = (2/pi) atan(e)`.
 
-use crate::{Real, Scalar};
+use crate::scalar::Real;
+use crate::scalar::Scalar;
 use std::f64::consts::PI;
 
 /// The finite-time performance function `mu(t)` of the paper (SPEC §2).

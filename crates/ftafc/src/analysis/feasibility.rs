@@ -12,10 +12,14 @@
 //! Halton sample of `Omega` plus a local pattern search; it stops when a dense verification
 //! sample (a different shift) finds no violation.
 
-use crate::design::Design;
-use crate::performance::psi;
-use crate::sampling::{PRIMES, halton};
-use crate::{ControllerState, Plant, Reference, Simulation, SimulationOptions};
+use crate::analysis::sampling::{PRIMES, halton};
+use crate::controller::ControllerState;
+use crate::controller::design::Design;
+use crate::law::performance::psi;
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::sim::closed_loop::Simulation;
+use crate::sim::closed_loop::SimulationOptions;
 use std::f64::consts::PI;
 
 /// The set `Omega` over which `sup |alpha_{i-1}|` is taken.

@@ -564,7 +564,10 @@ pub struct RunRow {
     /// The `status` column.
     pub status: RunStatus,
     /// The scenario and trajectory of a run that was simulated (`None` when refused).
-    pub run: Option<(crate::scenario::Scenario, crate::Trajectory)>,
+    pub run: Option<(
+        crate::scenario::Scenario,
+        crate::sim::closed_loop::Trajectory,
+    )>,
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -645,7 +648,7 @@ pub fn run_row(
 mod tests {
     use super::*;
 
-    const BASE: &str = include_str!("../../../examples/paper-example-1.toml");
+    const BASE: &str = include_str!("../../../../examples/paper-example-1.toml");
 
     #[test]
     fn grid_order_and_random_streams() {

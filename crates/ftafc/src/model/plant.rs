@@ -2,7 +2,7 @@
 //! `x_i' = f_i(x_1..x_{i+1}) + d_i(t)`, `x_n' = f_n(x, u) + d_n(t)`, `y = x_1`,
 //! and the paper's two examples (SPEC §9).
 
-use crate::Scalar;
+use crate::scalar::Scalar;
 
 /// A pure-feedback plant, written once over the scalar so the stiff solver gets exact
 /// Jacobians (and the assumption check exact `g_i = df_i/dx_{i+1}`).
@@ -16,7 +16,7 @@ pub trait Plant {
     /// Writes `x' = f(t, x, u) + d(t)` into `dx` (`n` entries).
     fn dynamics<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
         self.f(t, x, u, dx);
-        let mut d = [0.0; crate::MAX_ORDER];
+        let mut d = [0.0; crate::scalar::MAX_ORDER];
         let n = self.order();
         self.disturbance(t, &mut d[..n]);
         for i in 0..n {
@@ -36,7 +36,7 @@ impl PaperExample1 {
     /// The design constants of the paper's Example 1 with the values SPEC §9 fills in:
     /// `lambda = 0.3, mu0 = 1, muT0 = 0.05, tau = 1, k_c = (3.2, 8), K = (6.4, 3.2), a = (1, 1),
     /// beta = (5, 5), sigma = (5, 5)`, five fuzzy centres per state.
-    pub fn paper_design() -> crate::Design {
+    pub fn paper_design() -> crate::controller::design::Design {
         crate::Design::builder(2)
             .performance(0.3, 1.0, 0.05, 1.0)
             .constraints(&[3.2, 8.0])
@@ -96,7 +96,7 @@ impl Default for InvertedPendulum {
 impl InvertedPendulum {
     /// The design constants of the paper's Example 2 (SPEC §9): `muT0 = 0.01`,
     /// `k_c = (1.2, 3.5)`, `K = (5.8, 10)`, the Nussbaum controller, otherwise as Example 1.
-    pub fn paper_design() -> crate::Design {
+    pub fn paper_design() -> crate::controller::design::Design {
         crate::Design::builder(2)
             .performance(0.3, 1.0, 0.01, 1.0)
             .constraints(&[1.2, 3.5])
@@ -131,7 +131,7 @@ impl Plant for InvertedPendulum {
     }
 }
 
-use crate::expr::{Expr, ExprError, Symbols};
+use crate::model::expr::{Expr, ExprError, Symbols};
 
 /// Where an expression plant is wrong: which list (`"f"` or `"disturbance"`), which row
 /// (0-based) and the expression error with its column.
@@ -238,7 +238,7 @@ impl Plant for ExprPlant {
         self.n
     }
     fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
-        let mut vars = [D::from(0.0); crate::MAX_ORDER + 2];
+        let mut vars = [D::from(0.0); crate::scalar::MAX_ORDER + 2];
         vars[0] = D::from(t);
         vars[1..=self.n].copy_from_slice(&x[..self.n]);
         vars[self.n + 1] = u;

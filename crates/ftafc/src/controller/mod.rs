@@ -9,12 +9,17 @@
 //! `n - 1`; the depth is fixed at compile time by the functions `level1..level5`.
 //! Every numeric routine is written once, generic over [`Scalar`].
 
-use crate::barrier;
-use crate::design::{Design, DesignError, Direction, Evaluator};
-use crate::engine::{Leaves, Tangent, Tape};
-use crate::nussbaum;
-use crate::performance::{phi_term, transformed_error, varphi};
-use crate::{MAX_ORDER, Real, Scalar};
+pub mod design;
+pub mod engine;
+
+use crate::controller::design::{Design, DesignError, Direction, Evaluator};
+use crate::controller::engine::{Leaves, Tangent, Tape};
+use crate::law::barrier;
+use crate::law::nussbaum;
+use crate::law::performance::{phi_term, transformed_error, varphi};
+use crate::scalar::MAX_ORDER;
+use crate::scalar::Real;
+use crate::scalar::Scalar;
 use num_dual::DualSVec;
 use thiserror::Error;
 
@@ -559,7 +564,7 @@ impl Design {
         self.evaluate_in(t, x, yd, state.theta(), state.zeta)
     }
 
-    /// The tape of the evaluation engine ([`crate::engine`]) if this design is evaluated by
+    /// The tape of the evaluation engine ([`crate::controller::engine`]) if this design is evaluated by
     /// it: always with [`Evaluator::Engine`], from order [`ENGINE_FROM`] on with
     /// [`Evaluator::Auto`], never with [`Evaluator::Nested`]. Recorded on first use.
     pub fn tape(&self) -> Option<&Tape> {
@@ -843,7 +848,7 @@ impl Design {
         yd0: &[f64],
         state: &ControllerState,
     ) -> Result<ControllerOutput, DesignError> {
-        crate::design::check_vec("initial_state", x0, self.n, false)?;
+        crate::controller::design::check_vec("initial_state", x0, self.n, false)?;
         if state.theta().len() != self.n {
             return Err(DesignError::Length {
                 name: "theta0",

@@ -3,12 +3,12 @@
 //! "state"`) and for the conditioning diagnostics, which are stated in `x`.
 
 use super::{Form, Sample, plant_rates};
-use crate::MAX_ORDER;
+use crate::controller::design::{Design, Direction};
+use crate::controller::engine::Tangent;
 use crate::controller::{Evaluation, Fault};
-use crate::design::{Design, Direction};
-use crate::engine::Tangent;
-use crate::plant::Plant;
-use crate::reference::Reference;
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::scalar::MAX_ORDER;
 use num_dual::Dual64;
 
 const MAXN: usize = MAX_ORDER;

@@ -71,7 +71,7 @@ mod tests {
     }
 }
 
-use crate::expr::{Expr, ExprError, Symbols};
+use crate::model::expr::{Expr, ExprError, Symbols};
 
 /// A reference written as an expression in `t`; its derivatives come from automatic
 /// differentiation (nested dual numbers), never from finite differences.

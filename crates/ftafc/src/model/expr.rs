@@ -16,7 +16,7 @@
 //! Functions: `sin cos tan asin acos atan sinh cosh tanh asinh acosh atanh exp ln log10 sqrt
 //! abs` (one argument), `atan2(y, x) min(a, b) max(a, b)` (two). Constants `pi`, `e`.
 
-use crate::Scalar;
+use crate::scalar::Scalar;
 use num_dual::Dual64;
 use std::fmt;
 

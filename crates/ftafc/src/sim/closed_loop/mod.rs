@@ -25,13 +25,14 @@ pub use error_form::ErrorLoop;
 pub use sampled::{PLANT_ATOL, PLANT_RTOL, SampledStats};
 pub use state_form::ClosedLoop;
 
+use crate::controller::design::{Design, DesignError};
 use crate::controller::{ControllerState, Evaluation, Fault};
-use crate::design::{Design, DesignError};
-use crate::implementation::Implementation;
-use crate::plant::Plant;
-use crate::radau::{Failure, Radau, RadauError, System};
-use crate::reference::Reference;
-use crate::{MAX_ORDER, Scalar};
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::scalar::MAX_ORDER;
+use crate::scalar::Scalar;
+use crate::sim::implementation::Implementation;
+use crate::sim::radau::{Failure, Radau, RadauError, System};
 use num_dual::Dual64;
 use std::cell::{Cell, RefCell};
 use std::sync::Arc;
@@ -54,7 +55,7 @@ pub const MIN_RTOL: f64 = 1e-14;
 /// The implicit integration method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
-    /// Radau IIA of order 5 with full Newton (this crate's [`crate::radau`] module; default).
+    /// Radau IIA of order 5 with full Newton (this crate's `sim::radau` module; default).
     Radau5,
     /// diffsol's variable-order BDF (orders 1-5).
     Bdf,
@@ -322,7 +323,7 @@ pub enum SimulationError {
     Setup(String),
     /// A sampled-data setting is out of range.
     #[error(transparent)]
-    Implementation(#[from] crate::implementation::ImplementationError),
+    Implementation(#[from] crate::sim::implementation::ImplementationError),
 }
 
 /// One row of the output grid.
@@ -556,7 +557,7 @@ impl Trajectory {
     }
 
     /// Whether the run reached `t_end` with the funnel and every constraint held (the
-    /// criterion of [`crate::implementation::largest_sample_time`]).
+    /// criterion of [`crate::sim::implementation::largest_sample_time`]).
     pub fn held(&self) -> bool {
         let m = self.metrics();
         self.completed()
@@ -1309,7 +1310,7 @@ impl Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::ExprPlant;
+    use crate::model::plant::ExprPlant;
 
     #[test]
     fn input_gain_is_exact_and_sees_a_saturating_input() {

@@ -4,11 +4,11 @@
 //! `(lambda, mu0, muT0, tau)`, the state constraints `k_ci`, the gains `K_i, a_i, beta_i,
 //! sigma_i`, the fuzzy layout and the control direction. It holds no state: the adaptive
 //! parameters `thetahat_i` and the Nussbaum argument `zeta` live in
-//! [`crate::ControllerState`].
+//! [`crate::controller::ControllerState`].
 
-use crate::MAX_ORDER;
-use crate::fuzzy::FuzzyBasis;
-use crate::performance::PerformanceFunction;
+use crate::law::fuzzy::FuzzyBasis;
+use crate::law::performance::PerformanceFunction;
+use crate::scalar::MAX_ORDER;
 use thiserror::Error;
 
 /// Sign of the control gain `g_n = df_n/du` (SPEC §4, §6).
@@ -112,7 +112,7 @@ pub struct Design {
     pub(crate) fuzzy: FuzzyBasis,
     pub(crate) direction: Direction,
     pub(crate) evaluator: Evaluator,
-    pub(crate) engine: crate::engine::EngineCell,
+    pub(crate) engine: crate::controller::engine::EngineCell,
 }
 
 /// How the controller and its exact derivatives are computed (the results agree to rounding).
@@ -123,7 +123,7 @@ pub enum Evaluator {
     Auto,
     /// Nested num-dual gradients, one layer per step: the reference path.
     Nested,
-    /// The recorded expression graph of [`crate::engine`], at every order.
+    /// The recorded expression graph of [`crate::controller::engine`], at every order.
     Engine,
 }
 

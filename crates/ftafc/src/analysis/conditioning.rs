@@ -13,12 +13,13 @@
 //!   state times the gain) a change of the state by one unit in the last place moves `u` by more
 //!   than one unit: the design is meaningless in double precision.
 
-use crate::closed_loop::{ClosedLoop, Trajectory};
-use crate::design::Design;
-use crate::performance::PerformanceFunction;
-use crate::plant::Plant;
-use crate::reference::Reference;
-use crate::{ControllerState, Fault};
+use crate::controller::ControllerState;
+use crate::controller::Fault;
+use crate::controller::design::Design;
+use crate::law::performance::PerformanceFunction;
+use crate::model::plant::Plant;
+use crate::model::reference::Reference;
+use crate::sim::closed_loop::{ClosedLoop, Trajectory};
 use nalgebra::DMatrix;
 
 /// Fastest mode a controller sampled at 1 kHz can follow (1/s).

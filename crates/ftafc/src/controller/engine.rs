@@ -16,7 +16,7 @@
 //! Evaluation is one pass over the instructions in `f64`, plus, for a Jacobian, one
 //! forward-mode pass of `K` tangent directions (instructions that do not depend on the state
 //! skip it). The three value-dependent decisions of the recursion are ops of their own: the
-//! series branch of `atanh(w)/w` ([`crate::barrier::atanh_over_derivative`], any derivative
+//! series branch of `atanh(w)/w` ([`crate::law::barrier::atanh_over_derivative`], any derivative
 //! order), the shift of the fuzzy exponents (a value with zero derivative) and the
 //! admissibility checks ([`Guard`]), replayed in the recursion's order after the pass.
 //!
@@ -25,11 +25,13 @@
 //! SPEC §5a `x_{m+1} = alpha_m + z_{m+1}` is formed as soon as `alpha_m` is known, with the
 //! rounding error of that sum passed to step `m + 1` exactly as the reference path does.
 
+use crate::controller::design::Design;
 use crate::controller::{Fault, Guard, Lower, MAXV, Signals, StepOut, level1, step};
 use crate::controller::{idx_mu, idx_th, idx_x, idx_yd};
-use crate::design::Design;
-use crate::fuzzy::FuzzyBasis;
-use crate::{MAX_ORDER, Real, Scalar};
+use crate::law::fuzzy::FuzzyBasis;
+use crate::scalar::MAX_ORDER;
+use crate::scalar::Real;
+use crate::scalar::Scalar;
 use num_dual::{Dual64, DualSVec};
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -336,7 +338,7 @@ impl Real for Sym<'_> {
         self.un(Un::Tan, f64::tan)
     }
     fn atanh_over(self) -> Self {
-        self.un(Un::AtanhOver(0), crate::barrier::atanh_over::<f64>)
+        self.un(Un::AtanhOver(0), crate::law::barrier::atanh_over::<f64>)
     }
     fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
         match x {
@@ -889,7 +891,7 @@ impl Tape {
                 Op::Neg => -a,
                 Op::Exp => a.exp(),
                 Op::Tan => a.tan(),
-                Op::AtanhOver => crate::barrier::atanh_over_derivative(a, ins.k as usize),
+                Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, ins.k as usize),
                 Op::Shift => self.fuzzy.shift(ins.k as usize, a),
                 Op::X => match leaves {
                     Leaves::State(x) => x[ins.k as usize - 1].re(),
@@ -997,7 +999,7 @@ fn unary_derivative(op: Op, k: u8, a: f64, r: f64) -> f64 {
         Op::Neg => -1.0,
         Op::Exp => r,
         Op::Tan => 1.0 + r * r,
-        Op::AtanhOver => crate::barrier::atanh_over_derivative(a, k as usize + 1),
+        Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, k as usize + 1),
         _ => 0.0,
     }
 }
@@ -1005,7 +1007,7 @@ fn unary_derivative(op: Op, k: u8, a: f64, r: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::barrier::atanh_over_derivative;
+    use crate::law::barrier::atanh_over_derivative;
     use num_dual::Dual3_64;
 
     #[test]
@@ -1014,7 +1016,7 @@ mod tests {
             -0.93, -0.6, -0.5, -0.35, -0.1, -0.04, 0.0, 0.02, 0.0999, 0.1, 0.3, 0.49, 0.51, 0.8,
             0.97,
         ] {
-            let d = crate::barrier::atanh_over(Dual3_64::new(w, 1.0, 0.0, 0.0));
+            let d = crate::law::barrier::atanh_over(Dual3_64::new(w, 1.0, 0.0, 0.0));
             for (k, want) in [d.re, d.v1, d.v2, d.v3].into_iter().enumerate() {
                 let got = atanh_over_derivative(w, k);
                 assert!(
@@ -1040,8 +1042,10 @@ mod tests {
         }
     }
 
+    use crate::controller::ControllerState;
+    use crate::controller::design::Design;
+    use crate::controller::design::Evaluator;
     use crate::controller::rebuild_fn;
-    use crate::{ControllerState, Design, Evaluator};
     use rand::{Rng, SeedableRng};
 
     /// A point of the recursion: `t`, `x`, `y_d^(0..n)`, `thetahat`.

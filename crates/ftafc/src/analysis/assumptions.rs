@@ -2,9 +2,9 @@
 //! `g_i = df_i/dx_{i+1}` (`g_n = df_n/du`) must keep one sign and stay away from zero.
 //! Also the reference bounds `A_j = sup |y_d^(j)|` the design relies on.
 
-use crate::plant::Plant;
-use crate::reference::{Reference, sup_derivatives};
-use crate::sampling::{PRIMES, halton};
+use crate::analysis::sampling::{PRIMES, halton};
+use crate::model::plant::Plant;
+use crate::model::reference::{Reference, sup_derivatives};
 use num_dual::Dual64;
 
 /// Observed range of one control gain.
@@ -142,7 +142,7 @@ pub fn reference_bounds<R: Reference>(r: &R, t_end: f64, order: usize) -> Vec<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::{InvertedPendulum, PaperExample1};
+    use crate::model::plant::{InvertedPendulum, PaperExample1};
 
     #[test]
     fn paper_plants_have_positive_gains() {

@@ -7,7 +7,7 @@
 //! periods. A one-step method over stack arrays restarts for free; the ODE crates at hand
 //! (diffsol's `tsit45` among them) set up a problem and a solver state per start.
 
-use crate::MAX_ORDER;
+use crate::scalar::MAX_ORDER;
 
 const MAXN: usize = MAX_ORDER;
 

@@ -1,0 +1,67 @@
+//! The numbers the controller is written over: [`Scalar`] (an `f64` or a num-dual dual number
+//! of any nesting depth, so the partial derivatives of the virtual controls are exact) and
+//! [`Real`] (every `Scalar`, and the recording symbol of the evaluation engine), with the
+//! highest plant order the controller supports.
+
+use crate::controller::{self, Guard};
+use crate::law::{barrier, fuzzy::FuzzyBasis};
+
+/// Highest plant order the controller supports (derivatives nest to depth `n - 1`).
+pub const MAX_ORDER: usize = 5;
+
+/// The scalar type the controller, plants and references are written over: `f64` or any
+/// (nested) num-dual number with `f64` as its primitive.
+pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
+impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
+
+/// What the backstepping steps of SPEC §4 are written over: every [`Scalar`], and the
+/// recording symbol of the evaluation [`engine`](crate::controller::engine), which runs the same steps once per design to
+/// record them as an expression graph. It has the arithmetic the steps use plus three hooks
+/// where a value decides something: the removable singularity of `atanh(w)/w`, the shift of the
+/// fuzzy exponents, and the admissibility checks (a number checks them at once, the symbol
+/// records them for every later evaluation).
+pub trait Real:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + std::ops::Add<f64, Output = Self>
+    + std::ops::Sub<f64, Output = Self>
+    + std::ops::Mul<f64, Output = Self>
+    + std::ops::Div<f64, Output = Self>
+    + std::ops::AddAssign
+    + std::ops::MulAssign
+    + From<f64>
+{
+    /// `e^x`.
+    fn exp(self) -> Self;
+    /// `tan x`.
+    fn tan(self) -> Self;
+    /// `A(w) = atanh(w)/w` with `A(0) = 1` ([`barrier::atanh_over`]).
+    fn atanh_over(self) -> Self;
+    /// The constant shift of the exponents of fuzzy dimension `k` at `x`
+    /// ([`FuzzyBasis::shift`]): a value, not differentiated.
+    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
+    /// The admissibility check `|v| < bound` of SPEC §5 ([`controller::Guard`]).
+    fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault>;
+}
+
+impl<T: Scalar> Real for T {
+    fn exp(self) -> Self {
+        num_dual::DualNum::exp(&self)
+    }
+    fn tan(self) -> Self {
+        num_dual::DualNum::tan(&self)
+    }
+    fn atanh_over(self) -> Self {
+        barrier::atanh_over(self)
+    }
+    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
+        T::from(basis.shift(k, x.re()))
+    }
+    fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault> {
+        g.check(v.re(), bound.re())
+    }
+}
