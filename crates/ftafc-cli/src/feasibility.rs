@@ -1,0 +1,283 @@
+//! `ftafc feasibility`: the largest feasible gains (paper Section IV, SPEC §8).
+
+use crate::{EXIT_BAD, default_out, interrupt_flag, read, report, watched};
+use anyhow::{Context, Result, bail};
+use ftafc::output;
+use ftafc::scenario::{self};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Mode {
+    Set,
+    Simulate,
+}
+
+/// `ftafc feasibility FILE [--mode set|simulate] [--apply OUT.toml]`: writes
+/// `feasibility.json`.
+pub fn feasibility(
+    file: &Path,
+    mode: Mode,
+    apply: Option<&Path>,
+    out: Option<PathBuf>,
+) -> Result<u8> {
+    use ftafc::feasibility::{Problem, funnel_fraction, simulate};
+    let text = read(file)?;
+    let mut scn = scenario::load(&text, &file.display().to_string())?;
+    scn.name = output::printable(&scn.name);
+    let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|(k, m)| {
+        let (line, col) = scenario::locate_key(&text, &k).unwrap_or((1, 1));
+        anyhow::anyhow!("{}:{line}:{col}: {k}: {m}", file.display())
+    })?;
+    let n = scn.design.order();
+    let out = default_out(file, out);
+    let _lock = report::prepare_out(&out, Some(file), &["feasibility.json"])?;
+    say!("Omega ([feasibility] table; defaults where not given):");
+    say!(
+        "  e_max      = {}   (|z1| <= {:.4} mu(t))",
+        om.e_max,
+        funnel_fraction(om.e_max)
+    );
+    say!("  z_max      = {}   (|z_j|, j = 2..n-1)", om.z_max);
+    say!("  theta_max  = {}", om.theta_max);
+    say!(
+        "  yd_bounds  = {:?}   (|y_d^(j)| <= A_j, j = 0..n-1)",
+        om.yd_bounds
+    );
+    say!("  t          in [0, {:.6}] (T0) for mu^(j)", om.t_max);
+    say!("  k_bounds   = {:?}", set.k_bounds);
+    say!(
+        "  samples    = {}, verify_samples = {}, seed = {}, margin = {}",
+        set.samples,
+        set.verify_samples,
+        set.seed,
+        set.margin
+    );
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_message(format!("{mode:?} mode: searching"));
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let start = std::time::Instant::now();
+    let (gains, json) = match mode {
+        Mode::Set => {
+            let mut yd0 = vec![0.0; n + 1];
+            ftafc::Reference::derivatives(&scn.reference, 0.0, &mut yd0);
+            let rep = Problem::new(&scn.design, &om)
+                .with_initial_point(&scn.x0, &yd0, scn.state0)
+                .solve(&set);
+            bar.finish_and_clear();
+            say!();
+            if rep.infeasible {
+                say!(
+                    "INFEASIBLE: already at the lower gain bounds some sup |alpha_(i-1)| >= k_ci; the terms without K are too large on this Omega (reduce e_max / z_max, or widen k_c)."
+                );
+            }
+            say!(
+                "{:<12} {:>14} {:>14} {:>14}  worst point (e, z_2.., theta.., y_d^(0..), t)",
+                "constraint",
+                "k_ci",
+                "sup|alpha|",
+                "margin"
+            );
+            for c in &rep.constraints {
+                say!(
+                    "{:<12} {:>14.6} {:>14.6} {:>14.6}  {:?}",
+                    format!("|alpha{}|<k_c{}", c.index - 1, c.index),
+                    c.bound,
+                    c.sup,
+                    c.margin,
+                    c.worst_point
+                );
+            }
+            if let Some(a) = &rep.initial_alpha {
+                for (j, v) in a.iter().enumerate() {
+                    say!(
+                        "{:<12} {:>14.6} {:>14.6} {:>14.6}  initial point x(0), t = 0",
+                        format!("|alpha{}(0)|<k_c{}", j + 1, j + 2),
+                        scn.design.k_c()[j + 1],
+                        v,
+                        scn.design.k_c()[j + 1] - v
+                    );
+                }
+            }
+            let json = json!({
+                "mode": "set",
+                "initial_alpha": rep.initial_alpha,
+                "scenario": scn.name,
+                "gains": rep.gains,
+                "verified": rep.verified,
+                "infeasible": rep.infeasible,
+                "rounds": rep.rounds,
+                "evaluations": rep.evaluations,
+                "omega": {
+                    "e_max": om.e_max, "z_max": om.z_max, "theta_max": om.theta_max,
+                    "yd_bounds": om.yd_bounds, "t": [0.0, om.t_max],
+                },
+                "settings": { "k_bounds": set.k_bounds, "samples": set.samples, "verify_samples": set.verify_samples, "seed": set.seed, "margin": set.margin },
+                "constraints": rep.constraints.iter().map(|c| json!({
+                    "index": c.index, "k_c": c.bound, "sup_abs_alpha": output::num(c.sup), "margin": output::num(c.margin),
+                    "worst_point": c.worst_point, "worst_signals": c.worst_signals,
+                })).collect::<Vec<_>>(),
+            });
+            (
+                if rep.infeasible {
+                    None
+                } else {
+                    Some(rep.gains)
+                },
+                json,
+            )
+        }
+        Mode::Simulate => {
+            let rep = simulate(
+                &scn.design,
+                &scn.plant,
+                &scn.reference,
+                &scn.x0,
+                &scn.state0,
+                &sim,
+            );
+            bar.finish_and_clear();
+            say!();
+            say!(
+                "simulate mode: {} closed-loop runs ({} per candidate, spread {} k_c, t_end {})",
+                rep.runs,
+                sim.runs,
+                sim.initial_state_spread,
+                sim.options.t_end
+            );
+            for (i, m) in rep.state_margins.iter().enumerate() {
+                say!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
+            }
+            for (i, m) in rep.alpha_margins.iter().enumerate() {
+                say!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
+            }
+            let kc = scn.design.k_c();
+            let ok = rep.all_completed
+                && rep
+                    .state_margins
+                    .iter()
+                    .enumerate()
+                    .all(|(i, &m)| m >= sim.margin * kc[i] && m > 0.0)
+                && rep
+                    .alpha_margins
+                    .iter()
+                    .enumerate()
+                    .all(|(i, &m)| m >= sim.margin * kc[i + 1] && m > 0.0);
+            let json = json!({
+                "mode": "simulate", "scenario": scn.name, "gains": rep.gains, "runs": rep.runs,
+                "all_completed": rep.all_completed, "feasible": ok,
+                "state_margins": rep.state_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+                "alpha_margins": rep.alpha_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+                "settings": { "margin": sim.margin, "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
+            });
+            (ok.then_some(rep.gains), json)
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let mut json = json;
+    json["wall_time_s"] = json!(wall);
+    json["ftafc_version"] = json!(env!("CARGO_PKG_VERSION"));
+    json["paper_gains"] = json!(scn.design.k());
+    let old = &scn.design.k()[..n - 1];
+    let bounds = match mode {
+        Mode::Set => set.k_bounds.clone(),
+        Mode::Simulate => sim.k_bounds.clone(),
+    };
+    match &gains {
+        Some(g) => {
+            say!(
+                "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
+                n - 1,
+                g,
+                old,
+                wall
+            );
+            let at: Vec<bool> = g
+                .iter()
+                .zip(&bounds)
+                .map(|(v, b)| (v - b[1]).abs() <= 1e-6 * b[1] || (v - b[0]).abs() <= 1e-6 * b[0])
+                .collect();
+            for (j, (&a, b)) in at.iter().zip(&bounds).enumerate() {
+                if a {
+                    say!(
+                        "  K_{} = {} sits at its search bound (k_bounds[{}] = [{}, {}]): the constraints may allow another value",
+                        j + 1,
+                        g[j],
+                        j + 1,
+                        b[0],
+                        b[1]
+                    );
+                }
+            }
+            json["at_bound"] = json!(at);
+        }
+        None => say!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
+    }
+    // The applied file is verified by its own simulation before anything is reported applied.
+    let mut applied: Option<(PathBuf, String)> = None;
+    if let Some(dest) = apply {
+        let Some(g) = gains.clone() else {
+            bail!("--apply: no feasible gains to apply");
+        };
+        let mut doc: toml_edit::DocumentMut = text
+            .parse()
+            .with_context(|| format!("{}: not TOML", file.display()))?;
+        let mut k: Vec<f64> = scn.design.k().to_vec();
+        k[..n - 1].copy_from_slice(&g);
+        let mut arr = toml_edit::Array::new();
+        for v in k {
+            arr.push(v);
+        }
+        doc["controller"]["k"] = toml_edit::value(arr);
+        let new_text = doc.to_string();
+        let check = scenario::load(&new_text, &dest.display().to_string())?;
+        let mut o = check.options.clone();
+        o.interrupt = Some(interrupt_flag());
+        let run = watched(|| check.simulate_with(o))
+            .map_err(|e| anyhow::anyhow!("--apply: the applied file cannot run: {e}"))?;
+        let m = run.metrics();
+        let verdict = json!({
+            "file": dest.display().to_string(),
+            "status": if run.completed() { "completed" } else { "stopped" },
+            "stop_reason": run.stop.as_ref().map(|r| r.to_string()),
+            "held": run.held(),
+            "constraint_margin": m.constraint_margin.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+            "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
+        });
+        json["applied"] = verdict;
+        if !run.held() {
+            let why = run
+                .stop
+                .as_ref()
+                .map_or("a margin is not positive".to_string(), |r| r.to_string());
+            json["verified_by_simulation"] = json!(false);
+            let path = out.join("feasibility.json");
+            report::write_atomic(
+                &path,
+                (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
+            )?;
+            bail!(
+                "--apply: the gains {g:?} fail in a simulation of the applied file ({why}); {} not written (see {})",
+                dest.display(),
+                path.display()
+            );
+        }
+        json["verified_by_simulation"] = json!(true);
+        applied = Some((dest.to_path_buf(), new_text));
+    }
+    let path = out.join("feasibility.json");
+    report::write_atomic(
+        &path,
+        (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
+    )?;
+    say!("wrote {}", path.display());
+    if let Some((dest, new_text)) = applied {
+        report::write_atomic(&dest, new_text.as_bytes())?;
+        say!(
+            "wrote {} with controller.k replaced; verified by a simulation of that file over {} s (completed, funnel and constraints held)",
+            dest.display(),
+            scn.options.t_end
+        );
+    }
+    Ok(if gains.is_some() { 0 } else { EXIT_BAD })
+}

@@ -1,0 +1,185 @@
+//! `ftafc run`: one scenario, its outputs, figures and (with `--report`) its report.
+
+use crate::check::check_line;
+use crate::figures::{self, Kind, RunData};
+use crate::{EXIT_STOPPED, default_out, html, interrupt_flag, read, report, watched};
+use anyhow::{Result, bail};
+use ftafc::Trajectory;
+use ftafc::output;
+use ftafc::scenario::{self, Scenario};
+use std::path::{Path, PathBuf};
+
+/// The files `ftafc run` writes into its folder (none may be the scenario file itself).
+pub(crate) const RUN_OUTPUTS: &[&str] = &[
+    "trajectory.csv",
+    "summary.json",
+    "conditioning.csv",
+    "scenario.toml",
+    "report.html",
+];
+
+/// `ftafc run FILE [--out DIR] [--force] [--report]`.
+pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) -> Result<u8> {
+    let text = read(file)?;
+    let parsed = scenario::parse(&text, &file.display().to_string())?;
+    let failed_assumptions = parsed.clone();
+    let mut scn = scenario::finish(parsed)?;
+    scn.name = output::printable(&scn.name);
+    let failed = scenario::failed_checks(&failed_assumptions, &scn);
+    if !failed.is_empty() {
+        for c in &failed {
+            eprintln!("{}", check_line(&file.display().to_string(), &text, c));
+        }
+        if force {
+            eprintln!("--force: running although `ftafc check` fails");
+        } else {
+            bail!(
+                "{}: `ftafc check` fails (above); pass --force to run anyway",
+                file.display()
+            );
+        }
+    }
+    let out = default_out(file, out);
+    let _lock = report::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
+    if let Some(imp) = &scn.options.implementation
+        && let Some(bound) = sample_period_estimate(&scn)
+        && imp.sample_time > bound
+    {
+        say!(
+            "WARNING: implementation.sample_time = {} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); expect the funnel or the constraints to be lost",
+            imp.sample_time
+        );
+    }
+    let (traj, _, data) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
+    print_run(&scn, &traj, &out);
+    if with_report {
+        let page = html::report(&[html::Run::read(&out, data)?], None)?;
+        report::write_atomic(&out.join("report.html"), page.as_bytes())?;
+        say!("  wrote {}", out.join("report.html").display());
+    }
+    Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
+}
+
+/// The estimate `2 / max|eig(J)|` along the ideal manifold (`None` where it cannot be formed).
+pub(crate) fn sample_period_estimate(scn: &Scenario) -> Option<f64> {
+    let pts = ftafc::conditioning::along_reference(
+        &scn.design,
+        &scn.plant,
+        &scn.reference,
+        &scn.state0,
+        scn.options.t_end,
+    )
+    .ok()?;
+    let (stiff, _, _) = ftafc::conditioning::worst(&pts);
+    Some(ftafc::conditioning::sample_period_bound(stiff))
+}
+
+/// Runs a scenario and writes its outputs into `out`: `trajectory.csv`, `summary.json`,
+/// `conditioning.csv`, `scenario.toml` (the scenario's text, for `ftafc report`) and the
+/// figures, each under the file stem `stem` gives its kind (none for `None`). The figures are
+/// drawn from the written texts, exactly as `ftafc plot` redraws them.
+pub(crate) fn run_to(
+    scn: &Scenario,
+    text: &str,
+    out: &Path,
+    stem: &dyn Fn(Kind) -> Option<String>,
+) -> Result<(Trajectory, serde_json::Value, RunData)> {
+    let mut options = scn.options.clone();
+    options.interrupt = Some(interrupt_flag());
+    let start = std::time::Instant::now();
+    let traj =
+        watched(|| scn.simulate_with(options)).map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let wall = start.elapsed().as_secs_f64();
+    let points = output::conditioning_points(scn, &traj);
+    let extra = output::conditioning_summary(&points, scn.design.performance().t0());
+    let csv = output::csv(&traj);
+    let cond = output::conditioning_csv(&points);
+    let summary = output::summary(scn, &traj, wall, extra);
+    report::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
+    let json = serde_json::to_string_pretty(&summary)? + "\n";
+    report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
+    report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
+    let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
+    figures::write_all(&figures::figures(&data), &out.join("figures"), stem)?;
+    Ok((traj, summary, data))
+}
+
+pub(crate) fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
+    let m = traj.metrics();
+    match &traj.stop {
+        None => say!("{}: completed t = {} s", scn.name, traj.options.t_end),
+        Some(r) => say!("{}: STOPPED: {r}", scn.name),
+    }
+    say!(
+        "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {} (max |z1| = {})",
+        yes(m.funnel_held),
+        m.mu_t0,
+        m.t0,
+        yes(m.settled),
+        m.max_abs_z1_after_t0
+            .map_or("n/a".into(), |v| format!("{v:.3e}"))
+    );
+    let margins: Vec<String> = m
+        .constraint_margin
+        .iter()
+        .enumerate()
+        .map(|(i, v)| format!("x{}: {v:.4}", i + 1))
+        .collect();
+    say!(
+        "  constraint margins k_ci - max|x_i|: {}",
+        margins.join(", ")
+    );
+    match (&traj.sampled, &traj.options.implementation) {
+        (Some(st), Some(imp)) => {
+            say!(
+                "  max |u| = {:.4e} (as applied); sampled at Ts = {} s: {} controller samples, plant steps {}, plant evaluations {}",
+                m.max_abs_u,
+                imp.sample_time,
+                st.samples,
+                traj.stats.steps,
+                traj.stats.rhs_evaluations
+            );
+            if imp.limits_input() {
+                say!(
+                    "  command clipped: saturation in {:.2} % of samples, slew limit in {:.2} %",
+                    100.0 * st.saturated_fraction(),
+                    100.0 * st.rate_limited_fraction()
+                );
+            }
+        }
+        _ => say!(
+            "  max |u| = {:.4e}; steps {}, rhs {}, jacobians {}",
+            m.max_abs_u,
+            traj.stats.steps,
+            traj.stats.rhs_evaluations,
+            traj.stats.jacobian_evaluations
+        ),
+    }
+    if let Some(e) = &traj.u_error {
+        match (e.max_after_t0, e.relative_after_t0()) {
+            (Some(a), Some(r)) => {
+                say!(
+                    "  estimated error of u: {:.2e} over the run, {a:.2e} after T0 ({:.2e} of its range)",
+                    e.max,
+                    r
+                );
+                if e.resolved() == Some(false) {
+                    say!(
+                        "  WARNING: u after T0 is not resolved: its estimated error is {:.1} % of its range; tighten simulation.rtol/atol",
+                        100.0 * r
+                    );
+                }
+            }
+            _ => say!(
+                "  estimated error of u: {:.2e} (the run ended before T0)",
+                e.max
+            ),
+        }
+    }
+    say!("  wrote {}", out.display());
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "NO" }
+}
