@@ -32,11 +32,14 @@ fn last_t(t: &Trajectory) -> f64 {
 fn state_constraint_breach() {
     let t = run(&load("tests/data/state-constraint.toml"));
     match t.stop.clone().unwrap() {
-        StopReason::StateConstraint {
+        StopReason::Fault {
             t: ts,
-            index,
-            bound,
-            value,
+            fault:
+                Fault::StateConstraint {
+                    index,
+                    bound,
+                    value,
+                },
         } => {
             assert_eq!(index, 1);
             assert_eq!(bound, 2.0);
@@ -55,7 +58,10 @@ fn state_constraint_breach() {
 fn non_finite_right_hand_side() {
     let t = run(&load("tests/data/non-finite.toml"));
     match t.stop.clone().unwrap() {
-        StopReason::NonFinite { t: ts, what } => {
+        StopReason::Fault {
+            t: ts,
+            fault: Fault::NonFinite { what },
+        } => {
             assert!((ts - 0.5).abs() < 1e-6, "{ts}");
             assert!(what.contains("plant"), "{what}");
         }

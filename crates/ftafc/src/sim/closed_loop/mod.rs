@@ -168,31 +168,11 @@ impl Default for SimulationOptions {
 /// Why a run stopped before `t_end` (SPEC §5). Indices are 1-based.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum StopReason {
-    /// `|z1| >= mu(t)`.
-    #[error("t = {t}: tracking error left the funnel, |z1| = {} >= mu = {mu}", z1.abs())]
-    FunnelExit { t: f64, z1: f64, mu: f64 },
-    /// `|x_i| >= k_ci`.
-    #[error("t = {t}: state constraint breached, |x{index}| = {} >= k_c{index} = {bound}", value.abs())]
-    StateConstraint {
-        t: f64,
-        index: usize,
-        value: f64,
-        bound: f64,
-    },
-    /// `|alpha_{i-1}| >= k_ci` (`index = i - 1`).
-    #[error("t = {t}: virtual control outside the next constraint, |alpha{index}| = {} >= k_c{} = {bound}", value.abs(), index + 1)]
-    VirtualControl {
-        t: f64,
-        index: usize,
-        value: f64,
-        bound: f64,
-    },
-    /// `exp(zeta^2)` beyond f64.
-    #[error("t = {t}: Nussbaum gain overflow, |zeta| = {zeta} > {limit}")]
-    NussbaumOverflow { t: f64, zeta: f64, limit: f64 },
-    /// A controller or plant value stopped being finite.
-    #[error("t = {t}: non-finite value in {what}")]
-    NonFinite { t: f64, what: String },
+    /// The closed loop left the controller's domain (SPEC §5): the funnel, a state or
+    /// virtual-control constraint, the Nussbaum gain's range, or a non-finite value; located
+    /// at the crossing.
+    #[error("t = {t}: {fault}")]
+    Fault { t: f64, fault: Fault },
     /// The solver failed (step size underflow, repeated Newton failures, ...).
     #[error("t = {t}: solver failure: {message}")]
     SolverFailure { t: f64, message: String },
@@ -222,11 +202,13 @@ impl StopReason {
     /// Stable machine-readable name (used in `summary.json`).
     pub fn kind(&self) -> &'static str {
         match self {
-            StopReason::FunnelExit { .. } => "funnel_exit",
-            StopReason::StateConstraint { .. } => "state_constraint",
-            StopReason::VirtualControl { .. } => "virtual_control_constraint",
-            StopReason::NussbaumOverflow { .. } => "nussbaum_overflow",
-            StopReason::NonFinite { .. } => "non_finite",
+            StopReason::Fault { fault, .. } => match fault {
+                Fault::FunnelExit { .. } => "funnel_exit",
+                Fault::StateConstraint { .. } => "state_constraint",
+                Fault::VirtualControl { .. } => "virtual_control_constraint",
+                Fault::NussbaumOverflow { .. } => "nussbaum_overflow",
+                Fault::NonFinite { .. } | Fault::Length { .. } => "non_finite",
+            },
             StopReason::SolverFailure { .. } => "solver_failure",
             StopReason::StepSizeUnderflow { .. } => "step_size_underflow",
             StopReason::ControlAuthorityLost { .. } => "control_authority_lost",
@@ -238,11 +220,7 @@ impl StopReason {
     /// Time of the stop.
     pub fn t(&self) -> f64 {
         match self {
-            StopReason::FunnelExit { t, .. }
-            | StopReason::StateConstraint { t, .. }
-            | StopReason::VirtualControl { t, .. }
-            | StopReason::NussbaumOverflow { t, .. }
-            | StopReason::NonFinite { t, .. }
+            StopReason::Fault { t, .. }
             | StopReason::SolverFailure { t, .. }
             | StopReason::StepSizeUnderflow { t, .. }
             | StopReason::ControlAuthorityLost { t, .. }
@@ -254,51 +232,20 @@ impl StopReason {
     /// The state or step index concerned, if any.
     pub fn index(&self) -> Option<usize> {
         match self {
-            StopReason::StateConstraint { index, .. }
-            | StopReason::VirtualControl { index, .. } => Some(*index),
-            StopReason::MeasuredState {
-                fault: Fault::StateConstraint { index, .. } | Fault::VirtualControl { index, .. },
-                ..
-            } => Some(*index),
+            StopReason::Fault { fault, .. } | StopReason::MeasuredState { fault, .. } => {
+                match fault {
+                    Fault::StateConstraint { index, .. } | Fault::VirtualControl { index, .. } => {
+                        Some(*index)
+                    }
+                    _ => None,
+                }
+            }
             _ => None,
         }
     }
 
-    fn from_fault(t: f64, f: Fault) -> StopReason {
-        match f {
-            Fault::FunnelExit { z1, mu } => StopReason::FunnelExit { t, z1, mu },
-            Fault::StateConstraint {
-                index,
-                value,
-                bound,
-            } => StopReason::StateConstraint {
-                t,
-                index,
-                value,
-                bound,
-            },
-            Fault::VirtualControl {
-                index,
-                value,
-                bound,
-            } => StopReason::VirtualControl {
-                t,
-                index,
-                value,
-                bound,
-            },
-            Fault::NussbaumOverflow { zeta, limit } => {
-                StopReason::NussbaumOverflow { t, zeta, limit }
-            }
-            Fault::NonFinite { what } => StopReason::NonFinite {
-                t,
-                what: what.to_string(),
-            },
-            Fault::Length { .. } => StopReason::NonFinite {
-                t,
-                what: f.to_string(),
-            },
-        }
+    fn from_fault(t: f64, fault: Fault) -> StopReason {
+        StopReason::Fault { t, fault }
     }
 }
 
@@ -504,14 +451,22 @@ impl Extremes {
     /// Folds the breaching value of a stop into the extremes.
     fn observe_stop(&mut self, r: &StopReason) {
         match *r {
-            StopReason::StateConstraint { index, value, .. } => {
+            StopReason::Fault {
+                fault: Fault::StateConstraint { index, value, .. },
+                ..
+            } => {
                 self.max_abs_x[index - 1] = self.max_abs_x[index - 1].max(value.abs());
             }
-            StopReason::VirtualControl { index, value, .. } => {
+            StopReason::Fault {
+                fault: Fault::VirtualControl { index, value, .. },
+                ..
+            } => {
                 self.max_abs_alpha[index - 1] = self.max_abs_alpha[index - 1].max(value.abs());
             }
-            StopReason::FunnelExit { .. } => self.funnel_held = false,
-            StopReason::MeasuredState { .. } => {}
+            StopReason::Fault {
+                fault: Fault::FunnelExit { .. },
+                ..
+            } => self.funnel_held = false,
             _ => {}
         }
     }

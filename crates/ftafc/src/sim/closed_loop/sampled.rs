@@ -386,9 +386,11 @@ pub(super) fn run<P: Plant, R: Reference>(
         }
         if theta[..n].iter().any(|v| !v.is_finite()) || !zeta.is_finite() {
             halt!(
-                StopReason::NonFinite {
+                StopReason::Fault {
                     t: tk,
-                    what: "adaptive law".into()
+                    fault: Fault::NonFinite {
+                        what: "adaptive law"
+                    }
                 },
                 last_ok
             );
