@@ -25,9 +25,9 @@ pub fn feasibility(
     let text = read(file)?;
     let mut scn = scenario::load(&text, &file.display().to_string())?;
     scn.name = output::printable(&scn.name);
-    let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|(k, m)| {
-        let (line, col) = scenario::locate_key(&text, &k).unwrap_or((1, 1));
-        anyhow::anyhow!("{}:{line}:{col}: {k}: {m}", file.display())
+    let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|e| {
+        let (line, col) = scenario::locate_key(&text, &e.key).unwrap_or((1, 1));
+        anyhow::anyhow!("{}:{line}:{col}: {e}", file.display())
     })?;
     let n = scn.design.order();
     let out = default_out(file, out);

@@ -66,7 +66,9 @@ pub use model::{expr, plant, reference};
 pub use scenario::{output, sweep};
 pub use sim::{closed_loop, implementation};
 
-pub use controller::{ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault};
+pub use controller::{
+    ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault, FaultAt,
+};
 pub use design::{Design, DesignBuilder, DesignError, Direction, Evaluator};
 pub use fuzzy::FuzzyBasis;
 pub use implementation::{Delay, Implementation};

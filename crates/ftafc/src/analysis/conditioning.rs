@@ -14,8 +14,8 @@
 //!   than one unit: the design is meaningless in double precision.
 
 use crate::controller::ControllerState;
-use crate::controller::Fault;
 use crate::controller::design::Design;
+use crate::controller::{Fault, FaultAt};
 use crate::law::performance::PerformanceFunction;
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
@@ -127,14 +127,16 @@ pub fn along_reference<P: Plant, R: Reference>(
     reference: &R,
     state0: &ControllerState,
     t_end: f64,
-) -> Result<Vec<Point>, (f64, Fault)> {
+) -> Result<Vec<Point>, FaultAt> {
     let lp = ClosedLoop::new(design, plant, reference);
     let mut out = Vec::new();
     for t in times(design.performance(), t_end) {
         let y = lp
             .on_manifold(t, state0.theta(), state0.zeta)
-            .map_err(|f| (t, f))?;
-        out.push(at(&lp, t, &y, design.performance().value(t)).map_err(|f| (t, f))?);
+            .map_err(|fault| FaultAt { t, fault })?;
+        out.push(
+            at(&lp, t, &y, design.performance().value(t)).map_err(|fault| FaultAt { t, fault })?,
+        );
     }
     Ok(out)
 }

@@ -62,6 +62,16 @@ pub enum Fault {
     },
 }
 
+/// A [`Fault`] and the time it happened at (a loop evaluated along a path of times).
+#[derive(Clone, Debug, PartialEq, Error)]
+#[error("t = {t}: {fault}")]
+pub struct FaultAt {
+    /// The time.
+    pub t: f64,
+    /// What failed.
+    pub fault: Fault,
+}
+
 /// An admissibility check of the recursion (SPEC §5), `|v| < bound`: where it fails the
 /// point is outside the controller's domain and the check names the [`Fault`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

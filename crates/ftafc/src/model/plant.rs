@@ -135,7 +135,8 @@ use crate::model::expr::{Expr, ExprError, Symbols};
 
 /// Where an expression plant is wrong: which list (`"f"` or `"disturbance"`), which row
 /// (0-based) and the expression error with its column.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("plant.{list}[{}]: {error}", row + 1)]
 pub struct ExprPlantError {
     /// `"f"` or `"disturbance"`.
     pub list: &'static str,

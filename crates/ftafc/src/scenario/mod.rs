@@ -1671,7 +1671,7 @@ pub fn conditioning_checks(
         s.options.t_end,
     ) {
         Ok(p) => p,
-        Err((t, f)) => {
+        Err(crate::controller::FaultAt { t, fault: f }) => {
             out.push(line(
                 Warn,
                 "conditioning",
@@ -1817,8 +1817,19 @@ pub fn locate_key(text: &str, key: &str) -> Option<(usize, usize)> {
     None
 }
 
+/// A value out of range at a dotted key, found after parsing (the caller locates the key in the
+/// file with [`locate_key`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct KeyError {
+    /// The dotted key (`feasibility.e_max`).
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
+
 /// The set `Omega` and the search settings of `ftafc feasibility` from the `[feasibility]`
-/// table and the defaults; `Err((key, message))` for an out-of-range value.
+/// table and the defaults; a [`KeyError`] for an out-of-range value.
 pub fn feasibility_setup(
     s: &Scenario,
 ) -> Result<
@@ -1827,13 +1838,16 @@ pub fn feasibility_setup(
         crate::analysis::feasibility::Settings,
         crate::analysis::feasibility::SimulateSettings,
     ),
-    (String, String),
+    KeyError,
 > {
     use crate::analysis::feasibility::{Settings, SimulateSettings, default_omega};
     let f = &s.feasibility;
     let n = s.design.order();
-    let bad = |k: &str, m: String| (format!("feasibility.{k}"), m);
-    let positive = |k: &str, v: Option<f64>| -> Result<(), (String, String)> {
+    let bad = |k: &str, m: String| KeyError {
+        key: format!("feasibility.{k}"),
+        message: m,
+    };
+    let positive = |k: &str, v: Option<f64>| -> Result<(), KeyError> {
         match v {
             Some(x) if !(x.is_finite() && x > 0.0) => {
                 Err(bad(k, format!("must be a positive finite number, got {x}")))

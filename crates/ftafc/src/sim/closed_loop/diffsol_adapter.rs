@@ -39,10 +39,10 @@ pub(super) fn run<F: Form>(
             dim,
         )
         .build()
-        .map_err(|e| SimulationError::Setup(e.to_string()))?;
+        .map_err(|e| SimulationError::Diffsol(e.to_string()))?;
     problem.ode_options.max_number_timesteps = o.max_steps;
     problem.ode_options.nonlinear_solver_tolerance = o.newton_tolerance;
-    let setup = |e: diffsol::DiffsolError| SimulationError::Setup(e.to_string());
+    let setup = |e: diffsol::DiffsolError| SimulationError::Diffsol(e.to_string());
     macro_rules! go {
         ($solver:expr) => {{
             let mut st = DiffsolStepper {

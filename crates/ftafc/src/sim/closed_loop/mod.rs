@@ -26,7 +26,7 @@ pub use sampled::{PLANT_ATOL, PLANT_RTOL, SampledStats};
 pub use state_form::ClosedLoop;
 
 use crate::controller::design::{Design, DesignError};
-use crate::controller::{ControllerState, Evaluation, Fault};
+use crate::controller::{ControllerState, Evaluation, Fault, FaultAt};
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
 use crate::scalar::MAX_ORDER;
@@ -265,9 +265,14 @@ pub enum SimulationError {
         value: f64,
         expected: &'static str,
     },
-    /// The solver could not be set up.
-    #[error("solver setup failed: {0}")]
-    Setup(String),
+    /// The method is one of diffsol's and this build does not have the `diffsol` feature.
+    #[error("simulation.method = \"{0}\" needs ftafc built with the `diffsol` cargo feature")]
+    MethodUnavailable(&'static str),
+    /// diffsol could not set up its solver (its error's message: `DiffsolError` is neither
+    /// `Clone` nor `PartialEq`, which this error is).
+    #[cfg(feature = "diffsol")]
+    #[error("diffsol could not set up its solver: {0}")]
+    Diffsol(String),
     /// A sampled-data setting is out of range.
     #[error(transparent)]
     Implementation(#[from] crate::sim::implementation::ImplementationError),
@@ -747,10 +752,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             #[cfg(feature = "diffsol")]
             method => diffsol_adapter::run(method, o, &sys, y0, t0),
             #[cfg(not(feature = "diffsol"))]
-            method => Err(SimulationError::Setup(format!(
-                "simulation.method = \"{}\" needs ftafc built with the `diffsol` cargo feature",
-                method.name()
-            ))),
+            method => Err(SimulationError::MethodUnavailable(method.name())),
         }
     }
 }
@@ -759,7 +761,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
 /// evaluation failed, keeps `u` and `du/dy` of the last Jacobian, and sees the interrupt.
 struct Recording<'f, F: Form> {
     form: &'f F,
-    last_fault: RefCell<Option<(f64, Fault)>>,
+    last_fault: RefCell<Option<FaultAt>>,
     rhs: Cell<usize>,
     jvp: Cell<usize>,
     jacobians: Cell<usize>,
@@ -784,7 +786,7 @@ impl<'f, F: Form> Recording<'f, F> {
     }
 
     fn record(&self, t: f64, f: Fault) {
-        *self.last_fault.borrow_mut() = Some((t, f));
+        *self.last_fault.borrow_mut() = Some(FaultAt { t, fault: f });
     }
 
     fn stopping(&self) -> bool {
@@ -977,7 +979,7 @@ impl<F: Form> Integrator for RadauStepper<'_, '_, '_, F> {
 /// of it; otherwise a step size underflow.
 fn underflow<F: Form>(sys: &Recording<'_, F>, form: &F, t: f64, h: f64, y: &[f64]) -> StopReason {
     let fault = sys.last_fault.borrow_mut().take();
-    if let (Some((tf, f)), Ok(s)) = (fault, form.sample(t, y)) {
+    if let (Some(FaultAt { t: tf, fault: f }), Ok(s)) = (fault, form.sample(t, y)) {
         let near = |v: f64, bound: f64| bound - v.abs() <= 1e-6 * bound;
         let at_boundary = match &f {
             Fault::StateConstraint { index, bound, .. } => near(s.x[index - 1], *bound),
