@@ -94,9 +94,10 @@ impl FuzzyBasis {
         p
     }
 
-    /// Brute-force `S^T S` over every rule of the tensor grid (for tests and checking only:
-    /// its cost is exponential in the dimension).
-    pub fn sts_brute_force(&self, x: &[f64]) -> f64 {
+    /// Brute-force `S^T S` over every rule of the tensor grid (the tests' reference: its cost
+    /// is exponential in the dimension).
+    #[cfg(test)]
+    fn sts_brute_force(&self, x: &[f64]) -> f64 {
         let dims = x.len();
         let sizes: Vec<usize> = (0..dims).map(|k| self.centers[k].len()).collect();
         let total: usize = sizes.iter().product();

@@ -1646,7 +1646,7 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
     out
 }
 
-/// The conditioning lines of `ftafc check` (issue 7): stiffness and `du/dx` along the
+/// The conditioning lines of `ftafc check`: stiffness and `du/dx` along the
 /// reference on the ideal manifold, their growth with `1/mu`, and a suggested `mu_t0`.
 pub fn conditioning_checks(
     s: &Scenario,

@@ -1,4 +1,4 @@
-//! Conditioning diagnostics (issue 7): the stiffness measured along simulated runs, the
+//! Conditioning diagnostics: the stiffness measured along simulated runs, the
 //! pre-run estimate of `check`, its growth with 1/mu, and the flag on a third-order design.
 
 use crate::common::{example_text as example, load_text, run};

@@ -1,4 +1,4 @@
-//! Feasibility and gain design (issue 5).
+//! Feasibility and gain design (SPEC §8).
 
 use crate::common::example_text as example;
 use ftafc::feasibility::{Omega, Problem, Settings, default_omega};

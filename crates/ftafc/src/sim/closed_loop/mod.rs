@@ -1,5 +1,6 @@
 //! Closed loop of plant and controller (SPEC §5), integrated by this crate's Radau IIA method
-//! (or, for comparison, diffsol's BDF and SDIRK methods) with exact Jacobians from num-dual.
+//! (or, for comparison and with the `diffsol` feature, diffsol's BDF and SDIRK methods) with
+//! exact Jacobians from num-dual.
 //!
 //! Two formulations of the same loop:
 //! - [`ErrorLoop`] (default): backstepping error coordinates
