@@ -58,6 +58,7 @@ pub mod model;
 pub mod scalar;
 pub mod scenario;
 pub mod sim;
+pub mod value;
 
 pub use analysis::{assumptions, conditioning, feasibility};
 pub use controller::{design, engine};

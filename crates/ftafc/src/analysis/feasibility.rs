@@ -13,8 +13,8 @@
 //! sample (a different shift) finds no violation.
 
 use crate::analysis::sampling::{PRIMES, halton};
-use crate::controller::ControllerState;
 use crate::controller::design::Design;
+use crate::controller::{ControllerState, pack_signals};
 use crate::law::performance::psi;
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
@@ -176,14 +176,7 @@ impl<'a> Problem<'a> {
         d.performance().derivatives(t, &mut mu);
         let mut x = vec![0.0; m];
         x[0] = yd[0] + mu[0] * psi(e);
-        let signals = |k: usize, x: &[f64]| -> Vec<f64> {
-            let mut v = Vec::with_capacity(4 * k + 2);
-            v.extend_from_slice(&x[..k]);
-            v.extend_from_slice(&yd[..=k]);
-            v.extend_from_slice(&mu[..=k]);
-            v.extend_from_slice(&th[..k]);
-            v
-        };
+        let signals = |k: usize, x: &[f64]| pack_signals(k, x, &yd, &mu, &th);
         for j in 2..=m {
             self.evaluations.set(self.evaluations.get() + 1);
             x[j - 1] = d.virtual_control(j - 1, &signals(j - 1, &x)).ok()? + zs[j - 2];

@@ -910,6 +910,22 @@ pub fn signal_count(m: usize) -> usize {
     4 * m + 2
 }
 
+/// The `4m + 2` signals of `alpha_m` as the slice [`Design::virtual_control`] takes:
+/// `x_1..x_m`, `y_d^(0..m)`, `mu^(0..m)`, `thetahat_1..thetahat_m` (the one layout the
+/// recursion, the engine and the feasibility search share).
+pub fn pack_signals(m: usize, x: &[f64], yd: &[f64], mu: &[f64], theta: &[f64]) -> Vec<f64> {
+    let mut v = vec![0.0; signal_count(m)];
+    for j in 1..=m {
+        v[idx_x(j)] = x[j - 1];
+        v[idx_th(m, j)] = theta[j - 1];
+    }
+    for j in 0..=m {
+        v[idx_yd(m, j)] = yd[j];
+        v[idx_mu(m, j)] = mu[j];
+    }
+    v
+}
+
 fn signals_from_slice(m: usize, v: &[f64]) -> Signals<f64> {
     let mut s = Signals::splat(0.0);
     for j in 1..=m {

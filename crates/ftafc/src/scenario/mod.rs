@@ -497,15 +497,7 @@ impl Ctx<'_> {
     }
 
     fn finite_positive(&self, key: &str, v: &SNum) -> Result<f64, ScenarioError> {
-        let x = *v.get_ref();
-        if !x.is_finite() || x <= 0.0 {
-            return Err(self.err(
-                key,
-                &v.span(),
-                format!("must be a positive finite number, got {x}"),
-            ));
-        }
-        Ok(x)
+        crate::value::positive(*v.get_ref()).map_err(|e| self.err(key, &v.span(), e.to_string()))
     }
 
     /// A name from a fixed set: `parse` maps it, `what` and `expected` word the error.
@@ -778,12 +770,8 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                     }
                     let w = cx.vec("controller.fuzzy.widths", widths, n, &from)?;
                     for l in &w {
-                        if !(l.value.is_finite() && l.value > 0.0) {
-                            return Err(cx.err(
-                                &l.key,
-                                &l.span,
-                                format!("must be a positive finite number, got {}", l.value),
-                            ));
+                        if let Err(e) = crate::value::positive(l.value) {
+                            return Err(cx.err(&l.key, &l.span, e.to_string()));
                         }
                     }
                     FuzzyChoice::Explicit(cs.clone(), w.iter().map(|l| l.value).collect())
@@ -1207,7 +1195,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
         )
     });
     for (rule, v) in [("mu0", &p.mu0), ("mu_t0", &p.mu_t0), ("tau", &p.tau)] {
-        out.push(if v.value.is_finite() && v.value > 0.0 {
+        out.push(if crate::value::is_positive(v.value) {
             p.line(Pass, rule, Some(v), "", format!("{rule} = {} > 0", v.value))
         } else {
             p.line(
@@ -1225,15 +1213,9 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                         out: &mut Vec<CheckLine>| {
         match vals
             .iter()
-            .find(|l| !(l.value.is_finite() && l.value > 0.0))
+            .find_map(|l| crate::value::positive(l.value).err().map(|e| (l, e)))
         {
-            Some(bad) => out.push(p.line(
-                Fail,
-                rule,
-                Some(bad),
-                "",
-                format!("must be a positive finite number, got {}", bad.value),
-            )),
+            Some((bad, e)) => out.push(p.line(Fail, rule, Some(bad), "", e.to_string())),
             None => out.push(p.line(
                 Pass,
                 rule,
@@ -1517,7 +1499,7 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
     let n = p.n;
     let kc: Vec<f64> = p.k_c.iter().map(|l| l.value).collect();
     let mut out = Vec::new();
-    if kc.iter().any(|k| !(k.is_finite() && *k > 0.0)) {
+    if !kc.iter().all(|k| crate::value::is_positive(*k)) {
         return out;
     }
     let u_range = p.u_range.unwrap_or(DEFAULT_U_RANGE);
@@ -1848,10 +1830,8 @@ pub fn feasibility_setup(
         message: m,
     };
     let positive = |k: &str, v: Option<f64>| -> Result<(), KeyError> {
-        match v {
-            Some(x) if !(x.is_finite() && x > 0.0) => {
-                Err(bad(k, format!("must be a positive finite number, got {x}")))
-            }
+        match v.map(crate::value::positive) {
+            Some(Err(e)) => Err(bad(k, e.to_string())),
             _ => Ok(()),
         }
     };

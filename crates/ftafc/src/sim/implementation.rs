@@ -117,11 +117,8 @@ impl Implementation {
             })
         };
         let ts = self.sample_time;
-        if !(ts.is_finite() && ts > 0.0) {
-            return err(
-                "sample_time",
-                format!("must be a positive finite number, got {ts}"),
-            );
+        if let Err(e) = crate::value::positive(ts) {
+            return err("sample_time", e.to_string());
         }
         if ts > t_end {
             return err(
@@ -151,12 +148,9 @@ impl Implementation {
             );
         }
         if let Some(r) = self.u_rate
-            && !(r.is_finite() && r > 0.0)
+            && let Err(e) = crate::value::positive(r)
         {
-            return err(
-                "u_rate",
-                format!("must be a positive finite number, got {r}"),
-            );
+            return err("u_rate", e.to_string());
         }
         for (key, v) in [
             ("noise_std", &self.noise_std),

@@ -638,15 +638,11 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         }
         let o = &self.options;
         let positive = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(SimulationError::Option {
-                    name,
-                    value: v,
-                    expected: "must be a positive finite number",
-                })
-            }
+            crate::value::positive(v).map_err(|_| SimulationError::Option {
+                name,
+                value: v,
+                expected: "must be a positive finite number",
+            })
         };
         positive("t_end", o.t_end)?;
         positive("output_step", o.output_step)?;
@@ -827,7 +823,7 @@ impl<'f, F: Form> Recording<'f, F> {
         (0..m)
             .map(|k| {
                 let g = du[k].abs();
-                if self.form.scaled(k) && g.is_finite() && g > 0.0 {
+                if self.form.scaled(k) && crate::value::is_positive(g) {
                     o.atol
                         .min(U_TOLERANCE * (o.atol + o.rtol * u.abs()) / g)
                         .max(f64::MIN_POSITIVE)
