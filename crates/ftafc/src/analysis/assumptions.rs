@@ -132,7 +132,9 @@ pub fn control_gains<P: Plant>(
     out
 }
 
-/// `A_j = sup |y_d^(j)|` for `j = 0..=order` over `[0, t_end]` (sampled every 1e-3 of it).
+/// `A_j = sup |y_d^(j)|` for `j = 0..=order` over `[0, t_end]`, sampled at 20 000 uniform
+/// points (the one place that samples them: `check`, the rules and the feasibility set all
+/// take their `A_j` from here).
 pub fn reference_bounds<R: Reference>(r: &R, t_end: f64, order: usize) -> Vec<f64> {
     let mut a = vec![0.0; order + 1];
     sup_derivatives(r, t_end, 20_000, &mut a);

@@ -12,7 +12,7 @@ pub mod sweep;
 use crate::controller::ControllerState;
 use crate::controller::design::{Design, Direction};
 use crate::model::plant::{ExprPlant, Plant, PlantModel};
-use crate::model::reference::{ExprReference, Reference, ReferenceModel, sup_derivatives};
+use crate::model::reference::{ExprReference, Reference, ReferenceModel};
 use crate::sim::closed_loop::{Coordinates, Method, SimulationOptions};
 use crate::sim::implementation::{Delay, Implementation};
 use serde::Deserialize;
@@ -867,7 +867,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         }
         // The same limit as the simulation, on the values in force (defaults included),
         // blamed on the key of the file that sets it.
-        if options.t_end / options.output_step > 1e8 {
+        if options.output_rows() > crate::sim::closed_loop::MAX_ROWS {
             let (key, span) = match (&s.output_step, &s.t_end) {
                 (Some(os), _) => ("simulation.output_step", os.span()),
                 (None, Some(te)) => ("simulation.t_end", te.span()),
@@ -877,8 +877,10 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 key,
                 &span,
                 format!(
-                    "gives more than 1e8 rows (t_end = {} s, output_step = {} s)",
-                    options.t_end, options.output_step
+                    "gives more than {:e} rows (t_end = {} s, output_step = {} s)",
+                    crate::sim::closed_loop::MAX_ROWS,
+                    options.t_end,
+                    options.output_step
                 ),
             ));
         }
@@ -1379,8 +1381,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
         }
     }
     // Paper's sufficient condition A0 + mu(0) < k_c1.
-    let mut a = [0.0; 1];
-    sup_derivatives(&p.reference, p.options.t_end, 20_000, &mut a);
+    let a = crate::analysis::assumptions::reference_bounds(&p.reference, p.options.t_end, 0);
     let kc1 = p.k_c[0].value;
     out.push(if a[0] + mu_at0 < kc1 {
         p.line(Pass, "sufficient_x1", None, "constraints.k[1]", format!("A0 + mu(0) = {:.6} < k_c1 = {kc1}", a[0] + mu_at0))

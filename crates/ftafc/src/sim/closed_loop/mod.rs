@@ -49,6 +49,9 @@ const MAXN: usize = MAX_ORDER;
 /// 2.1e-6 / 8.1e-7 in 3856 / 4435 steps; 1000 gives 9.2e-4 / 8.0e-4 in 984 / 1491 steps.
 pub const U_TOLERANCE: f64 = 100.0;
 
+/// Most output rows a run may have (`t_end / output_step`).
+pub const MAX_ROWS: f64 = 1e8;
+
 /// Smallest relative tolerance accepted: below it the error test asks for more than f64
 /// resolves.
 pub const MIN_RTOL: f64 = 1e-14;
@@ -147,6 +150,14 @@ pub struct SimulationOptions {
     pub interrupt: Option<Arc<AtomicBool>>,
     /// A sampled-data implementation of the controller (SPEC §5b); `None`: continuous time.
     pub implementation: Option<Implementation>,
+}
+
+impl SimulationOptions {
+    /// The number of output rows the settings ask for, `t_end / output_step` (checked against
+    /// [`MAX_ROWS`] by the simulation and, at the key that sets it, by the scenario file).
+    pub fn output_rows(&self) -> f64 {
+        self.t_end / self.output_step
+    }
 }
 
 impl Default for SimulationOptions {
@@ -656,7 +667,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 expected: "is below machine precision (at least 1e-14)",
             });
         }
-        if o.t_end / o.output_step > 1e8 {
+        if o.output_rows() > MAX_ROWS {
             return Err(SimulationError::Option {
                 name: "output_step",
                 value: o.output_step,
