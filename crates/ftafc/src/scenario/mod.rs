@@ -1420,6 +1420,11 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
     if let Some(bad) = checks.iter().find(|c| c.status == Status::Fail) {
         return Err(p.error_of(bad));
     }
+    build(p)
+}
+
+/// Builds a parsed scenario whose [`rules`] have passed.
+fn build(p: Parsed) -> Result<Scenario, ScenarioError> {
     let design = p.design().ok_or_else(|| ScenarioError {
         file: p.file.clone(),
         key: "controller".into(),
@@ -1756,8 +1761,9 @@ pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {
     let parsed = parse(text, file)?;
     let mut lines = rules(&parsed);
     lines.extend(assumption_checks(&parsed));
+    // The rules have run: build the scenario without running them again.
     if !lines.iter().any(|l| l.status == Status::Fail)
-        && let Ok(scn) = finish(parsed)
+        && let Ok(scn) = build(parsed)
     {
         lines.extend(conditioning_checks(&scn).0);
     }
