@@ -84,16 +84,14 @@ pub fn control_gains<P: Plant>(
         })
         .collect();
     let eval = |t: f64, x: &[f64], u: f64, out: &mut Vec<GainRange>| {
+        // (x, u) moving along x_{i+1} (u for the last row): g_i = df_i/dx_{i+1}.
+        let mut xu = x.to_vec();
+        xu.push(u);
+        let mut d = vec![Dual64::from(0.0); n + 1];
         for i in 0..n {
-            let mut xd: Vec<Dual64> = x.iter().map(|&v| Dual64::from(v)).collect();
-            let mut ud = Dual64::from(u);
-            if i + 1 < n {
-                xd[i + 1] = Dual64::new(x[i + 1], 1.0);
-            } else {
-                ud = Dual64::new(u, 1.0);
-            }
+            crate::scalar::seed::unit(&xu, i + 1, &mut d);
             let mut dx = vec![Dual64::from(0.0); n];
-            plant.f(t, &xd, ud, &mut dx);
+            plant.f(t, &d[..n], d[n], &mut dx);
             let g = dx[i].eps;
             let r = &mut out[i];
             if !g.is_finite() || !dx[i].re.is_finite() {

@@ -174,9 +174,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         let m = self.dim();
         debug_assert!(m <= K);
         let mut wd = [DualSVec::<f64, K>::from_re(0.0); MAXDIM];
-        for k in 0..m {
-            wd[k] = DualSVec::<f64, K>::from_re(w[k]).derivative(k);
-        }
+        crate::scalar::seed::gradient(&w[..m], &mut wd[..m]);
         let mut out = [DualSVec::<f64, K>::from_re(0.0); MAXDIM];
         let u = self.rhs_with(rb, t, &wd[..m], &mut out[..m])?;
         for r in 0..m {

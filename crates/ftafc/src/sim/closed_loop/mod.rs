@@ -569,12 +569,14 @@ fn plant_rates<P: Plant, D: Scalar>(
 /// `g_n = df_n/du` of `plant` at `(t, x, u)`, exactly (one dual evaluation).
 pub(crate) fn input_gain<P: Plant>(plant: &P, t: f64, x: &[f64], u: f64) -> f64 {
     let n = plant.order();
-    let mut xd = [Dual64::from(0.0); MAXN];
-    for i in 0..n {
-        xd[i] = Dual64::from(x[i]);
-    }
+    // x and u together, moving along u.
+    let mut xu = [0.0; MAXN + 1];
+    xu[..n].copy_from_slice(&x[..n]);
+    xu[n] = u;
+    let mut d = [Dual64::from(0.0); MAXN + 1];
+    crate::scalar::seed::unit(&xu[..=n], n, &mut d[..=n]);
     let mut dx = [Dual64::from(0.0); MAXN];
-    plant.f(t, &xd[..n], Dual64::new(u, 1.0), &mut dx[..n]);
+    plant.f(t, &d[..n], d[n], &mut dx[..n]);
     dx[n - 1].eps
 }
 
@@ -597,9 +599,7 @@ pub(crate) trait Form {
     fn jvp(&self, t: f64, y: &[f64], v: &[f64], jv: &mut [f64]) -> Result<(), Fault> {
         let m = y.len();
         let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
-        for k in 0..m {
-            yd[k] = Dual64::new(y[k], v[k]);
-        }
+        crate::scalar::seed::direction(&y[..m], &v[..m], &mut yd[..m]);
         let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
         self.rhs_dual(t, &yd[..m], &mut out[..m])?;
         for k in 0..m {

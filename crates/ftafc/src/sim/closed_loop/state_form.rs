@@ -9,6 +9,7 @@ use crate::controller::{Evaluation, Fault};
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
 use crate::scalar::MAX_ORDER;
+use crate::scalar::seed;
 use num_dual::Dual64;
 
 const MAXN: usize = MAX_ORDER;
@@ -56,10 +57,7 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         let mut out = [Dual64::from(0.0); 2 * MAXN + 1];
         let mut u = 0.0;
         for c in 0..m {
-            for k in 0..m {
-                yd[k] = Dual64::from(y[k]);
-            }
-            yd[c].eps = 1.0;
+            seed::unit(&y[..m], c, &mut yd[..m]);
             let uc = self.rhs(t, &yd[..m], &mut out[..m])?;
             for r in 0..m {
                 jac[r * m + c] = out[r].eps;
@@ -136,10 +134,7 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         let mut out = Vec::with_capacity(n);
         let mut yd = [Dual64::from(0.0); 2 * MAXN + 1];
         for i in 0..n {
-            for k in 0..m {
-                yd[k] = Dual64::from(y[k]);
-            }
-            yd[i].eps = 1.0;
+            seed::unit(&y[..m], i, &mut yd[..m]);
             out.push(self.eval(t, &yd[..m])?.u.eps);
         }
         Ok(out)
