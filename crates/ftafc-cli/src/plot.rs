@@ -7,13 +7,41 @@ use anyhow::{Result, bail};
 use serde_json::Value;
 use std::path::Path;
 
+/// The file stem of each figure kind in a run's `figures/` folder: the name `run` gives it
+/// (`tracking_error`), or the name `reproduce` gave it (`fig01_tracking_error`) where the
+/// folder holds one, so `plot` redraws a folder under the names it already has.
+fn stems(figdir: &Path) -> impl Fn(figures::Kind) -> Option<String> {
+    let mut found: Vec<String> = std::fs::read_dir(figdir)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let p = e.path();
+                    if p.extension()? != "svg" {
+                        return None;
+                    }
+                    Some(p.file_stem()?.to_string_lossy().into_owned())
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    found.sort();
+    move |k: figures::Kind| {
+        let stem = k.stem();
+        let named = found
+            .iter()
+            .find(|f| f.as_str() == stem || f.ends_with(&format!("_{stem}")))
+            .cloned();
+        Some(named.unwrap_or_else(|| stem.to_string()))
+    }
+}
+
 /// `ftafc plot DIR [--out DIR/figures]`.
 pub fn plot(dir: &Path, out: Option<&Path>) -> Result<u8> {
     let data = RunData::load(dir)?;
     let out = out.map_or_else(|| dir.join("figures"), Path::to_path_buf);
     let _lock = report::prepare_out(&out, None, &[])?;
     let figs = figures::figures(&data);
-    figures::write_all(&figs, &out, |k| Some(k.stem().to_string()))?;
+    figures::write_all(&figs, &out, stems(&dir.join("figures")))?;
     say!(
         "{}: {} figures redrawn into {}",
         data.name,

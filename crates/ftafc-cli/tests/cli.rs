@@ -63,6 +63,26 @@ fn reproduce_backs_the_papers_claims() {
         html.contains("paper-example-1 (measured)") && html.contains("paper-example-2 (measured)")
     );
     chromium_check(&out.join("report.html"), 13, 7);
+    // `plot` redraws reproduce's figures under the paper's names, byte for byte.
+    let replot = out.join("replot");
+    let p = bin()
+        .arg("plot")
+        .arg(out.join("paper-example-1"))
+        .arg("--out")
+        .arg(&replot)
+        .output()
+        .unwrap();
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    for f in [
+        "fig01_tracking_error.svg",
+        "fig05_virtual_control_and_input.png",
+    ] {
+        assert!(
+            std::fs::read(out.join("paper-example-1/figures").join(f)).unwrap()
+                == std::fs::read(replot.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
     for (ex, kc, mu_t0, figs) in [
         (
             "paper-example-1",
