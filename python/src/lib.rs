@@ -276,12 +276,12 @@ impl ScenarioPy {
             }
         }
         let flag = Arc::new(AtomicBool::new(false));
-        let mut options = this.scn.options.clone();
-        options.interrupt = Some(flag.clone());
+        let options = this.scn.options.clone();
         let scn = &this.scn;
+        let watch = flag.clone();
         let (res, wall) = detached(py, &flag, move || {
             let start = Instant::now();
-            let r = scn.simulate_with(options);
+            let r = scn.simulate_observed(options, &*watch);
             (r, start.elapsed().as_secs_f64())
         })?;
         let traj = res.map_err(|e| simulation_error(py, format!("{}: {e}", scn.name)))?;
@@ -737,7 +737,7 @@ fn sweep_rows<'py>(
         let run = || {
             idx.par_iter()
                 .map(|&i| {
-                    let r = sweep::run_row(sw_ref, text, file, n, i, Some(flag2.clone()));
+                    let r = sweep::run_row(sw_ref, text, file, n, i, Some(&*flag2));
                     (sw_ref.point(i), r.fields)
                 })
                 .collect::<Vec<_>>()

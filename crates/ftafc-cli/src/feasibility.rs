@@ -231,9 +231,8 @@ pub fn feasibility(
         doc["controller"]["k"] = toml_edit::value(arr);
         let new_text = doc.to_string();
         let check = scenario::load(&new_text, &dest.display().to_string())?;
-        let mut o = check.options.clone();
-        o.interrupt = Some(interrupt_flag());
-        let run = watched(|| check.simulate_with(o))
+        let flag = interrupt_flag();
+        let run = watched(|| check.simulate_observed(check.options.clone(), &*flag))
             .map_err(|e| anyhow::anyhow!("--apply: the applied file cannot run: {e}"))?;
         let m = run.metrics();
         let verdict = json!({

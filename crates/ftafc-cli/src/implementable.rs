@@ -46,8 +46,7 @@ pub fn implementable(file: &Path, out: Option<PathBuf>, lo: f64, hi: f64) -> Res
                 let mut imp = base.clone();
                 imp.sample_time = ts;
                 o.implementation = Some(imp);
-                o.interrupt = Some(flag.clone());
-                let traj = scn.simulate_with(o);
+                let traj = scn.simulate_observed(o, &*flag);
                 let (holds, run) = match &traj {
                     Ok(t) => (t.held(), output::trial(t)),
                     Err(e) => (

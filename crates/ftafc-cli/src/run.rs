@@ -84,11 +84,10 @@ pub(crate) fn run_to(
     out: &Path,
     stem: &dyn Fn(Kind) -> Option<String>,
 ) -> Result<(Trajectory, serde_json::Value, RunData)> {
-    let mut options = scn.options.clone();
-    options.interrupt = Some(interrupt_flag());
+    let flag = interrupt_flag();
     let start = std::time::Instant::now();
-    let traj =
-        watched(|| scn.simulate_with(options)).map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    let traj = watched(|| scn.simulate_observed(scn.options.clone(), &*flag))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
     let points = output::conditioning_points(scn, &traj);
     let extra = output::conditioning_summary(&points, scn.design.performance().t0());

@@ -91,14 +91,7 @@ fn run_one(
     keep: Option<&Path>,
     interrupt: &Arc<std::sync::atomic::AtomicBool>,
 ) -> (String, RunStatus, Option<anyhow::Error>) {
-    let r = ftafc::sweep::run_row(
-        sweep,
-        base_text,
-        base_file,
-        n,
-        index,
-        Some(interrupt.clone()),
-    );
+    let r = ftafc::sweep::run_row(sweep, base_text, base_file, n, index, Some(&**interrupt));
     let wall: f64 = r.fields.last().and_then(|w| w.parse().ok()).unwrap_or(0.0);
     let kept = match (keep, &r.run) {
         (Some(dir), Some((scn, t))) => keep_run(dir, index, scn, t, wall).err(),

@@ -78,7 +78,7 @@ pub use plant::Plant;
 pub use reference::Reference;
 pub use scalar::{MAX_ORDER, Real, Scalar};
 pub use sim::closed_loop::{
-    ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Sample, SampledStats,
+    ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Observer, Sample, SampledStats,
     Simulation, SimulationError, SimulationOptions, SolverStats, StopReason, Trajectory,
     UErrorEstimate,
 };

@@ -313,8 +313,8 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Runs the scenario's closed loop with `options` (usually its own, possibly with an
-    /// interrupt flag or another horizon).
+    /// Runs the scenario's closed loop with `options` (usually its own, possibly with another
+    /// horizon).
     pub fn simulate_with(
         &self,
         options: SimulationOptions,
@@ -327,6 +327,25 @@ impl Scenario {
             self.state0,
             options,
         )
+        .run()
+    }
+
+    /// [`Scenario::simulate_with`], watched by `observer` (which can stop the run and sees its
+    /// progress).
+    pub fn simulate_observed(
+        &self,
+        options: SimulationOptions,
+        observer: &dyn crate::sim::closed_loop::Observer,
+    ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
+        crate::sim::closed_loop::Simulation::new(
+            &self.design,
+            &self.plant,
+            &self.reference,
+            &self.x0,
+            self.state0,
+            options,
+        )
+        .observed(observer)
         .run()
     }
 

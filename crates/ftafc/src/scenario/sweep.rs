@@ -576,14 +576,15 @@ fn opt(v: Option<f64>) -> String {
 
 /// Runs run `index` of `sweep` over the base scenario `base_text` (`base_file` names it in
 /// messages; `n` is its order) and builds its row of `runs.csv`. A refused or stopped run is a
-/// row with its reason, never an error. `interrupt`, when set, stops the simulation early.
+/// row with its reason, never an error. `observer`, when given, watches the simulation (and
+/// can stop it early).
 pub fn run_row(
     sweep: &Sweep,
     base_text: &str,
     base_file: &str,
     n: usize,
     index: usize,
-    interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    observer: Option<&dyn crate::sim::closed_loop::Observer>,
 ) -> RunRow {
     let start = std::time::Instant::now();
     let point = sweep.point(index);
@@ -605,9 +606,12 @@ pub fn run_row(
     let (mut fields, status, run) = match scn {
         Err(why) => refused(fields, why),
         Ok(scn) => {
-            let mut o = scn.options.clone();
-            o.interrupt = interrupt;
-            match scn.simulate_with(o) {
+            let o = scn.options.clone();
+            let r = match observer {
+                Some(ob) => scn.simulate_observed(o, ob),
+                None => scn.simulate_with(o),
+            };
+            match r {
                 Err(e) => refused(fields, format!("refused: {e}")),
                 Ok(t) => {
                     let m = t.metrics();

@@ -5,7 +5,6 @@ use crate::common::{example1, load};
 use ftafc::scenario::{self, Scenario};
 use ftafc::{ControllerState, Direction, Fault, StopReason, Trajectory};
 use std::path::Path;
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 fn run(s: &Scenario) -> Trajectory {
@@ -81,12 +80,57 @@ fn step_limit_and_interrupt() {
         t.stop
     );
     assert!(!t.samples.is_empty());
-    let mut s = load("../../examples/paper-example-1.toml");
-    s.options.interrupt = Some(Arc::new(AtomicBool::new(true)));
-    let t = run(&s);
+    let s = load("../../examples/paper-example-1.toml");
+    let t = s
+        .simulate_observed(s.options.clone(), &AtomicBool::new(true))
+        .unwrap();
     assert_eq!(t.stop, Some(StopReason::Interrupted { t: 0.0 }));
     assert_eq!(t.samples.len(), 1);
     assert_eq!(t.stop.as_ref().unwrap().kind(), "interrupted");
+}
+
+/// An observer sees the run's progress, in order, up to `t_end`, and can stop it midway.
+#[test]
+fn an_observer_sees_progress_and_can_stop_the_run() {
+    use std::sync::Mutex;
+    struct Watch {
+        seen: Mutex<Vec<f64>>,
+        stop_after: f64,
+    }
+    impl ftafc::Observer for Watch {
+        fn should_stop(&self) -> bool {
+            self.seen
+                .lock()
+                .unwrap()
+                .last()
+                .is_some_and(|&t| t >= self.stop_after)
+        }
+        fn progress(&self, t: f64, t_end: f64) {
+            assert_eq!(t_end, 20.0);
+            self.seen.lock().unwrap().push(t);
+        }
+    }
+    let s = load("../../examples/paper-example-1.toml");
+    let all = Watch {
+        seen: Mutex::new(Vec::new()),
+        stop_after: f64::INFINITY,
+    };
+    let t = s.simulate_observed(s.options.clone(), &all).unwrap();
+    let seen = all.seen.into_inner().unwrap();
+    assert!(t.completed());
+    assert_eq!(seen.len(), t.stats.steps, "one report per accepted step");
+    assert!(seen.windows(2).all(|w| w[0] < w[1]) && *seen.last().unwrap() == 20.0);
+    // Observing does not change the run.
+    assert_eq!(t.samples, s.simulate().unwrap().samples);
+    let half = Watch {
+        seen: Mutex::new(Vec::new()),
+        stop_after: 5.0,
+    };
+    let t = s.simulate_observed(s.options.clone(), &half).unwrap();
+    match t.stop {
+        Some(StopReason::Interrupted { t: ts }) => assert!((4.9..=5.5).contains(&ts), "{ts}"),
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]

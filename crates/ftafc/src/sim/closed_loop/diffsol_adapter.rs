@@ -15,6 +15,7 @@ pub(super) fn run<F: Form>(
     sys: &Recording<'_, F>,
     y0: &[f64],
     t0: f64,
+    observer: Option<&dyn Observer>,
 ) -> Result<(Drive, SolverStats), SimulationError> {
     let dim = y0.len();
     let y0c = y0.to_vec();
@@ -53,7 +54,7 @@ pub(super) fn run<F: Form>(
                 t_end: o.t_end,
                 _eqn: std::marker::PhantomData,
             };
-            let r = drive(&mut st, sys.form, y0, o, t0);
+            let r = drive(&mut st, sys.form, y0, o, t0, observer);
             Ok((r, st.stats()))
         }};
     }

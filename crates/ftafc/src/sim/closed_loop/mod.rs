@@ -36,7 +36,6 @@ use crate::sim::implementation::Implementation;
 use crate::sim::radau::{Failure, Radau, RadauError, System};
 use num_dual::Dual64;
 use std::cell::{Cell, RefCell};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use thiserror::Error;
 
@@ -55,6 +54,26 @@ pub const MAX_ROWS: f64 = 1e8;
 /// Smallest relative tolerance accepted: below it the error test asks for more than f64
 /// resolves.
 pub const MIN_RTOL: f64 = 1e-14;
+
+/// What watches a run from outside: asked at every evaluation of the loop whether to stop
+/// (the run then ends with [`StopReason::Interrupted`], keeping what it computed), and told
+/// after every accepted step how far the run has come. A command line's Ctrl-C, a sweep's
+/// cancel button and a Python thread all observe runs this way ([`Simulation::observed`]).
+pub trait Observer: Sync {
+    /// Whether the run should stop now.
+    fn should_stop(&self) -> bool {
+        false
+    }
+    /// The run has reached time `t` of `t_end`.
+    fn progress(&self, _t: f64, _t_end: f64) {}
+}
+
+/// A flag set from outside (a signal handler, another thread) stops the run.
+impl Observer for AtomicBool {
+    fn should_stop(&self) -> bool {
+        self.load(Ordering::Relaxed)
+    }
+}
 
 /// The implicit integration method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -145,9 +164,6 @@ pub struct SimulationOptions {
     pub method: Method,
     /// Coordinates of the integration (default [`Coordinates::Error`]).
     pub coordinates: Coordinates,
-    /// Set from outside (e.g. on SIGINT) to stop the run with [`StopReason::Interrupted`].
-    /// Checked at every evaluation of the loop, so a long step is interrupted too.
-    pub interrupt: Option<Arc<AtomicBool>>,
     /// A sampled-data implementation of the controller (SPEC §5b); `None`: continuous time.
     pub implementation: Option<Implementation>,
 }
@@ -171,7 +187,6 @@ impl Default for SimulationOptions {
             newton_tolerance: 0.01,
             method: Method::Radau5,
             coordinates: Coordinates::Error,
-            interrupt: None,
             implementation: None,
         }
     }
@@ -518,7 +533,7 @@ pub struct Trajectory {
     pub sampled: Option<SampledStats>,
     /// The design used.
     pub design: Design,
-    /// The options used (without the interrupt flag).
+    /// The options used.
     pub options: SimulationOptions,
 }
 
@@ -547,6 +562,7 @@ pub struct Simulation<'a, P: Plant, R: Reference> {
     x0: Vec<f64>,
     state0: ControllerState,
     options: SimulationOptions,
+    observer: Option<&'a dyn Observer>,
 }
 
 /// The plant's rates `x' = f(t, x, u) + d(t)`, `Err` when one is not finite.
@@ -636,7 +652,14 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             x0: x0.to_vec(),
             state0,
             options,
+            observer: None,
         }
+    }
+
+    /// The same simulation, watched by `observer` (which can stop it and sees its progress).
+    pub fn observed(mut self, observer: &'a dyn Observer) -> Self {
+        self.observer = Some(observer);
+        self
     }
 
     fn check(&self) -> Result<(), SimulationError> {
@@ -708,6 +731,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                     &self.state0,
                     &self.options,
                     imp,
+                    self.observer,
                 );
                 sampled_stats = Some(st);
                 (run, stats)
@@ -721,8 +745,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 self.run_form(&ef, &w0)?
             }
         };
-        let mut options = self.options.clone();
-        options.interrupt = None;
+        let options = self.options.clone();
         Ok(Trajectory {
             n,
             nussbaum: state_form.nussbaum(),
@@ -743,7 +766,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         y0: &[f64],
     ) -> Result<(Drive, SolverStats), SimulationError> {
         let o = &self.options;
-        let sys = Recording::new(form, o);
+        let sys = Recording::new(form, self.observer);
         let t0 = self.design.performance().t0();
         match o.method {
             Method::Radau5 => {
@@ -754,11 +777,11 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                     options: o,
                     jacobians_seen: 0,
                 };
-                let r = drive(&mut st, form, y0, o, t0);
+                let r = drive(&mut st, form, y0, o, t0, self.observer);
                 Ok((r, st.stats()))
             }
             #[cfg(feature = "diffsol")]
-            method => diffsol_adapter::run(method, o, &sys, y0, t0),
+            method => diffsol_adapter::run(method, o, &sys, y0, t0, self.observer),
             #[cfg(not(feature = "diffsol"))]
             method => Err(SimulationError::MethodUnavailable(method.name())),
         }
@@ -775,12 +798,12 @@ struct Recording<'f, F: Form> {
     jacobians: Cell<usize>,
     /// `u` and `du/dy` at the last Jacobian.
     du: RefCell<(f64, Vec<f64>)>,
-    interrupt: Option<Arc<AtomicBool>>,
+    observer: Option<&'f dyn Observer>,
     interrupted: Cell<bool>,
 }
 
 impl<'f, F: Form> Recording<'f, F> {
-    fn new(form: &'f F, o: &SimulationOptions) -> Self {
+    fn new(form: &'f F, observer: Option<&'f dyn Observer>) -> Self {
         Recording {
             form,
             last_fault: RefCell::new(None),
@@ -788,7 +811,7 @@ impl<'f, F: Form> Recording<'f, F> {
             jvp: Cell::new(0),
             jacobians: Cell::new(0),
             du: RefCell::new((0.0, vec![0.0; form.dim()])),
-            interrupt: o.interrupt.clone(),
+            observer,
             interrupted: Cell::new(false),
         }
     }
@@ -798,9 +821,7 @@ impl<'f, F: Form> Recording<'f, F> {
     }
 
     fn stopping(&self) -> bool {
-        if let Some(flag) = &self.interrupt
-            && flag.load(Ordering::Relaxed)
-        {
+        if self.observer.is_some_and(|o| o.should_stop()) {
             self.interrupted.set(true);
         }
         self.interrupted.get()
@@ -1119,6 +1140,7 @@ fn drive<F: Form>(
     y0: &[f64],
     o: &SimulationOptions,
     t0: f64,
+    observer: Option<&dyn Observer>,
 ) -> Drive {
     let n = form.order();
     let g = OutputGrid::new(o);
@@ -1154,9 +1176,7 @@ fn drive<F: Form>(
         o.t_end
     };
     loop {
-        if let Some(flag) = &o.interrupt
-            && flag.load(Ordering::Relaxed)
-        {
+        if observer.is_some_and(|ob| ob.should_stop()) {
             let r = StopReason::Interrupted { t: last_ok.t };
             return finish(d, Some(r), Some(last_ok), (u_err_max, u_err_after));
         }
@@ -1170,6 +1190,9 @@ fn drive<F: Form>(
             Err(reason) => return finish(d, Some(reason), Some(last_ok), (u_err_max, u_err_after)),
         };
         let t_new = integ.time();
+        if let Some(ob) = observer {
+            ob.progress(t_new, o.t_end);
+        }
         let y_new = integ.state();
         while next_k <= last_k && grid(next_k) <= t_new {
             let tg = grid(next_k);

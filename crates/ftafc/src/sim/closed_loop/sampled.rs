@@ -12,6 +12,7 @@
 //!   outside the admissible set, the board cannot compute `u` and the run stops with
 //!   [`StopReason::MeasuredState`].
 
+use super::Observer;
 use super::{Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
 use crate::controller::design::{Design, Direction};
 use crate::controller::{ControllerState, Evaluation, Fault};
@@ -24,7 +25,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::cell::Cell;
-use std::sync::atomic::Ordering;
 
 const MAXN: usize = MAX_ORDER;
 
@@ -250,6 +250,7 @@ pub(super) fn run<P: Plant, R: Reference>(
     state0: &ControllerState,
     o: &SimulationOptions,
     imp: &Implementation,
+    observer: Option<&dyn Observer>,
 ) -> (Drive, SolverStats, SampledStats) {
     let n = design.order();
     let t0 = design.performance().t0();
@@ -310,8 +311,11 @@ pub(super) fn run<P: Plant, R: Reference>(
     for k in 0..=k_last {
         let tk = sample_t(k);
         if k % 256 == 0
-            && let Some(flag) = &o.interrupt
-            && flag.load(Ordering::Relaxed)
+            && let Some(ob) = observer
+            && {
+                ob.progress(tk, o.t_end);
+                ob.should_stop()
+            }
         {
             halt!(
                 StopReason::Interrupted {
