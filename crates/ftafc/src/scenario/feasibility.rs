@@ -1,0 +1,129 @@
+//! The `[feasibility]` table: the set `Omega` and the search settings of `ftafc feasibility`,
+//! with their defaults.
+
+use super::*;
+
+/// The set `Omega` and the search settings of `ftafc feasibility` from the `[feasibility]`
+/// table and the defaults; a [`KeyError`] for an out-of-range value.
+pub fn feasibility_setup(
+    s: &Scenario,
+) -> Result<
+    (
+        crate::analysis::feasibility::Omega,
+        crate::analysis::feasibility::Settings,
+        crate::analysis::feasibility::SimulateSettings,
+    ),
+    KeyError,
+> {
+    use crate::analysis::feasibility::{Settings, SimulateSettings, default_omega};
+    let f = &s.feasibility;
+    let n = s.design.order();
+    let bad = |k: &str, m: String| KeyError {
+        key: format!("feasibility.{k}"),
+        message: m,
+    };
+    let positive = |k: &str, v: Option<f64>| -> Result<(), KeyError> {
+        match v.map(crate::value::positive) {
+            Some(Err(e)) => Err(bad(k, e.to_string())),
+            _ => Ok(()),
+        }
+    };
+    positive("e_max", f.e_max)?;
+    positive("z_max", f.z_max)?;
+    positive("theta_max", f.theta_max)?;
+    positive("t_end", f.t_end)?;
+    if let Some(m) = f.margin
+        && !(m.is_finite() && (0.0..0.5).contains(&m))
+    {
+        return Err(bad("margin", format!("must lie in [0, 0.5), got {m}")));
+    }
+    if let Some(sp) = f.initial_state_spread
+        && !(sp.is_finite() && (0.0..1.0).contains(&sp))
+    {
+        return Err(bad(
+            "initial_state_spread",
+            format!("must lie in [0, 1), got {sp}"),
+        ));
+    }
+    let yd = match &f.yd_bounds {
+        Some(v) => {
+            if v.len() != n || v.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(bad(
+                    "yd_bounds",
+                    format!("needs {n} finite numbers >= 0 (A_0..A_{})", n - 1),
+                ));
+            }
+            v.clone()
+        }
+        None => crate::analysis::assumptions::reference_bounds(&s.reference, s.options.t_end, n)
+            [..n]
+            .to_vec(),
+    };
+    let mut om = default_omega(&s.design, yd, s.state0.theta());
+    if let Some(v) = f.e_max {
+        om.e_max = v;
+    }
+    if let Some(v) = f.z_max {
+        om.z_max = v;
+    }
+    if let Some(v) = f.theta_max {
+        om.theta_max = v;
+    }
+    let k_bounds = match &f.k_bounds {
+        Some(b) => {
+            let pair_ok = |p: &Vec<f64>| {
+                p.len() == 2 && p[0].is_finite() && p[1].is_finite() && p[0] > 0.0 && p[0] < p[1]
+            };
+            if b.len() != n - 1 || !b.iter().all(pair_ok) {
+                return Err(bad(
+                    "k_bounds",
+                    format!(
+                        "needs {} pairs [lo, hi] with 0 < lo < hi (one per gain K_1..K_{})",
+                        n - 1,
+                        n - 1
+                    ),
+                ));
+            }
+            b.iter().map(|p| [p[0], p[1]]).collect()
+        }
+        None => vec![[0.01, 100.0]; n - 1],
+    };
+    let samples = f.samples.unwrap_or(512);
+    let verify_samples = f.verify_samples.unwrap_or(8192);
+    if samples == 0 || verify_samples == 0 || samples > 1_000_000 || verify_samples > 10_000_000 {
+        return Err(bad(
+            "samples",
+            "samples and verify_samples must be between 1 and 1e6 / 1e7".into(),
+        ));
+    }
+    let seed = f.seed.unwrap_or(1);
+    let set = Settings {
+        k_bounds: k_bounds.clone(),
+        samples,
+        verify_samples,
+        seed,
+        margin: f.margin.unwrap_or(DEFAULT_FEASIBILITY_MARGIN),
+    };
+    let mut options = s.options.clone();
+    if let Some(t) = f.t_end {
+        options.t_end = t;
+    }
+    let runs = f.runs.unwrap_or(3);
+    let max_candidates = f.max_candidates.unwrap_or(40);
+    if runs == 0 || runs > 1000 || max_candidates == 0 || max_candidates > 10_000 {
+        return Err(bad(
+            "runs",
+            "runs must be 1..1000 and max_candidates 1..10000".into(),
+        ));
+    }
+    let sim = SimulateSettings {
+        k_bounds,
+        initial_state_spread: f.initial_state_spread.unwrap_or(0.02),
+        runs,
+        seed,
+        max_candidates,
+        margin: f.margin.unwrap_or(DEFAULT_FEASIBILITY_MARGIN),
+        options,
+    };
+    Ok((om, set, sim))
+}
