@@ -182,6 +182,88 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         });
 
     let plant_raw = raw.plant.get_ref();
+    let (constants, plant, plant_source, n, from) = plant(&cx, &raw.plant)?;
+
+    let yraw = &raw.reference.get_ref().y;
+    let reference = ExprReference::new(yraw.get_ref(), &constants).map_err(|e| {
+        let (line, col) = line_col(text, yraw.span().start);
+        ScenarioError {
+            file: file.to_string(),
+            key: "reference.y".into(),
+            line,
+            column: col + e.column,
+            message: e.message.clone(),
+            expr_column: Some(e.column),
+        }
+    })?;
+
+    let initial_state = cx.vec("plant.initial_state", &plant_raw.initial_state, n, &from)?;
+    let labels = cx.labels(plant_raw, n, &from)?;
+    let k_c = cx.vec("constraints.k", &raw.constraints.get_ref().k, n, &from)?;
+    let perf = raw.performance.get_ref();
+    let (direction, gains, theta0, zeta0, fuzzy) =
+        controller(&cx, raw.controller.get_ref(), n, &from)?;
+
+    let (mut options, evaluator) = simulation(&cx, raw.simulation.as_ref())?;
+    if let Some(imp) = &raw.implementation {
+        options.implementation = implementation(&cx, imp, n, options.t_end)?;
+    }
+    let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
+        None => None,
+        Some(r) => {
+            let v = r.get_ref();
+            let ok = v.len() == 2
+                && v.iter().all(|x| x.get_ref().is_finite())
+                && v[0].get_ref() < v[1].get_ref()
+                && (v[1].get_ref() - v[0].get_ref()).is_finite();
+            if !ok {
+                return Err(cx.err(
+                    "check.u_range",
+                    &r.span(),
+                    "must be [low, high] with finite low < high (and a finite width high - low)",
+                ));
+            }
+            Some([*v[0].get_ref(), *v[1].get_ref()])
+        }
+    };
+
+    Ok(Parsed {
+        file: file.to_string(),
+        text: text.to_string(),
+        name,
+        n,
+        plant,
+        plant_source,
+        constants,
+        reference: ReferenceModel::Expression(reference),
+        reference_source: yraw.get_ref().clone(),
+        initial_state,
+        labels,
+        k_c,
+        lambda: cx.num("performance.lambda", &perf.lambda),
+        mu0: cx.num("performance.mu0", &perf.mu0),
+        mu_t0: cx.num("performance.mu_t0", &perf.mu_t0),
+        tau: cx.num("performance.tau", &perf.tau),
+        direction,
+        gains,
+        theta0,
+        zeta0,
+        fuzzy,
+        evaluator,
+        options,
+        u_range,
+        feasibility: raw.feasibility.clone().unwrap_or_default(),
+    })
+}
+
+/// `[plant]`: the named constants and the plant (built in, or the rows of `f` and
+/// `disturbance` as expressions); its order `n` and the key it was read from.
+#[allow(clippy::type_complexity)]
+fn plant(
+    cx: &Ctx<'_>,
+    spanned: &Spanned<RawPlant>,
+) -> Result<(Vec<(String, f64)>, PlantModel, PlantSource, usize, String), ScenarioError> {
+    let plant_raw = spanned.get_ref();
     let constants: Vec<(String, f64)> = match &plant_raw.constants {
         None => Vec::new(),
         Some(c) => {
@@ -223,7 +305,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         (None, None) => {
             return Err(cx.err(
                 "plant",
-                &raw.plant.span(),
+                &spanned.span(),
                 "needs either builtin = \"paper-example-1\" | \"paper-example-2\" or f = [...]",
             ));
         }
@@ -291,9 +373,9 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                 };
                 let item = &list.get_ref()[e.row];
                 // Column inside the string: the string starts one character after its quote.
-                let (line, col) = line_col(text, item.span().start);
+                let (line, col) = line_col(cx.text, item.span().start);
                 ScenarioError {
-                    file: file.to_string(),
+                    file: cx.file.to_string(),
                     key: format!("plant.{}[{}]", e.list, e.row + 1),
                     line,
                     column: col + e.error.column,
@@ -312,25 +394,27 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             )
         }
     };
+    Ok((constants, plant, plant_source, n, from))
+}
 
-    let yraw = &raw.reference.get_ref().y;
-    let reference = ExprReference::new(yraw.get_ref(), &constants).map_err(|e| {
-        let (line, col) = line_col(text, yraw.span().start);
-        ScenarioError {
-            file: file.to_string(),
-            key: "reference.y".into(),
-            line,
-            column: col + e.column,
-            message: e.message.clone(),
-            expr_column: Some(e.column),
-        }
-    })?;
-
-    let initial_state = cx.vec("plant.initial_state", &plant_raw.initial_state, n, &from)?;
-    let labels = cx.labels(plant_raw, n, &from)?;
-    let k_c = cx.vec("constraints.k", &raw.constraints.get_ref().k, n, &from)?;
-    let perf = raw.performance.get_ref();
-    let c = raw.controller.get_ref();
+/// `[controller]`: the control direction, the gains `K, a, beta, sigma`, `thetahat(0)`,
+/// `zeta(0)` and the fuzzy basis.
+#[allow(clippy::type_complexity)]
+fn controller(
+    cx: &Ctx<'_>,
+    c: &RawController,
+    n: usize,
+    from: &str,
+) -> Result<
+    (
+        Direction,
+        [Vec<Located<f64>>; 4],
+        Vec<Located<f64>>,
+        Option<Located<f64>>,
+        FuzzyChoice,
+    ),
+    ScenarioError,
+> {
     let direction = match &c.direction {
         None => Direction::Positive,
         Some(d) => match d.get_ref().as_str() {
@@ -347,12 +431,12 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
         },
     };
     let gains = [
-        cx.vec("controller.k", &c.k, n, &from)?,
-        cx.vec("controller.a", &c.a, n, &from)?,
-        cx.vec("controller.beta", &c.beta, n, &from)?,
-        cx.vec("controller.sigma", &c.sigma, n, &from)?,
+        cx.vec("controller.k", &c.k, n, from)?,
+        cx.vec("controller.a", &c.a, n, from)?,
+        cx.vec("controller.beta", &c.beta, n, from)?,
+        cx.vec("controller.sigma", &c.sigma, n, from)?,
     ];
-    let theta0 = cx.vec("controller.theta0", &c.theta0, n, &from)?;
+    let theta0 = cx.vec("controller.theta0", &c.theta0, n, from)?;
     let zeta0 = match (&c.zeta0, direction) {
         (Some(z), Direction::Unknown) => Some(cx.num("controller.zeta0", z)),
         (Some(z), _) => {
@@ -402,7 +486,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
                             ));
                         }
                     }
-                    let w = cx.vec("controller.fuzzy.widths", widths, n, &from)?;
+                    let w = cx.vec("controller.fuzzy.widths", widths, n, from)?;
                     for l in &w {
                         if let Err(e) = crate::value::positive(l.value) {
                             return Err(cx.err(&l.key, &l.span, e.to_string()));
@@ -420,10 +504,17 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             }
         }
     };
+    Ok((direction, gains, theta0, zeta0, fuzzy))
+}
 
+/// `[simulation]`: the integration settings and the evaluator.
+fn simulation(
+    cx: &Ctx<'_>,
+    s: Option<&RawSimulation>,
+) -> Result<(SimulationOptions, crate::Evaluator), ScenarioError> {
     let mut options = SimulationOptions::default();
     let mut evaluator = crate::Evaluator::Auto;
-    if let Some(s) = &raw.simulation {
+    if let Some(s) = s {
         if let Some(v) = &s.t_end {
             options.t_end = cx.finite_positive("simulation.t_end", v)?;
         }
@@ -519,55 +610,7 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
             ));
         }
     }
-    if let Some(imp) = &raw.implementation {
-        options.implementation = implementation(&cx, imp, n, options.t_end)?;
-    }
-    let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
-        None => None,
-        Some(r) => {
-            let v = r.get_ref();
-            let ok = v.len() == 2
-                && v.iter().all(|x| x.get_ref().is_finite())
-                && v[0].get_ref() < v[1].get_ref()
-                && (v[1].get_ref() - v[0].get_ref()).is_finite();
-            if !ok {
-                return Err(cx.err(
-                    "check.u_range",
-                    &r.span(),
-                    "must be [low, high] with finite low < high (and a finite width high - low)",
-                ));
-            }
-            Some([*v[0].get_ref(), *v[1].get_ref()])
-        }
-    };
-
-    Ok(Parsed {
-        file: file.to_string(),
-        text: text.to_string(),
-        name,
-        n,
-        plant,
-        plant_source,
-        constants,
-        reference: ReferenceModel::Expression(reference),
-        reference_source: yraw.get_ref().clone(),
-        initial_state,
-        labels,
-        k_c,
-        lambda: cx.num("performance.lambda", &perf.lambda),
-        mu0: cx.num("performance.mu0", &perf.mu0),
-        mu_t0: cx.num("performance.mu_t0", &perf.mu_t0),
-        tau: cx.num("performance.tau", &perf.tau),
-        direction,
-        gains,
-        theta0,
-        zeta0,
-        fuzzy,
-        evaluator,
-        options,
-        u_range,
-        feasibility: raw.feasibility.clone().unwrap_or_default(),
-    })
+    Ok((options, evaluator))
 }
 
 /// The `[implementation]` table (SPEC §5b): `None` when it is empty.
