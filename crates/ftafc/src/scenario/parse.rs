@@ -26,6 +26,22 @@ impl Ctx<'_> {
         }
     }
 
+    /// A per-state list with the wrong number of entries.
+    fn wrong_length(
+        &self,
+        key: &str,
+        span: &Range<usize>,
+        got: usize,
+        n: usize,
+        from: &str,
+    ) -> ScenarioError {
+        self.err(
+            key,
+            span,
+            format!("has {got} entries, expected {n} (one per state; n = {n} from {from})"),
+        )
+    }
+
     pub(super) fn vec(
         &self,
         key: &str,
@@ -34,14 +50,7 @@ impl Ctx<'_> {
         from: &str,
     ) -> Result<Vec<Located<f64>>, ScenarioError> {
         if v.get_ref().len() != n {
-            return Err(self.err(
-                key,
-                &v.span(),
-                format!(
-                    "has {} entries, expected {n} (one per state; n = {n} from {from})",
-                    v.get_ref().len()
-                ),
-            ));
+            return Err(self.wrong_length(key, &v.span(), v.get_ref().len(), n, from));
         }
         Ok(v.get_ref()
             .iter()
@@ -92,14 +101,7 @@ impl Ctx<'_> {
          -> Result<(), ScenarioError> {
             let Some(v) = v else { return Ok(()) };
             if v.get_ref().len() != n {
-                return Err(self.err(
-                    key,
-                    &v.span(),
-                    format!(
-                        "has {} entries, expected {n} (one per state; n = {n} from {from})",
-                        v.get_ref().len()
-                    ),
-                ));
+                return Err(self.wrong_length(key, &v.span(), v.get_ref().len(), n, from));
             }
             for (i, x) in v.get_ref().iter().enumerate() {
                 out[i] = self.label(&format!("{key}[{}]", i + 1), x, name)?;
