@@ -193,7 +193,7 @@ impl Scenario {
         &self,
         options: SimulationOptions,
     ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
-        crate::Simulation::new(
+        crate::sim::closed_loop::Simulation::new(
             &self.design,
             &self.plant,
             &self.reference,

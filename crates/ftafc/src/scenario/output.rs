@@ -24,7 +24,7 @@ impl Columns {
             .implementation
             .as_ref()
             .map_or(Columns::default(), |i| Columns {
-                u_cmd: i.limits_input() || i.delay != crate::Delay::None,
+                u_cmd: i.limits_input() || i.delay != crate::sim::implementation::Delay::None,
                 measured: i.measures_inexactly(),
             })
     }
@@ -112,8 +112,8 @@ pub fn implementation(i: Option<&crate::sim::implementation::Implementation>) ->
         "noise_std": i.noise_std,
         "noise_seed": i.noise_seed,
         "delay": match i.delay {
-            crate::Delay::None => json!(0),
-            crate::Delay::OneSample => json!("one-sample"),
+            crate::sim::implementation::Delay::None => json!(0),
+            crate::sim::implementation::Delay::OneSample => json!("one-sample"),
         },
         "quantization": i.quantization,
     })
@@ -371,7 +371,7 @@ pub fn evaluation(
     let st = ControllerState::new(theta, zeta)
         .map_err(|e| EvaluationError::Input(format!("--theta/--zeta: {e}")))?;
     let mut yd = vec![0.0; n + 1];
-    crate::Reference::derivatives(&s.reference, t, &mut yd);
+    crate::model::reference::Reference::derivatives(&s.reference, t, &mut yd);
     let o = s
         .design
         .evaluate(t, x, &yd, &st)

@@ -513,9 +513,9 @@ fn controller(
 fn simulation(
     cx: &Ctx<'_>,
     s: Option<&RawSimulation>,
-) -> Result<(SimulationOptions, crate::Evaluator), ScenarioError> {
+) -> Result<(SimulationOptions, crate::controller::design::Evaluator), ScenarioError> {
     let mut options = SimulationOptions::default();
-    let mut evaluator = crate::Evaluator::Auto;
+    let mut evaluator = crate::controller::design::Evaluator::Auto;
     if let Some(s) = s {
         if let Some(v) = &s.t_end {
             options.t_end = cx.finite_positive("simulation.t_end", v)?;
