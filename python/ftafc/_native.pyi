@@ -119,9 +119,6 @@ def load(path: Union[str, "PathLike[str]"]) -> Scenario:
 def check_toml(text: str, file: str = "<string>") -> List[CheckLine]:
     """The check lines of a scenario text (a failing design is reported, not raised)."""
 
-def any_failed(lines: List[CheckLine]) -> bool:
-    """Whether any line fails."""
-
 def sweep_plan(
     scenario: Scenario,
     grid: Optional[Mapping[str, Any]] = None,

@@ -10,7 +10,7 @@
 #![forbid(unsafe_code)]
 
 use ftafc::output;
-use ftafc::scenario::{self, CheckLine, Scenario, ScenarioError, Status};
+use ftafc::scenario::{self, CheckLine, Scenario, ScenarioError};
 use ftafc::sweep::{self, Sweep};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
@@ -361,12 +361,6 @@ fn check_lines(py: Python<'_>, text: &str, file: &str) -> PyResult<Vec<CheckLine
 #[pyo3(signature = (text, file = "<string>".to_string()))]
 fn check_toml(py: Python<'_>, text: String, file: String) -> PyResult<Vec<CheckLinePy>> {
     check_lines(py, &text, &file)
-}
-
-/// Whether any line fails.
-#[pyfunction]
-fn any_failed(lines: Vec<PyRef<'_, CheckLinePy>>) -> bool {
-    lines.iter().any(|l| l.verdict == Status::Fail.name())
 }
 
 /// The result of a run: the columns of `trajectory.csv` as NumPy arrays and `summary.json` as a
@@ -781,7 +775,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SimulationResult>()?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(check_toml, m)?)?;
-    m.add_function(wrap_pyfunction!(any_failed, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;

@@ -1423,12 +1423,12 @@ fn plot_compare_and_report() {
         "one row per claim"
     );
     assert!(html.contains("assumption_gn") && html.contains("[performance]"));
-    // `ftafc report DIR` writes the same page (but for the wall time in the metrics).
+    // `ftafc report DIR` writes the same page, byte for byte (both read the folder's files).
     let before = html.clone();
     let r = bin().arg("report").arg(&run).output().unwrap();
     assert!(r.status.success());
     let after = std::fs::read_to_string(run.join("report.html")).unwrap();
-    assert_eq!(before.len(), after.len());
+    assert!(before == after, "report.html differs from run --report's");
     chromium_check(&run.join("report.html"), 7, 7);
 }
 

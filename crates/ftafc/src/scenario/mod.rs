@@ -187,12 +187,12 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Runs the scenario's closed loop with `options` (usually its own, possibly with another
-    /// horizon).
-    pub fn simulate_with(
+    /// The scenario's closed loop with `options` (usually its own, possibly with another
+    /// horizon), ready to run or to observe.
+    pub fn simulation(
         &self,
         options: SimulationOptions,
-    ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
+    ) -> crate::sim::closed_loop::Simulation<'_, PlantModel, ReferenceModel> {
         crate::sim::closed_loop::Simulation::new(
             &self.design,
             &self.plant,
@@ -201,7 +201,14 @@ impl Scenario {
             self.state0,
             options,
         )
-        .run()
+    }
+
+    /// Runs the scenario's closed loop with `options`.
+    pub fn simulate_with(
+        &self,
+        options: SimulationOptions,
+    ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
+        self.simulation(options).run()
     }
 
     /// [`Scenario::simulate_with`], watched by `observer` (which can stop the run and sees its
@@ -211,16 +218,7 @@ impl Scenario {
         options: SimulationOptions,
         observer: &dyn crate::sim::closed_loop::Observer,
     ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
-        crate::sim::closed_loop::Simulation::new(
-            &self.design,
-            &self.plant,
-            &self.reference,
-            &self.x0,
-            self.state0,
-            options,
-        )
-        .observed(observer)
-        .run()
+        self.simulation(options).observed(observer).run()
     }
 
     /// Runs the scenario's closed loop with its own simulation settings.

@@ -606,12 +606,11 @@ pub fn run_row(
     let (mut fields, status, run) = match scn {
         Err(why) => refused(fields, why),
         Ok(scn) => {
-            let o = scn.options.clone();
-            let r = match observer {
-                Some(ob) => scn.simulate_observed(o, ob),
-                None => scn.simulate_with(o),
-            };
-            match r {
+            let mut sim = scn.simulation(scn.options.clone());
+            if let Some(ob) = observer {
+                sim = sim.observed(ob);
+            }
+            match sim.run() {
                 Err(e) => refused(fields, format!("refused: {e}")),
                 Ok(t) => {
                     let m = t.metrics();
