@@ -270,14 +270,16 @@ where
     let areas = root.split_evenly((fig.panels.len().max(1), 1));
     let last = fig.panels.len().saturating_sub(1);
     // One width of the tick-label area for every panel, so their time axes line up.
+    let ranges: Vec<(f64, f64, Option<f64>)> = fig.panels.iter().map(|p| y_range(fig, p)).collect();
     let y_area = fig
         .panels
         .iter()
-        .map(|p| y_area(p, &y_range(fig, p)))
+        .zip(&ranges)
+        .map(|(p, r)| y_area(p, r))
         .max()
         .unwrap_or(80);
-    for (k, (panel, area)) in fig.panels.iter().zip(areas).enumerate() {
-        draw_panel(&area, fig, panel, k == last, y_area)
+    for (k, ((panel, area), range)) in fig.panels.iter().zip(areas).zip(&ranges).enumerate() {
+        draw_panel(&area, fig, panel, k == last, y_area, *range)
             .map_err(|x| anyhow!("drawing failed: {x}"))?;
     }
     root.present().map_err(e)?;
@@ -349,6 +351,7 @@ fn draw_panel<DB: DrawingBackend>(
     panel: &Panel,
     is_last: bool,
     y_area: u32,
+    (lo, hi, fitted_from): (f64, f64, Option<f64>),
 ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>>
 where
     DB::ErrorType: 'static,
@@ -356,7 +359,6 @@ where
     let (w, _) = area.dim_in_pixel();
     let (plot, legend) = area.split_horizontally(w.saturating_sub(LEGEND_W));
     let t_end = time_span(fig);
-    let (lo, hi, fitted_from) = y_range(fig, panel);
     let (span, mag) = (hi - lo, lo.abs().max(hi.abs()));
     let ytick = |v: &f64| axis::tick(*v, span, mag, panel.log_y);
     let xtick = |v: &f64| axis::tick(*v, t_end, t_end, false);
