@@ -507,12 +507,6 @@ impl<const K: usize> Tangent for DualSVec<f64, K> {
     }
 }
 
-/// The result of one tape evaluation, in the evaluation's scalar.
-pub(crate) struct TapeOut<T> {
-    pub(crate) out: StepOut<T>,
-    pub(crate) x: [T; MAXN],
-}
-
 thread_local! {
     /// Scratch of the last tape evaluated on this thread: its id, the values and the tangents.
     static SCRATCH: RefCell<(u64, Vec<f64>, Vec<f64>)> = const { RefCell::new((0, Vec::new(), Vec::new())) };
@@ -537,7 +531,8 @@ impl Tape {
         for j in 1..=n {
             s.th[j - 1] = rec.input(Input::Th(j as u8));
         }
-        let mut out = level1(design, &s).ok()?;
+        let mut out = StepOut::zero();
+        level1(design, &s, &mut out).ok()?;
         let mut grads: Vec<Vec<Sym>> = Vec::new();
         for i in 2..=n {
             let m = i - 1;
@@ -557,7 +552,8 @@ impl Tape {
             let mut grad = [zero; MAXV];
             grad[..g.len()].copy_from_slice(&g);
             grads.push(g);
-            out = step(design, i, &s, &Lower { out, grad }).ok()?;
+            let lower = Lower { out, grad };
+            step(design, i, &s, &lower, &mut out).ok()?;
             if rec.len() > MAX_NODES {
                 return None;
             }
@@ -727,7 +723,8 @@ impl Tape {
     }
 
     /// Evaluates the recursion at the leaves, `y_d^(0..n)` and `mu^(0..n)`, with thetahat
-    /// `th`; in the scalar `T` (its tangents carried forward), writing the gradient of every
+    /// `th`; in the scalar `T` (its tangents carried forward), writing the outputs into `o`,
+    /// the states (rebuilt ones in error coordinates) into `x` and the gradient of every
     /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
     /// recursion, as the reference path does.
     pub(crate) fn run<T: Tangent>(
@@ -737,7 +734,9 @@ impl Tape {
         mu: &[f64],
         th: &[T],
         grads: Option<&mut [[T; MAXV]; MAXN]>,
-    ) -> Result<TapeOut<T>, Fault> {
+        o: &mut StepOut<T>,
+        x: &mut [T; MAXN],
+    ) -> Result<(), Fault> {
         SCRATCH.with(|cell| {
             let mut scratch = cell.borrow_mut();
             let (owner, vals, tans) = &mut *scratch;
@@ -762,16 +761,10 @@ impl Tape {
                     &tans[s as usize * k..(s as usize + 1) * k],
                 )
             };
-            let zero = T::from(0.0);
             let n = self.n;
-            let mut o = StepOut {
-                alpha: [zero; MAXN],
-                z: [zero; MAXN],
-                theta_dot: [zero; MAXN],
-                kz: get(self.out.kz),
-                e: get(self.out.e),
-            };
-            let mut x = [zero; MAXN];
+            *o = StepOut::zero();
+            o.kz = get(self.out.kz);
+            o.e = get(self.out.e);
             for i in 0..n {
                 o.alpha[i] = get(self.out.alpha[i]);
                 o.z[i] = get(self.out.z[i]);
@@ -785,7 +778,7 @@ impl Tape {
                     }
                 }
             }
-            Ok(TapeOut { out: o, x })
+            Ok(())
         })
     }
 
@@ -1045,7 +1038,7 @@ mod tests {
     use crate::controller::ControllerState;
     use crate::controller::design::Design;
     use crate::controller::design::Evaluator;
-    use crate::controller::rebuild_fn;
+    use crate::controller::{ErrorEvaluation, rebuild_fn};
     use rand::{Rng, SeedableRng};
 
     /// A point of the recursion: `t`, `x`, `y_d^(0..n)`, `thetahat`.
@@ -1141,11 +1134,11 @@ mod tests {
                 let mut zz = [0.0; MAXN];
                 zz[1..n].copy_from_slice(&z);
                 let r = tape.rounding(Leaves::Error(x[0], &zz), yd, &mu, theta);
-                let ra = d
-                    .evaluate_error_in(rebuild_fn::<f64>(n), *t, x[0], &z, yd, theta, 0.0)
+                let clock = d.clock(*t, yd).unwrap();
+                let (mut ra, mut rb) = (ErrorEvaluation::zero(n), ErrorEvaluation::zero(n));
+                d.evaluate_error_in(rebuild_fn::<f64>(n), &clock, x[0], &z, theta, 0.0, &mut ra)
                     .unwrap();
-                let rb = e
-                    .evaluate_error_in(rebuild_fn::<f64>(n), *t, x[0], &z, yd, theta, 0.0)
+                e.evaluate_error_in(rebuild_fn::<f64>(n), &clock, x[0], &z, theta, 0.0, &mut rb)
                     .unwrap();
                 check(ra.ev.u, rb.ev.u, r[n - 1], "u (error)");
                 for i in 0..n {

@@ -195,6 +195,26 @@ pub struct Evaluation<D> {
     k_zn: D,
 }
 
+impl<D: Copy + From<f64>> Evaluation<D> {
+    /// An evaluation of order `n` with every output zero (filled in place).
+    pub(crate) fn zero(n: usize) -> Self {
+        let z = D::from(0.0);
+        Evaluation {
+            n,
+            u: z,
+            b_n: z,
+            e: z,
+            zeta_dot: z,
+            nussbaum: z,
+            alpha: [z; MAXN],
+            z: [z; MAXN],
+            theta_dot: [z; MAXN],
+            mu: [0.0; MAXN + 1],
+            k_zn: z,
+        }
+    }
+}
+
 impl<D: Copy> Evaluation<D> {
     /// Plant order.
     pub fn order(&self) -> usize {
@@ -224,6 +244,17 @@ impl<D: Copy> Evaluation<D> {
 
 /// The controller output at one point in `f64`.
 pub type ControllerOutput = Evaluation<f64>;
+
+/// The signals of time at one instant `t`: the reference derivatives `y_d^(0..n)(t)` and the
+/// performance function `mu^(0..n)(t)` (SPEC §3, §4). Built by [`Design::clock`]; a loop that
+/// evaluates the controller many times at the same instant (the stages of an implicit step)
+/// builds it once.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Clock {
+    pub(crate) t: f64,
+    pub(crate) yd: [f64; MAXN + 1],
+    pub(crate) mu: [f64; MAXN + 1],
+}
 
 /// The signals step `i` is a function of (only the first entries are used at a level).
 #[derive(Clone, Copy)]
@@ -262,13 +293,39 @@ pub(crate) struct StepOut<D> {
     pub(crate) e: D,
 }
 
+impl<D: Copy + From<f64>> StepOut<D> {
+    /// Every output zero.
+    pub(crate) fn zero() -> Self {
+        let z = D::from(0.0);
+        StepOut {
+            alpha: [z; MAXN],
+            z: [z; MAXN],
+            theta_dot: [z; MAXN],
+            kz: z,
+            e: z,
+        }
+    }
+}
+
 /// Steps `1..i-1` seen from step `i`: values, and the gradient of `alpha_{i-1}`.
 pub(crate) struct Lower<D> {
     pub(crate) out: StepOut<D>,
     pub(crate) grad: [D; MAXV],
 }
 
-type Level<D> = fn(&Design, &Signals<D>) -> Result<StepOut<D>, Fault>;
+impl<D: Copy + From<f64>> Lower<D> {
+    fn zero() -> Self {
+        Lower {
+            out: StepOut::zero(),
+            grad: [D::from(0.0); MAXV],
+        }
+    }
+}
+
+/// One level of the recursion: steps `1..i` evaluated into the output (written in place: the
+/// outputs of the nested numbers are large, and returning them by value copied them at every
+/// level).
+type Level<D> = fn(&Design, &Signals<D>, &mut StepOut<D>) -> Result<(), Fault>;
 
 /// Index of a signal in the gradient of `alpha_m`:
 /// `x_1..x_m`, `y_d^(0..m)`, `mu^(0..m)`, `thetahat_1..thetahat_m`.
@@ -290,14 +347,15 @@ pub(crate) fn idx_th(m: usize, j: usize) -> usize {
 }
 
 /// Evaluates steps `1..m` over gradient numbers seeded in the `4m + 2` signals of `alpha_m`
-/// and projects the result back to `D`.
+/// and projects the result back to `D`, into `lower`.
 #[inline]
 fn lift<D: Scalar, const M: usize>(
     d: &Design,
     m: usize,
     v: &Signals<D>,
     level: Level<DualSVec<D, M>>,
-) -> Result<Lower<D>, Fault> {
+    lower: &mut Lower<D>,
+) -> Result<(), Fault> {
     debug_assert_eq!(M, 4 * m + 2);
     let up = |x: D| DualSVec::<D, M>::from_re(x);
     let seed = |x: D, k: usize| DualSVec::<D, M>::from_re(x).derivative(k);
@@ -316,28 +374,29 @@ fn lift<D: Scalar, const M: usize>(
         s.yd[j] = seed(v.yd[j], idx_yd(m, j));
         s.mu[j] = seed(v.mu[j], idx_mu(m, j));
     }
-    let o = level(d, &s)?;
-    let mut grad = [D::from(0.0); MAXV];
-    if let Some(g) = o.alpha[m - 1].eps.0 {
-        for (k, slot) in grad.iter_mut().enumerate().take(M) {
-            *slot = g[k];
-        }
+    let mut o = StepOut::zero();
+    level(d, &s, &mut o)?;
+    match &o.alpha[m - 1].eps.0 {
+        Some(g) => lower.grad[..M].copy_from_slice(g.as_slice()),
+        None => lower.grad[..M].fill(D::from(0.0)),
     }
-    let re = |x: DualSVec<D, M>| x.re;
-    Ok(Lower {
-        out: StepOut {
-            alpha: o.alpha.map(re),
-            z: o.z.map(re),
-            theta_dot: o.theta_dot.map(re),
-            kz: o.kz.re,
-            e: o.e.re,
-        },
-        grad,
-    })
+    let out = &mut lower.out;
+    for k in 0..MAXN {
+        out.alpha[k] = o.alpha[k].re;
+        out.z[k] = o.z[k].re;
+        out.theta_dot[k] = o.theta_dot[k].re;
+    }
+    out.kz = o.kz.re;
+    out.e = o.e.re;
+    Ok(())
 }
 
 /// Step 1 (SPEC §4): `alpha_1` and `thetahat_1'`.
-pub(crate) fn level1<D: Real>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
+pub(crate) fn level1<D: Real>(
+    d: &Design,
+    v: &Signals<D>,
+    out: &mut StepOut<D>,
+) -> Result<(), Fault> {
     let z1 = v.x[0] - v.yd[0];
     let mu = v.mu[0];
     D::guard(Guard::Funnel, z1, mu)?;
@@ -355,18 +414,13 @@ pub(crate) fn level1<D: Real>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, 
         - e * ph * ph / (vp * 2.0);
     let kz1 = evp;
     let thdot1 = kz1 * kz1 * s1 * (d.beta[0] / a2) - v.th[0] * (d.beta[0] * d.sigma[0]);
-    let zero = D::from(0.0);
-    let mut out = StepOut {
-        alpha: [zero; MAXN],
-        z: [zero; MAXN],
-        theta_dot: [zero; MAXN],
-        kz: kz1,
-        e,
-    };
+    *out = StepOut::zero();
+    out.kz = kz1;
+    out.e = e;
     out.alpha[0] = alpha1;
     out.z[0] = z1;
     out.theta_dot[0] = thdot1;
-    Ok(out)
+    Ok(())
 }
 
 /// Step `i >= 2` (SPEC §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
@@ -375,7 +429,8 @@ pub(crate) fn step<D: Real>(
     i: usize,
     v: &Signals<D>,
     lower: &Lower<D>,
-) -> Result<StepOut<D>, Fault> {
+    out: &mut StepOut<D>,
+) -> Result<(), Fault> {
     let m = i - 1;
     let k = d.k_c[i - 1];
     let xi = v.x[i - 1];
@@ -420,29 +475,33 @@ pub(crate) fn step<D: Real>(
     let b = z * d.k[i - 1] + kzp * kzp * z * ci * half + phi + v.th[i - 1] * h / a2;
     let thdot = kzi * h * (d.beta[i - 1] / a2) - v.th[i - 1] * (d.beta[i - 1] * d.sigma[i - 1]);
 
-    let mut out = lower.out;
+    *out = lower.out;
     out.alpha[i - 1] = -b;
     out.z[i - 1] = z;
     out.theta_dot[i - 1] = thdot;
     out.kz = kzi;
-    Ok(out)
+    Ok(())
 }
 
-fn level2<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
-    let lower = lift::<D, 6>(d, 1, v, level1::<DualSVec<D, 6>>)?;
-    step(d, 2, v, &lower)
+fn level2<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
+    let mut lower = Lower::zero();
+    lift::<D, 6>(d, 1, v, level1::<DualSVec<D, 6>>, &mut lower)?;
+    step(d, 2, v, &lower, out)
 }
-fn level3<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
-    let lower = lift::<D, 10>(d, 2, v, level2::<DualSVec<D, 10>>)?;
-    step(d, 3, v, &lower)
+fn level3<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
+    let mut lower = Lower::zero();
+    lift::<D, 10>(d, 2, v, level2::<DualSVec<D, 10>>, &mut lower)?;
+    step(d, 3, v, &lower, out)
 }
-fn level4<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
-    let lower = lift::<D, 14>(d, 3, v, level3::<DualSVec<D, 14>>)?;
-    step(d, 4, v, &lower)
+fn level4<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
+    let mut lower = Lower::zero();
+    lift::<D, 14>(d, 3, v, level3::<DualSVec<D, 14>>, &mut lower)?;
+    step(d, 4, v, &lower, out)
 }
-fn level5<D: Scalar>(d: &Design, v: &Signals<D>) -> Result<StepOut<D>, Fault> {
-    let lower = lift::<D, 18>(d, 4, v, level4::<DualSVec<D, 18>>)?;
-    step(d, 5, v, &lower)
+fn level5<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
+    let mut lower = Lower::zero();
+    lift::<D, 18>(d, 4, v, level4::<DualSVec<D, 18>>, &mut lower)?;
+    step(d, 5, v, &lower, out)
 }
 
 /// The controller evaluated from error coordinates (SPEC §5a): the rebuilt states, the
@@ -458,9 +517,25 @@ pub struct ErrorEvaluation<D> {
 }
 
 impl<D: Scalar> ErrorEvaluation<D> {
+    /// An evaluation of order `n` with every output zero (filled in place).
+    pub(crate) fn zero(n: usize) -> Self {
+        let z = D::from(0.0);
+        ErrorEvaluation {
+            x: [z; MAXN],
+            ev: Evaluation::zero(n),
+            grads: [[z; MAXV]; MAXN],
+            yd: [0.0; MAXN + 1],
+        }
+    }
+
     /// The rebuilt plant state `x_1..x_n` (`x_i = alpha_{i-1} + z_i`).
     pub fn x(&self) -> &[D] {
         &self.x[..self.ev.n]
+    }
+
+    /// The reference derivatives `y_d^(0..n)` the controller was evaluated with.
+    pub fn yd(&self) -> &[f64] {
+        &self.yd[..self.ev.n + 1]
     }
 
     /// `alpha_m'` along the motion of the loop (SPEC §5a), by the chain rule through the exact
@@ -483,8 +558,13 @@ impl<D: Scalar> ErrorEvaluation<D> {
 
 /// The recursion of one order in error coordinates: steps `1..n-1` in turn, each lifted to
 /// give `alpha_m` with its gradient and so `x_{m+1} = alpha_m + z_{m+1}`, then step `n`.
-pub(crate) type Rebuild<D> =
-    fn(&Design, &mut Signals<D>, &[D; MAXN], &mut [[D; MAXV]; MAXN]) -> Result<StepOut<D>, Fault>;
+pub(crate) type Rebuild<D> = fn(
+    &Design,
+    &mut Signals<D>,
+    &[D; MAXN],
+    &mut [[D; MAXV]; MAXN],
+    &mut StepOut<D>,
+) -> Result<(), Fault>;
 
 macro_rules! rebuild {
     ($name:ident, $n:literal, $(($m:literal, $len:literal, $level:ident)),+) => {
@@ -493,11 +573,11 @@ macro_rules! rebuild {
             s: &mut Signals<D>,
             z: &[D; MAXN],
             grads: &mut [[D; MAXV]; MAXN],
-        ) -> Result<StepOut<D>, Fault> {
-            #[allow(unused_mut)]
-            let mut lower: Lower<D>;
+            out: &mut StepOut<D>,
+        ) -> Result<(), Fault> {
+            let mut lower = Lower::zero();
             $(
-                lower = lift::<D, $len>(d, $m, s, $level::<DualSVec<D, $len>>)?;
+                lift::<D, $len>(d, $m, s, $level::<DualSVec<D, $len>>, &mut lower)?;
                 grads[$m - 1] = lower.grad;
                 let a = lower.out.alpha[$m - 1];
                 let x = a + z[$m];
@@ -506,7 +586,7 @@ macro_rules! rebuild {
                 s.dz[$m] = (a - (x - bz)) + (z[$m] - bz);
                 s.x[$m] = x;
             )+
-            step(d, $n, s, &lower)
+            step(d, $n, s, &lower, out)
         }
     };
 }
@@ -574,14 +654,22 @@ impl Design {
         self.evaluate_in(t, x, yd, state.theta(), state.zeta)
     }
 
-    /// The tape of the evaluation engine ([`crate::controller::engine`]) if this design is evaluated by
-    /// it: always with [`Evaluator::Engine`], from order [`ENGINE_FROM`] on with
+    /// The tape of the evaluation engine ([`crate::controller::engine`]) if this design's values
+    /// are evaluated by it: always with [`Evaluator::Engine`], from order [`ENGINE_FROM`] on with
     /// [`Evaluator::Auto`], never with [`Evaluator::Nested`]. Recorded on first use.
     pub fn tape(&self) -> Option<&Tape> {
+        self.tape_for(0)
+    }
+
+    /// The tape for an evaluation carrying `k` tangent directions: as [`Design::tape`] for
+    /// values (`k = 0`); with [`Evaluator::Auto`] derivatives (the closed-loop Jacobian, input
+    /// gains) go by the engine at every order, where it is faster than the nested numbers from
+    /// `n = 2` on (the Jacobian of order 2: 2.8 against 8.4 us).
+    fn tape_for(&self, k: usize) -> Option<&Tape> {
         let engine = match self.evaluator {
             Evaluator::Nested => false,
             Evaluator::Engine => true,
-            Evaluator::Auto => self.n >= ENGINE_FROM,
+            Evaluator::Auto => k > 0 || self.n >= ENGINE_FROM,
         };
         if engine { self.engine.get(self) } else { None }
     }
@@ -596,12 +684,25 @@ impl Design {
         theta: &[T],
         zeta: T,
     ) -> Result<Evaluation<T>, Fault> {
-        let Some(tape) = self.tape() else {
+        let Some(tape) = self.tape_for(T::K) else {
             return self.evaluate_generic(t, x, yd, theta, zeta);
         };
-        let mu = self.check_inputs(t, x, self.n, yd, theta, zeta)?;
-        let o = tape.run(Leaves::State(x), yd, &mu, theta, None)?;
-        self.finish(o.out, mu, zeta)
+        let clock = self.clock(t, yd)?;
+        self.check_inputs(x, self.n, theta, zeta)?;
+        let (mut o, mut xs) = (StepOut::zero(), [T::from(0.0); MAXN]);
+        let yd = &clock.yd[..self.n + 1];
+        tape.run(
+            Leaves::State(x),
+            yd,
+            &clock.mu,
+            theta,
+            None,
+            &mut o,
+            &mut xs,
+        )?;
+        let mut ev = Evaluation::zero(self.n);
+        self.finish(&o, clock.mu, zeta, &mut ev)?;
+        Ok(ev)
     }
 
     /// [`Design::evaluate`] over any scalar by nested dual numbers (the reference path): with
@@ -616,15 +717,19 @@ impl Design {
         zeta: D,
     ) -> Result<Evaluation<D>, Fault> {
         let n = self.n;
-        let (s, mu) = self.signals(t, x, n, yd, theta, zeta)?;
-        let o = on_stack::<D, _>(n, || match n {
-            2 => level2(self, &s),
-            3 => level3(self, &s),
-            4 => level4(self, &s),
-            5 => level5(self, &s),
+        let clock = self.clock(t, yd)?;
+        let s = self.signals(&clock, x, n, theta, zeta)?;
+        let mut o = StepOut::zero();
+        on_stack::<D, _>(n, || match n {
+            2 => level2(self, &s, &mut o),
+            3 => level3(self, &s, &mut o),
+            4 => level4(self, &s, &mut o),
+            5 => level5(self, &s, &mut o),
             _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
         })?;
-        self.finish(o, mu, zeta)
+        let mut ev = Evaluation::zero(n);
+        self.finish(&o, clock.mu, zeta, &mut ev)?;
+        Ok(ev)
     }
 
     /// The controller from the error coordinates of SPEC §5a: the states are rebuilt in order,
@@ -640,38 +745,53 @@ impl Design {
         theta: &[D],
         zeta: D,
     ) -> Result<ErrorEvaluation<D>, Fault> {
-        self.evaluate_error_with(rebuild_fn::<D>(self.n), t, x1, z, yd, theta, zeta)
+        let clock = self.clock(t, yd)?;
+        let mut out = ErrorEvaluation::zero(self.n);
+        self.evaluate_error_with(
+            rebuild_fn::<D>(self.n),
+            &clock,
+            x1,
+            z,
+            theta,
+            zeta,
+            &mut out,
+        )?;
+        Ok(out)
     }
 
-    /// [`Design::evaluate_error_generic`] over `f64` or a first-order dual number, by the
-    /// evaluation engine where the design uses it ([`Design::tape`]), else by `rebuild` (the
-    /// nested recursion of the design's order, given explicitly so that a caller over a wide
-    /// dual number instantiates only that order).
+    /// [`Design::evaluate_error_generic`] over `f64` or a first-order dual number at the instant
+    /// `clock`, into `out`: by the evaluation engine where the design uses it
+    /// ([`Design::tape`]), else by `rebuild` (the nested recursion of the design's order, given
+    /// explicitly so that a caller over a wide dual number instantiates only that order).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn evaluate_error_in<T: Tangent>(
         &self,
         rebuild: Rebuild<T>,
-        t: f64,
+        clock: &Clock,
         x1: T,
         z: &[T],
-        yd: &[f64],
         theta: &[T],
         zeta: T,
-    ) -> Result<ErrorEvaluation<T>, Fault> {
-        let Some(tape) = self.tape() else {
-            return self.evaluate_error_with(rebuild, t, x1, z, yd, theta, zeta);
+        out: &mut ErrorEvaluation<T>,
+    ) -> Result<(), Fault> {
+        let Some(tape) = self.tape_for(T::K) else {
+            return self.evaluate_error_with(rebuild, clock, x1, z, theta, zeta, out);
         };
         let zz = self.check_errors(z)?;
-        let mu = self.check_inputs(t, &[x1], 1, yd, theta, zeta)?;
-        let mut grads = [[T::from(0.0); MAXV]; MAXN];
-        let o = tape.run(Leaves::Error(x1, &zz), yd, &mu, theta, Some(&mut grads))?;
-        let ev = self.finish(o.out, mu, zeta)?;
-        Ok(ErrorEvaluation {
-            x: o.x,
-            ev,
-            grads,
-            yd: pad_yd(yd),
-        })
+        self.check_inputs(&[x1], 1, theta, zeta)?;
+        let yd = &clock.yd[..self.n + 1];
+        let mut o = StepOut::zero();
+        tape.run(
+            Leaves::Error(x1, &zz),
+            yd,
+            &clock.mu,
+            theta,
+            Some(&mut out.grads),
+            &mut o,
+            &mut out.x,
+        )?;
+        out.yd = clock.yd;
+        self.finish(&o, clock.mu, zeta, &mut out.ev)
     }
 
     /// Checks the errors `z = [z_2..z_n]` of an error-coordinate evaluation and lays them out
@@ -699,48 +819,60 @@ impl Design {
     pub(crate) fn evaluate_error_with<D: Scalar>(
         &self,
         rebuild: Rebuild<D>,
-        t: f64,
+        clock: &Clock,
         x1: D,
         z: &[D],
-        yd: &[f64],
         theta: &[D],
         zeta: D,
-    ) -> Result<ErrorEvaluation<D>, Fault> {
+        out: &mut ErrorEvaluation<D>,
+    ) -> Result<(), Fault> {
         let n = self.n;
         let zz = self.check_errors(z)?;
-        let (mut s, mu) = self.signals(t, &[x1], 1, yd, theta, zeta)?;
-        let zero = D::from(0.0);
-        let mut grads = [[zero; MAXV]; MAXN];
-        let o = on_stack::<D, _>(n, || rebuild(self, &mut s, &zz, &mut grads))?;
-        let ev = self.finish(o, mu, zeta)?;
-        let mut x = [zero; MAXN];
-        x[..n].copy_from_slice(&s.x[..n]);
-        Ok(ErrorEvaluation {
-            x,
-            ev,
-            grads,
-            yd: pad_yd(yd),
-        })
+        let mut s = self.signals(clock, &[x1], 1, theta, zeta)?;
+        let mut o = StepOut::zero();
+        on_stack::<D, _>(n, || rebuild(self, &mut s, &zz, &mut out.grads, &mut o))?;
+        out.x[..n].copy_from_slice(&s.x[..n]);
+        out.yd = clock.yd;
+        self.finish(&o, clock.mu, zeta, &mut out.ev)
     }
 
-    /// Checks the inputs of an evaluation (lengths, finiteness, `|x_i| < k_ci`); `x` may hold
-    /// only the leading `nx` states (the rest are rebuilt by the caller). Returns
-    /// `mu^(0..n)(t)`.
+    /// The signals of time at `t` (`y_d^(0..n)`, `yd`, checked, and `mu^(0..n)(t)`).
+    pub(crate) fn clock(&self, t: f64, yd: &[f64]) -> Result<Clock, Fault> {
+        let n = self.n;
+        if yd.len() != n + 1 {
+            return Err(Fault::Length {
+                what: "yd",
+                expected: n + 1,
+                got: yd.len(),
+            });
+        }
+        if yd.iter().any(|v| !v.is_finite()) {
+            return Err(Fault::NonFinite { what: "reference" });
+        }
+        if !t.is_finite() {
+            return Err(Fault::NonFinite { what: "t" });
+        }
+        let mut c = Clock {
+            t,
+            yd: [0.0; MAXN + 1],
+            mu: [0.0; MAXN + 1],
+        };
+        c.yd[..n + 1].copy_from_slice(yd);
+        self.performance.derivatives(t, &mut c.mu[..n + 1]);
+        Ok(c)
+    }
+
+    /// Checks the state inputs of an evaluation (lengths, finiteness, `|x_i| < k_ci`); `x`
+    /// may hold only the leading `nx` states (the rest are rebuilt by the caller).
     fn check_inputs<D: Scalar>(
         &self,
-        t: f64,
         x: &[D],
         nx: usize,
-        yd: &[f64],
         theta: &[D],
         zeta: D,
-    ) -> Result<[f64; MAXN + 1], Fault> {
+    ) -> Result<(), Fault> {
         let n = self.n;
-        for (what, got, expected) in [
-            ("x", x.len(), nx),
-            ("yd", yd.len(), n + 1),
-            ("theta", theta.len(), n),
-        ] {
+        for (what, got, expected) in [("x", x.len(), nx), ("theta", theta.len(), n)] {
             if got != expected {
                 return Err(Fault::Length {
                     what,
@@ -757,9 +889,6 @@ impl Design {
                 what: "adaptive state",
             });
         }
-        if yd.iter().any(|v| !v.is_finite()) {
-            return Err(Fault::NonFinite { what: "reference" });
-        }
         for (i, &xi) in x.iter().enumerate() {
             if !(xi.re().abs() < self.k_c[i]) {
                 return Err(Fault::StateConstraint {
@@ -769,43 +898,38 @@ impl Design {
                 });
             }
         }
-        if !t.is_finite() {
-            return Err(Fault::NonFinite { what: "t" });
-        }
-        let mut mu = [0.0; MAXN + 1];
-        self.performance.derivatives(t, &mut mu[..n + 1]);
-        Ok(mu)
+        Ok(())
     }
 
     /// [`Design::check_inputs`] and the signals laid out for the nested recursion.
     fn signals<D: Scalar>(
         &self,
-        t: f64,
+        clock: &Clock,
         x: &[D],
         nx: usize,
-        yd: &[f64],
         theta: &[D],
         zeta: D,
-    ) -> Result<(Signals<D>, [f64; MAXN + 1]), Fault> {
+    ) -> Result<Signals<D>, Fault> {
         let n = self.n;
-        let mu = self.check_inputs(t, x, nx, yd, theta, zeta)?;
+        self.check_inputs(x, nx, theta, zeta)?;
         let mut s = Signals::splat(D::from(0.0));
         s.x[..x.len()].copy_from_slice(x);
         s.th[..n].copy_from_slice(theta);
         for j in 0..=n {
-            s.yd[j] = D::from(yd[j]);
-            s.mu[j] = D::from(mu[j]);
+            s.yd[j] = D::from(clock.yd[j]);
+            s.mu[j] = D::from(clock.mu[j]);
         }
-        Ok((s, mu))
+        Ok(s)
     }
 
     /// The last step's `B_n` turned into `u` by the control direction (SPEC §4, §6).
     fn finish<D: Scalar>(
         &self,
-        o: StepOut<D>,
+        o: &StepOut<D>,
         mu: [f64; MAXN + 1],
         zeta: D,
-    ) -> Result<Evaluation<D>, Fault> {
+        ev: &mut Evaluation<D>,
+    ) -> Result<(), Fault> {
         let n = self.n;
         let zero = D::from(0.0);
         let b = -o.alpha[n - 1];
@@ -824,21 +948,20 @@ impl Design {
                 (nz * b, o.kz * b, nz)
             }
         };
-        let mut alpha = o.alpha;
-        alpha[n - 1] = zero;
-        let ev = Evaluation {
+        *ev = Evaluation {
             n,
             u,
             b_n: b,
             e: o.e,
             zeta_dot,
             nussbaum: nu,
-            alpha,
+            alpha: o.alpha,
             z: o.z,
             theta_dot: o.theta_dot,
             mu,
             k_zn: o.kz,
         };
+        ev.alpha[n - 1] = zero;
         if !u.re().is_finite() {
             return Err(Fault::NonFinite { what: "u" });
         }
@@ -847,7 +970,7 @@ impl Design {
                 what: "adaptive law",
             });
         }
-        Ok(ev)
+        Ok(())
     }
 
     /// The initial-point checks of SPEC §7: `|x_i(0)| < k_ci`, `|z1(0)| < mu(0)`,
@@ -893,13 +1016,6 @@ impl Design {
             Err(f) => Err(DesignError::InitialEvaluation(f.to_string())),
         }
     }
-}
-
-/// `y_d^(0..n)` in a fixed-size array.
-fn pad_yd(yd: &[f64]) -> [f64; MAXN + 1] {
-    let mut a = [0.0; MAXN + 1];
-    a[..yd.len()].copy_from_slice(yd);
-    a
 }
 
 /// The lowest order [`Evaluator::Auto`] evaluates by the engine.
@@ -967,11 +1083,12 @@ impl Design {
     pub fn virtual_control(&self, m: usize, v: &[f64]) -> Result<f64, Fault> {
         self.check_signals(m, v)?;
         let s = signals_from_slice(m, v);
-        let o = on_stack::<f64, _>(m, || match m {
-            1 => level1(self, &s),
-            2 => level2(self, &s),
-            3 => level3(self, &s),
-            4 => level4(self, &s),
+        let mut o = StepOut::zero();
+        on_stack::<f64, _>(m, || match m {
+            1 => level1(self, &s, &mut o),
+            2 => level2(self, &s, &mut o),
+            3 => level3(self, &s, &mut o),
+            4 => level4(self, &s, &mut o),
             _ => unreachable!("m < n <= MAX_ORDER"),
         })?;
         Ok(o.alpha[m - 1])
@@ -983,11 +1100,13 @@ impl Design {
         self.check_signals(m, v)?;
         let s = signals_from_slice(m, v);
         // The gradient of alpha_m nests as deep as order m + 1.
-        let lower = on_stack::<f64, _>(m + 1, || match m {
-            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>),
-            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>),
-            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>),
-            4 => lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>),
+        let mut lower = Lower::zero();
+        let l = &mut lower;
+        on_stack::<f64, _>(m + 1, || match m {
+            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>, l),
+            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>, l),
+            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>, l),
+            4 => lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>, l),
             _ => unreachable!("m < n <= MAX_ORDER"),
         })?;
         Ok((

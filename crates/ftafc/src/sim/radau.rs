@@ -241,6 +241,8 @@ pub(crate) struct Radau {
     faccon: f64,
     /// Local error estimate of the last accepted step (unscaled).
     pub last_error: Vec<f64>,
+    /// `F(t, y)` at the current point if the caller gave it ([`Radau::start_rate`]).
+    f0: Option<Vec<f64>>,
 }
 
 /// Why a step could not be taken.
@@ -293,7 +295,14 @@ impl Radau {
             lu_cplx: None,
             faccon: 1.0,
             last_error: vec![0.0; m],
+            f0: None,
         }
+    }
+
+    /// Gives `F(t, y)` at the current point, which the next step then starts from instead of
+    /// evaluating it (the caller evaluated the loop there anyway).
+    pub fn start_rate(&mut self, f0: &[f64]) {
+        self.f0 = Some(f0.to_vec());
     }
 
     /// Weighted RMS norm with the scales `atol_k + rtol max(|a_k|, |b_k|)`.
@@ -346,16 +355,22 @@ impl Radau {
             return Err(RadauError::StepLimit);
         }
         let m = self.m;
-        let mut f0 = vec![0.0; m];
-        self.stats.rhs += 1;
-        match sys.rhs(self.t, &self.y, &mut f0) {
-            Ok(()) => {}
-            Err(Failure::Stop) => return Err(RadauError::Stopped),
-            // Undefined at an accepted point: no step can start here.
-            Err(Failure::Undefined) => {
-                return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
+        let f0 = match self.f0.take() {
+            Some(f0) => f0,
+            None => {
+                let mut f0 = vec![0.0; m];
+                self.stats.rhs += 1;
+                match sys.rhs(self.t, &self.y, &mut f0) {
+                    Ok(()) => {}
+                    Err(Failure::Stop) => return Err(RadauError::Stopped),
+                    // Undefined at an accepted point: no step can start here.
+                    Err(Failure::Undefined) => {
+                        return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
+                    }
+                }
+                f0
             }
-        }
+        };
         if self.first {
             self.h = self.initial_step(&f0);
             self.first = false;

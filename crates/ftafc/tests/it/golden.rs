@@ -41,11 +41,11 @@ fn every_bundled_example_gives_the_same_trajectory_bytes() {
 }
 
 const GOLDEN: [u64; 8] = [
-    0x4323_030d_d1c1_8cf8,
-    0x6f07_f2c8_754f_9311,
-    0xa6f6_d806_8392_ea02,
-    0x4080_c838_b00e_6027,
-    0x1e0f_12c8_598f_c455,
+    0x99fe_5537_d2c0_51e4,
+    0x48d5_9862_0ec5_92b3,
+    0x6eb7_9f41_6104_b0a0,
+    0xd9ce_3ce3_6d84_42a5,
+    0xcf77_8423_d504_31c2,
     0x52ed_fc4c_5094_a557,
     0xa974_2373_d6dd_700b,
     0x9fbb_34bd_f55b_93ed,

@@ -20,13 +20,14 @@
 use super::{Form, Sample, plant_rates};
 use crate::controller::design::{Design, Direction};
 use crate::controller::engine::Tangent;
-use crate::controller::{ErrorEvaluation, Fault, Rebuild, rebuild_fn};
+use crate::controller::{Clock, ErrorEvaluation, Fault, Rebuild, rebuild_fn};
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
-use crate::scalar::MAX_ORDER;
+use crate::scalar::{MAX_ORDER, Scalar};
 #[cfg(feature = "diffsol")]
 use num_dual::Dual64;
 use num_dual::DualSVec;
+use std::cell::RefCell;
 
 const MAXN: usize = MAX_ORDER;
 const MAXDIM: usize = 2 * MAXN + 1;
@@ -38,7 +39,12 @@ pub struct ErrorLoop<'a, P: Plant, R: Reference> {
     reference: &'a R,
     n: usize,
     nussbaum: bool,
+    /// The last [`CLOCKS`] instants evaluated, and the slot the next one replaces.
+    clocks: RefCell<([Option<Clock>; CLOCKS], usize)>,
 }
+
+/// Instants remembered by [`ErrorLoop`]: the start and the three stage times of a step.
+const CLOCKS: usize = 4;
 
 impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     /// The loop of `design` around `plant` tracking `reference`.
@@ -49,6 +55,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
             reference,
             n: design.order(),
             nussbaum: design.direction() == Direction::Unknown,
+            clocks: RefCell::new(([None; CLOCKS], 0)),
         }
     }
 
@@ -61,6 +68,25 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         let mut yd = [0.0; MAXN + 1];
         self.reference.derivatives(t, &mut yd[..self.n + 1]);
         yd
+    }
+
+    /// The reference and performance function at `t`, from the last few instants asked for
+    /// when `t` is one of them: an implicit step evaluates the loop at the same stage times in
+    /// every Newton iteration.
+    fn clock(&self, t: f64) -> Result<Clock, Fault> {
+        let mut memo = self.clocks.borrow_mut();
+        let (slots, next) = &mut *memo;
+        if let Some(c) = slots
+            .iter()
+            .flatten()
+            .find(|c| c.t.to_bits() == t.to_bits())
+        {
+            return Ok(*c);
+        }
+        let c = self.design.clock(t, &self.yd(t)[..self.n + 1])?;
+        slots[*next] = Some(c);
+        *next = (*next + 1) % CLOCKS;
+        Ok(c)
     }
 
     /// The error coordinates `w` of the plant-coordinate state `y = [x, thetahat (, zeta)]`:
@@ -78,33 +104,30 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
 
     /// The plant-coordinate state `[x, thetahat (, zeta)]` of `w`.
     pub fn to_state(&self, t: f64, w: &[f64]) -> Result<Vec<f64>, Fault> {
-        let ev = self.eval(rebuild_fn::<f64>(self.n), t, w)?;
+        let mut ev = ErrorEvaluation::zero(self.n);
+        self.eval(rebuild_fn::<f64>(self.n), t, w, &mut ev)?;
         let mut y = w.to_vec();
         y[1..self.n].copy_from_slice(&ev.x()[1..self.n]);
         Ok(y)
     }
 
+    /// The controller at `(t, w)`, into `ev`.
     fn eval<D: Tangent>(
         &self,
         rb: Rebuild<D>,
         t: f64,
         w: &[D],
-    ) -> Result<ErrorEvaluation<D>, Fault> {
+        ev: &mut ErrorEvaluation<D>,
+    ) -> Result<(), Fault> {
         let n = self.n;
         let zeta = if self.nussbaum {
             w[2 * n]
         } else {
             D::from(0.0)
         };
-        self.design.evaluate_error_in(
-            rb,
-            t,
-            w[0],
-            &w[1..n],
-            &self.yd(t)[..n + 1],
-            &w[n..2 * n],
-            zeta,
-        )
+        let clock = self.clock(t)?;
+        self.design
+            .evaluate_error_in(rb, &clock, w[0], &w[1..n], &w[n..2 * n], zeta, ev)
     }
 
     /// `w' = F(t, w)` and `u`, over any scalar; `Err` where the controller or plant faults.
@@ -116,9 +139,22 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         dw: &mut [D],
     ) -> Result<D, Fault> {
         let n = self.n;
-        let ev = self.eval(rb, t, w)?;
+        let mut ev = ErrorEvaluation::zero(n);
+        self.eval(rb, t, w, &mut ev)?;
         let mut xdot = [D::from(0.0); MAXN];
         plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut xdot[..n])?;
+        self.rates(&ev, &xdot, dw)?;
+        Ok(ev.ev.u)
+    }
+
+    /// `w'` from the controller `ev` and the true plant derivatives `xdot` at the same point.
+    fn rates<D: Scalar>(
+        &self,
+        ev: &ErrorEvaluation<D>,
+        xdot: &[D; MAXN],
+        dw: &mut [D],
+    ) -> Result<(), Fault> {
+        let n = self.n;
         dw[0] = xdot[0];
         for i in 2..=n {
             dw[i - 1] = xdot[i - 1] - ev.alpha_dot(i - 1, &xdot[..i - 1]);
@@ -132,7 +168,27 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
                 what: "error dynamics",
             });
         }
-        Ok(ev.ev.u)
+        Ok(())
+    }
+
+    /// The output row at `(t, w)` and the evaluation it came from, with the plant derivatives
+    /// there.
+    fn sample_with(
+        &self,
+        t: f64,
+        w: &[f64],
+        ev: &mut ErrorEvaluation<f64>,
+        xdot: &mut [f64; MAXN],
+    ) -> Result<Sample, Fault> {
+        let n = self.n;
+        self.eval(rebuild_fn::<f64>(n), t, w, ev)?;
+        let mut s = Sample::from_evaluation(t, ev.yd()[0], ev.x(), &ev.ev);
+        s.theta[..n].copy_from_slice(&w[n..2 * n]);
+        if self.nussbaum {
+            s.zeta = w[2 * n];
+        }
+        plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut xdot[..n])?;
+        Ok(s)
     }
 
     /// Writes `F(t, w)` into `dw`; `Err` where the controller or the plant faults.
@@ -217,15 +273,13 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
         super::input_gain(self.plant, t, x, u)
     }
     fn sample(&self, t: f64, w: &[f64]) -> Result<Sample, Fault> {
-        let n = self.n;
-        let ev = self.eval(rebuild_fn::<f64>(n), t, w)?;
-        let mut s = Sample::from_evaluation(t, self.yd(t)[0], ev.x(), &ev.ev);
-        s.theta[..n].copy_from_slice(&w[n..2 * n]);
-        if self.nussbaum {
-            s.zeta = w[2 * n];
-        }
-        let mut dx = [0.0; MAXN];
-        plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut dx[..n])?;
-        Ok(s)
+        let mut ev = ErrorEvaluation::zero(self.n);
+        self.sample_with(t, w, &mut ev, &mut [0.0; MAXN])
+    }
+    fn sample_rate(&self, t: f64, w: &[f64], dw: &mut [f64]) -> Result<(Sample, bool), Fault> {
+        let mut ev = ErrorEvaluation::zero(self.n);
+        let mut xdot = [0.0; MAXN];
+        let s = self.sample_with(t, w, &mut ev, &mut xdot)?;
+        Ok((s, self.rates(&ev, &xdot, dw).is_ok()))
     }
 }

@@ -631,6 +631,13 @@ pub(crate) trait Form {
     fn scaled(&self, k: usize) -> bool;
     /// The output row at `(t, y)`, `Err` where the point is inadmissible.
     fn sample(&self, t: f64, y: &[f64]) -> Result<Sample, Fault>;
+    /// [`Form::sample`] and `F(t, y)` into `dy` (`true` where `F` is defined there), from one
+    /// evaluation where the form can: an accepted point is sampled, and the next step starts
+    /// from `F` at the same point.
+    fn sample_rate(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(Sample, bool), Fault> {
+        let s = self.sample(t, y)?;
+        Ok((s, self.rhs(t, y, dy).is_ok()))
+    }
     /// The plant's input gain `g_n = df_n/du` at `(t, x, u)`.
     fn input_gain(&self, t: f64, x: &[f64], u: f64) -> f64;
 }
@@ -928,6 +935,13 @@ trait Integrator {
     }
     /// Called after every accepted step (tolerance updates).
     fn accepted(&mut self) {}
+    /// Whether the next step can start from `F` at the current point given by the driver
+    /// ([`Integrator::start_rate`]).
+    fn takes_rate(&self) -> bool {
+        false
+    }
+    /// `F` at the current point, for the next step.
+    fn start_rate(&mut self, _f0: &[f64]) {}
 }
 
 struct RadauStepper<'s, 'f, 'o, F: Form> {
@@ -990,6 +1004,12 @@ impl<F: Form> Integrator for RadauStepper<'_, '_, '_, F> {
             .map(|(g, e)| g * e)
             .sum();
         Some(e.abs())
+    }
+    fn takes_rate(&self) -> bool {
+        true
+    }
+    fn start_rate(&mut self, f0: &[f64]) {
+        self.radau.start_rate(f0);
     }
     fn accepted(&mut self) {
         let j = self.sys.jacobians.get();
@@ -1170,6 +1190,7 @@ fn drive<F: Form>(
     d.extremes.observe(&last_ok, n, t0);
     d.samples.push(last_ok);
     let mut next_k = 1;
+    let mut f0 = vec![0.0; form.dim()];
     let mut breakpoint = if t0 > 0.0 && t0 < o.t_end {
         t0
     } else {
@@ -1221,7 +1242,18 @@ fn drive<F: Form>(
             }
             next_k += 1;
         }
-        match form.sample(t_new, &y_new) {
+        // The accepted point, and F there for the next step from the same evaluation.
+        let sampled = if integ.takes_rate() {
+            form.sample_rate(t_new, &y_new, &mut f0).map(|(s, ok)| {
+                if ok {
+                    integ.start_rate(&f0);
+                }
+                s
+            })
+        } else {
+            form.sample(t_new, &y_new)
+        };
+        match sampled {
             Ok(s) => {
                 d.extremes.observe(&s, n, t0);
                 last_ok = s;

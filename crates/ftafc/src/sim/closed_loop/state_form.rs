@@ -147,14 +147,16 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
         let mut z_rest = [0.0; MAXN];
         z_rest[..n - 1].copy_from_slice(&z[1..n]);
         let zeta = if self.nussbaum { out[2 * n] } else { 0.0 };
-        let ev = self.design.evaluate_error_in(
+        let clock = self.design.clock(t1, &yd[..n + 1])?;
+        let mut ev = crate::controller::ErrorEvaluation::zero(n);
+        self.design.evaluate_error_in(
             crate::controller::rebuild_fn::<f64>(n),
-            t1,
+            &clock,
             out[0],
             &z_rest[..n - 1],
-            &yd[..n + 1],
             &out[n..2 * n],
             zeta,
+            &mut ev,
         )?;
         out[1..n].copy_from_slice(&ev.x()[1..n]);
         Ok(())
