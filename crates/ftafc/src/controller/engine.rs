@@ -727,6 +727,7 @@ impl Tape {
     /// the states (rebuilt ones in error coordinates) into `x` and the gradient of every
     /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
     /// recursion, as the reference path does.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn run<T: Tangent>(
         &self,
         leaves: Leaves<'_, T>,

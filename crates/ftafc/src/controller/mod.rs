@@ -291,6 +291,9 @@ pub(crate) struct StepOut<D> {
     pub(crate) theta_dot: [D; MAXN],
     pub(crate) kz: D,
     pub(crate) e: D,
+    /// `S_j^T S_j` for `j = 1..i` (prefix products of the factorised fuzzy basis), which step
+    /// `i + 1` extends by one factor instead of forming again.
+    pub(crate) sts: [D; MAXN],
 }
 
 impl<D: Copy + From<f64>> StepOut<D> {
@@ -303,6 +306,7 @@ impl<D: Copy + From<f64>> StepOut<D> {
             theta_dot: [z; MAXN],
             kz: z,
             e: z,
+            sts: [z; MAXN],
         }
     }
 }
@@ -385,6 +389,7 @@ fn lift<D: Scalar, const M: usize>(
         out.alpha[k] = o.alpha[k].re;
         out.z[k] = o.z[k].re;
         out.theta_dot[k] = o.theta_dot[k].re;
+        out.sts[k] = o.sts[k].re;
     }
     out.kz = o.kz.re;
     out.e = o.e.re;
@@ -420,6 +425,7 @@ pub(crate) fn level1<D: Real>(
     out.alpha[0] = alpha1;
     out.z[0] = z1;
     out.theta_dot[0] = thdot1;
+    out.sts[0] = s1;
     Ok(())
 }
 
@@ -443,13 +449,10 @@ pub(crate) fn step<D: Real>(
     let kzi = barrier::k_z(k, xi, z);
     let rho = barrier::rho(k, xi, ap);
 
-    // S_j^T S_j for j = 1..i as prefix products of the factorised basis.
-    let mut sts = [D::from(0.0); MAXN];
-    let mut p = D::from(1.0);
-    for j in 0..i {
-        p *= d.fuzzy.factor(j, v.x[j]);
-        sts[j] = p;
-    }
+    // S_j^T S_j for j = 1..i as prefix products of the factorised basis: the lower steps
+    // formed them up to i - 1 (the values, with their derivatives in D, are the same).
+    let mut sts = lower.out.sts;
+    sts[i - 1] = sts[i - 2] * d.fuzzy.factor(i - 1, v.x[i - 1]);
 
     let half = 0.5;
     let mut bracket = D::from(0.0);
@@ -480,6 +483,7 @@ pub(crate) fn step<D: Real>(
     out.z[i - 1] = z;
     out.theta_dot[i - 1] = thdot;
     out.kz = kzi;
+    out.sts = sts;
     Ok(())
 }
 

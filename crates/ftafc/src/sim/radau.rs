@@ -241,8 +241,47 @@ pub(crate) struct Radau {
     faccon: f64,
     /// Local error estimate of the last accepted step (unscaled).
     pub last_error: Vec<f64>,
-    /// `F(t, y)` at the current point if the caller gave it ([`Radau::start_rate`]).
-    f0: Option<Vec<f64>>,
+    /// `F(t, y)` at the current point, and whether it is known (given by the caller,
+    /// [`Radau::start_rate`], or evaluated by the step).
+    f0: Vec<f64>,
+    f0_known: bool,
+    /// Buffers of one step, kept across steps (no allocation per step or iteration).
+    work: Work,
+}
+
+/// The working storage of a step: stage increments `Z`, their transform `W`, the stage
+/// rates, the Newton right-hand sides and the error estimate.
+struct Work {
+    z: [Vec<f64>; 3],
+    w: [Vec<f64>; 3],
+    fz: [Vec<f64>; 3],
+    dw: [Vec<f64>; 3],
+    yst: Vec<f64>,
+    dz: Vec<f64>,
+    r1: DVector<f64>,
+    r2: DVector<Complex<f64>>,
+    ez: Vec<f64>,
+    err: DVector<f64>,
+    y1: Vec<f64>,
+}
+
+impl Work {
+    fn new(m: usize) -> Work {
+        let v = || vec![0.0; m];
+        Work {
+            z: [v(), v(), v()],
+            w: [v(), v(), v()],
+            fz: [v(), v(), v()],
+            dw: [v(), v(), v()],
+            yst: v(),
+            dz: v(),
+            r1: DVector::zeros(m),
+            r2: DVector::zeros(m),
+            ez: v(),
+            err: DVector::zeros(m),
+            y1: v(),
+        }
+    }
 }
 
 /// Why a step could not be taken.
@@ -295,25 +334,22 @@ impl Radau {
             lu_cplx: None,
             faccon: 1.0,
             last_error: vec![0.0; m],
-            f0: None,
+            f0: vec![0.0; m],
+            f0_known: false,
+            work: Work::new(m),
         }
     }
 
     /// Gives `F(t, y)` at the current point, which the next step then starts from instead of
     /// evaluating it (the caller evaluated the loop there anyway).
     pub fn start_rate(&mut self, f0: &[f64]) {
-        self.f0 = Some(f0.to_vec());
+        self.f0.copy_from_slice(f0);
+        self.f0_known = true;
     }
 
     /// Weighted RMS norm with the scales `atol_k + rtol max(|a_k|, |b_k|)`.
     fn norm(&self, v: &[f64], ya: &[f64], yb: &[f64]) -> f64 {
-        let mut s = 0.0;
-        for k in 0..v.len() {
-            let sc = self.atol[k] + self.rtol * ya[k].abs().max(yb[k].abs());
-            let r = v[k] / sc;
-            s += r * r;
-        }
-        (s / v.len() as f64).sqrt()
+        norm(&self.atol, self.rtol, v, ya, yb)
     }
 
     fn initial_step(&self, f0: &[f64]) -> f64 {
@@ -355,24 +391,19 @@ impl Radau {
             return Err(RadauError::StepLimit);
         }
         let m = self.m;
-        let f0 = match self.f0.take() {
-            Some(f0) => f0,
-            None => {
-                let mut f0 = vec![0.0; m];
-                self.stats.rhs += 1;
-                match sys.rhs(self.t, &self.y, &mut f0) {
-                    Ok(()) => {}
-                    Err(Failure::Stop) => return Err(RadauError::Stopped),
-                    // Undefined at an accepted point: no step can start here.
-                    Err(Failure::Undefined) => {
-                        return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
-                    }
+        if !self.f0_known {
+            self.stats.rhs += 1;
+            match sys.rhs(self.t, &self.y, &mut self.f0) {
+                Ok(()) => self.f0_known = true,
+                Err(Failure::Stop) => return Err(RadauError::Stopped),
+                // Undefined at an accepted point: no step can start here.
+                Err(Failure::Undefined) => {
+                    return Err(RadauError::StepSizeUnderflow { t: self.t, h: 0.0 });
                 }
-                f0
             }
-        };
+        }
         if self.first {
-            self.h = self.initial_step(&f0);
+            self.h = self.initial_step(&self.f0);
             self.first = false;
         }
         let mut rejected_before = false;
@@ -404,34 +435,37 @@ impl Radau {
             if self.lu_h != Some(h) {
                 self.factor(h);
             }
-            let z = match self.newton(sys, h, &f0)? {
-                Some(z) => z,
-                None => {
-                    self.stats.newton_failures += 1;
-                    if !self.jac_fresh {
-                        // An old Jacobian: refresh it and try the same step again.
-                        self.jac_valid = false;
-                    } else {
-                        rejected_before = true;
-                        self.h = h * 0.5;
-                    }
-                    continue;
+            if !self.newton(sys, h)? {
+                self.stats.newton_failures += 1;
+                if !self.jac_fresh {
+                    // An old Jacobian: refresh it and try the same step again.
+                    self.jac_valid = false;
+                } else {
+                    rejected_before = true;
+                    self.h = h * 0.5;
                 }
-            };
-            let (err, en) = self.error(sys, h, &f0, &z, rejected_before)?;
+                continue;
+            }
+            let en = self.error(sys, h, rejected_before)?;
             let fac = (0.9 * en.max(1e-10).powf(-0.25)).clamp(0.2, 8.0);
             if en <= 1.0 {
-                let y_old = self.y.clone();
-                for k in 0..m {
-                    self.y[k] += z[2][k];
-                }
-                self.last_error = err;
-                self.prev = Some(LastStep {
-                    t0: self.t,
-                    h,
-                    y0: y_old,
-                    z,
+                let prev = self.prev.get_or_insert_with(|| LastStep {
+                    t0: 0.0,
+                    h: 0.0,
+                    y0: vec![0.0; m],
+                    z: [vec![0.0; m], vec![0.0; m], vec![0.0; m]],
                 });
+                prev.t0 = self.t;
+                prev.h = h;
+                prev.y0.copy_from_slice(&self.y);
+                for j in 0..3 {
+                    prev.z[j].copy_from_slice(&self.work.z[j]);
+                }
+                for k in 0..m {
+                    self.y[k] += self.work.z[2][k];
+                }
+                self.last_error.copy_from_slice(self.work.err.as_slice());
+                self.f0_known = false;
                 self.t = if landing { target } else { self.t + h };
                 self.stats.steps += 1;
                 let mut next = if rejected_before {
@@ -465,25 +499,21 @@ impl Radau {
         }
     }
 
-    /// Simplified Newton on `Z - h (A x I) F(y + Z) = 0` in the eigenbasis of `A`; `None` when
-    /// it does not converge (or `F` is undefined at an iterate).
-    fn newton<S: System>(
-        &mut self,
-        sys: &S,
-        h: f64,
-        f0: &[f64],
-    ) -> Result<Option<[Vec<f64>; 3]>, RadauError> {
+    /// Simplified Newton on `Z - h (A x I) F(y + Z) = 0` in the eigenbasis of `A`, leaving `Z`
+    /// in the work buffers; `false` when it does not converge (or `F` is undefined at an
+    /// iterate).
+    fn newton<S: System>(&mut self, sys: &S, h: f64) -> Result<bool, RadauError> {
         let m = self.m;
         let tab = &self.tab;
-        let mut z: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+        let wk = &mut self.work;
         // Starting values.
-        let mut g = vec![0.0; m];
         let mut custom = true;
-        for (j, zj) in z.iter_mut().enumerate() {
-            if sys.guess(self.t, &self.y, f0, tab.c[j] * h, &mut g) {
-                if g.iter().all(|v| v.is_finite()) {
+        for j in 0..3 {
+            wk.z[j].fill(0.0);
+            if sys.guess(self.t, &self.y, &self.f0, tab.c[j] * h, &mut wk.yst) {
+                if wk.yst.iter().all(|v| v.is_finite()) {
                     for k in 0..m {
-                        zj[k] = g[k] - self.y[k];
+                        wk.z[j][k] = wk.yst[k] - self.y[k];
                     }
                 }
             } else {
@@ -491,134 +521,136 @@ impl Radau {
             }
         }
         if !custom && let Some(p) = &self.prev {
-            for (j, zj) in z.iter_mut().enumerate() {
+            for j in 0..3 {
                 let tj = self.t + tab.c[j] * h;
-                let v = interpolate_step(p, &tab.c, tj);
+                interpolate_step(p, &tab.c, tj, &mut wk.z[j]);
                 for k in 0..m {
-                    zj[k] = v[k] - self.y[k];
+                    wk.z[j][k] -= self.y[k];
                 }
             }
-            if z.iter().flatten().any(|v| !v.is_finite()) {
-                z = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
+            if wk.z.iter().flatten().any(|v| !v.is_finite()) {
+                for zj in &mut wk.z {
+                    zj.fill(0.0);
+                }
             }
         }
         // W = (T^{-1} x I) Z.
-        let mut w: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
         for i in 0..3 {
             for k in 0..m {
-                w[i][k] = (0..3).map(|j| tab.ti[i][j] * z[j][k]).sum();
+                wk.w[i][k] = (0..3).map(|j| tab.ti[i][j] * wk.z[j][k]).sum();
             }
         }
         let (gh, ah, bh) = (tab.gamma / h, tab.alpha / h, tab.beta / h);
-        let mut fz: [Vec<f64>; 3] = [vec![0.0; m], vec![0.0; m], vec![0.0; m]];
-        let mut yst = vec![0.0; m];
         let mut faccon = self.faccon.max(f64::EPSILON).powf(0.8);
         let mut dyno_old = 0.0;
         let fnewt = self.newton_tol;
-        let mut r1 = DVector::<f64>::zeros(m);
-        let mut r2 = DVector::<Complex<f64>>::zeros(m);
+        let (Some(lu1), Some(lu2)) = (&self.lu_real, &self.lu_cplx) else {
+            return Ok(false);
+        };
         for iter in 0..NIT {
             self.stats.newton_iterations += 1;
             for j in 0..3 {
                 for k in 0..m {
-                    yst[k] = self.y[k] + z[j][k];
+                    wk.yst[k] = self.y[k] + wk.z[j][k];
                 }
                 let tj = self.t + tab.c[j] * h;
                 self.stats.rhs += 1;
-                match sys.rhs(tj, &yst, &mut fz[j]) {
+                match sys.rhs(tj, &wk.yst, &mut wk.fz[j]) {
                     Ok(()) => {}
                     Err(Failure::Stop) => return Err(RadauError::Stopped),
-                    Err(Failure::Undefined) => return Ok(None),
+                    Err(Failure::Undefined) => return Ok(false),
                 }
             }
             for k in 0..m {
-                let tf = |i: usize| (0..3).map(|j| tab.ti[i][j] * fz[j][k]).sum::<f64>();
-                r1[k] = tf(0) - gh * w[0][k];
-                let re = tf(1) - (ah * w[1][k] + bh * w[2][k]);
-                let im = tf(2) - (-bh * w[1][k] + ah * w[2][k]);
-                r2[k] = Complex::new(re, im);
+                let tf = |i: usize| (0..3).map(|j| tab.ti[i][j] * wk.fz[j][k]).sum::<f64>();
+                wk.r1[k] = tf(0) - gh * wk.w[0][k];
+                let re = tf(1) - (ah * wk.w[1][k] + bh * wk.w[2][k]);
+                let im = tf(2) - (-bh * wk.w[1][k] + ah * wk.w[2][k]);
+                wk.r2[k] = Complex::new(re, im);
             }
-            let d1 = self.lu_real.as_ref().and_then(|lu| lu.solve(&r1));
-            let d2 = self.lu_cplx.as_ref().and_then(|lu| lu.solve(&r2));
-            let (Some(d1), Some(d2)) = (d1, d2) else {
-                return Ok(None);
-            };
-            let dw = [
-                d1.as_slice().to_vec(),
-                d2.iter().map(|c| c.re).collect::<Vec<_>>(),
-                d2.iter().map(|c| c.im).collect::<Vec<_>>(),
-            ];
-            if dw.iter().flatten().any(|v| !v.is_finite()) {
-                return Ok(None);
+            if !lu1.solve_mut(&mut wk.r1) || !lu2.solve_mut(&mut wk.r2) {
+                return Ok(false);
+            }
+            for k in 0..m {
+                wk.dw[0][k] = wk.r1[k];
+                wk.dw[1][k] = wk.r2[k].re;
+                wk.dw[2][k] = wk.r2[k].im;
+            }
+            if wk.dw.iter().flatten().any(|v| !v.is_finite()) {
+                return Ok(false);
             }
             // Size of the update, in the tolerance norm of the stage increments.
-            let mut dz = vec![0.0; m];
             let mut dyno: f64 = 0.0;
             for i in 0..3 {
                 for k in 0..m {
-                    w[i][k] += dw[i][k];
-                    dz[k] = (0..3).map(|j| tab.t[i][j] * dw[j][k]).sum();
+                    wk.w[i][k] += wk.dw[i][k];
+                    wk.dz[k] = (0..3).map(|j| tab.t[i][j] * wk.dw[j][k]).sum();
                 }
-                dyno = dyno.max(self.norm(&dz, &self.y, &self.y));
+                dyno = dyno.max(norm(&self.atol, self.rtol, &wk.dz, &self.y, &self.y));
             }
             for i in 0..3 {
                 for k in 0..m {
-                    z[i][k] = (0..3).map(|j| tab.t[i][j] * w[j][k]).sum();
+                    wk.z[i][k] = (0..3).map(|j| tab.t[i][j] * wk.w[j][k]).sum();
                 }
             }
             if iter > 0 {
                 let theta = dyno / dyno_old;
                 if !(theta < 0.99) {
-                    return Ok(None);
+                    return Ok(false);
                 }
                 faccon = theta / (1.0 - theta);
             }
             dyno_old = dyno.max(f64::EPSILON);
             if faccon * dyno <= fnewt {
                 self.faccon = faccon;
-                return Ok(Some(z));
+                return Ok(true);
             }
         }
-        Ok(None)
+        Ok(false)
     }
 
     /// The embedded error estimate `(gamma/h I - J)^{-1} (f0 + sum e_j Z_j / (h gamma0))`
-    /// (unscaled) and its tolerance norm; Hairer's improved estimate after a rejection.
+    /// (unscaled, left in the work buffers) and its tolerance norm; Hairer's improved estimate
+    /// after a rejection.
     fn error<S: System>(
         &mut self,
         sys: &S,
         h: f64,
-        f0: &[f64],
-        z: &[Vec<f64>; 3],
         rejected_before: bool,
-    ) -> Result<(Vec<f64>, f64), RadauError> {
+    ) -> Result<f64, RadauError> {
         let m = self.m;
         let tab = &self.tab;
+        let wk = &mut self.work;
         let hg = h * tab.gamma0;
-        let ez: Vec<f64> = (0..m)
-            .map(|k| (tab.e[0] * z[0][k] + tab.e[1] * z[1][k] + tab.e[2] * z[2][k]) / hg)
-            .collect();
+        for k in 0..m {
+            wk.ez[k] = (tab.e[0] * wk.z[0][k] + tab.e[1] * wk.z[1][k] + tab.e[2] * wk.z[2][k]) / hg;
+        }
         let lu = self.lu_real.as_ref().expect("factorised before Newton");
-        let solve = |f: &[f64]| {
-            let raw = DVector::from_iterator(m, (0..m).map(|k| f[k] + ez[k]));
-            lu.solve(&raw)
-        };
-        let Some(mut err) = solve(f0) else {
-            return Ok((vec![f64::NAN; m], f64::INFINITY));
-        };
-        let y1: Vec<f64> = (0..m).map(|k| self.y[k] + z[2][k]).collect();
-        let mut en = self.norm(err.as_slice(), &self.y, &y1);
+        for k in 0..m {
+            wk.err[k] = self.f0[k] + wk.ez[k];
+        }
+        if !lu.solve_mut(&mut wk.err) {
+            wk.err.fill(f64::NAN);
+            return Ok(f64::INFINITY);
+        }
+        for k in 0..m {
+            wk.y1[k] = self.y[k] + wk.z[2][k];
+        }
+        let mut en = norm(&self.atol, self.rtol, wk.err.as_slice(), &self.y, &wk.y1);
         if en >= 1.0 && (self.stats.steps == 0 || rejected_before) {
-            let ye: Vec<f64> = (0..m).map(|k| self.y[k] + err[k]).collect();
-            let mut fe = vec![0.0; m];
+            // y + err and F there, in the stage buffers (rewritten by the next Newton).
+            for k in 0..m {
+                wk.yst[k] = self.y[k] + wk.err[k];
+            }
             self.stats.rhs += 1;
-            match sys.rhs(self.t, &ye, &mut fe) {
+            match sys.rhs(self.t, &wk.yst, &mut wk.fz[0]) {
                 Ok(()) => {
-                    let lu = self.lu_real.as_ref().expect("factorised");
-                    let raw = DVector::from_iterator(m, (0..m).map(|k| fe[k] + ez[k]));
-                    if let Some(e2) = lu.solve(&raw) {
-                        err = e2;
-                        en = self.norm(err.as_slice(), &self.y, &y1);
+                    for k in 0..m {
+                        wk.r1[k] = wk.fz[0][k] + wk.ez[k];
+                    }
+                    if lu.solve_mut(&mut wk.r1) {
+                        wk.err.copy_from(&wk.r1);
+                        en = norm(&self.atol, self.rtol, wk.err.as_slice(), &self.y, &wk.y1);
                     }
                 }
                 Err(Failure::Stop) => return Err(RadauError::Stopped),
@@ -628,14 +660,16 @@ impl Radau {
         if !en.is_finite() {
             en = f64::INFINITY;
         }
-        Ok((err.as_slice().to_vec(), en))
+        Ok(en)
     }
 
     /// The collocation polynomial of the last step at `t` (within that step).
     pub fn interpolate(&self, t: f64) -> Option<Vec<f64>> {
-        self.prev
-            .as_ref()
-            .map(|p| interpolate_step(p, &self.tab.c, t))
+        self.prev.as_ref().map(|p| {
+            let mut v = vec![0.0; self.m];
+            interpolate_step(p, &self.tab.c, t, &mut v);
+            v
+        })
     }
 
     /// Start and end of the last accepted step.
@@ -645,8 +679,19 @@ impl Radau {
     }
 }
 
-/// The collocation polynomial of step `p` at `t` (Lagrange form on `0, c1, c2, 1`).
-fn interpolate_step(p: &LastStep, c: &[f64; 3], t: f64) -> Vec<f64> {
+/// Weighted RMS norm of `v` with the scales `atol_k + rtol max(|a_k|, |b_k|)`.
+fn norm(atol: &[f64], rtol: f64, v: &[f64], ya: &[f64], yb: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for k in 0..v.len() {
+        let sc = atol[k] + rtol * ya[k].abs().max(yb[k].abs());
+        let r = v[k] / sc;
+        s += r * r;
+    }
+    (s / v.len() as f64).sqrt()
+}
+
+/// The collocation polynomial of step `p` at `t` (Lagrange form on `0, c1, c2, 1`), into `out`.
+fn interpolate_step(p: &LastStep, c: &[f64; 3], t: f64, out: &mut [f64]) {
     let s = (t - p.t0) / p.h;
     let nodes = [0.0, c[0], c[1], 1.0];
     let mut w = [0.0; 4];
@@ -659,9 +704,9 @@ fn interpolate_step(p: &LastStep, c: &[f64; 3], t: f64) -> Vec<f64> {
         }
         *wi = q;
     }
-    (0..p.y0.len())
-        .map(|k| p.y0[k] + w[1] * p.z[0][k] + w[2] * p.z[1][k] + w[3] * p.z[2][k])
-        .collect()
+    for (k, o) in out.iter_mut().enumerate() {
+        *o = p.y0[k] + w[1] * p.z[0][k] + w[2] * p.z[1][k] + w[3] * p.z[2][k];
+    }
 }
 
 #[cfg(test)]
@@ -744,13 +789,12 @@ mod tests {
             r.first = false;
             let h = 1.0 / steps as f64;
             for _ in 0..steps {
-                let mut f0 = [0.0];
-                Decay.rhs(r.t, &r.y, &mut f0).unwrap();
+                Decay.rhs(r.t, &r.y, &mut r.f0).unwrap();
                 Decay.jacobian(r.t, &r.y, &mut r.jac).unwrap();
                 r.factor(h);
                 r.faccon = 1.0;
-                let z = r.newton(&Decay, h, &f0).unwrap().unwrap();
-                r.y[0] += z[2][0];
+                assert!(r.newton(&Decay, h).unwrap());
+                r.y[0] += r.work.z[2][0];
                 r.t += h;
                 r.prev = None;
             }

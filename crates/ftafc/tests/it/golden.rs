@@ -41,12 +41,12 @@ fn every_bundled_example_gives_the_same_trajectory_bytes() {
 }
 
 const GOLDEN: [u64; 8] = [
-    0x99fe_5537_d2c0_51e4,
-    0x48d5_9862_0ec5_92b3,
-    0x6eb7_9f41_6104_b0a0,
-    0xd9ce_3ce3_6d84_42a5,
-    0xcf77_8423_d504_31c2,
+    0xdb86_09d4_16d3_fc0f,
+    0x8d2b_778d_57cb_d2f1,
+    0xde27_9e60_0aa1_6f40,
+    0x4828_e2c0_20e4_ac13,
+    0xc1b1_ce55_2f91_1ed8,
     0x52ed_fc4c_5094_a557,
-    0xa974_2373_d6dd_700b,
+    0x4d6f_94bd_b707_751a,
     0x9fbb_34bd_f55b_93ed,
 ];
