@@ -44,7 +44,7 @@ const MAXN: usize = MAX_ORDER;
 /// In error coordinates the local error of `u` is held to `U_TOLERANCE (atol + rtol |u|)`
 /// through the tolerances of the `z_i`. Measured at the default tolerances against error-form
 /// runs at rtol 1e-10 (Example 1) and 1e-9 (Example 2), the error of `u` after `T0` as a share of
-/// its range and the steps: 100 gives 1.6e-4 / 5.5e-5 in 1467 / 2009 steps; 1 gives
+/// its range and the steps: 100 gives 1.7e-4 / 6.1e-5 in 1468 / 2015 steps; 1 gives
 /// 2.1e-6 / 8.1e-7 in 3856 / 4435 steps; 1000 gives 9.2e-4 / 8.0e-4 in 984 / 1491 steps.
 pub const U_TOLERANCE: f64 = 100.0;
 
