@@ -118,7 +118,9 @@ pub struct Design {
 /// How the controller and its exact derivatives are computed (the results agree to rounding).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Evaluator {
-    /// The evaluation engine for orders where it is faster, nested dual numbers otherwise.
+    /// The evaluation engine for orders where it is faster, nested dual numbers otherwise: the
+    /// engine from order 3 on, and at order 2 for derivatives (the Jacobian) while the `f64`
+    /// values take the nested numbers.
     #[default]
     Auto,
     /// Nested num-dual gradients, one layer per step: the reference path.
