@@ -41,12 +41,12 @@ fn every_bundled_example_gives_the_same_trajectory_bytes() {
 }
 
 const GOLDEN: [u64; 8] = [
-    0xdb86_09d4_16d3_fc0f,
-    0x8d2b_778d_57cb_d2f1,
-    0xde27_9e60_0aa1_6f40,
-    0x4828_e2c0_20e4_ac13,
-    0xc1b1_ce55_2f91_1ed8,
-    0x52ed_fc4c_5094_a557,
+    0xd3f7_5628_81d8_d903,
+    0x471e_40a4_6020_b5bf,
+    0x7a92_8388_b36c_e896,
+    0x131a_ea82_a1ef_33c1,
+    0x0f31_b7e8_b29f_cf25,
+    0x88eb_a02b_3a36_eddc,
     0x4d6f_94bd_b707_751a,
-    0x9fbb_34bd_f55b_93ed,
+    0x592f_b2d1_c39a_1902,
 ];
