@@ -44,6 +44,10 @@ pub trait Real:
     /// The constant shift of the exponents of fuzzy dimension `k` at `x`
     /// ([`FuzzyBasis::shift`]): a value, not differentiated.
     fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
+    /// The factor `r_k(x)` of `S^T S` ([`FuzzyBasis::factor`]): a number takes the two
+    /// exponentials of [`FuzzyBasis::factor_by_ratios`] (whose nearest centre is a value's
+    /// choice), the symbol records one per centre.
+    fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
     /// The admissibility check `|v| < bound` of SPEC §5 ([`controller::Guard`]).
     fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault>;
 }
@@ -60,6 +64,9 @@ impl<T: Scalar> Real for T {
     }
     fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
         T::from(basis.shift(k, x.re()))
+    }
+    fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
+        basis.factor_by_ratios(k, x)
     }
     fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault> {
         g.check(v.re(), bound.re())

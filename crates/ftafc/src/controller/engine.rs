@@ -346,6 +346,9 @@ impl Real for Sym<'_> {
             Sym::N(..) => x.un(Un::Shift(k as u8), |_| unreachable!()),
         }
     }
+    fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
+        basis.factor_direct(k, x)
+    }
     fn guard(g: Guard, v: Self, bound: Self) -> Result<(), Fault> {
         if let (Sym::C(a), Sym::C(b)) = (v, bound) {
             return g.check(a, b);

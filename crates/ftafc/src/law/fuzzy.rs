@@ -5,20 +5,45 @@
 //! Only `S_i^T S_i` enters the controller; for a tensor grid it factorises exactly as
 //! `S_i^T S_i = prod_{k<=i} r_k(x_k)`, `r_k = (sum_m g_km^2) / (sum_m g_km)^2`.
 
-use crate::scalar::Real;
+use crate::scalar::{Real, Scalar};
 
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FuzzyBasis {
     centers: Vec<Vec<f64>>,
     widths: Vec<f64>,
+    /// The spacing of dimension `k` where its centres lie on a uniform grid (then
+    /// [`FuzzyBasis::factor`] needs two exponentials, not one per centre).
+    spacing: Vec<Option<f64>>,
+}
+
+/// Per dimension, the spacing `h` of its centres if they are the grid `c_0 + m h` (to the
+/// rounding of computing that grid, so `uniform`'s layout and the same centres given
+/// explicitly agree), for [`FuzzyBasis::factor_by_ratios`].
+fn spacings(centers: &[Vec<f64>]) -> Vec<Option<f64>> {
+    centers
+        .iter()
+        .map(|c| {
+            let p = c.len();
+            if p < 2 {
+                return None;
+            }
+            let h = (c[p - 1] - c[0]) / (p - 1) as f64;
+            let tol = 8.0 * f64::EPSILON * c[0].abs().max(c[p - 1].abs());
+            let on_grid = c
+                .iter()
+                .enumerate()
+                .all(|(m, &cm)| (cm - (c[0] + m as f64 * h)).abs() <= tol);
+            (h > 0.0 && h.is_finite() && on_grid).then_some(h)
+        })
+        .collect()
 }
 
 impl FuzzyBasis {
     /// SPEC §3 defaults: `p` centres `linspace(-k_ck, k_ck, p)`, width `2 k_ck / (p - 1)`.
     /// With `p = 1` the single centre is 0 and the width `k_ck`.
     pub fn uniform(k_c: &[f64], p: usize) -> Self {
-        let centers = k_c
+        let centers: Vec<Vec<f64>> = k_c
             .iter()
             .map(|&k| {
                 if p == 1 {
@@ -34,12 +59,22 @@ impl FuzzyBasis {
             .iter()
             .map(|&k| if p == 1 { k } else { 2.0 * k / (p - 1) as f64 })
             .collect();
-        FuzzyBasis { centers, widths }
+        let spacing = spacings(&centers);
+        FuzzyBasis {
+            centers,
+            widths,
+            spacing,
+        }
     }
 
     /// Explicit centres and widths per state dimension (checked by [`crate::controller::design::DesignBuilder`]).
     pub fn explicit(centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
-        FuzzyBasis { centers, widths }
+        let spacing = spacings(&centers);
+        FuzzyBasis {
+            centers,
+            widths,
+            spacing,
+        }
     }
 
     /// Centres of dimension `k` (0-based).
@@ -57,11 +92,17 @@ impl FuzzyBasis {
         self.centers.len()
     }
 
-    /// Factor `r_k(x_k) = (sum_m g_km^2) / (sum_m g_km)^2` of dimension `k` (0-based). The
-    /// exponents are shifted by the largest one ([`FuzzyBasis::shift`], a constant, so
-    /// derivatives stay exact), which keeps the ratio finite however far `x_k` lies from the
-    /// centres.
+    /// Factor `r_k(x_k) = (sum_m g_km^2) / (sum_m g_km)^2` of dimension `k` (0-based), by
+    /// [`FuzzyBasis::factor_direct`] or, for numbers on a uniform grid, by
+    /// [`FuzzyBasis::factor_by_ratios`] ([`Real::fuzzy_factor`] chooses).
     pub fn factor<D: Real>(&self, k: usize, x: D) -> D {
+        D::fuzzy_factor(self, k, x)
+    }
+
+    /// [`FuzzyBasis::factor`] from one exponential per centre. The exponents are shifted by the
+    /// largest one ([`FuzzyBasis::shift`], a constant, so derivatives stay exact), which keeps
+    /// the ratio finite however far `x_k` lies from the centres.
+    pub fn factor_direct<D: Real>(&self, k: usize, x: D) -> D {
         let w2 = self.widths[k] * self.widths[k];
         let shift = D::fuzzy_shift(self, k, x);
         let mut s1 = D::from(0.0);
@@ -71,6 +112,49 @@ impl FuzzyBasis {
             let g = (-(d * d) / w2 - shift).exp();
             s1 += g;
             s2 += g * g;
+        }
+        s2 / (s1 * s1)
+    }
+
+    /// [`FuzzyBasis::factor`] on a uniform grid (spacing `h`) from two exponentials. `r_k` does
+    /// not change when every `g_km` is multiplied by the same number, so the centre `m0` nearest
+    /// `x` gets `g = 1` and its neighbours the products of the ratios
+    /// `g_{m+1} / g_m = exp((2 (x - c_m) h - h^2) / w^2)`, of which each is the last times the
+    /// constant `exp(-2 h^2 / w^2)` (downwards the same with `-h`). Every `g` is at most about 1
+    /// and underflows to 0 far from `x`, as the shifted exponentials do; derivatives are
+    /// those of the same function. Falls back to [`FuzzyBasis::factor_direct`] off a uniform grid.
+    pub fn factor_by_ratios<D: Scalar>(&self, k: usize, x: D) -> D {
+        let Some(h) = self.spacing[k] else {
+            return self.factor_direct(k, x);
+        };
+        let c = &self.centers[k];
+        let p = c.len();
+        let w2 = self.widths[k] * self.widths[k];
+        let nearest = ((x.re() - c[0]) / h).round();
+        // A NaN `x` lands on 0 and stays NaN through `d`.
+        let m0 = if nearest >= (p - 1) as f64 {
+            p - 1
+        } else if nearest > 0.0 {
+            nearest as usize
+        } else {
+            0
+        };
+        let d = x - c[m0];
+        let step = (-2.0 * h * h / w2).exp();
+        let mut s1 = D::one();
+        let mut s2 = D::one();
+        for (dir, count) in [(1.0, p - 1 - m0), (-1.0, m0)] {
+            if count == 0 {
+                continue;
+            }
+            let mut ratio = ((d * (2.0 * dir * h) - h * h) / w2).exp();
+            let mut g = D::one();
+            for _ in 0..count {
+                g *= ratio;
+                s1 += g;
+                s2 += g * g;
+                ratio *= step;
+            }
         }
         s2 / (s1 * s1)
     }
@@ -157,6 +241,36 @@ mod tests {
             let b = basis.sts_brute_force(&x);
             assert!((a - b).abs() < 1e-13 * b);
         }
+    }
+
+    #[test]
+    fn ratios_agree_with_one_exponential_per_centre_with_their_derivatives() {
+        use num_dual::Dual2_64;
+        for p in [1, 2, 3, 5, 8] {
+            let basis = FuzzyBasis::uniform(&[3.2, 1.5], p);
+            for k in 0..2 {
+                for i in -60..=60 {
+                    let x = f64::from(i) * 0.0731 * basis.width(k).max(0.5);
+                    let a = basis.factor_by_ratios(k, Dual2_64::from_re(x).derivative());
+                    let b = basis.factor_direct(k, Dual2_64::from_re(x).derivative());
+                    for (u, v) in [(a.re, b.re), (a.v1, b.v1), (a.v2, b.v2)] {
+                        assert!(
+                            (u - v).abs() <= 1e-12 * (1.0 + v.abs()),
+                            "p={p} k={k} x={x}: {u} vs {v}"
+                        );
+                    }
+                }
+            }
+        }
+        // Far outside and at the edges: finite, and the same limit.
+        let basis = FuzzyBasis::uniform(&[1.0], 5);
+        for x in [-1e3, -1.0, 1.0, 1e3] {
+            let a: f64 = basis.factor_by_ratios(0, x);
+            let b: f64 = basis.factor_direct(0, x);
+            assert!((a - b).abs() <= 1e-14 && a.is_finite(), "{x}: {a} vs {b}");
+        }
+        let nan: f64 = basis.factor_by_ratios(0, f64::NAN);
+        assert!(nan.is_nan());
     }
 
     #[test]

@@ -41,12 +41,12 @@ fn every_bundled_example_gives_the_same_trajectory_bytes() {
 }
 
 const GOLDEN: [u64; 8] = [
-    0xd3f7_5628_81d8_d903,
-    0x471e_40a4_6020_b5bf,
-    0x7a92_8388_b36c_e896,
-    0x131a_ea82_a1ef_33c1,
-    0x0f31_b7e8_b29f_cf25,
-    0x88eb_a02b_3a36_eddc,
-    0x4d6f_94bd_b707_751a,
-    0x592f_b2d1_c39a_1902,
+    0xacc7_b314_a34a_2568,
+    0xbd86_384d_00b8_c9be,
+    0x787d_22fd_0f91_6d8f,
+    0xbb16_142e_6027_0aac,
+    0xac9f_ce14_6701_cff1,
+    0xb23e_7a19_d706_3bcf,
+    0x3c80_6fab_5aa5_c56d,
+    0x6bad_8bc7_b3e8_80e1,
 ];

@@ -43,10 +43,14 @@ const MAXN: usize = MAX_ORDER;
 
 /// In error coordinates the local error of `u` is held to `U_TOLERANCE (atol + rtol |u|)`
 /// through the tolerances of the `z_i`. Measured at the default tolerances against error-form
-/// runs at rtol 1e-10 (Example 1) and 1e-9 (Example 2), the error of `u` after `T0` as a share of
-/// its range and the steps: 100 gives 1.7e-4 / 6.1e-5 in 1468 / 2015 steps; 1 gives
-/// 2.1e-6 / 8.1e-7 in 3856 / 4435 steps; 1000 gives 9.2e-4 / 8.0e-4 in 984 / 1491 steps.
-pub const U_TOLERANCE: f64 = 100.0;
+/// runs at rtol 1e-10 (Example 1) and 1e-9 (Example 2), the largest error of `u` after `T0` over
+/// every row as a share of its range, and the steps: 300 gives 2.9e-4 / 1.3e-4 in 1058 / 1033
+/// steps (99 % of the rows within 7.8e-5 / 9.1e-5); 200 gives 2.2e-4 / 8.7e-5 in 1143 / 1143;
+/// 100 gives 6.5e-5 / 1.4e-4 in 1370 / 1376. The third-order example: 7.6e-4 at 300 and 7.0e-4 at
+/// 100, from single rows inside long steps (99 % within 2.3e-4 and 1.4e-4). Before Newton's
+/// first ratio stopped counting as divergence (see the integrator), 1000 had given 9.2e-4 /
+/// 8.0e-4.
+pub const U_TOLERANCE: f64 = 300.0;
 
 /// Most output rows a run may have (`t_end / output_step`).
 pub const MAX_ROWS: f64 = 1e8;
