@@ -96,7 +96,9 @@ def test_simulate_releases_the_gil(example1):
     """While one thread runs a long simulation, another Python thread keeps counting."""
     import time
 
-    long = example1.with_values({"simulation.t_end": 400.0})
+    # Long enough that the edges of the call (two switch intervals) are small against the run:
+    # 1200 s of Example 1 take about 0.5 s on the development machine.
+    long = example1.with_values({"simulation.t_end": 1200.0})
     counter = [0]
     stop = threading.Event()
 
@@ -131,7 +133,8 @@ def test_simulate_releases_the_gil(example1):
         stop.set()
         t.join()
     wall = seen["result"].summary["wall_time_s"]
-    assert seen["result"].completed and wall > 0.2
+    # The bound below separates the two cases once 0.2 * wall > 0.01 s.
+    assert seen["result"].completed and wall > 0.1, f"run too short to judge: {wall:.3f} s"
     moved = seen["after"] - seen["before"]
     # Holding the GIL for the whole run, the counter could move only in the switch intervals
     # (5 ms) at the call's edges: rate * 0.01 at most. Released, it counts through the run.
