@@ -12,18 +12,20 @@ use crate::scalar::{Real, Scalar};
 pub struct FuzzyBasis {
     centers: Vec<Vec<f64>>,
     widths: Vec<f64>,
-    /// The spacing of dimension `k` where its centres lie on a uniform grid (then
-    /// [`FuzzyBasis::factor`] needs two exponentials, not one per centre).
-    spacing: Vec<Option<f64>>,
+    /// Where the centres of dimension `k` lie on a uniform grid: its spacing `h` and the
+    /// constant `exp(-2 h^2 / w^2)` of [`FuzzyBasis::factor_by_ratios`] (which then needs two
+    /// exponentials, not one per centre).
+    spacing: Vec<Option<(f64, f64)>>,
 }
 
 /// Per dimension, the spacing `h` of its centres if they are the grid `c_0 + m h` (to the
 /// rounding of computing that grid, so `uniform`'s layout and the same centres given
-/// explicitly agree), for [`FuzzyBasis::factor_by_ratios`].
-fn spacings(centers: &[Vec<f64>]) -> Vec<Option<f64>> {
+/// explicitly agree), with `exp(-2 h^2 / w^2)`, for [`FuzzyBasis::factor_by_ratios`].
+fn spacings(centers: &[Vec<f64>], widths: &[f64]) -> Vec<Option<(f64, f64)>> {
     centers
         .iter()
-        .map(|c| {
+        .zip(widths)
+        .map(|(c, &w)| {
             let p = c.len();
             if p < 2 {
                 return None;
@@ -34,7 +36,7 @@ fn spacings(centers: &[Vec<f64>]) -> Vec<Option<f64>> {
                 .iter()
                 .enumerate()
                 .all(|(m, &cm)| (cm - (c[0] + m as f64 * h)).abs() <= tol);
-            (h > 0.0 && h.is_finite() && on_grid).then_some(h)
+            (h > 0.0 && h.is_finite() && on_grid).then(|| (h, (-2.0 * h * h / (w * w)).exp()))
         })
         .collect()
 }
@@ -55,11 +57,11 @@ impl FuzzyBasis {
                 }
             })
             .collect();
-        let widths = k_c
+        let widths: Vec<f64> = k_c
             .iter()
             .map(|&k| if p == 1 { k } else { 2.0 * k / (p - 1) as f64 })
             .collect();
-        let spacing = spacings(&centers);
+        let spacing = spacings(&centers, &widths);
         FuzzyBasis {
             centers,
             widths,
@@ -69,7 +71,7 @@ impl FuzzyBasis {
 
     /// Explicit centres and widths per state dimension (checked by [`crate::controller::design::DesignBuilder`]).
     pub fn explicit(centers: Vec<Vec<f64>>, widths: Vec<f64>) -> Self {
-        let spacing = spacings(&centers);
+        let spacing = spacings(&centers, &widths);
         FuzzyBasis {
             centers,
             widths,
@@ -124,7 +126,7 @@ impl FuzzyBasis {
     /// and underflows to 0 far from `x`, as the shifted exponentials do; derivatives are
     /// those of the same function. Falls back to [`FuzzyBasis::factor_direct`] off a uniform grid.
     pub fn factor_by_ratios<D: Scalar>(&self, k: usize, x: D) -> D {
-        let Some(h) = self.spacing[k] else {
+        let Some((h, step)) = self.spacing[k] else {
             return self.factor_direct(k, x);
         };
         let c = &self.centers[k];
@@ -140,7 +142,6 @@ impl FuzzyBasis {
             0
         };
         let d = x - c[m0];
-        let step = (-2.0 * h * h / w2).exp();
         let mut s1 = D::one();
         let mut s2 = D::one();
         for (dir, count) in [(1.0, p - 1 - m0), (-1.0, m0)] {

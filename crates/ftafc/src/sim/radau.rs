@@ -295,14 +295,14 @@ pub(crate) enum RadauError {
 /// Newton iterations per attempt (RADAU5's default).
 ///
 /// Divergence is judged from the second ratio of successive corrections on, not the first
-/// (which RADAU5 judges too). In error coordinates a slow component driven by a fast one through
+/// (RADAU5 judges the first too). In error coordinates a slow component driven by a fast one through
 /// a large gain answers the fast one's first correction only in the second correction, which
 /// can then be the larger although the iteration contracts by about 1e-2 per step. In Example 2
 /// after T0, `thetahat_1'` moves with `x_1` by `d thetahat_1'/d x_1` ~ 3e4, and the manifold of
 /// `z_2` moves with `x_1` by 7.5e5 units of its tolerance per unit of `x_1`'s. Judged as
 /// divergence, that first ratio halved the step again and again: 688 false alarms in 2015 steps
 /// whose error estimates had a median of 0.1. Not judged, the example takes 1379 steps with a
-/// median error estimate of 0.47 and one divergence. A truly diverging iteration is still
+/// median error estimate of 0.47 and one divergence (at `U_TOLERANCE` 100, the value then). A truly diverging iteration is still
 /// stopped by the later ratios, by the iteration limit and by any point where `F` is
 /// undefined.
 const NIT: usize = 7;
