@@ -97,7 +97,7 @@ def test_simulate_releases_the_gil(example1):
     import time
 
     # Long enough that the edges of the call (two switch intervals) are small against the run:
-    # 1200 s of Example 1 take about 0.5 s on the development machine.
+    # 400 s of Example 1 took 0.18 s in a CI run, 1200 s took 1.06 s on a loaded machine.
     long = example1.with_values({"simulation.t_end": 1200.0})
     counter = [0]
     stop = threading.Event()
