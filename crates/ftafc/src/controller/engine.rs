@@ -638,6 +638,7 @@ impl Tape {
             }
             let sl = |a: u32| slot[a as usize];
             let ins = |op, k, a, b| Instr { op, k, a, b };
+            let act = |a: u32| active[sl(a) as usize];
             let (ins, act) = match *node {
                 Node::Un(op, a) => {
                     let (op, k) = match op {
@@ -647,10 +648,7 @@ impl Tape {
                         Un::AtanhOver(k) => (Op::AtanhOver, k),
                         Un::Shift(k) => (Op::Shift, k),
                     };
-                    (
-                        ins(op, k, sl(a), sl(a)),
-                        op != Op::Shift && active[sl(a) as usize],
-                    )
+                    (ins(op, k, sl(a), sl(a)), op != Op::Shift && act(a))
                 }
                 Node::Bin(op, a, b) => {
                     let op = match op {
@@ -659,10 +657,7 @@ impl Tape {
                         Bin::Mul => Op::Mul,
                         Bin::Div => Op::Div,
                     };
-                    (
-                        ins(op, 0, sl(a), sl(b)),
-                        active[sl(a) as usize] || active[sl(b) as usize],
-                    )
+                    (ins(op, 0, sl(a), sl(b)), act(a) || act(b))
                 }
                 Node::X(k, a) => (ins(Op::X, k, sl(a), sl(a)), true),
                 Node::Dz(k, a) => (ins(Op::Dz, k, sl(a), sl(a)), false),
@@ -730,6 +725,7 @@ impl Tape {
     /// the states (rebuilt ones in error coordinates) into `x` and the gradient of every
     /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
     /// recursion, as the reference path does.
+    ///
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn run<T: Tangent>(
         &self,
@@ -752,12 +748,18 @@ impl Tape {
                 tans.clear();
                 tans.resize(self.slots * k, 0.0);
             }
-            self.values(leaves, yd, mu, th, vals);
+            // The number of directions as a constant of the pass, so its loops unroll.
+            macro_rules! directions {
+                ($($k:literal),+) => {
+                    match T::K {
+                        $($k => self.pass::<T, $k>(leaves, yd, mu, th, vals, tans),)+
+                        k => unreachable!("{k} tangent directions: at most 2 MAX_ORDER + 1"),
+                    }
+                };
+            }
+            directions!(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11);
             for &(g, a, b) in &self.guards {
                 g.check(vals[a as usize], vals[b as usize])?;
-            }
-            if k > 0 {
-                self.tangents(leaves, th, vals, tans, k);
             }
             let get = |s: u32| {
                 T::build(
@@ -854,6 +856,8 @@ impl Tape {
             .collect()
     }
 
+    /// The values of every slot into `v`.
+    #[cfg(test)]
     fn values<T: Tangent>(
         &self,
         leaves: Leaves<'_, T>,
@@ -862,23 +866,54 @@ impl Tape {
         th: &[T],
         v: &mut [f64],
     ) {
+        self.pass::<T, 0>(leaves, yd, mu, th, v, &mut []);
+    }
+
+    /// One pass over the instructions: the value of every slot into `v` and, for `K > 0`, the
+    /// `K` tangent directions of every active slot into the rows of `t`, forward mode (the
+    /// values and tangents of one instruction together, so each instruction is decoded once).
+    fn pass<T: Tangent, const K: usize>(
+        &self,
+        leaves: Leaves<'_, T>,
+        yd: &[f64],
+        mu: &[f64],
+        th: &[T],
+        v: &mut [f64],
+        t: &mut [f64],
+    ) {
+        let rows: &mut [[f64; K]] = if K == 0 {
+            &mut []
+        } else {
+            t.as_chunks_mut::<K>().0
+        };
+        assert!(v.len() == self.slots && (K == 0 || rows.len() == self.slots));
         for &(s, c) in &self.consts {
             v[s as usize] = c;
         }
         for &(s, inp) in &self.inputs {
-            v[s as usize] = match inp {
-                Input::X1 => match leaves {
-                    Leaves::State(x) => x[0].re(),
-                    Leaves::Error(x1, _) => x1.re(),
-                },
-                Input::Yd(j) => yd[j as usize],
-                Input::Mu(j) => mu[j as usize],
-                Input::Th(j) => th[j as usize - 1].re(),
+            let leaf = match inp {
+                Input::X1 => Some(match leaves {
+                    Leaves::State(x) => x[0],
+                    Leaves::Error(x1, _) => x1,
+                }),
+                Input::Th(j) => Some(th[j as usize - 1]),
+                _ => None,
             };
+            v[s as usize] = match (inp, leaf) {
+                (_, Some(l)) => l.re(),
+                (Input::Yd(j), _) => yd[j as usize],
+                (Input::Mu(j), _) => mu[j as usize],
+                _ => unreachable!("x_1 and thetahat are leaves"),
+            };
+            if let (Some(l), false) = (leaf, K == 0) {
+                l.tangent(&mut rows[s as usize]);
+            }
         }
         let first = self.first as usize;
         assert_eq!(v.len(), first + self.code.len());
+        let mut seed = [0.0; K];
         for (k, ins) in self.code.iter().enumerate() {
+            let me = first + k;
             let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
             let val = match ins.op {
                 Op::Add => a + b,
@@ -904,84 +939,48 @@ impl Tape {
                     }
                 },
             };
-            v[first + k] = val;
-        }
-    }
-
-    fn tangents<T: Tangent>(
-        &self,
-        leaves: Leaves<'_, T>,
-        th: &[T],
-        v: &[f64],
-        t: &mut [f64],
-        k: usize,
-    ) {
-        assert!(v.len() == self.slots && t.len() == self.slots * k);
-        for &(s, inp) in &self.inputs {
-            let dst = &mut t[s as usize * k..(s as usize + 1) * k];
-            match inp {
-                Input::X1 => match leaves {
-                    Leaves::State(x) => x[0].tangent(dst),
-                    Leaves::Error(x1, _) => x1.tangent(dst),
-                },
-                Input::Th(j) => th[j as usize - 1].tangent(dst),
-                _ => {}
-            }
-        }
-        let first = self.first as usize;
-        let mut seed = [0.0; 16];
-        for (idx, ins) in self.code.iter().enumerate() {
-            let me = first + idx;
-            if !self.active[me] {
+            v[me] = val;
+            if K == 0 || !self.active[me] {
                 continue;
             }
-            let (lo, hi) = t.split_at_mut(me * k);
-            let dst = &mut hi[..k];
-            let ta = |s: u32| &lo[s as usize * k..(s as usize + 1) * k];
-            let (va, vb) = (v[ins.a as usize], v[ins.b as usize]);
-            let (da, db) = (ta(ins.a), ta(ins.b));
+            let (lo, hi) = rows.split_at_mut(me);
+            let dst = &mut hi[0];
+            let (da, db) = (&lo[ins.a as usize], &lo[ins.b as usize]);
             match ins.op {
                 Op::Add => {
-                    for c in 0..k {
+                    for c in 0..K {
                         dst[c] = da[c] + db[c];
                     }
                 }
                 Op::Sub => {
-                    for c in 0..k {
+                    for c in 0..K {
                         dst[c] = da[c] - db[c];
                     }
                 }
                 Op::Mul => {
-                    for c in 0..k {
-                        dst[c] = da[c] * vb + va * db[c];
+                    for c in 0..K {
+                        dst[c] = da[c] * b + a * db[c];
                     }
                 }
                 Op::Div => {
-                    let inv = 1.0 / vb;
-                    let q = v[me];
-                    for c in 0..k {
-                        dst[c] = (da[c] - q * db[c]) * inv;
+                    let inv = 1.0 / b;
+                    for c in 0..K {
+                        dst[c] = (da[c] - val * db[c]) * inv;
                     }
                 }
-                Op::X => {
-                    let s = &mut seed[..k];
-                    match leaves {
-                        Leaves::State(x) => {
-                            x[ins.k as usize - 1].tangent(s);
-                            dst.copy_from_slice(s);
-                        }
-                        Leaves::Error(_, z) => {
-                            z[ins.k as usize - 1].tangent(s);
-                            for c in 0..k {
-                                dst[c] = da[c] + s[c];
-                            }
+                Op::X => match leaves {
+                    Leaves::State(x) => x[ins.k as usize - 1].tangent(dst),
+                    Leaves::Error(_, z) => {
+                        z[ins.k as usize - 1].tangent(&mut seed);
+                        for c in 0..K {
+                            dst[c] = da[c] + seed[c];
                         }
                     }
-                }
+                },
                 Op::Dz => {}
                 op => {
-                    let f = unary_derivative(op, ins.k, va, v[me]);
-                    for c in 0..k {
+                    let f = unary_derivative(op, ins.k, a, val);
+                    for c in 0..K {
                         dst[c] = f * da[c];
                     }
                 }
