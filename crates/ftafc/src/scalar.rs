@@ -101,3 +101,178 @@ pub(crate) mod seed {
         }
     }
 }
+
+/// A value with its gradient in `N` directions, dense: `re + sum_k g_k eps_k`. What the
+/// innermost level of an `f64` evaluation is lifted into ([`crate::controller`]'s `lift`):
+/// the same first-order arithmetic as num-dual's `DualSVec<f64, N>` (the same formulas, in
+/// the same order), without its optional derivative, whose test at every operation cost more
+/// than the arithmetic at these sizes. Written here because no crate offers a dense
+/// fixed-size gradient number that plugs into the controller's generic steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grad<const N: usize> {
+    /// The value.
+    pub re: f64,
+    /// The gradient.
+    pub g: [f64; N],
+}
+
+impl<const N: usize> Grad<N> {
+    /// `re` moving along direction `k`.
+    pub fn seed(re: f64, k: usize) -> Self {
+        let mut g = [0.0; N];
+        g[k] = 1.0;
+        Grad { re, g }
+    }
+
+    /// The chain rule: `f(self)` from `f0 = f(re)` and `f1 = f'(re)`.
+    fn chain(&self, f0: f64, f1: f64) -> Self {
+        Grad {
+            re: f0,
+            g: self.g.map(|d| d * f1),
+        }
+    }
+}
+
+impl<const N: usize> From<f64> for Grad<N> {
+    fn from(re: f64) -> Self {
+        Grad { re, g: [0.0; N] }
+    }
+}
+
+mod grad_ops {
+    use super::Grad;
+    use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub};
+
+    impl<const N: usize> Add for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn add(self, o: Self) -> Self {
+            Grad {
+                re: self.re + o.re,
+                g: std::array::from_fn(|k| self.g[k] + o.g[k]),
+            }
+        }
+    }
+    impl<const N: usize> Sub for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn sub(self, o: Self) -> Self {
+            Grad {
+                re: self.re - o.re,
+                g: std::array::from_fn(|k| self.g[k] - o.g[k]),
+            }
+        }
+    }
+    impl<const N: usize> Mul for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn mul(self, o: Self) -> Self {
+            Grad {
+                re: self.re * o.re,
+                g: std::array::from_fn(|k| self.g[k] * o.re + o.g[k] * self.re),
+            }
+        }
+    }
+    impl<const N: usize> Div for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn div(self, o: Self) -> Self {
+            let inv = o.re.recip();
+            Grad {
+                re: self.re * inv,
+                g: std::array::from_fn(|k| (self.g[k] * o.re - o.g[k] * self.re) * inv * inv),
+            }
+        }
+    }
+    impl<const N: usize> Neg for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn neg(self) -> Self {
+            Grad {
+                re: -self.re,
+                g: self.g.map(|d| -d),
+            }
+        }
+    }
+    impl<const N: usize> Add<f64> for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn add(self, o: f64) -> Self {
+            Grad {
+                re: self.re + o,
+                g: self.g,
+            }
+        }
+    }
+    impl<const N: usize> Sub<f64> for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn sub(self, o: f64) -> Self {
+            Grad {
+                re: self.re - o,
+                g: self.g,
+            }
+        }
+    }
+    impl<const N: usize> Mul<f64> for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn mul(self, o: f64) -> Self {
+            Grad {
+                re: self.re * o,
+                g: self.g.map(|d| d * o),
+            }
+        }
+    }
+    impl<const N: usize> Div<f64> for Grad<N> {
+        type Output = Self;
+        #[inline]
+        fn div(self, o: f64) -> Self {
+            Grad {
+                re: self.re / o,
+                g: self.g.map(|d| d / o),
+            }
+        }
+    }
+    impl<const N: usize> AddAssign for Grad<N> {
+        #[inline]
+        fn add_assign(&mut self, o: Self) {
+            *self = *self + o;
+        }
+    }
+    impl<const N: usize> MulAssign for Grad<N> {
+        #[inline]
+        fn mul_assign(&mut self, o: Self) {
+            *self = *self * o;
+        }
+    }
+}
+
+impl<const N: usize> Real for Grad<N> {
+    fn exp(self) -> Self {
+        let f = self.re.exp();
+        self.chain(f, f)
+    }
+    fn tan(self) -> Self {
+        // As num-dual: sin / cos by the quotient rule.
+        let (s, c) = self.re.sin_cos();
+        let (sin, cos) = (self.chain(s, c), self.chain(c, -s));
+        sin / cos
+    }
+    fn atanh_over(self) -> Self {
+        self.chain(
+            barrier::atanh_over(self.re),
+            barrier::atanh_over_derivative(self.re, 1),
+        )
+    }
+    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
+        Self::from(basis.shift(k, x.re))
+    }
+    fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
+        let r = basis.factor_by_ratios(k, num_dual::Dual64::new(x.re, 1.0));
+        x.chain(r.re, r.eps)
+    }
+    fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault> {
+        g.check(v.re, bound.re)
+    }
+}

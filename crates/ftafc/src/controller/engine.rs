@@ -1092,6 +1092,41 @@ mod tests {
         (d, out)
     }
 
+    /// The dense gradient number of the `f64` error-coordinate path at order 2 does num-dual's
+    /// arithmetic exactly: every output, every gradient entry and every rebuilt state agree
+    /// bit for bit with the generic path over `DualSVec`.
+    #[test]
+    fn dense_gradient_path_is_num_duals_bit_for_bit() {
+        let (d, pts) = points(2, 200, 7);
+        for (t, x, yd, theta) in &pts {
+            let st = ControllerState::new(theta, 0.0).unwrap();
+            let z = d.evaluate(*t, x, yd, &st).unwrap().z()[1..].to_vec();
+            let clock = d.clock(*t, yd).unwrap();
+            let (mut a, mut b) = (ErrorEvaluation::zero(2), ErrorEvaluation::zero(2));
+            d.evaluate_error_with(
+                crate::controller::rebuild_values(2),
+                &clock,
+                x[0],
+                &z,
+                theta,
+                0.0,
+                &mut a,
+            )
+            .unwrap();
+            d.evaluate_error_with(rebuild_fn::<f64>(2), &clock, x[0], &z, theta, 0.0, &mut b)
+                .unwrap();
+            let bits = |e: &ErrorEvaluation<f64>| {
+                let mut v: Vec<u64> = vec![e.ev.u.to_bits(), e.ev.e.to_bits()];
+                for s in [e.x(), e.ev.alpha(), e.ev.z(), e.ev.theta_dot()] {
+                    v.extend(s.iter().map(|q| q.to_bits()));
+                }
+                v.extend(e.grads[0][..6].iter().map(|q| q.to_bits()));
+                v
+            };
+            assert_eq!(bits(&a), bits(&b), "at t = {t}, x = {x:?}");
+        }
+    }
+
     /// The engine gives the reference path's outputs, to rounding: the two differ by a few
     /// times the rounding bound of the engine's own computation (the nested path rounds the
     /// same intermediate values, in another order). In plant coordinates only where the

@@ -18,8 +18,8 @@ use crate::law::barrier;
 use crate::law::nussbaum;
 use crate::law::performance::{phi_term, transformed_error, varphi};
 use crate::scalar::MAX_ORDER;
-use crate::scalar::Real;
 use crate::scalar::Scalar;
+use crate::scalar::{Grad, Real};
 use num_dual::DualSVec;
 use thiserror::Error;
 
@@ -350,49 +350,96 @@ pub(crate) fn idx_th(m: usize, j: usize) -> usize {
     3 * m + 1 + j
 }
 
-/// Evaluates steps `1..m` over gradient numbers seeded in the `4m + 2` signals of `alpha_m`
-/// and projects the result back to `D`, into `lower`.
+/// A number carrying a value in `D` and its gradient in `M` signals: what the steps below
+/// step `i` are lifted into to give the gradient of `alpha_{i-1}` ([`lift`]). Over any `D`
+/// that is num-dual's `DualSVec<D, M>`; an `f64` evaluation's innermost level may use the dense
+/// [`Grad`] instead.
+pub(crate) trait Lifted<D>: Real {
+    /// Directions.
+    const M: usize;
+    /// `x` as a constant.
+    fn constant(x: D) -> Self;
+    /// `x` moving along direction `k`.
+    fn seed(x: D, k: usize) -> Self;
+    /// The value.
+    fn value(&self) -> D;
+    /// The gradient, into `out` (`M` entries).
+    fn gradient(&self, out: &mut [D]);
+}
+
+impl<D: Scalar, const M: usize> Lifted<D> for DualSVec<D, M> {
+    const M: usize = M;
+    fn constant(x: D) -> Self {
+        DualSVec::from_re(x)
+    }
+    fn seed(x: D, k: usize) -> Self {
+        DualSVec::from_re(x).derivative(k)
+    }
+    fn value(&self) -> D {
+        self.re
+    }
+    fn gradient(&self, out: &mut [D]) {
+        match &self.eps.0 {
+            Some(g) => out[..M].copy_from_slice(g.as_slice()),
+            None => out[..M].fill(D::from(0.0)),
+        }
+    }
+}
+
+impl<const M: usize> Lifted<f64> for Grad<M> {
+    const M: usize = M;
+    fn constant(x: f64) -> Self {
+        Grad::from(x)
+    }
+    fn seed(x: f64, k: usize) -> Self {
+        Grad::seed(x, k)
+    }
+    fn value(&self) -> f64 {
+        self.re
+    }
+    fn gradient(&self, out: &mut [f64]) {
+        out[..M].copy_from_slice(&self.g);
+    }
+}
+
+/// Evaluates steps `1..m` over gradient numbers `U` seeded in the `4m + 2` signals of
+/// `alpha_m` and projects the result back to `D`, into `lower`.
 #[inline]
-fn lift<D: Scalar, const M: usize>(
+fn lift<D: Scalar, U: Lifted<D>>(
     d: &Design,
     m: usize,
     v: &Signals<D>,
-    level: Level<DualSVec<D, M>>,
+    level: Level<U>,
     lower: &mut Lower<D>,
 ) -> Result<(), Fault> {
-    debug_assert_eq!(M, 4 * m + 2);
-    let up = |x: D| DualSVec::<D, M>::from_re(x);
-    let seed = |x: D, k: usize| DualSVec::<D, M>::from_re(x).derivative(k);
+    debug_assert_eq!(U::M, 4 * m + 2);
     let mut s = Signals {
-        x: v.x.map(up),
-        yd: v.yd.map(up),
-        mu: v.mu.map(up),
-        th: v.th.map(up),
-        dz: v.dz.map(up),
+        x: v.x.map(U::constant),
+        yd: v.yd.map(U::constant),
+        mu: v.mu.map(U::constant),
+        th: v.th.map(U::constant),
+        dz: v.dz.map(U::constant),
     };
     for j in 1..=m {
-        s.x[j - 1] = seed(v.x[j - 1], idx_x(j));
-        s.th[j - 1] = seed(v.th[j - 1], idx_th(m, j));
+        s.x[j - 1] = U::seed(v.x[j - 1], idx_x(j));
+        s.th[j - 1] = U::seed(v.th[j - 1], idx_th(m, j));
     }
     for j in 0..=m {
-        s.yd[j] = seed(v.yd[j], idx_yd(m, j));
-        s.mu[j] = seed(v.mu[j], idx_mu(m, j));
+        s.yd[j] = U::seed(v.yd[j], idx_yd(m, j));
+        s.mu[j] = U::seed(v.mu[j], idx_mu(m, j));
     }
     let mut o = StepOut::zero();
     level(d, &s, &mut o)?;
-    match &o.alpha[m - 1].eps.0 {
-        Some(g) => lower.grad[..M].copy_from_slice(g.as_slice()),
-        None => lower.grad[..M].fill(D::from(0.0)),
-    }
+    o.alpha[m - 1].gradient(&mut lower.grad);
     let out = &mut lower.out;
     for k in 0..MAXN {
-        out.alpha[k] = o.alpha[k].re;
-        out.z[k] = o.z[k].re;
-        out.theta_dot[k] = o.theta_dot[k].re;
-        out.sts[k] = o.sts[k].re;
+        out.alpha[k] = o.alpha[k].value();
+        out.z[k] = o.z[k].value();
+        out.theta_dot[k] = o.theta_dot[k].value();
+        out.sts[k] = o.sts[k].value();
     }
-    out.kz = o.kz.re;
-    out.e = o.e.re;
+    out.kz = o.kz.value();
+    out.e = o.e.value();
     Ok(())
 }
 
@@ -489,22 +536,22 @@ pub(crate) fn step<D: Real>(
 
 fn level2<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
     let mut lower = Lower::zero();
-    lift::<D, 6>(d, 1, v, level1::<DualSVec<D, 6>>, &mut lower)?;
+    lift::<D, DualSVec<D, 6>>(d, 1, v, level1, &mut lower)?;
     step(d, 2, v, &lower, out)
 }
 fn level3<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
     let mut lower = Lower::zero();
-    lift::<D, 10>(d, 2, v, level2::<DualSVec<D, 10>>, &mut lower)?;
+    lift::<D, DualSVec<D, 10>>(d, 2, v, level2, &mut lower)?;
     step(d, 3, v, &lower, out)
 }
 fn level4<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
     let mut lower = Lower::zero();
-    lift::<D, 14>(d, 3, v, level3::<DualSVec<D, 14>>, &mut lower)?;
+    lift::<D, DualSVec<D, 14>>(d, 3, v, level3, &mut lower)?;
     step(d, 4, v, &lower, out)
 }
 fn level5<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result<(), Fault> {
     let mut lower = Lower::zero();
-    lift::<D, 18>(d, 4, v, level4::<DualSVec<D, 18>>, &mut lower)?;
+    lift::<D, DualSVec<D, 18>>(d, 4, v, level4, &mut lower)?;
     step(d, 5, v, &lower, out)
 }
 
@@ -581,18 +628,57 @@ macro_rules! rebuild {
         ) -> Result<(), Fault> {
             let mut lower = Lower::zero();
             $(
-                lift::<D, $len>(d, $m, s, $level::<DualSVec<D, $len>>, &mut lower)?;
-                grads[$m - 1] = lower.grad;
-                let a = lower.out.alpha[$m - 1];
-                let x = a + z[$m];
-                // The rounding error of the sum (Knuth's TwoSum), so step m + 1 sees z exactly.
-                let bz = x - a;
-                s.dz[$m] = (a - (x - bz)) + (z[$m] - bz);
-                s.x[$m] = x;
+                rebuild_level::<D, DualSVec<D, $len>>(d, $m, s, z, grads, $level, &mut lower)?;
             )+
             step(d, $n, s, &lower, out)
         }
     };
+}
+
+/// Lifts steps `1..m` ([`lift`]) for `alpha_m` and its gradient, and rebuilds
+/// `x_{m+1} = alpha_m + z_{m+1}` with the rounding error of the sum.
+fn rebuild_level<D: Scalar, U: Lifted<D>>(
+    d: &Design,
+    m: usize,
+    s: &mut Signals<D>,
+    z: &[D; MAXN],
+    grads: &mut [[D; MAXV]; MAXN],
+    level: Level<U>,
+    lower: &mut Lower<D>,
+) -> Result<(), Fault> {
+    lift::<D, U>(d, m, s, level, lower)?;
+    grads[m - 1] = lower.grad;
+    let a = lower.out.alpha[m - 1];
+    let x = a + z[m];
+    // The rounding error of the sum (Knuth's TwoSum), so step m + 1 sees z exactly.
+    let bz = x - a;
+    s.dz[m] = (a - (x - bz)) + (z[m] - bz);
+    s.x[m] = x;
+    Ok(())
+}
+
+/// [`rebuild2`] in `f64`, with step 1 lifted into the dense [`Grad`] (same arithmetic as the
+/// generic path, a fraction of its cost).
+fn rebuild2_values(
+    d: &Design,
+    s: &mut Signals<f64>,
+    z: &[f64; MAXN],
+    grads: &mut [[f64; MAXV]; MAXN],
+    out: &mut StepOut<f64>,
+) -> Result<(), Fault> {
+    let mut lower = Lower::zero();
+    rebuild_level::<f64, Grad<6>>(d, 1, s, z, grads, level1, &mut lower)?;
+    step(d, 2, s, &lower, out)
+}
+
+/// The error-coordinate recursion of order `n` in `f64`: [`rebuild_fn`], by the dense
+/// gradient number at order 2.
+pub(crate) fn rebuild_values(n: usize) -> Rebuild<f64> {
+    if n == 2 {
+        rebuild2_values
+    } else {
+        rebuild_fn::<f64>(n)
+    }
 }
 rebuild!(rebuild2, 2, (1, 6, level1));
 rebuild!(rebuild3, 3, (1, 6, level1), (2, 10, level2));
@@ -1107,10 +1193,10 @@ impl Design {
         let mut lower = Lower::zero();
         let l = &mut lower;
         on_stack::<f64, _>(m + 1, || match m {
-            1 => lift::<f64, 6>(self, 1, &s, level1::<DualSVec<f64, 6>>, l),
-            2 => lift::<f64, 10>(self, 2, &s, level2::<DualSVec<f64, 10>>, l),
-            3 => lift::<f64, 14>(self, 3, &s, level3::<DualSVec<f64, 14>>, l),
-            4 => lift::<f64, 18>(self, 4, &s, level4::<DualSVec<f64, 18>>, l),
+            1 => lift::<f64, DualSVec<f64, 6>>(self, 1, &s, level1, l),
+            2 => lift::<f64, DualSVec<f64, 10>>(self, 2, &s, level2, l),
+            3 => lift::<f64, DualSVec<f64, 14>>(self, 3, &s, level3, l),
+            4 => lift::<f64, DualSVec<f64, 18>>(self, 4, &s, level4, l),
             _ => unreachable!("m < n <= MAX_ORDER"),
         })?;
         Ok((

@@ -20,7 +20,7 @@
 use super::{Form, Sample, plant_rates};
 use crate::controller::design::{Design, Direction};
 use crate::controller::engine::Tangent;
-use crate::controller::{Clock, ErrorEvaluation, Fault, Rebuild, rebuild_fn};
+use crate::controller::{Clock, ErrorEvaluation, Fault, Rebuild, rebuild_values};
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
 use crate::scalar::{MAX_ORDER, Scalar};
@@ -105,7 +105,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     /// The plant-coordinate state `[x, thetahat (, zeta)]` of `w`.
     pub fn to_state(&self, t: f64, w: &[f64]) -> Result<Vec<f64>, Fault> {
         let mut ev = ErrorEvaluation::zero(self.n);
-        self.eval(rebuild_fn::<f64>(self.n), t, w, &mut ev)?;
+        self.eval(rebuild_values(self.n), t, w, &mut ev)?;
         let mut y = w.to_vec();
         y[1..self.n].copy_from_slice(&ev.x()[1..self.n]);
         Ok(y)
@@ -181,7 +181,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         xdot: &mut [f64; MAXN],
     ) -> Result<Sample, Fault> {
         let n = self.n;
-        self.eval(rebuild_fn::<f64>(n), t, w, ev)?;
+        self.eval(rebuild_values(n), t, w, ev)?;
         let mut s = Sample::from_evaluation(t, ev.yd()[0], ev.x(), &ev.ev);
         s.theta[..n].copy_from_slice(&w[n..2 * n]);
         if self.nussbaum {
@@ -193,8 +193,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
 
     /// Writes `F(t, w)` into `dw`; `Err` where the controller or the plant faults.
     pub fn right_hand_side(&self, t: f64, w: &[f64], dw: &mut [f64]) -> Result<(), Fault> {
-        self.rhs_with(rebuild_fn::<f64>(self.n), t, w, dw)
-            .map(|_| ())
+        self.rhs_with(rebuild_values(self.n), t, w, dw).map(|_| ())
     }
 
     /// The exact Jacobian `dF/dw` at `(t, w)`, row-major, from one evaluation over gradient
@@ -263,7 +262,7 @@ impl<P: Plant, R: Reference> Form for ErrorLoop<'_, P, R> {
     }
     #[cfg(feature = "diffsol")]
     fn rhs_dual(&self, t: f64, w: &[Dual64], dw: &mut [Dual64]) -> Result<(), Fault> {
-        self.rhs_with(rebuild_fn::<Dual64>(self.n), t, w, dw)
+        self.rhs_with(crate::controller::rebuild_fn::<Dual64>(self.n), t, w, dw)
             .map(|_| ())
     }
     fn scaled(&self, k: usize) -> bool {
