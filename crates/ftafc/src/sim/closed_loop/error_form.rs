@@ -17,7 +17,7 @@
 //! gradient number `DualSVec<f64, 2n+1>` seeded in every component of `w` (for that, the
 //! recursion of the design's order is instantiated over that type alone).
 
-use super::{Form, Sample, plant_rates};
+use super::{Form, Sample, plant_rates_with};
 use crate::controller::design::{Design, Direction};
 use crate::controller::engine::Tangent;
 use crate::controller::{Clock, ErrorEvaluation, Fault, Rebuild, rebuild_values};
@@ -40,7 +40,15 @@ pub struct ErrorLoop<'a, P: Plant, R: Reference> {
     n: usize,
     nussbaum: bool,
     /// The last [`CLOCKS`] instants evaluated, and the slot the next one replaces.
-    clocks: RefCell<([Option<Clock>; CLOCKS], usize)>,
+    clocks: RefCell<([Option<Instant>; CLOCKS], usize)>,
+}
+
+/// What the loop needs of time alone at one instant: the controller's [`Clock`] and the
+/// plant's disturbance `d(t)`.
+#[derive(Clone, Copy)]
+struct Instant {
+    clock: Clock,
+    d: [f64; MAXN],
 }
 
 /// Instants remembered by [`ErrorLoop`]: the start and the three stage times of a step.
@@ -70,23 +78,31 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         yd
     }
 
-    /// The reference and performance function at `t`, from the last few instants asked for
-    /// when `t` is one of them: an implicit step evaluates the loop at the same stage times in
-    /// every Newton iteration.
-    fn clock(&self, t: f64) -> Result<Clock, Fault> {
+    /// The reference, performance function and disturbance at `t`, from the last few instants
+    /// asked for when `t` is one of them: an implicit step evaluates the loop at the same stage
+    /// times in every Newton iteration.
+    /// `f` of the instant (read in place: the instant is copied nowhere).
+    fn instant<T>(&self, t: f64, f: impl FnOnce(&Instant) -> Result<T, Fault>) -> Result<T, Fault> {
         let mut memo = self.clocks.borrow_mut();
         let (slots, next) = &mut *memo;
-        if let Some(c) = slots
-            .iter()
-            .flatten()
-            .find(|c| c.t.to_bits() == t.to_bits())
-        {
-            return Ok(*c);
-        }
-        let c = self.design.clock(t, &self.yd(t)[..self.n + 1])?;
-        slots[*next] = Some(c);
-        *next = (*next + 1) % CLOCKS;
-        Ok(c)
+        let hit = slots.iter().position(|c| {
+            c.as_ref()
+                .is_some_and(|c| c.clock.t.to_bits() == t.to_bits())
+        });
+        let k = match hit {
+            Some(k) => k,
+            None => {
+                let clock = self.design.clock(t, &self.yd(t)[..self.n + 1])?;
+                let mut d = [0.0; MAXN];
+                self.plant.disturbance(t, &mut d[..self.n]);
+                let k = *next;
+                slots[k] = Some(Instant { clock, d });
+                *next = (k + 1) % CLOCKS;
+                k
+            }
+        };
+        let at = slots[k].as_ref().expect("filled above");
+        f(at)
     }
 
     /// The error coordinates `w` of the plant-coordinate state `y = [x, thetahat (, zeta)]`:
@@ -111,23 +127,25 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         Ok(y)
     }
 
-    /// The controller at `(t, w)`, into `ev`.
+    /// The controller at `(t, w)`, into `ev`; the plant's disturbance at `t`.
     fn eval<D: Tangent>(
         &self,
         rb: Rebuild<D>,
         t: f64,
         w: &[D],
         ev: &mut ErrorEvaluation<D>,
-    ) -> Result<(), Fault> {
+    ) -> Result<[f64; MAXN], Fault> {
         let n = self.n;
         let zeta = if self.nussbaum {
             w[2 * n]
         } else {
             D::from(0.0)
         };
-        let clock = self.clock(t)?;
-        self.design
-            .evaluate_error_in(rb, &clock, w[0], &w[1..n], &w[n..2 * n], zeta, ev)
+        self.instant(t, |at| {
+            self.design
+                .evaluate_error_in(rb, &at.clock, w[0], &w[1..n], &w[n..2 * n], zeta, ev)?;
+            Ok(at.d)
+        })
     }
 
     /// `w' = F(t, w)` and `u`, over any scalar; `Err` where the controller or plant faults.
@@ -140,9 +158,9 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     ) -> Result<D, Fault> {
         let n = self.n;
         let mut ev = ErrorEvaluation::zero(n);
-        self.eval(rb, t, w, &mut ev)?;
+        let d = self.eval(rb, t, w, &mut ev)?;
         let mut xdot = [D::from(0.0); MAXN];
-        plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut xdot[..n])?;
+        plant_rates_with(self.plant, t, ev.x(), ev.ev.u, &d, &mut xdot[..n])?;
         self.rates(&ev, &xdot, dw)?;
         Ok(ev.ev.u)
     }
@@ -181,13 +199,13 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         xdot: &mut [f64; MAXN],
     ) -> Result<Sample, Fault> {
         let n = self.n;
-        self.eval(rebuild_values(n), t, w, ev)?;
+        let d = self.eval(rebuild_values(n), t, w, ev)?;
         let mut s = Sample::from_evaluation(t, ev.yd()[0], ev.x(), &ev.ev);
         s.theta[..n].copy_from_slice(&w[n..2 * n]);
         if self.nussbaum {
             s.zeta = w[2 * n];
         }
-        plant_rates(self.plant, t, ev.x(), ev.ev.u, &mut xdot[..n])?;
+        plant_rates_with(self.plant, t, ev.x(), ev.ev.u, &d, &mut xdot[..n])?;
         Ok(s)
     }
 

@@ -577,7 +577,25 @@ fn plant_rates<P: Plant, D: Scalar>(
     u: D,
     dx: &mut [D],
 ) -> Result<(), Fault> {
-    plant.dynamics(t, x, u, dx);
+    let mut d = [0.0; MAXN];
+    plant.disturbance(t, &mut d[..x.len()]);
+    plant_rates_with(plant, t, x, u, &d, dx)
+}
+
+/// [`plant_rates`] with the disturbance `d(t)` given (`x' = f(t, x, u) + d`, as
+/// [`Plant::dynamics`] forms it).
+fn plant_rates_with<P: Plant, D: Scalar>(
+    plant: &P,
+    t: f64,
+    x: &[D],
+    u: D,
+    d: &[f64; MAXN],
+    dx: &mut [D],
+) -> Result<(), Fault> {
+    plant.f(t, x, u, dx);
+    for (v, &di) in dx.iter_mut().zip(d) {
+        *v += di;
+    }
     if dx.iter().any(|v| !v.re().is_finite()) {
         return Err(Fault::NonFinite {
             what: "plant dynamics",
