@@ -915,76 +915,92 @@ impl Tape {
         for (k, ins) in self.code.iter().enumerate() {
             let me = first + k;
             let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
-            let val = match ins.op {
-                Op::Add => a + b,
-                Op::Sub => a - b,
-                Op::Mul => a * b,
-                Op::Div => a / b,
-                Op::Neg => -a,
-                Op::Exp => a.exp(),
-                Op::Tan => a.tan(),
-                Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, ins.k as usize),
-                Op::Shift => self.fuzzy.shift(ins.k as usize, a),
-                Op::X => match leaves {
-                    Leaves::State(x) => x[ins.k as usize - 1].re(),
-                    Leaves::Error(_, z) => a + z[ins.k as usize - 1].re(),
-                },
-                Op::Dz => match leaves {
-                    Leaves::State(_) => 0.0,
-                    Leaves::Error(_, z) => {
-                        let z = z[ins.k as usize - 1].re();
-                        let x = a + z;
-                        let bz = x - a;
-                        (a - (x - bz)) + (z - bz)
-                    }
-                },
-            };
-            v[me] = val;
             if K == 0 || !self.active[me] {
+                v[me] = self.value(ins, a, b, leaves);
                 continue;
             }
+            // Value and tangent in one dispatch.
             let (lo, hi) = rows.split_at_mut(me);
             let dst = &mut hi[0];
             let (da, db) = (&lo[ins.a as usize], &lo[ins.b as usize]);
-            match ins.op {
+            v[me] = match ins.op {
                 Op::Add => {
                     for c in 0..K {
                         dst[c] = da[c] + db[c];
                     }
+                    a + b
                 }
                 Op::Sub => {
                     for c in 0..K {
                         dst[c] = da[c] - db[c];
                     }
+                    a - b
                 }
                 Op::Mul => {
                     for c in 0..K {
                         dst[c] = da[c] * b + a * db[c];
                     }
+                    a * b
                 }
                 Op::Div => {
+                    let val = a / b;
                     let inv = 1.0 / b;
                     for c in 0..K {
                         dst[c] = (da[c] - val * db[c]) * inv;
                     }
+                    val
                 }
                 Op::X => match leaves {
-                    Leaves::State(x) => x[ins.k as usize - 1].tangent(dst),
+                    Leaves::State(x) => {
+                        x[ins.k as usize - 1].tangent(dst);
+                        x[ins.k as usize - 1].re()
+                    }
                     Leaves::Error(_, z) => {
                         z[ins.k as usize - 1].tangent(&mut seed);
                         for c in 0..K {
                             dst[c] = da[c] + seed[c];
                         }
+                        a + z[ins.k as usize - 1].re()
                     }
                 },
-                Op::Dz => {}
                 op => {
+                    let val = self.value(ins, a, b, leaves);
                     let f = unary_derivative(op, ins.k, a, val);
                     for c in 0..K {
                         dst[c] = f * da[c];
                     }
+                    val
                 }
-            }
+            };
+        }
+    }
+
+    /// The value of instruction `ins` from its operands' values `a`, `b`.
+    #[inline(always)]
+    fn value<T: Tangent>(&self, ins: &Instr, a: f64, b: f64, leaves: Leaves<'_, T>) -> f64 {
+        match ins.op {
+            Op::Add => a + b,
+            Op::Sub => a - b,
+            Op::Mul => a * b,
+            Op::Div => a / b,
+            Op::Neg => -a,
+            Op::Exp => a.exp(),
+            Op::Tan => a.tan(),
+            Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, ins.k as usize),
+            Op::Shift => self.fuzzy.shift(ins.k as usize, a),
+            Op::X => match leaves {
+                Leaves::State(x) => x[ins.k as usize - 1].re(),
+                Leaves::Error(_, z) => a + z[ins.k as usize - 1].re(),
+            },
+            Op::Dz => match leaves {
+                Leaves::State(_) => 0.0,
+                Leaves::Error(_, z) => {
+                    let z = z[ins.k as usize - 1].re();
+                    let x = a + z;
+                    let bz = x - a;
+                    (a - (x - bz)) + (z - bz)
+                }
+            },
         }
     }
 }
