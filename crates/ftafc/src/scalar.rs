@@ -139,6 +139,8 @@ impl<const N: usize> From<f64> for Grad<N> {
     }
 }
 
+// The product and quotient rules use other operators than the one they implement.
+#[allow(clippy::suspicious_arithmetic_impl)]
 mod grad_ops {
     use super::Grad;
     use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub};
