@@ -67,9 +67,8 @@ fn both_forms_agree_on_the_states_of_the_paper_examples() {
 
 #[test]
 fn u_after_t0_is_resolved_at_the_default_tolerances() {
-    // The reference: the error form at rtol 1e-10 (Example 2: 1e-9; at 1e-10 its steps
-    // collapse near t = 3.1 s).
-    for (n, rtol, atol) in [(1, 1e-10, 1e-12), (2, 1e-9, 1e-11)] {
+    // The reference: the error form at rtol 1e-10.
+    for (n, rtol, atol) in [(1, 1e-10, 1e-12), (2, 1e-10, 1e-12)] {
         let s = example(n);
         let fine = with(&s, Coordinates::Error, rtol, atol);
         let default = with(&s, Coordinates::Error, s.options.rtol, s.options.atol);
@@ -102,6 +101,32 @@ fn u_error_warning_fires_when_under_resolved_and_not_when_resolved() {
     assert_eq!(l.resolved(), Some(false), "loose: {l:?}");
     assert_eq!(t.resolved(), Some(true), "tight: {t:?}");
     assert!(l.max_after_t0.unwrap() > 100.0 * t.max_after_t0.unwrap());
+}
+
+/// Tolerances far below what f64 resolves of the `z_i` do not make the steps collapse: each
+/// `z_i` tolerance stops at its rounding floor. Before the floor, Example 2 at rtol 1e-11 hit
+/// the limit of 2e6 steps at t = 3.1 s (and took 641365 steps at 1e-10); with it, 9365 steps,
+/// and its `u` after `T0` agrees with the run at 1e-10 to 1e-5 of its range (measured: 6.9e-7).
+#[test]
+fn tolerances_below_the_rounding_floor_do_not_collapse_the_steps() {
+    let s = example(2);
+    let mut o = s.options.clone();
+    o.max_steps = 50_000;
+    let mut run = |rtol: f64, atol: f64| {
+        o.rtol = rtol;
+        o.atol = atol;
+        let t = s.simulate_with(o.clone()).unwrap();
+        assert!(
+            t.completed(),
+            "rtol {rtol}: {:?} after {} steps",
+            t.stop,
+            t.stats.steps
+        );
+        t
+    };
+    let (a, b) = (run(1e-11, 1e-13), run(1e-10, 1e-12));
+    let gap = u_gap_after_t0(&a, &b);
+    assert!(gap < 1e-5, "u differs by {gap:e} of its range");
 }
 
 #[test]

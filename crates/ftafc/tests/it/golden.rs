@@ -48,5 +48,5 @@ const GOLDEN: [u64; 8] = [
     0xac9f_ce14_6701_cff1,
     0xb23e_7a19_d706_3bcf,
     0x3c80_6fab_5aa5_c56d,
-    0x6bad_8bc7_b3e8_80e1,
+    0xadab_7375_1d25_4976,
 ];

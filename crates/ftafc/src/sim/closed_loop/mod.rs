@@ -52,6 +52,14 @@ const MAXN: usize = MAX_ORDER;
 /// 8.0e-4.
 pub const U_TOLERANCE: f64 = 300.0;
 
+/// No absolute tolerance goes below `ROUNDING_FLOOR` times the rounding floor of its component:
+/// `eps sum_j |J_kj| |y_j| / |J_kk|`, what rounding the other components (each by `eps |y_j|`)
+/// moves the component's fast equilibrium by. A `z_i` slaved to `x_1` through a large gain
+/// cannot be computed more finely than that; a tolerance near it makes the error estimate sit
+/// at a noise floor of about 1 whatever the step, and the steps collapse (Example 2 at rtol
+/// 1e-10: 641365 steps).
+const ROUNDING_FLOOR: f64 = 100.0;
+
 /// Most output rows a run may have (`t_end / output_step`).
 pub const MAX_ROWS: f64 = 1e8;
 
@@ -827,6 +835,8 @@ struct Recording<'f, F: Form> {
     jacobians: Cell<usize>,
     /// `u` and `du/dy` at the last Jacobian.
     du: RefCell<(f64, Vec<f64>)>,
+    /// The rounding floor of each component at the last Jacobian ([`Recording::tolerances`]).
+    floor: RefCell<Vec<f64>>,
     observer: Option<&'f dyn Observer>,
     interrupted: Cell<bool>,
 }
@@ -840,6 +850,7 @@ impl<'f, F: Form> Recording<'f, F> {
             jvp: Cell::new(0),
             jacobians: Cell::new(0),
             du: RefCell::new((0.0, vec![0.0; form.dim()])),
+            floor: RefCell::new(vec![0.0; form.dim()]),
             observer,
             interrupted: Cell::new(false),
         }
@@ -881,12 +892,14 @@ impl<'f, F: Form> Recording<'f, F> {
             }
         }
         let (u, du) = &*self.du.borrow();
+        let floor = self.floor.borrow();
         (0..m)
             .map(|k| {
                 let g = du[k].abs();
                 if self.form.scaled(k) && crate::value::is_positive(g) {
                     o.atol
                         .min(U_TOLERANCE * (o.atol + o.rtol * u.abs()) / g)
+                        .max(floor[k])
                         .max(f64::MIN_POSITIVE)
                 } else {
                     o.atol
@@ -930,6 +943,18 @@ impl<F: Form> System for Recording<'_, F> {
             }
             Ok(u) => {
                 *self.du.borrow_mut() = (u, du);
+                let m = y.len();
+                let mut floor = self.floor.borrow_mut();
+                for (k, f) in floor.iter_mut().enumerate() {
+                    let row = &jac[k * m..(k + 1) * m];
+                    let diag = row[k].abs();
+                    let spread: f64 = row.iter().zip(y).map(|(j, v)| (j * v).abs()).sum();
+                    *f = if crate::value::is_positive(diag) {
+                        ROUNDING_FLOOR * f64::EPSILON * spread / diag
+                    } else {
+                        0.0
+                    };
+                }
                 Ok(())
             }
             Err(f) => {
