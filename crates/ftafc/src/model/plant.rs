@@ -15,11 +15,15 @@ pub trait Plant {
     fn disturbance(&self, t: f64, d: &mut [f64]);
     /// Writes `x' = f(t, x, u) + d(t)` into `dx` (`n` entries).
     fn dynamics<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
-        self.f(t, x, u, dx);
         let mut d = [0.0; crate::scalar::MAX_ORDER];
-        let n = self.order();
-        self.disturbance(t, &mut d[..n]);
-        for i in 0..n {
+        self.disturbance(t, &mut d[..self.order()]);
+        self.dynamics_with(t, x, u, &d, dx);
+    }
+    /// [`Plant::dynamics`] with the disturbance `d = d(t)` already known (`n` entries used): a
+    /// loop evaluating the plant many times at one instant forms `d(t)` once.
+    fn dynamics_with<D: Scalar>(&self, t: f64, x: &[D], u: D, d: &[f64], dx: &mut [D]) {
+        self.f(t, x, u, dx);
+        for i in 0..self.order() {
             dx[i] += d[i];
         }
     }

@@ -52,7 +52,8 @@ const MAXN: usize = MAX_ORDER;
 /// 8.0e-4.
 pub const U_TOLERANCE: f64 = 300.0;
 
-/// No absolute tolerance goes below `ROUNDING_FLOOR` times the rounding floor of its component:
+/// No scaled tolerance (of a `z_i`) goes below `ROUNDING_FLOOR` times the rounding floor of its
+/// component:
 /// `eps sum_j |J_kj| |y_j| / |J_kk|`, what rounding the other components (each by `eps |y_j|`)
 /// moves the component's fast equilibrium by. A `z_i` slaved to `x_1` through a large gain
 /// cannot be computed more finely than that; a tolerance near it makes the error estimate sit
@@ -590,8 +591,7 @@ fn plant_rates<P: Plant, D: Scalar>(
     plant_rates_with(plant, t, x, u, &d, dx)
 }
 
-/// [`plant_rates`] with the disturbance `d(t)` given (`x' = f(t, x, u) + d`, as
-/// [`Plant::dynamics`] forms it).
+/// [`plant_rates`] with the disturbance `d(t)` given ([`Plant::dynamics_with`]).
 fn plant_rates_with<P: Plant, D: Scalar>(
     plant: &P,
     t: f64,
@@ -600,10 +600,7 @@ fn plant_rates_with<P: Plant, D: Scalar>(
     d: &[f64; MAXN],
     dx: &mut [D],
 ) -> Result<(), Fault> {
-    plant.f(t, x, u, dx);
-    for (v, &di) in dx.iter_mut().zip(d) {
-        *v += di;
-    }
+    plant.dynamics_with(t, x, u, d, dx);
     if dx.iter().any(|v| !v.re().is_finite()) {
         return Err(Fault::NonFinite {
             what: "plant dynamics",
@@ -835,7 +832,8 @@ struct Recording<'f, F: Form> {
     jacobians: Cell<usize>,
     /// `u` and `du/dy` at the last Jacobian.
     du: RefCell<(f64, Vec<f64>)>,
-    /// The rounding floor of each component at the last Jacobian ([`Recording::tolerances`]).
+    /// The rounding floor of each scaled component at the last Jacobian (0 for the others;
+    /// [`ROUNDING_FLOOR`]).
     floor: RefCell<Vec<f64>>,
     observer: Option<&'f dyn Observer>,
     interrupted: Cell<bool>,
@@ -879,16 +877,38 @@ impl<'f, F: Form> Recording<'f, F> {
         })
     }
 
+    /// Keeps what the tolerances need of a Jacobian `jac` at `y`: `u`, `du/dy` and the rounding
+    /// floor `eps sum_j |J_kj| |y_j| / |J_kk|` of each scaled component.
+    fn keep(&self, y: &[f64], u: f64, du: Vec<f64>, jac: &[f64]) {
+        *self.du.borrow_mut() = (u, du);
+        let m = y.len();
+        let mut floor = self.floor.borrow_mut();
+        for (k, f) in floor.iter_mut().enumerate() {
+            if !self.form.scaled(k) {
+                continue;
+            }
+            let row = &jac[k * m..(k + 1) * m];
+            let diag = row[k].abs();
+            let spread: f64 = row.iter().zip(y).map(|(j, v)| (j * v).abs()).sum();
+            *f = if crate::value::is_positive(diag) {
+                ROUNDING_FLOOR * f64::EPSILON * spread / diag
+            } else {
+                0.0
+            };
+        }
+    }
+
     /// The absolute tolerances at `(t, y)`: `atol`, and for the scaled components
-    /// `min(atol, (atol + rtol |u|) / |du/dy_k|)` from the last Jacobian (computing one if
-    /// none was formed yet).
+    /// `min(atol, U_TOLERANCE (atol + rtol |u|) / |du/dy_k|)`, but not below
+    /// [`ROUNDING_FLOOR`] times their rounding floor, from the last Jacobian (computing `u`
+    /// `du/dy` and the floor if no Jacobian was formed yet).
     fn tolerances(&self, t: f64, y: &[f64], o: &SimulationOptions) -> Vec<f64> {
         let m = y.len();
         if self.jacobians.get() == 0 {
             let mut jac = vec![0.0; m * m];
             let mut du = vec![0.0; m];
             if let Ok(u) = self.form.jacobian_u(t, y, &mut jac, &mut du) {
-                *self.du.borrow_mut() = (u, du);
+                self.keep(y, u, du, &jac);
             }
         }
         let (u, du) = &*self.du.borrow();
@@ -942,19 +962,7 @@ impl<F: Form> System for Recording<'_, F> {
                 Err(Failure::Undefined)
             }
             Ok(u) => {
-                *self.du.borrow_mut() = (u, du);
-                let m = y.len();
-                let mut floor = self.floor.borrow_mut();
-                for (k, f) in floor.iter_mut().enumerate() {
-                    let row = &jac[k * m..(k + 1) * m];
-                    let diag = row[k].abs();
-                    let spread: f64 = row.iter().zip(y).map(|(j, v)| (j * v).abs()).sum();
-                    *f = if crate::value::is_positive(diag) {
-                        ROUNDING_FLOOR * f64::EPSILON * spread / diag
-                    } else {
-                        0.0
-                    };
-                }
+                self.keep(y, u, du, jac);
                 Ok(())
             }
             Err(f) => {
