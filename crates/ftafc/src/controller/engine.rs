@@ -725,7 +725,6 @@ impl Tape {
     /// the states (rebuilt ones in error coordinates) into `x` and the gradient of every
     /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
     /// recursion, as the reference path does.
-    ///
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn run<T: Tangent>(
         &self,
@@ -891,22 +890,25 @@ impl Tape {
             v[s as usize] = c;
         }
         for &(s, inp) in &self.inputs {
+            let s = s as usize;
             let leaf = match inp {
-                Input::X1 => Some(match leaves {
+                Input::X1 => match leaves {
                     Leaves::State(x) => x[0],
                     Leaves::Error(x1, _) => x1,
-                }),
-                Input::Th(j) => Some(th[j as usize - 1]),
-                _ => None,
+                },
+                Input::Th(j) => th[j as usize - 1],
+                Input::Yd(j) => {
+                    v[s] = yd[j as usize];
+                    continue;
+                }
+                Input::Mu(j) => {
+                    v[s] = mu[j as usize];
+                    continue;
+                }
             };
-            v[s as usize] = match (inp, leaf) {
-                (_, Some(l)) => l.re(),
-                (Input::Yd(j), _) => yd[j as usize],
-                (Input::Mu(j), _) => mu[j as usize],
-                _ => unreachable!("x_1 and thetahat are leaves"),
-            };
-            if let (Some(l), false) = (leaf, K == 0) {
-                l.tangent(&mut rows[s as usize]);
+            v[s] = leaf.re();
+            if K > 0 {
+                leaf.tangent(&mut rows[s]);
             }
         }
         let first = self.first as usize;

@@ -39,8 +39,8 @@ pub struct ErrorLoop<'a, P: Plant, R: Reference> {
     reference: &'a R,
     n: usize,
     nussbaum: bool,
-    /// The last [`CLOCKS`] instants evaluated, and the slot the next one replaces.
-    clocks: RefCell<([Option<Instant>; CLOCKS], usize)>,
+    /// The last [`INSTANTS`] instants evaluated, and the slot the next one replaces.
+    instants: RefCell<([Option<Instant>; INSTANTS], usize)>,
 }
 
 /// What the loop needs of time alone at one instant: the controller's [`Clock`] and the
@@ -52,7 +52,7 @@ struct Instant {
 }
 
 /// Instants remembered by [`ErrorLoop`]: the start and the three stage times of a step.
-const CLOCKS: usize = 4;
+const INSTANTS: usize = 4;
 
 impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     /// The loop of `design` around `plant` tracking `reference`.
@@ -63,7 +63,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
             reference,
             n: design.order(),
             nussbaum: design.direction() == Direction::Unknown,
-            clocks: RefCell::new(([None; CLOCKS], 0)),
+            instants: RefCell::new(([None; INSTANTS], 0)),
         }
     }
 
@@ -78,12 +78,11 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
         yd
     }
 
-    /// The reference, performance function and disturbance at `t`, from the last few instants
-    /// asked for when `t` is one of them: an implicit step evaluates the loop at the same stage
-    /// times in every Newton iteration.
-    /// `f` of the instant (read in place: the instant is copied nowhere).
+    /// `f` of the instant `t` (the reference, performance function and disturbance there),
+    /// read in place from the last few instants asked for when `t` is one of them: an implicit
+    /// step evaluates the loop at the same stage times in every Newton iteration.
     fn instant<T>(&self, t: f64, f: impl FnOnce(&Instant) -> Result<T, Fault>) -> Result<T, Fault> {
-        let mut memo = self.clocks.borrow_mut();
+        let mut memo = self.instants.borrow_mut();
         let (slots, next) = &mut *memo;
         let hit = slots.iter().position(|c| {
             c.as_ref()
@@ -97,7 +96,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
                 self.plant.disturbance(t, &mut d[..self.n]);
                 let k = *next;
                 slots[k] = Some(Instant { clock, d });
-                *next = (k + 1) % CLOCKS;
+                *next = (k + 1) % INSTANTS;
                 k
             }
         };
