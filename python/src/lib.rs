@@ -282,10 +282,18 @@ impl ScenarioPy {
         let (res, wall) = detached(py, &flag, move || {
             let start = Instant::now();
             let r = scn.simulate_observed(options, &*watch);
-            (r, start.elapsed().as_secs_f64())
+            let wall = start.elapsed().as_secs_f64();
+            // A sampled run's actuation verdict, against the design in continuous time.
+            let r = r.map(|t| {
+                let limits = ftafc::actuation::ActuationLimits::default();
+                let v = scn.actuation(&t, &limits, Some(&*watch));
+                (t, v)
+            });
+            (r, wall)
         })?;
-        let traj = res.map_err(|e| simulation_error(py, format!("{}: {e}", scn.name)))?;
-        SimulationResult::new(py, traj, slf.clone().unbind(), wall)
+        let (traj, verdict) =
+            res.map_err(|e| simulation_error(py, format!("{}: {e}", scn.name)))?;
+        SimulationResult::new(py, traj, slf.clone().unbind(), wall, verdict)
     }
 
     /// The controller at one point, as `ftafc eval` prints it (a dict).
@@ -410,7 +418,12 @@ pub struct SimulationResult {
     #[pyo3(get)]
     stop_reason: Py<PyAny>,
     /// What `summary` is made from, on first access.
-    run: (ftafc::Trajectory, Py<ScenarioPy>, f64),
+    run: (
+        ftafc::Trajectory,
+        Py<ScenarioPy>,
+        f64,
+        Option<ftafc::actuation::ActuationVerdict>,
+    ),
     summary: OnceLock<Py<PyAny>>,
 }
 
@@ -420,6 +433,7 @@ impl SimulationResult {
         traj: ftafc::Trajectory,
         scenario: Py<ScenarioPy>,
         wall: f64,
+        verdict: Option<ftafc::actuation::ActuationVerdict>,
     ) -> PyResult<SimulationResult> {
         let (columns, values) = output::table(&traj);
         let cols = columns.len();
@@ -472,7 +486,7 @@ impl SimulationResult {
             .to_string(),
             stop_reason: to_python(py, &output::stop_reason(&traj))?.unbind(),
             columns,
-            run: (traj, scenario, wall),
+            run: (traj, scenario, wall, verdict),
             summary: OnceLock::new(),
         })
     }
@@ -487,8 +501,8 @@ impl SimulationResult {
         if let Some(s) = self.summary.get() {
             return Ok(s.bind(py).clone());
         }
-        let (traj, scn, wall) = &self.run;
-        let v = output::run_summary(&scn.get().scn, traj, *wall);
+        let (traj, scn, wall, verdict) = &self.run;
+        let v = output::run_summary(&scn.get().scn, traj, *wall, verdict.as_ref());
         let d = to_python(py, &v)?.unbind();
         Ok(self.summary.get_or_init(|| d).bind(py).clone())
     }
@@ -672,7 +686,7 @@ fn field<'py>(
         return Ok(py.None().into_bound(py));
     }
     Ok(match column {
-        "status" | "stop_reason" => {
+        "status" | "stop_reason" | "actuation" => {
             let s = if raw.starts_with('"') {
                 raw[1..raw.len() - 1].replace("\"\"", "\"")
             } else {
@@ -683,7 +697,7 @@ fn field<'py>(
         "funnel_held" | "settled" => pyo3::types::PyBool::new(py, raw == "true")
             .to_owned()
             .into_any(),
-        "steps" => raw
+        "steps" | "controller_samples" => raw
             .parse::<u64>()
             .map_err(|e| PyValueError::new_err(e.to_string()))?
             .into_pyobject(py)?

@@ -33,6 +33,8 @@ mod reproduce;
 mod run;
 mod sweep;
 mod sweep_figures;
+mod tune;
+mod tune_figures;
 
 fn stdout_failed(e: std::io::Error) -> ! {
     eprintln!("error: cannot write to standard output: {e}");
@@ -160,6 +162,42 @@ enum Command {
         /// Largest period tried (s).
         #[arg(long, default_value_t = ftafc::implementation::DEFAULT_SEARCH[1])]
         max: f64,
+        /// Largest share of samples the actuator may clip for actuation `ok` (the tune file's
+        /// `saturated_fraction = { max = .. }`).
+        #[arg(long, default_value_t = ftafc::actuation::DEFAULT_MAX_SATURATION)]
+        max_saturation: f64,
+        /// Largest total variation of u after T0, as a multiple of the continuous design's,
+        /// for actuation `ok`.
+        #[arg(long, default_value_t = ftafc::actuation::DEFAULT_MAX_CHATTERING)]
+        max_chattering: f64,
+    },
+    /// Search the design space for a controller that meets the tune file's [require] on every
+    /// case (CMA-ES with restarts): writes DIR/tuned.toml, tune.csv, tune.json, figures/ and
+    /// the best design's run in DIR/best/. Exit 0 when the best design holds on every case
+    /// and every holdout case, 3 when it does not (or none was found), 2 on bad input.
+    Tune {
+        /// Tune file (TOML; see docs/tune.md).
+        file: PathBuf,
+        /// Output folder (default: out/<file stem>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: every core; the result does not depend on it).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Continue the search recorded in DIR/journal.jsonl (the same candidates again).
+        #[arg(long)]
+        resume: bool,
+        /// Fresh cases the best design is verified on (drawn with another seed).
+        #[arg(long, default_value_t = 8)]
+        holdout: usize,
+        /// Bracket the best value of this varied key for which a design meeting [require]
+        /// exists (writes DIR/frontier.csv).
+        #[arg(long)]
+        frontier: Option<String>,
+        /// With --frontier: the largest value is best (default: the smallest; for
+        /// implementation.sample_time the largest).
+        #[arg(long)]
+        largest: bool,
     },
 }
 
@@ -223,7 +261,42 @@ fn dispatch(cmd: Command) -> Result<u8> {
             out,
             min,
             max,
-        } => implementable::implementable(&file, out, min, max),
+            max_saturation,
+            max_chattering,
+        } => implementable::implementable(
+            &file,
+            out,
+            min,
+            max,
+            ftafc::actuation::ActuationLimits {
+                max_saturation,
+                max_chattering,
+                ..Default::default()
+            },
+        ),
+        Command::Tune {
+            file,
+            out,
+            jobs,
+            resume,
+            holdout,
+            frontier,
+            largest,
+        } => {
+            let largest = largest || frontier.as_deref() == Some("implementation.sample_time");
+            tune::run(
+                tune::Args {
+                    out: default_out(&file, out),
+                    file,
+                    jobs,
+                    resume,
+                    holdout,
+                    frontier,
+                    largest,
+                },
+                interrupt_flag(),
+            )
+        }
         Command::Sweep(a) => {
             if a.args[0].as_os_str() == "merge" {
                 return sweep::merge(&a.args[1..], &a.out, &a.metric);

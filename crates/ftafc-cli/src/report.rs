@@ -55,6 +55,28 @@ fn finish_atomic(mut tmp: tempfile::NamedTempFile, path: &Path, bytes: &[u8]) ->
     Ok(())
 }
 
+/// Opens `path` for appending (created if missing), never through a symlink: a planted link
+/// `journal.csv -> victim` is refused (`O_NOFOLLOW`), not followed.
+pub fn open_append(path: &Path) -> Result<std::fs::File> {
+    let mut o = std::fs::OpenOptions::new();
+    o.create(true).append(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt as _;
+        o.custom_flags(libc::O_NOFOLLOW);
+    }
+    o.open(path).with_context(|| {
+        if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+            format!(
+                "{} is a symlink: refusing to write through it",
+                path.display()
+            )
+        } else {
+            format!("cannot open {}", path.display())
+        }
+    })
+}
+
 /// An exclusive lock on an output folder for the lifetime of the value: a second `ftafc`
 /// writing into the same folder gets a clear error instead of a mixed folder. The lock is the
 /// operating system's (released when the process ends, however it ends).
@@ -65,11 +87,7 @@ pub struct FolderLock {
 impl FolderLock {
     pub fn acquire(dir: &Path) -> Result<FolderLock> {
         let path = dir.join(".ftafc.lock");
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
+        let file = open_append(&path)
             .with_context(|| format!("cannot create the lock file {}", path.display()))?;
         match file.try_lock() {
             Ok(()) => Ok(FolderLock { _file: file }),

@@ -56,8 +56,8 @@ pub fn reproduce(out: &Path) -> Result<u8> {
                 .find(|(kind, _)| *kind == k)
                 .map(|(_, f)| f.to_string())
         };
-        let (traj, summary, data) = run_to(&scn, text, &dir, &stem)?;
-        print_run(&scn, &traj, &dir);
+        let (traj, summary, data, verdict) = run_to(&scn, text, &dir, &stem)?;
+        print_run(&scn, &traj, verdict.as_ref(), &dir);
         if !traj.completed() {
             code = EXIT_STOPPED;
         }

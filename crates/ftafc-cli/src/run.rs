@@ -5,6 +5,7 @@ use crate::figures::{self, Kind, RunData};
 use crate::{EXIT_STOPPED, default_out, html, interrupt_flag, read, report, watched};
 use anyhow::{Result, bail};
 use ftafc::Trajectory;
+use ftafc::actuation::{Actuation, ActuationLimits, ActuationVerdict};
 use ftafc::output;
 use ftafc::scenario::{self, Scenario};
 use std::path::{Path, PathBuf};
@@ -50,8 +51,8 @@ pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) ->
             imp.sample_time
         );
     }
-    let (traj, _, data) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
-    print_run(&scn, &traj, &out);
+    let (traj, _, data, verdict) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
+    print_run(&scn, &traj, verdict.as_ref(), &out);
     if with_report {
         let page = html::report(&[html::Run::read(&out, data)?], None)?;
         report::write_atomic(&out.join("report.html"), page.as_bytes())?;
@@ -83,14 +84,23 @@ pub(crate) fn run_to(
     text: &str,
     out: &Path,
     stem: &dyn Fn(Kind) -> Option<String>,
-) -> Result<(Trajectory, serde_json::Value, RunData)> {
+) -> Result<(
+    Trajectory,
+    serde_json::Value,
+    RunData,
+    Option<ActuationVerdict>,
+)> {
     let flag = interrupt_flag();
     let start = std::time::Instant::now();
     let traj = watched(|| scn.simulate_observed(scn.options.clone(), &*flag))
         .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
+    // A sampled run's actuation is judged against the same design in continuous time.
+    let limits = ActuationLimits::default();
+    let verdict = watched(|| scn.actuation(&traj, &limits, Some(&*flag)));
     let points = output::conditioning_points(scn, &traj);
-    let extra = output::conditioning_summary(&points, scn.design.performance().t0());
+    let mut extra = output::conditioning_summary(&points, scn.design.performance().t0());
+    extra.extend(output::actuation(verdict.as_ref(), &limits));
     let csv = output::csv(&traj);
     let cond = output::conditioning_csv(&points);
     let summary = output::summary(scn, &traj, wall, extra);
@@ -101,10 +111,15 @@ pub(crate) fn run_to(
     report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
     figures::write_all(&figures::figures(&data), &out.join("figures"), stem)?;
-    Ok((traj, summary, data))
+    Ok((traj, summary, data, verdict))
 }
 
-pub(crate) fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
+pub(crate) fn print_run(
+    scn: &Scenario,
+    traj: &Trajectory,
+    verdict: Option<&ActuationVerdict>,
+    out: &Path,
+) {
     let m = traj.metrics();
     match &traj.stop {
         None => say!("{}: completed t = {} s", scn.name, traj.options.t_end),
@@ -117,7 +132,7 @@ pub(crate) fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         m.t0,
         yes(m.settled),
         m.max_abs_z1_after_t0
-            .map_or("n/a".into(), |v| format!("{v:.3e}"))
+            .map_or("not reached".into(), |v| format!("{v:.3e}"))
     );
     let margins: Vec<String> = m
         .constraint_margin
@@ -141,10 +156,14 @@ pub(crate) fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
             );
             if imp.limits_input() {
                 say!(
-                    "  command clipped: saturation in {:.2} % of samples, slew limit in {:.2} %",
+                    "  command clipped: saturation in {:.2} % of samples, slew limit in {:.2} %; max |u_cmd| = {:.4e}",
                     100.0 * st.saturated_fraction(),
-                    100.0 * st.rate_limited_fraction()
+                    100.0 * st.rate_limited_fraction(),
+                    m.max_abs_u_cmd
                 );
+            }
+            if let Some(v) = verdict {
+                print_actuation(v, &m);
             }
         }
         _ => say!(
@@ -177,6 +196,47 @@ pub(crate) fn print_run(scn: &Scenario, traj: &Trajectory, out: &Path) {
         }
     }
     say!("  wrote {}", out.display());
+}
+
+/// The actuation line of a sampled run, and a WARNING where the verdict is not `ok`.
+pub(crate) fn print_actuation(v: &ActuationVerdict, m: &ftafc::Metrics) {
+    let tv = m
+        .u_total_variation
+        .map_or("n/a (the run ended before T0)".into(), |v| {
+            format!("{v:.4e} per s")
+        });
+    let ratio = match (v.chattering_ratio, v.reference_variation) {
+        (Some(r), _) => format!("{r:.3}x the continuous design's"),
+        (None, None) => {
+            "chattering not assessed (the same design in continuous time did not complete past T0)"
+                .into()
+        }
+        (None, Some(_)) => "chattering not assessed (this run ended before T0)".into(),
+    };
+    say!(
+        "  actuation: {}: command clipped in {:.2} % of samples; total variation of u after T0 {tv}, {ratio}",
+        v.verdict.name(),
+        100.0 * v.clipped_fraction
+    );
+    let l = ActuationLimits::default();
+    match v.verdict {
+        Actuation::Ok => {}
+        Actuation::Relay => say!(
+            "  WARNING: actuation is a relay: the actuator clipped the command in {:.1} % of the samples (above {:.0} %); what held rested on the actuator's limits, not on this controller",
+            100.0 * v.clipped_fraction,
+            100.0 * l.relay
+        ),
+        Actuation::Saturated => say!(
+            "  WARNING: actuation saturated: the actuator clipped the command in {:.1} % of the samples (above {:.0} %)",
+            100.0 * v.clipped_fraction,
+            100.0 * l.max_saturation
+        ),
+        Actuation::Chattering => say!(
+            "  WARNING: actuation chatters: u varies {:.1}x as much per second after T0 as the same design in continuous time (above {}x)",
+            v.chattering_ratio.unwrap_or(f64::NAN),
+            l.max_chattering
+        ),
+    }
 }
 
 fn yes(b: bool) -> &'static str {

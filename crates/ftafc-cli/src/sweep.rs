@@ -200,11 +200,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
             f.set_len(keep as u64)?;
         }
     }
-    let mut jf = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&journal)
-        .with_context(|| format!("cannot open {}", journal.display()))?;
+    let mut jf = report::open_append(&journal)?;
     if old_id.is_none() {
         jf.write_all(format!("# sweep {id}\n").as_bytes())?;
     }

@@ -60,11 +60,11 @@ pub mod scenario;
 pub mod sim;
 pub mod value;
 
-pub use analysis::{assumptions, conditioning, feasibility};
+pub use analysis::{actuation, assumptions, conditioning, feasibility};
 pub use controller::{design, engine};
 pub use law::{barrier, fuzzy, nussbaum, performance};
 pub use model::{expr, plant, reference};
-pub use scenario::{output, sweep};
+pub use scenario::{metrics, output, sweep, tune};
 pub use sim::{closed_loop, implementation};
 
 pub use controller::{

@@ -8,11 +8,13 @@
 
 mod feasibility;
 mod locate;
+pub mod metrics;
 pub mod output;
 mod parse;
 mod rules;
 mod schema;
 pub mod sweep;
+pub mod tune;
 
 pub use feasibility::feasibility_setup;
 use locate::key_at;
@@ -219,6 +221,35 @@ impl Scenario {
         observer: &dyn crate::sim::closed_loop::Observer,
     ) -> Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError> {
         self.simulation(options).observed(observer).run()
+    }
+
+    /// The total variation of `u` per second after `T0` of this design in continuous time (the
+    /// scenario without its `[implementation]`): the reference of the actuation verdict of
+    /// its sampled runs (`None` when the continuous run stops or ends before `T0`).
+    pub fn continuous_variation(
+        &self,
+        observer: Option<&dyn crate::sim::closed_loop::Observer>,
+    ) -> Option<f64> {
+        let mut o = self.options.clone();
+        o.implementation = None;
+        let mut sim = self.simulation(o);
+        if let Some(ob) = observer {
+            sim = sim.observed(ob);
+        }
+        crate::analysis::actuation::reference_variation(&sim.run().ok()?)
+    }
+
+    /// The actuation verdict of a sampled run of this scenario, against its continuous run
+    /// (run here, once). `None` for a continuous run.
+    pub fn actuation(
+        &self,
+        run: &crate::sim::closed_loop::Trajectory,
+        limits: &crate::analysis::actuation::ActuationLimits,
+        observer: Option<&dyn crate::sim::closed_loop::Observer>,
+    ) -> Option<crate::analysis::actuation::ActuationVerdict> {
+        run.sampled?;
+        let reference = self.continuous_variation(observer);
+        crate::analysis::actuation::assess(run, reference, limits)
     }
 
     /// Runs the scenario's closed loop with its own simulation settings.

@@ -3,6 +3,7 @@
 //! the columns and text of `trajectory.csv`, `summary.json`, `implementable.json`'s trials and
 //! the answer of `ftafc eval`. Building a value is not I/O: nothing here reads or writes a file.
 
+use crate::analysis::actuation::{ActuationLimits, ActuationVerdict};
 use crate::controller::ControllerState;
 use crate::controller::design::Direction;
 use crate::scenario::{PlantSource, Scenario};
@@ -179,7 +180,11 @@ pub fn trial(t: &Trajectory) -> Value {
         "funnel_held": t.metrics().funnel_held,
         "controller_samples": t.sampled.map(|s| s.samples),
         "saturated_fraction": t.sampled.map_or(Value::Null, |s| num(s.saturated_fraction())),
+        "rate_limited_fraction": t.sampled.map_or(Value::Null, |s| num(s.rate_limited_fraction())),
         "max_abs_u": num(t.metrics().max_abs_u),
+        "max_abs_u_cmd": num(t.metrics().max_abs_u_cmd),
+        "u_total_variation": t.metrics().u_total_variation.map_or(Value::Null, num),
+        "iae_after_T0": t.metrics().iae_after_t0.map_or(Value::Null, num),
     })
 }
 
@@ -232,6 +237,9 @@ pub fn summary(
         "saturated_fraction": traj.sampled.map_or(Value::Null, |st| num(st.saturated_fraction())),
         "rate_limited_fraction": traj.sampled.map_or(Value::Null, |st| num(st.rate_limited_fraction())),
         "controller_samples": traj.sampled.map_or(Value::Null, |st| json!(st.samples)),
+        "max_abs_u_cmd": num(m.max_abs_u_cmd),
+        "u_total_variation": m.u_total_variation.map_or(Value::Null, num),
+        "iae_after_T0": m.iae_after_t0.map_or(Value::Null, num),
         "samples": traj.samples.len(),
         "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
         "steps": traj.stats.steps,
@@ -319,9 +327,45 @@ pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, 
     conditioning_summary(&conditioning_points(s, traj), s.design.performance().t0())
 }
 
-/// `summary.json` of `ftafc run`: [`summary`] with the [`conditioning`] keys.
-pub fn run_summary(s: &Scenario, traj: &Trajectory, wall: f64) -> Value {
-    summary(s, traj, wall, conditioning(s, traj))
+/// `summary.json` of `ftafc run`: [`summary`] with the [`conditioning`] keys and, for a
+/// sampled run, the [`actuation`] keys (`verdict` from [`Scenario::actuation`]).
+pub fn run_summary(
+    s: &Scenario,
+    traj: &Trajectory,
+    wall: f64,
+    verdict: Option<&ActuationVerdict>,
+) -> Value {
+    let mut extra = conditioning(s, traj);
+    extra.extend(actuation(verdict, &ActuationLimits::default()));
+    summary(s, traj, wall, extra)
+}
+
+/// The actuation keys of `summary.json`: `actuation` (the verdict's name, `null` in continuous
+/// time) and `actuation_detail` (the figures it rests on and the thresholds applied).
+pub fn actuation(
+    v: Option<&ActuationVerdict>,
+    limits: &ActuationLimits,
+) -> serde_json::Map<String, Value> {
+    let mut m = serde_json::Map::new();
+    m.insert(
+        "actuation".into(),
+        v.map_or(Value::Null, |v| json!(v.verdict.name())),
+    );
+    m.insert(
+        "actuation_detail".into(),
+        v.map_or(Value::Null, |v| {
+            json!({
+                "clipped_fraction": num(v.clipped_fraction),
+                "chattering_ratio": v.chattering_ratio.map_or(Value::Null, num),
+                "chattering_assessed": v.chattering_ratio.is_some(),
+                "reference_u_total_variation": v.reference_variation.map_or(Value::Null, num),
+                "max_saturation": limits.max_saturation,
+                "relay": limits.relay,
+                "max_chattering": limits.max_chattering,
+            })
+        }),
+    );
+    m
 }
 
 /// Why [`evaluation`] gave no answer.

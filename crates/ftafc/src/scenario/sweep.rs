@@ -68,14 +68,20 @@ pub enum Dist {
     Uniform(f64, f64),
     /// Gaussian with mean and standard deviation.
     Normal(f64, f64),
+    /// `exp` of a uniform on `[ln lo, ln hi)`, for `0 < lo < hi`.
+    LogUniform(f64, f64),
     /// One of the values, each with the same probability.
     Choice(Vec<Value>),
 }
 
 impl Dist {
-    fn draw(&self, rng: &mut ChaCha8Rng) -> Value {
+    pub(crate) fn draw(&self, rng: &mut ChaCha8Rng) -> Value {
         match self {
             Dist::Uniform(lo, hi) => Value::Num(lo + (hi - lo) * rng.random::<f64>()),
+            Dist::LogUniform(lo, hi) => {
+                let (a, b) = (lo.ln(), hi.ln());
+                Value::Num((a + (b - a) * rng.random::<f64>()).exp().clamp(*lo, *hi))
+            }
             Dist::Normal(m, s) => {
                 let z: f64 = StandardNormal.sample(rng);
                 Value::Num(m + s * z)
@@ -114,7 +120,7 @@ struct RawSweep {
     random: Option<Spanned<BTreeMap<String, Spanned<toml::Value>>>>,
 }
 
-fn value_of(v: &toml::Value) -> Option<Value> {
+pub(crate) fn value_of(v: &toml::Value) -> Option<Value> {
     match v {
         toml::Value::Float(f) => Some(Value::Num(*f)),
         toml::Value::Integer(i) => Some(Value::Int(*i)),
@@ -124,7 +130,7 @@ fn value_of(v: &toml::Value) -> Option<Value> {
 }
 
 /// The keys of a table in the order they appear in the text (a `BTreeMap` sorts them).
-fn in_file_order<T>(map: &BTreeMap<String, Spanned<T>>) -> Vec<(&String, &Spanned<T>)> {
+pub(crate) fn in_file_order<T>(map: &BTreeMap<String, Spanned<T>>) -> Vec<(&String, &Spanned<T>)> {
     let mut v: Vec<_> = map.iter().collect();
     v.sort_by_key(|(_, s)| s.span().start);
     v
@@ -339,7 +345,7 @@ impl Sweep {
     }
 }
 
-fn error_at(
+pub(crate) fn error_at(
     file: &str,
     text: &str,
     key: &str,
@@ -357,12 +363,12 @@ fn error_at(
     }
 }
 
-fn dist(v: &toml::Value) -> Result<Dist, String> {
+pub(crate) fn dist(v: &toml::Value) -> Result<Dist, String> {
     let t = v.as_table().ok_or(
-        "must be a table: { uniform = [lo, hi] }, { normal = [mean, std] } or { choice = [...] }",
+        "must be a table: { uniform = [lo, hi] }, { log_uniform = [lo, hi] }, { normal = [mean, std] } or { choice = [...] }",
     )?;
     if t.len() != 1 {
-        return Err("needs exactly one of uniform, normal, choice".into());
+        return Err("needs exactly one of uniform, log_uniform, normal, choice".into());
     }
     let (name, args) = t.iter().next().expect("one entry");
     let nums = |a: &toml::Value| -> Result<(f64, f64), String> {
@@ -374,6 +380,13 @@ fn dist(v: &toml::Value) -> Result<Dist, String> {
         if a.len() != 2 || f.len() != 2 || f.iter().any(|x| !x.is_finite()) {
             return Err("must be a list of two finite numbers".into());
         }
+        // A range whose width overflows (uniform = [-1.7e308, 1.7e308]) would draw inf.
+        if !(f[1] - f[0]).is_finite() {
+            return Err(format!(
+                "[{}, {}]: the width of the range is not a finite number",
+                f[0], f[1]
+            ));
+        }
         Ok((f[0], f[1]))
     };
     match name.as_str() {
@@ -383,6 +396,13 @@ fn dist(v: &toml::Value) -> Result<Dist, String> {
                 return Err(format!("uniform = [{lo}, {hi}]: needs lo < hi"));
             }
             Ok(Dist::Uniform(lo, hi))
+        }
+        "log_uniform" => {
+            let (lo, hi) = nums(args).map_err(|m| format!("log_uniform {m}"))?;
+            if !(lo > 0.0 && lo < hi) {
+                return Err(format!("log_uniform = [{lo}, {hi}]: needs 0 < lo < hi"));
+            }
+            Ok(Dist::LogUniform(lo, hi))
         }
         "normal" => {
             let (m, s) = nums(args).map_err(|m| format!("normal {m}"))?;
@@ -404,13 +424,13 @@ fn dist(v: &toml::Value) -> Result<Dist, String> {
             ))
         }
         other => Err(format!(
-            "unknown distribution '{other}', expected uniform, normal or choice"
+            "unknown distribution '{other}', expected uniform, log_uniform, normal or choice"
         )),
     }
 }
 
 /// Whether the TOML `text` has a value at the table path `path`.
-fn has_key(text: &str, path: &[&str]) -> bool {
+pub(crate) fn has_key(text: &str, path: &[&str]) -> bool {
     let Ok(doc) = text.parse::<toml_edit::DocumentMut>() else {
         return false;
     };
@@ -425,7 +445,7 @@ fn has_key(text: &str, path: &[&str]) -> bool {
 }
 
 /// Splits `a.b[2]` into `(["a", "b"], Some(2))`.
-fn split_key(key: &str) -> Result<(Vec<&str>, Option<usize>), String> {
+pub(crate) fn split_key(key: &str) -> Result<(Vec<&str>, Option<usize>), String> {
     let (path, index) = match key.strip_suffix(']').and_then(|k| k.rsplit_once('[')) {
         Some((p, i)) => {
             let i: usize = i
@@ -448,6 +468,22 @@ fn split_key(key: &str) -> Result<(Vec<&str>, Option<usize>), String> {
         ));
     }
     Ok((parts, index))
+}
+
+/// The number at the dotted `key` of the scenario `text` (`None`: no such key, or not a
+/// number).
+pub fn read_number(text: &str, key: &str) -> Option<f64> {
+    let doc: toml_edit::DocumentMut = text.parse().ok()?;
+    let (parts, index) = split_key(key).ok()?;
+    let mut item = doc.as_item();
+    for p in &parts {
+        item = item.as_table_like()?.get(p)?;
+    }
+    let v = match index {
+        None => item.as_value()?,
+        Some(i) => item.as_array()?.get(i - 1)?,
+    };
+    v.as_float().or(v.as_integer().map(|i| i as f64))
 }
 
 /// Writes `values` into the scenario `text` at their dotted keys, keeping comments and layout;
@@ -502,26 +538,11 @@ pub fn apply(text: &str, values: &[(String, Value)]) -> Result<String, String> {
     Ok(doc.to_string())
 }
 
-/// The columns of `runs.csv` after `index` and the varied keys.
+/// The columns of `runs.csv` after `index` and the varied keys: the names of
+/// [`crate::scenario::metrics::RunMetrics`], then `wall_time_s`.
 pub fn metric_columns(n: usize) -> Vec<String> {
-    let mut h: Vec<String> = [
-        "status",
-        "stop_reason",
-        "t_stop",
-        "funnel_held",
-        "settled",
-        "max_abs_z1_after_T0",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    h.extend((1..=n).map(|i| format!("constraint_margin_x{i}")));
-    h.extend((1..n).map(|i| format!("virtual_control_margin_alpha{i}")));
-    h.extend(
-        ["max_abs_u", "u_error_estimate", "steps", "wall_time_s"]
-            .iter()
-            .map(|s| s.to_string()),
-    );
+    let mut h = crate::scenario::metrics::names(n);
+    h.push("wall_time_s".into());
     h
 }
 
@@ -570,10 +591,6 @@ pub struct RunRow {
     )>,
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or(String::new(), |x| format!("{x:?}"))
-}
-
 /// Runs run `index` of `sweep` over the base scenario `base_text` (`base_file` names it in
 /// messages; `n` is its order) and builds its row of `runs.csv`. A refused or stopped run is a
 /// row with its reason, never an error. `observer`, when given, watches the simulation (and
@@ -592,6 +609,7 @@ pub fn run_row(
     let refused = |mut fields: Vec<String>, why: String| {
         fields.push(RunStatus::Refused.name().into());
         fields.push(csv_field(&why));
+        // Every metric column after status and stop_reason is empty; wall_time_s follows.
         let rest = metric_columns(n).len() - 3;
         fields.extend(std::iter::repeat_n(String::new(), rest));
         (fields, RunStatus::Refused, None)
@@ -613,27 +631,15 @@ pub fn run_row(
             match sim.run() {
                 Err(e) => refused(fields, format!("refused: {e}")),
                 Ok(t) => {
-                    let m = t.metrics();
                     let status = if t.completed() {
                         RunStatus::Completed
                     } else {
                         RunStatus::Stopped
                     };
-                    fields.push(status.name().into());
-                    fields.push(
-                        t.stop
-                            .as_ref()
-                            .map_or(String::new(), |r| r.kind().to_string()),
-                    );
-                    fields.push(opt(t.stop.as_ref().map(|r| r.t())));
-                    fields.push(m.funnel_held.to_string());
-                    fields.push(m.settled.to_string());
-                    fields.push(opt(m.max_abs_z1_after_t0));
-                    fields.extend(m.constraint_margin.iter().map(|v| format!("{v:?}")));
-                    fields.extend(m.virtual_control_margin.iter().map(|v| format!("{v:?}")));
-                    fields.push(format!("{:?}", m.max_abs_u));
-                    fields.push(opt(t.u_error.map(|e| e.max)));
-                    fields.push(t.stats.steps.to_string());
+                    let limits = crate::analysis::actuation::ActuationLimits::default();
+                    let verdict = scn.actuation(&t, &limits, observer);
+                    let m = crate::scenario::metrics::RunMetrics::of(&t, verdict.as_ref());
+                    fields.extend(m.values().iter().map(|v| v.to_field()));
                     (fields, status, Some((scn, t)))
                 }
             }

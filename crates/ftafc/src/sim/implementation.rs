@@ -237,7 +237,12 @@ pub fn largest_sample_time<T>(
     let mut decade = 0;
     while ts > lo {
         decade += 1;
-        ts = (hi / 10f64.powi(decade)).max(lo);
+        ts = hi / 10f64.powi(decade);
+        // Snap to the lower bound where a decade lands on it within rounding (1e-7 is not
+        // run twice as 1.0000000000000001e-07 and 1e-07).
+        if ts <= lo * (1.0 + 1e-9) {
+            ts = lo;
+        }
         if tr(ts, &mut trials) {
             ok = Some(ts);
             break;
@@ -289,6 +294,10 @@ mod tests {
         });
         assert_eq!(none.largest, None);
         assert_eq!(none.trials.last().unwrap().sample_time, 1e-7);
+        // 0.1 / 10^6 is 1.0000000000000001e-07: snapped to the bound, not run twice.
+        let times: Vec<f64> = none.trials.iter().map(|t| t.sample_time).collect();
+        assert_eq!(times.len(), 7, "{times:?}");
+        assert!(times.windows(2).all(|w| w[1] < w[0] / 1.5), "{times:?}");
         let all = largest_sample_time(1e-7, 0.1, 1.05, |ts| Trial {
             sample_time: ts,
             holds: true,

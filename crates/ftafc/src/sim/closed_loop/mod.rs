@@ -444,6 +444,16 @@ pub struct Extremes {
     pub funnel_held: bool,
     /// Last time reached on the accepted trajectory.
     pub t_last: f64,
+    /// `max |u_cmd|`: the controller's command before the actuator (of a continuous run, `u`).
+    pub max_abs_u_cmd: f64,
+    /// Total variation of `u` over `t >= T0`: the sum of `|u(t_j) - u(t_{j-1})|` over the
+    /// points computed (output rows and accepted steps; of a sampled run, every sample).
+    pub u_variation_after_t0: f64,
+    /// `integral of |z1| dt` over `t >= T0`, by the trapezoidal rule over the points computed.
+    pub iae_after_t0: f64,
+    /// The last point that entered the integrals: `(t, |z1|)` and `u`.
+    last_z1: Option<(f64, f64)>,
+    last_u: Option<f64>,
 }
 
 impl Extremes {
@@ -457,6 +467,11 @@ impl Extremes {
             u_after_t0: None,
             funnel_held: true,
             t_last: 0.0,
+            max_abs_u_cmd: 0.0,
+            u_variation_after_t0: 0.0,
+            iae_after_t0: 0.0,
+            last_z1: None,
+            last_u: None,
         }
     }
 
@@ -466,6 +481,13 @@ impl Extremes {
             self.max_abs_alpha[i] = self.max_abs_alpha[i].max(s.alpha[i].abs());
         }
         self.max_abs_u = self.max_abs_u.max(s.u.abs());
+        self.max_abs_u_cmd = self.max_abs_u_cmd.max(s.u_cmd.abs());
+        if let Some(prev) = self.last_u
+            && s.t >= t0
+        {
+            self.u_variation_after_t0 += (s.u - prev).abs();
+        }
+        self.last_u = Some(s.u);
         if s.t >= t0 {
             let v = s.u.abs();
             self.max_abs_u_after_t0 = Some(self.max_abs_u_after_t0.map_or(v, |m| m.max(v)));
@@ -489,6 +511,16 @@ impl Extremes {
                 self.max_abs_z1_after_t0
                     .map_or(z1.abs(), |m| m.max(z1.abs())),
             );
+        }
+        // The points of a run come in time order; a point seen twice adds nothing.
+        if let Some((tp, ap)) = self.last_z1 {
+            let lo = tp.max(t0);
+            if t > lo {
+                self.iae_after_t0 += (t - lo) * 0.5 * (ap + z1.abs());
+            }
+        }
+        if self.last_z1.is_none_or(|(tp, _)| t >= tp) {
+            self.last_z1 = Some((t, z1.abs()));
         }
         self.t_last = self.t_last.max(t);
     }
@@ -1354,6 +1386,13 @@ pub struct Metrics {
     pub max_abs_u: f64,
     /// `max |u|` over `t >= T0`.
     pub max_abs_u_after_t0: Option<f64>,
+    /// `max |u_cmd|`, the controller's command before the actuator (of a continuous run, `u`).
+    pub max_abs_u_cmd: f64,
+    /// Total variation of the applied `u` per second over `t >= T0` (`None` if the run ended
+    /// at or before `T0`): a measure of chattering.
+    pub u_total_variation: Option<f64>,
+    /// `integral of |z1| dt` over `t >= T0` (`None` if the run ended at or before `T0`).
+    pub iae_after_t0: Option<f64>,
 }
 
 impl Trajectory {
@@ -1365,7 +1404,11 @@ impl Trajectory {
         let mu_t0 = d.performance().mu_t0;
         let x = &self.extremes;
         let long_enough = x.t_last >= (t0 + settle_window(t0)).min(self.options.t_end);
-        let settled = long_enough && x.max_abs_z1_after_t0.is_some_and(|m| m <= mu_t0);
+        // A stopped run is never called settled: it did not stay in the funnel to the end.
+        let settled =
+            self.completed() && long_enough && x.max_abs_z1_after_t0.is_some_and(|m| m <= mu_t0);
+        let after = x.t_last - t0;
+        let past_t0 = (after > 0.0).then_some(after);
         Metrics {
             t0,
             mu_t0,
@@ -1378,6 +1421,9 @@ impl Trajectory {
                 .collect(),
             max_abs_u: x.max_abs_u,
             max_abs_u_after_t0: x.max_abs_u_after_t0,
+            max_abs_u_cmd: x.max_abs_u_cmd,
+            u_total_variation: past_t0.map(|w| x.u_variation_after_t0 / w),
+            iae_after_t0: past_t0.map(|_| x.iae_after_t0),
         }
     }
 }
