@@ -14,7 +14,9 @@ NumPy (and pandas), with the same columns, numbers and messages as the ``ftafc``
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 from . import _native
@@ -27,9 +29,12 @@ __all__ = [
     "ScenarioError",
     "SimulationError",
     "SimulationResult",
+    "TuneResult",
     "check",
+    "implementable",
     "load",
     "sweep",
+    "tune",
     "__version__",
 ]
 
@@ -137,3 +142,102 @@ def sweep(
         keys = list(rows[0].keys()) if rows else columns
         return pd.DataFrame(rows, columns=keys)
     return rows
+
+
+class TuneResult:
+    """The result of :func:`tune`: ``document`` is ``tune.json`` of ``ftafc tune`` as a dict,
+    ``rows`` its ``tune.csv`` (one dict per scenario run), ``tuned_toml`` the text of
+    ``tuned.toml`` (``None`` when no candidate met ``[require]`` on every case)."""
+
+    def __init__(self, document: Dict[str, Any], csv_text: str, tuned_toml: Optional[str]):
+        self.document = document
+        self.csv_text = csv_text
+        self.tuned_toml = tuned_toml
+
+    @property
+    def best(self) -> Optional[Dict[str, Any]]:
+        """The best candidate: its values, objective and runs on every case."""
+        return self.document["best"]
+
+    @property
+    def all_held(self) -> bool:
+        """The best design met ``[require]`` on every case and every holdout case."""
+        return bool(self.document["verification"]["all_held"])
+
+    @property
+    def rows(self) -> List[Dict[str, str]]:
+        import csv
+        import io
+
+        return list(csv.DictReader(io.StringIO(self.csv_text)))
+
+    def scenario(self) -> Scenario:
+        """The tuned design as a :class:`Scenario` (raises when there is none)."""
+        if self.tuned_toml is None:
+            raise SimulationError("no candidate met [require] on every case: nothing to load")
+        return Scenario.from_toml(self.tuned_toml, "tuned.toml")
+
+    def plot(self, ax: Any = None) -> Any:
+        """The best feasible objective against the runs spent (matplotlib, imported here)."""
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:
+            raise ImportError("TuneResult.plot() needs matplotlib: pip install matplotlib") from None
+        if ax is None:
+            _, ax = plt.subplots()
+        hist = self.document["history"]
+        xs = [g["runs"] for g in hist if g["best_objective"] is not None]
+        ys = [g["best_objective"] for g in hist if g["best_objective"] is not None]
+        ax.step(xs, ys, where="post")
+        ax.set_xlabel("scenario runs")
+        ax.set_ylabel("best feasible objective")
+        return ax
+
+    def __repr__(self) -> str:
+        b = self.best
+        what = "no candidate" if b is None else f"best {b['values']} objective {b['objective']}"
+        return f"<TuneResult {self.document['runs']} runs, {what}, all_held={self.all_held}>"
+
+
+def tune(
+    path: "str | os.PathLike[str]",
+    *,
+    jobs: Optional[int] = None,
+    holdout: int = 8,
+    frontier: Optional[str] = None,
+    largest: bool = False,
+) -> TuneResult:
+    """Runs a tune file (docs/tune.md) as ``ftafc tune`` does, on ``jobs`` Rust threads
+    (default: every core; the result does not depend on it), with the GIL released, and
+    returns its outputs as a :class:`TuneResult`. ``frontier`` names a varied key whose best
+    value (the smallest, or the largest with ``largest=True``) is bracketed.
+
+    The candidates of one generation run in parallel on Rust threads; the search itself is
+    sequential (each generation depends on the last), so there is no ``executor`` option.
+    Raises :class:`ScenarioError` for a bad tune file or base scenario (located in the file).
+    """
+    path = os.fspath(path)
+    text, base_text, base_file = _native.tune_files(path)
+    doc, csv_text, tuned = _native.tune_run(
+        text, path, base_text, base_file, jobs, holdout, frontier, largest
+    )
+    return TuneResult(json.loads(doc), csv_text, tuned)
+
+
+def implementable(
+    scenario: Scenario,
+    *,
+    min: float = 1e-7,
+    max: float = 0.1,
+    max_saturation: float = 0.05,
+    max_chattering: float = 3.0,
+) -> Dict[str, Any]:
+    """``ftafc implementable`` on ``scenario``: the largest sample period in ``[min, max]`` at
+    which its sampled runs hold the funnel and the constraints, and the largest at which they
+    also hold with actuation ``ok`` (the command clipped in at most ``max_saturation`` of the
+    samples, ``u`` varying at most ``max_chattering`` times as much as in continuous time).
+    Returns ``implementable.json`` as a dict (``largest_sample_time``,
+    ``largest_sample_time_actuation_ok``, every run tried in ``runs``)."""
+    return json.loads(
+        _native.implementable(scenario, min, max, max_saturation, max_chattering)
+    )

@@ -26,3 +26,39 @@ def sweep(
     as_frame: bool = False,
 ) -> Union[List[Dict[str, Any]], Any]:
     """Runs a sweep or Monte Carlo set over ``scenario`` and returns its ``runs.csv`` table."""
+
+class TuneResult:
+    """The result of :func:`tune`: ``tune.json`` (``document``), ``tune.csv`` (``csv_text``,
+    ``rows``) and ``tuned.toml`` (``tuned_toml``, ``None`` without a feasible design)."""
+
+    document: Dict[str, Any]
+    csv_text: str
+    tuned_toml: Optional[str]
+    @property
+    def best(self) -> Optional[Dict[str, Any]]: ...
+    @property
+    def all_held(self) -> bool: ...
+    @property
+    def rows(self) -> List[Dict[str, str]]: ...
+    def scenario(self) -> Scenario: ...
+    def plot(self, ax: Any = None) -> Any: ...
+
+def tune(
+    path: Union[str, "PathLike[str]"],
+    *,
+    jobs: Optional[int] = None,
+    holdout: int = 8,
+    frontier: Optional[str] = None,
+    largest: bool = False,
+) -> TuneResult:
+    """Runs a tune file (docs/tune.md) as ``ftafc tune`` does."""
+
+def implementable(
+    scenario: Scenario,
+    *,
+    min: float = 1e-7,
+    max: float = 0.1,
+    max_saturation: float = 0.05,
+    max_chattering: float = 3.0,
+) -> Dict[str, Any]:
+    """``ftafc implementable`` on ``scenario``: ``implementable.json`` as a dict."""

@@ -10,7 +10,7 @@ FloatArray = npt.NDArray[np.float64]
 
 class Scenario:
     """A scenario file (TOML, docs/scenario.md), loaded and checked as ``ftafc run`` loads it:
-    plant, reference, design constants of SPEC §7, initial state and simulation settings."""
+    plant, reference, design constants of docs/method.md §7, initial state and simulation settings."""
 
     @staticmethod
     def from_toml(text: str, file: str = "<string>") -> "Scenario":
@@ -33,7 +33,7 @@ class Scenario:
         ``"controller.k[1]"``, 1-based indices, the keys of a sweep file), loaded with every
         check. An unknown key or a refused value raises ``ScenarioError`` naming the key."""
     def check(self) -> List["CheckLine"]:
-        """The lines of ``ftafc check``: the SPEC §7 rules, Assumption 1 and the conditioning
+        """The lines of ``ftafc check``: the docs/method.md §7 rules, Assumption 1 and the conditioning
         of the design (can ``u`` be resolved in double precision)."""
     def simulate(self, force: bool = False) -> "SimulationResult":
         """Simulates the closed loop with the scenario's ``[simulation]`` settings, releasing
@@ -137,6 +137,30 @@ def sweep_rows(
     timings: bool = False,
 ) -> List[Dict[str, Any]]:
     """The ``runs.csv`` rows of the given runs, as dicts."""
+
+def tune_files(path: Union[str, "PathLike[str]"]) -> Tuple[str, str, str]:
+    """A tune file's text, its base scenario's text and the base's path."""
+
+def tune_run(
+    tune_text: str,
+    tune_file: str,
+    base_text: str,
+    base_file: str,
+    jobs: Optional[int] = None,
+    holdout: int = 8,
+    frontier: Optional[str] = None,
+    largest: bool = False,
+) -> Tuple[str, str, Optional[str]]:
+    """Runs a tune: ``tune.json`` (JSON text), ``tune.csv`` and ``tuned.toml``."""
+
+def implementable(
+    scenario: Scenario,
+    min: float = 1e-7,
+    max: float = 0.1,
+    max_saturation: float = 0.05,
+    max_chattering: float = 3.0,
+) -> str:
+    """``implementable.json`` as JSON text."""
 
 def version() -> str:
     """The ftafc library's version."""

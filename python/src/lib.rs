@@ -556,15 +556,34 @@ impl SimulationResult {
 /// Loads a scenario file.
 #[pyfunction]
 fn load(py: Python<'_>, path: std::path::PathBuf) -> PyResult<ScenarioPy> {
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        key_error(
-            py,
-            &path.display().to_string(),
-            "",
-            format!("cannot read {}: {e}", path.display()),
-        )
-    })?;
+    let text = read_text(py, &path)?;
     ScenarioPy::new(py, text, path.display().to_string())
+}
+
+/// Reads an input file as the command line does: a regular file of at most
+/// `ftafc::scenario::MAX_FILE_BYTES` (a FIFO or `/dev/zero` is refused before it is read).
+fn read_text(py: Python<'_>, path: &std::path::Path) -> PyResult<String> {
+    let file = path.display().to_string();
+    let fail = |m: String| key_error(py, &file, "", m);
+    let meta = std::fs::metadata(path).map_err(|e| fail(format!("cannot read {file}: {e}")))?;
+    if !meta.is_file() {
+        return Err(fail(format!(
+            "{file}: not a regular file (a FIFO, a device or a folder)"
+        )));
+    }
+    let cap = ftafc::scenario::MAX_FILE_BYTES;
+    if meta.len() > cap {
+        return Err(fail(format!(
+            "{file}: {} bytes, more than the {cap} an input file may have",
+            meta.len()
+        )));
+    }
+    use std::io::Read as _;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(cap + 1).read_to_string(&mut text))
+        .map_err(|e| fail(format!("cannot read {file}: {e}")))?;
+    Ok(text)
 }
 
 /// A Python value as TOML (numbers, strings, lists and dicts of them) for a sweep table.
@@ -734,9 +753,8 @@ fn sweep_rows<'py>(
             "run {bad} is beyond the sweep's {total} runs"
         )));
     }
-    let jobs = jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    // No more threads than runs (jobs=5000 on two runs starts two).
+    let jobs = workers(jobs)?.min(indices.len()).max(1);
     let flag = Arc::new(AtomicBool::new(false));
     let (sw_ref, text, file, idx) = (&sw, &scenario_text, &scenario_file, &indices);
     let flag2 = flag.clone();
@@ -776,6 +794,137 @@ fn sweep_rows<'py>(
     Ok(out)
 }
 
+/// The number of worker threads for `jobs`: every core by default, at least 1, at most
+/// four per core (more threads than that only contend); 0 is refused as the CLI refuses it.
+fn workers(jobs: Option<usize>) -> PyResult<usize> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match jobs {
+        Some(0) => Err(PyValueError::new_err("jobs=0: needs at least one worker")),
+        Some(j) => Ok(j.min(4 * cores)),
+        None => Ok(cores),
+    }
+}
+
+/// A tune file's text, and its base scenario's text and path (relative to the tune file), as
+/// `ftafc tune` reads them.
+#[pyfunction]
+fn tune_files(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(String, String, String)> {
+    let file = path.display().to_string();
+    let text = read_text(py, &path)?;
+    let tune = ftafc::tune::Tune::parse(&text, &file).map_err(|e| scenario_error(py, &e))?;
+    let base = path
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(&tune.base);
+    let base_text = read_text(py, &base)?;
+    Ok((text, base_text, base.display().to_string()))
+}
+
+/// Runs a tune file (its text and name, and its base scenario's text and name) as
+/// `ftafc tune` does: returns `tune.json` (JSON text), `tune.csv` and `tuned.toml` (`None`
+/// without a feasible design). The GIL is released while it runs.
+#[pyfunction]
+#[pyo3(signature = (tune_text, tune_file, base_text, base_file, jobs = None, holdout = 8, frontier = None, largest = false))]
+#[allow(clippy::too_many_arguments)]
+fn tune_run(
+    py: Python<'_>,
+    tune_text: String,
+    tune_file: String,
+    base_text: String,
+    base_file: String,
+    jobs: Option<usize>,
+    holdout: usize,
+    frontier: Option<String>,
+    largest: bool,
+) -> PyResult<(String, String, Option<String>)> {
+    use ftafc::tune::report;
+    let tune =
+        ftafc::tune::Tune::parse(&tune_text, &tune_file).map_err(|e| scenario_error(py, &e))?;
+    tune.validate(&base_text, &base_file)
+        .map_err(|e| scenario_error(py, &e))?;
+    let frontier = match &frontier {
+        Some(k) => Some(tune.vary.iter().position(|p| &p.key == k).ok_or_else(|| {
+            PyValueError::new_err(format!("frontier={k:?}: not a key of [vary]"))
+        })?),
+        None => None,
+    };
+    let largest =
+        largest || frontier.is_some_and(|i| tune.vary[i].key == "implementation.sample_time");
+    let settings = report::Settings {
+        jobs: workers(jobs)?,
+        holdout,
+        frontier,
+        largest,
+    };
+    let flag = Arc::new(AtomicBool::new(false));
+    let watch = flag.clone();
+    let (t, bt, bf) = (&tune, &base_text, &base_file);
+    let file = tune_file.clone();
+    let (r, wall) = detached(py, &flag, move || {
+        let start = Instant::now();
+        let p = ftafc::tune::search::Problem {
+            tune: t,
+            base_text: bt,
+            base_file: bf,
+            limits: ftafc::actuation::ActuationLimits::default(),
+            fixed: Vec::new(),
+            until_feasible: false,
+        };
+        let r = report::run(
+            &p,
+            &file,
+            &settings,
+            &[],
+            &*watch,
+            &ftafc::tune::search::Unobserved,
+        );
+        (r, start.elapsed().as_secs_f64())
+    })?;
+    let r = r.map_err(|m| simulation_error(py, format!("{tune_file}: {m}")))?;
+    let doc = report::document(&tune, &r, wall);
+    let tuned = report::tuned_text(&tune, &r, &base_text)
+        .transpose()
+        .map_err(|m| simulation_error(py, m))?;
+    Ok((doc.to_string(), report::csv(&tune, &r), tuned))
+}
+
+/// `ftafc implementable` on a scenario: `implementable.json` as JSON text (the GIL is
+/// released while it runs).
+#[pyfunction]
+#[pyo3(signature = (scenario, min = ftafc::implementation::DEFAULT_SEARCH[0], max = ftafc::implementation::DEFAULT_SEARCH[1], max_saturation = ftafc::actuation::DEFAULT_MAX_SATURATION, max_chattering = ftafc::actuation::DEFAULT_MAX_CHATTERING))]
+fn implementable(
+    py: Python<'_>,
+    scenario: &Bound<'_, ScenarioPy>,
+    min: f64,
+    max: f64,
+    max_saturation: f64,
+    max_chattering: f64,
+) -> PyResult<String> {
+    let this = scenario.get();
+    let limits = ftafc::actuation::ActuationLimits {
+        max_saturation,
+        max_chattering,
+        ..Default::default()
+    };
+    ftafc::scenario::implementable::check_range(min, max, this.scn.options.t_end, &limits)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let flag = Arc::new(AtomicBool::new(false));
+    let watch = flag.clone();
+    let (scn, file) = (&this.scn, &this.file);
+    let doc = detached(py, &flag, move || {
+        ftafc::scenario::implementable::search(
+            scn,
+            file,
+            min,
+            max,
+            &limits,
+            &*watch,
+            &mut |_, _| {},
+        )
+    })?;
+    Ok(doc.to_string())
+}
+
 /// The ftafc library's version.
 #[pyfunction]
 fn version() -> &'static str {
@@ -791,6 +940,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_toml, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
+    m.add_function(wrap_pyfunction!(tune_run, m)?)?;
+    m.add_function(wrap_pyfunction!(tune_files, m)?)?;
+    m.add_function(wrap_pyfunction!(implementable, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     Ok(())
 }

@@ -151,7 +151,7 @@ def test_evaluate_matches_cli_eval(example1, cli):
     want = json.loads(cli("eval", EXAMPLES / "paper-example-1.toml", *args).stdout)
     got = example1.evaluate(0.2, [2.3, 0.0], [0.3, 0.7])
     assert got == want
-    # SPEC §9: u at t = 0 of Example 1.
+    # docs/method.md §9: u at t = 0 of Example 1.
     assert abs(example1.evaluate(0.0, [2.5, 0.1])["u"] + 3158.099311571694) < 1e-6
 
 

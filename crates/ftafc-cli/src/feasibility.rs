@@ -1,4 +1,4 @@
-//! `ftafc feasibility`: the largest feasible gains (paper Section IV, SPEC §8).
+//! `ftafc feasibility`: the largest feasible gains (paper Section IV, docs/method.md §8).
 
 use crate::{EXIT_BAD, default_out, interrupt_flag, read, report, watched};
 use anyhow::{Context, Result, bail};

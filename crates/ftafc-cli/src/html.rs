@@ -110,14 +110,12 @@ impl Run {
     /// The run in `dir`, with its figure data already built.
     pub fn read(dir: &Path, data: RunData) -> Result<Run> {
         let s = dir.join("summary.json");
-        let summary: Value = serde_json::from_str(
-            &std::fs::read_to_string(&s).with_context(|| format!("cannot read {}", s.display()))?,
-        )
-        .with_context(|| format!("{}: not JSON", s.display()))?;
+        let summary: Value = serde_json::from_str(&crate::read(&s)?)
+            .with_context(|| format!("{}: not JSON", s.display()))?;
         Ok(Run {
             dir: dir.to_path_buf(),
             summary,
-            scenario: std::fs::read_to_string(dir.join("scenario.toml")).ok(),
+            scenario: crate::read(&dir.join("scenario.toml")).ok(),
             data,
         })
     }

@@ -126,12 +126,12 @@ enum Command {
         #[arg(long, allow_hyphen_values = true)]
         zeta: Option<f64>,
     },
-    /// The checks of SPEC §7, one line each: pass / warn / fail.
+    /// The checks of docs/method.md §7, one line each: pass / warn / fail.
     Check {
         /// Scenario file (TOML).
         file: PathBuf,
     },
-    /// Largest feasible gains K_1..K_{n-1} (paper Section IV, SPEC §8).
+    /// Largest feasible gains K_1..K_{n-1} (paper Section IV, docs/method.md §8).
     Feasibility {
         /// Scenario file (TOML).
         file: PathBuf,
@@ -148,7 +148,7 @@ enum Command {
     /// Runs a grid or Monte Carlo set of scenarios in parallel: writes DIR/runs.csv and
     /// DIR/sweep.json. `ftafc sweep merge DIR... --out DIR` joins shards.
     Sweep(sweep::Args),
-    /// Largest sample period at which the design holds (SPEC §5b), by bisection with sampled
+    /// Largest sample period at which the design holds (docs/method.md §5b), by bisection with sampled
     /// runs; writes OUT/implementable.json.
     Implementable {
         /// Scenario file (TOML); its other [implementation] settings are kept.
@@ -319,9 +319,35 @@ pub(crate) fn default_out(file: &Path, out: Option<PathBuf>) -> PathBuf {
     out.unwrap_or_else(|| Path::new("out").join(stem))
 }
 
+/// Reads an input file: a regular file (after symlinks) of at most
+/// [`ftafc::scenario::MAX_FILE_BYTES`], as UTF-8 text. A FIFO or a device (`/dev/zero`) is
+/// refused before any byte is read.
 pub(crate) fn read(file: &Path) -> Result<String> {
-    std::fs::read_to_string(file)
-        .with_context(|| format!("cannot read scenario file {}", file.display()))
+    let meta =
+        std::fs::metadata(file).with_context(|| format!("cannot read {}", file.display()))?;
+    if !meta.is_file() {
+        bail!(
+            "{}: not a regular file (a FIFO, a device or a folder)",
+            file.display()
+        );
+    }
+    if meta.len() > ftafc::scenario::MAX_FILE_BYTES {
+        bail!(
+            "{}: {} bytes, more than the {} an input file may have",
+            file.display(),
+            meta.len(),
+            ftafc::scenario::MAX_FILE_BYTES
+        );
+    }
+    use std::io::Read as _;
+    let mut text = String::new();
+    std::fs::File::open(file)
+        .and_then(|f| {
+            f.take(ftafc::scenario::MAX_FILE_BYTES + 1)
+                .read_to_string(&mut text)
+        })
+        .with_context(|| format!("cannot read {}", file.display()))?;
+    Ok(text)
 }
 
 pub(crate) fn load(file: &Path) -> Result<Scenario> {

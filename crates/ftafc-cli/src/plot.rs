@@ -117,7 +117,7 @@ pub fn compare(dirs: &[std::path::PathBuf], out: &Path) -> Result<u8> {
     let mut summaries = Vec::new();
     for d in dirs {
         runs.push(RunData::load(d)?);
-        let text = std::fs::read_to_string(d.join("summary.json"))?;
+        let text = crate::read(&d.join("summary.json"))?;
         summaries.push(serde_json::from_str::<Value>(&text)?);
     }
     let paths: Vec<&Path> = dirs.iter().map(|d| d.as_path()).collect();

@@ -108,9 +108,22 @@ fn hash(text: &str) -> String {
 /// Reads the journal: index -> row. A line cut short by a kill (no newline) is ignored.
 fn read_journal(path: &Path) -> Result<(Option<String>, BTreeMap<usize, String>)> {
     let mut rows = BTreeMap::new();
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok((None, rows));
-    };
+    // A journal planted as a symlink (or a FIFO) is refused, not read or extended.
+    match std::fs::symlink_metadata(path) {
+        Err(_) => return Ok((None, rows)),
+        Ok(m) if !m.file_type().is_file() => bail!(
+            "{}: not a regular file (a symlink or a device): refusing to read or extend it",
+            path.display()
+        ),
+        Ok(_) => {}
+    }
+    let text = crate::read(path)?;
+    if !text.is_empty() && !text.starts_with("# sweep ") {
+        bail!(
+            "{}: not a journal of ftafc sweep (its first line is not ours); choose another --out",
+            path.display()
+        );
+    }
     let mut id = None;
     let complete = match text.rfind('\n') {
         Some(p) => &text[..=p],
@@ -134,11 +147,10 @@ fn read_journal(path: &Path) -> Result<(Option<String>, BTreeMap<usize, String>)
 /// `ftafc sweep FILE --out DIR ...`.
 pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8> {
     let file = a.args[0].clone();
-    let text = std::fs::read_to_string(&file)
-        .with_context(|| format!("cannot read sweep file {}", file.display()))?;
+    let text = crate::read(&file)?;
     let sweep = Sweep::parse(&text, &file.display().to_string())?;
     let base_path = file.parent().unwrap_or(Path::new(".")).join(&sweep.base);
-    let base_text = std::fs::read_to_string(&base_path).with_context(|| {
+    let base_text = crate::read(&base_path).with_context(|| {
         format!(
             "{}: base = \"{}\": cannot read {}",
             file.display(),
@@ -363,8 +375,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     let mut rows: BTreeMap<usize, String> = BTreeMap::new();
     for d in dirs {
         let path = d.join("runs.csv");
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
+        let text = crate::read(&path)?;
         let mut lines = text.lines();
         let h = lines.next().unwrap_or("").to_string();
         match &header {

@@ -3,16 +3,13 @@
 //! figures, the best design's run) and its verification on fresh holdout cases; with
 //! `--frontier KEY`, the best value of one key for which a design meeting `[require]` exists.
 
-use crate::{EXIT_BAD, EXIT_STOPPED, read, report, watched};
+use crate::report as files;
+use crate::{EXIT_STOPPED, read, watched};
 use anyhow::{Context, Result, bail};
 use ftafc::actuation::ActuationLimits;
-use ftafc::scenario::metrics;
-use ftafc::sweep::{Value, csv_field};
-use ftafc::tune::search::{
-    Candidate, FrontierPoint, Generation, Outcome, Problem, TuneObserver, frontier_answer,
-};
-use ftafc::tune::{Scale, Tune};
-use serde_json::{Value as Json, json};
+use ftafc::tune::Tune;
+use ftafc::tune::report::{self, Report, Settings};
+use ftafc::tune::search::{Candidate, Generation, Problem, TuneObserver};
 use sha2::{Digest, Sha256};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -68,8 +65,7 @@ fn read_journal(path: &Path) -> Result<(Option<String>, Vec<Candidate>)> {
             path.display()
         );
     }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::read(path)?;
     let complete = match text.rfind('\n') {
         Some(p) => &text[..=p],
         None => "",
@@ -198,8 +194,8 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
             bail!("--out {}: is an input", a.out.display());
         }
     }
-    let _lock = report::prepare_out(&a.out, Some(&a.file), OUTPUTS)?;
-    report::prepare_out(&a.out, Some(&base_path), OUTPUTS)
+    let _lock = files::prepare_out(&a.out, Some(&a.file), OUTPUTS)?;
+    files::prepare_out(&a.out, Some(&base_path), OUTPUTS)
         .map(drop)
         .ok();
     let journal = a.out.join("journal.jsonl");
@@ -226,7 +222,7 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
             f.set_len(keep as u64)?;
         }
     }
-    let mut jf = report::open_append(&journal)?;
+    let mut jf = files::open_append(&journal)?;
     if old_id.is_none() {
         jf.write_all(format!("# {id}\n").as_bytes())?;
     }
@@ -277,213 +273,36 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
         until_feasible: false,
     };
     let start = std::time::Instant::now();
-    let (outcome, front) = match frontier {
-        None => (
-            watched(|| problem.search(jobs, &done, &*interrupt, &watch))
-                .map_err(|m| anyhow::anyhow!("{fname}: {m}"))?,
-            None,
-        ),
-        Some(i) => {
-            let f = watched(|| {
-                ftafc::tune::search::frontier(
-                    &problem,
-                    i,
-                    a.largest,
-                    jobs,
-                    &done,
-                    &*interrupt,
-                    &watch,
-                )
-            })
-            .map_err(|m| anyhow::anyhow!("{fname}: {m}"))?;
-            (f.0, Some(f.1))
-        }
+    let settings = Settings {
+        jobs,
+        holdout: a.holdout,
+        frontier,
+        largest: a.largest,
     };
+    let report = watched(|| report::run(&problem, &fname, &settings, &done, &*interrupt, &watch))
+        .map_err(|m| anyhow::anyhow!("{fname}: {m}"))?;
     if let Some(b) = &watch.bar {
         b.finish_and_clear();
     }
     if let Some(e) = watch.error.lock().expect("lock").take() {
         return Err(e);
     }
-    let interrupted = outcome.interrupted || interrupt.load(Ordering::Relaxed);
-    // Verification of the best design: its runs on the cases, then fresh holdout cases.
-    let best = outcome.best.map(|b| &outcome.candidates[b]);
-    let verification = match best {
-        Some(b) if b.feasible && !interrupted => {
-            let holdout = tune.holdout(a.holdout, &base_text);
-            let numbered: Vec<(usize, Vec<(String, Value)>)> = holdout
-                .iter()
-                .enumerate()
-                .map(|(h, c)| (per + h, c.clone()))
-                .collect();
-            let (runs, _, _, _) = watched(|| problem.evaluate(&b.values, &numbered, &*interrupt));
-            Some((holdout, runs))
-        }
-        _ => None,
-    };
     let wall = start.elapsed().as_secs_f64();
-    write_outputs(
-        &a,
-        &tune,
-        &base_text,
-        &outcome,
-        verification.as_ref(),
-        front.as_ref(),
-        frontier,
-        interrupted,
-        wall,
-        jobs,
-    )
+    write_outputs(&a, &tune, &base_text, &report, wall)
 }
 
-/// The holdout cases and the best design's runs on them.
-type Verification = (Vec<Vec<(String, Value)>>, Vec<ftafc::tune::search::CaseRun>);
-
-#[allow(clippy::too_many_arguments)]
-fn write_outputs(
-    a: &Args,
-    tune: &Tune,
-    base_text: &str,
-    o: &Outcome,
-    verification: Option<&Verification>,
-    front: Option<&Vec<FrontierPoint>>,
-    frontier: Option<usize>,
-    interrupted: bool,
-    wall: f64,
-    jobs: usize,
-) -> Result<u8> {
-    let base = ftafc::scenario::parse(base_text, "base").map_err(|e| anyhow::anyhow!("{e}"))?;
-    let n = base.n;
-    let keys: Vec<&str> = tune.vary.iter().map(|p| p.key.as_str()).collect();
-    // tune.csv: one row per run.
-    let mut csv = String::from("candidate,generation,restart,");
-    csv.push_str(
-        &keys
-            .iter()
-            .map(|k| csv_field(k))
-            .collect::<Vec<_>>()
-            .join(","),
-    );
-    csv.push_str(",case,refused,");
-    csv.push_str(&metrics::names(n).join(","));
-    csv.push_str(",case_feasible,case_objective,cost,feasible\n");
-    let width = metrics::names(n).len();
-    let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:?}"));
-    for c in &o.candidates {
-        for r in &c.cases {
-            let mut row = vec![
-                c.id.to_string(),
-                c.generation.to_string(),
-                c.restart.to_string(),
-            ];
-            row.extend(c.values.iter().map(|v| format!("{v:?}")));
-            row.push(r.case.to_string());
-            row.push(r.refused.as_deref().map_or(String::new(), csv_field));
-            if r.fields.len() == width {
-                row.extend(r.fields.iter().cloned());
-            } else {
-                row.extend(std::iter::repeat_n(String::new(), width));
-            }
-            row.push(r.feasible.to_string());
-            row.push(opt(r.objective));
-            row.push(format!("{:?}", c.cost));
-            row.push(c.feasible.to_string());
-            csv.push_str(&row.join(","));
-            csv.push('\n');
-        }
-    }
-    report::write_atomic(&a.out.join("tune.csv"), csv.as_bytes())?;
-    let best = o.best.map(|b| &o.candidates[b]);
-    let feasible_best = best.filter(|b| b.feasible);
-    let per = tune.case_count();
-    let cases_json: Vec<Json> = (0..per)
-        .map(|j| {
-            Json::Object(
-                tune.case(j)
-                    .into_iter()
-                    .map(|(k, v)| (k, value_json(&v)))
-                    .collect(),
-            )
-        })
-        .collect();
-    let held_cases = best.map_or(0, |b| b.cases.iter().filter(|r| r.feasible).count());
-    let (holdout_json, holdout_held, holdout_total) = match verification {
-        Some((cases, runs)) => (
-            cases
-                .iter()
-                .zip(runs)
-                .map(|(c, r)| {
-                    json!({
-                        "overrides": Json::Object(c.iter().map(|(k, v)| (k.clone(), value_json(v))).collect()),
-                        "feasible": r.feasible,
-                        "refused": r.refused,
-                        "metrics": metrics_json(n, &r.fields),
-                    })
-                })
-                .collect::<Vec<_>>(),
-            runs.iter().filter(|r| r.feasible).count(),
-            runs.len(),
-        ),
-        None => (Vec::new(), 0, 0),
-    };
-    let (front_best, front_beyond) = front.map_or((None, None), |p| frontier_answer(p, a.largest));
-    let doc = json!({
-        "tune": a.file.display().to_string(),
-        "base": tune.base,
-        "seed": tune.seed,
-        "max_runs": tune.max_runs,
-        "cases": cases_json,
-        "vary": tune.vary.iter().map(|p| json!({
-            "key": p.key, "min": p.min, "max": p.max,
-            "scale": match p.scale { Scale::Log => "log", Scale::Linear => "linear" },
-        })).collect::<Vec<_>>(),
-        "runs": o.runs,
-        "replayed_runs": o.replayed_runs,
-        "candidates": o.candidates.len(),
-        "feasible_candidates": o.candidates.iter().filter(|c| c.feasible).count(),
-        "end": o.end,
-        "interrupted": interrupted,
-        "best": best.map(|b| json!({
-            "candidate": b.id,
-            "feasible": b.feasible,
-            "values": Json::Object(keys.iter().zip(&b.values).map(|(k, v)| (k.to_string(), json!(v))).collect()),
-            "objective": b.objective,
-            "cost": b.cost,
-            "cases": b.cases.iter().map(|r| json!({
-                "case": r.case,
-                "feasible": r.feasible,
-                "objective": r.objective,
-                "refused": r.refused,
-                "metrics": metrics_json(n, &r.fields),
-            })).collect::<Vec<_>>(),
-        })),
-        "verification": {
-            "cases_held": held_cases,
-            "cases": per,
-            "holdout_held": holdout_held,
-            "holdout": holdout_total,
-            "holdout_cases": holdout_json,
-            "all_held": feasible_best.is_some() && holdout_held == holdout_total,
-        },
-        "history": o.history,
-        "frontier": front.map(|p| json!({
-            "key": frontier.map(|i| tune.vary[i].key.clone()),
-            "goal": if a.largest { "largest" } else { "smallest" },
-            "best_value": front_best,
-            "first_failing_value": front_beyond,
-            "points": p.iter().map(|q| json!({
-                "value": q.value, "feasible": q.feasible, "runs": q.runs, "best_objective": q.best_objective,
-            })).collect::<Vec<_>>(),
-        })),
-        "jobs": jobs,
-        "wall_time_s": wall,
-        "ftafc_version": env!("CARGO_PKG_VERSION"),
-    });
-    report::write_atomic(
+/// Writes what a tune leaves behind (`tune.csv`, `tune.json`, `frontier.csv`, the figures,
+/// `tuned.toml` and the best design's run in `best/`), prints the summary and gives the exit
+/// code.
+fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) -> Result<u8> {
+    let o = &r.outcome;
+    files::write_atomic(&a.out.join("tune.csv"), report::csv(tune, r).as_bytes())?;
+    let doc = report::document(tune, r, wall);
+    files::write_atomic(
         &a.out.join("tune.json"),
         (serde_json::to_string_pretty(&doc)? + "\n").as_bytes(),
     )?;
-    if let Some(p) = front {
+    if let Some(p) = &r.frontier {
         let mut f = String::from("value,feasible,runs,best_objective\n");
         for q in p {
             f.push_str(&format!(
@@ -494,78 +313,29 @@ fn write_outputs(
                 q.best_objective.map_or(String::new(), |v| format!("{v:?}"))
             ));
         }
-        report::write_atomic(&a.out.join("frontier.csv"), f.as_bytes())?;
+        files::write_atomic(&a.out.join("frontier.csv"), f.as_bytes())?;
     }
-    crate::tune_figures::write(
-        &a.out,
-        tune,
-        o,
-        front
-            .map(|p| p.iter().map(|q| (q.value, q.feasible)).collect::<Vec<_>>())
-            .as_deref(),
-        frontier,
-    )?;
-    // tuned.toml: the base with the best values written in, comments kept.
-    if let Some(b) = feasible_best {
-        let values: Vec<(String, Value)> = keys
-            .iter()
-            .zip(&b.values)
-            .map(|(k, v)| (k.to_string(), Value::Num(*v)))
-            .collect();
-        let body = ftafc::sweep::apply(base_text, &values).map_err(|m| anyhow::anyhow!(m))?;
-        let header = format!(
-            "# Tuned by `ftafc tune {}` (ftafc {}): seed {}, {} runs, candidate {} of {}.\n# Best {}: {:.6e} over {} case(s) ({}); holdout: {} of {} held.\n# Values: {}\n",
-            a.file.display(),
-            env!("CARGO_PKG_VERSION"),
-            tune.seed,
-            o.runs,
-            b.id,
-            o.candidates.len(),
-            tune.objective
-                .terms
-                .iter()
-                .map(|(m, w)| if *w == 1.0 {
-                    m.clone()
-                } else {
-                    format!("{w} {m}")
-                })
-                .collect::<Vec<_>>()
-                .join(" + "),
-            b.objective.unwrap_or(f64::NAN),
-            per,
-            match tune.objective.over_cases {
-                ftafc::tune::OverCases::Max => "worst case",
-                ftafc::tune::OverCases::Mean => "mean",
-            },
-            holdout_held,
-            holdout_total,
-            values
-                .iter()
-                .map(|(k, v)| format!("{k} = {}", v.to_field()))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        report::write_atomic(&a.out.join("tuned.toml"), (header + &body).as_bytes())?;
+    let points: Option<Vec<(f64, bool)>> = r
+        .frontier
+        .as_ref()
+        .map(|p| p.iter().map(|q| (q.value, q.feasible)).collect());
+    crate::tune_figures::write(&a.out, tune, o, points.as_deref(), r.frontier_key)?;
+    if let Some(text) = report::tuned_text(tune, r, base_text) {
+        let text = text.map_err(|m| anyhow::anyhow!(m))?;
+        files::write_atomic(&a.out.join("tuned.toml"), text.as_bytes())?;
         // The best design's own run, on its worst case.
-        let worst = b
-            .cases
-            .iter()
-            .max_by(|x, y| {
-                x.objective
-                    .unwrap_or(f64::NEG_INFINITY)
-                    .partial_cmp(&y.objective.unwrap_or(f64::NEG_INFINITY))
-                    .unwrap_or(std::cmp::Ordering::Equal)
-            })
-            .map_or(0, |r| r.case);
-        let mut all = values.clone();
-        all.extend(tune.case(worst));
-        let text = ftafc::sweep::apply(base_text, &all).map_err(|m| anyhow::anyhow!(m))?;
-        let dir = a.out.join("best");
-        std::fs::create_dir_all(&dir)?;
-        let scn = ftafc::scenario::load(&text, &a.out.join("tuned.toml").display().to_string())?;
-        crate::run::run_to(&scn, &text, &dir, &|k| Some(k.stem().to_string()))?;
+        if let Some(Ok(t)) = r
+            .worst_case()
+            .and_then(|j| report::best_case_text(tune, r, base_text, j))
+        {
+            let dir = a.out.join("best");
+            std::fs::create_dir_all(&dir)?;
+            let scn = ftafc::scenario::load(&t, &a.out.join("tuned.toml").display().to_string())?;
+            crate::run::run_to(&scn, &t, &dir, &|k| Some(k.stem().to_string()))?;
+        }
     }
-    // The console.
+    let keys: Vec<&str> = tune.vary.iter().map(|p| p.key.as_str()).collect();
+    let per = tune.case_count();
     say!(
         "{}: {} candidates, {} runs ({} from the journal), {} feasible; {} in {:.1} s",
         a.file.display(),
@@ -576,9 +346,9 @@ fn write_outputs(
         o.end,
         wall
     );
-    if let Some(p) = front {
-        let k = frontier.map_or("", |i| tune.vary[i].key.as_str());
-        match frontier_answer(p, a.largest) {
+    if r.frontier.is_some() {
+        let k = r.frontier_key.map_or("", |i| tune.vary[i].key.as_str());
+        match r.frontier_answer() {
             (Some(v), beyond) => say!(
                 "  frontier: the {} {k} with a design meeting [require]: {v:.6e}{}",
                 if a.largest { "largest" } else { "smallest" },
@@ -589,7 +359,8 @@ fn write_outputs(
             }
         }
     }
-    match (best, feasible_best) {
+    let (held, total) = (r.holdout_held(), r.holdout_runs.len());
+    match (r.best(), r.feasible_best()) {
         (_, Some(b)) => {
             say!(
                 "  best: candidate {}, objective {:.6e}: {}",
@@ -602,7 +373,13 @@ fn write_outputs(
                     .join(", ")
             );
             say!(
-                "  verification: {held_cases} of {per} case(s) held; holdout: {holdout_held} of {holdout_total} held"
+                "  verification: {} of {per} case(s) held; holdout: {held} of {total} held{}",
+                b.cases.iter().filter(|c| c.feasible).count(),
+                if held < total {
+                    ": the design does NOT hold on every fresh case (tune.json, verification)"
+                } else {
+                    ""
+                }
             );
             say!("  wrote {}", a.out.join("tuned.toml").display());
         }
@@ -614,7 +391,7 @@ fn write_outputs(
         (None, None) => say!("  no candidate was evaluated"),
     }
     say!("  wrote {}", a.out.display());
-    if interrupted {
+    if r.interrupted {
         eprintln!(
             "interrupted: the best so far is kept; `ftafc tune {} --out {} --resume` continues",
             a.file.display(),
@@ -622,46 +399,5 @@ fn write_outputs(
         );
         return Ok(EXIT_STOPPED);
     }
-    Ok(
-        if feasible_best.is_some() && holdout_held == holdout_total {
-            0
-        } else if feasible_best.is_none() && best.is_none() {
-            EXIT_BAD
-        } else {
-            EXIT_STOPPED
-        },
-    )
-}
-
-fn value_json(v: &Value) -> Json {
-    match v {
-        Value::Num(x) => json!(x),
-        Value::Int(i) => json!(i),
-        Value::Str(s) => json!(s),
-    }
-}
-
-/// A run's metric fields as a JSON object (numbers where they parse).
-fn metrics_json(n: usize, fields: &[String]) -> Json {
-    if fields.is_empty() {
-        return Json::Null;
-    }
-    Json::Object(
-        metrics::names(n)
-            .into_iter()
-            .zip(fields)
-            .map(|(k, f)| {
-                let v = if f.is_empty() {
-                    Json::Null
-                } else if f == "true" || f == "false" {
-                    json!(f == "true")
-                } else if let Ok(x) = f.parse::<f64>() {
-                    json!(x)
-                } else {
-                    json!(f.trim_matches('"'))
-                };
-                (k, v)
-            })
-            .collect(),
-    )
+    Ok(if r.all_held() { 0 } else { EXIT_STOPPED })
 }

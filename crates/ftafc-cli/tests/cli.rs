@@ -431,6 +431,22 @@ fn implementable_finds_the_period_and_check_states_the_estimate() {
         .map(|r| r["stop_reason"]["kind"].as_str().unwrap().to_string());
     assert!(stop.is_some());
     assert!(stdout.contains("largest sample period"), "{stdout}");
+    // The second answer: with actuation ok (this design saturates 6 % of its samples at
+    // 1 kHz and chatters, so none of the periods tried is ok); no period is run twice.
+    assert!(
+        stdout.contains("largest sample period with actuation ok"),
+        "{stdout}"
+    );
+    assert!(v["largest_sample_time_actuation_ok"].is_null(), "{v}");
+    assert!(v["reference_u_total_variation"].as_f64().unwrap() > 0.0);
+    let mut times: Vec<f64> = runs
+        .iter()
+        .map(|r| r["sample_time"].as_f64().unwrap())
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times.dedup();
+    assert_eq!(times.len(), runs.len());
+    assert!(runs.iter().all(|r| r["actuation_ok"] == false));
 
     let c = bin().arg("check").arg(&file).output().unwrap();
     let text = String::from_utf8_lossy(&c.stdout);
@@ -1526,4 +1542,214 @@ fn chromium_check(report: &Path, figures: usize, claims: usize) {
         std::fs::metadata(&shot).unwrap().len() > 50_000,
         "a blank screenshot"
     );
+}
+
+/// A tune file in `dir` (its base is the repository's `examples/<base>`).
+fn tune_file(dir: &Path, base: &str, body: &str) -> PathBuf {
+    let f = dir.join("tune.toml");
+    let base = root().join("examples").join(base);
+    std::fs::write(
+        &f,
+        format!("base = {:?}\n{body}", base.display().to_string()),
+    )
+    .unwrap();
+    f
+}
+
+fn tune_cli(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    bin()
+        .arg("tune")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+const BOARD_TUNE: &str = r#"seed = 2
+max_runs = 12
+[vary]
+"performance.mu_t0" = { min = 1.0, max = 3.0, scale = "log" }
+"controller.k[1]" = { min = 0.5, max = 4.0, scale = "log" }
+[require]
+completed = true
+saturated_fraction = { max = 0.05 }
+[minimize]
+metric = "performance.mu_t0"
+"#;
+
+#[test]
+fn tune_is_the_same_on_any_number_of_threads_and_its_design_runs_as_tuned() {
+    let dir = tmp("tune");
+    let f = tune_file(&dir, "board-1khz.toml", BOARD_TUNE);
+    let one = tune_cli(&f, &dir.join("j1"), &["--jobs", "1", "--holdout", "2"]);
+    let stdout = String::from_utf8_lossy(&one.stdout);
+    assert_eq!(
+        one.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&one.stderr)
+    );
+    assert!(stdout.contains("holdout: 2 of 2 held"), "{stdout}");
+    let two = tune_cli(&f, &dir.join("j2"), &["--jobs", "2", "--holdout", "2"]);
+    assert_eq!(two.status.code(), Some(0));
+    let read = |d: &str, f: &str| std::fs::read(dir.join(d).join(f)).unwrap();
+    assert_eq!(read("j1", "tuned.toml"), read("j2", "tuned.toml"));
+    assert_eq!(read("j1", "tune.csv"), read("j2", "tune.csv"));
+    let doc: Value = serde_json::from_slice(&read("j1", "tune.json")).unwrap();
+    assert_eq!(doc["runs"], 12);
+    assert_eq!(doc["verification"]["all_held"], true);
+    let tuned = String::from_utf8(read("j1", "tuned.toml")).unwrap();
+    assert!(tuned.starts_with("# Tuned by `ftafc tune"), "{tuned}");
+    // The base's comments are kept.
+    assert!(
+        tuned.contains("# The paper's Example 1 (its plant"),
+        "{tuned}"
+    );
+    // The tuned design passes `check`, and `run` gives the metrics the tune recorded.
+    let tf = dir.join("j1").join("tuned.toml");
+    let c = bin().arg("check").arg(&tf).output().unwrap();
+    assert_eq!(
+        c.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&c.stdout)
+    );
+    let o = run_cli(&tf, dir.join("run"));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let s = summary(&dir.join("run"));
+    let m = &doc["best"]["cases"][0]["metrics"];
+    for k in [
+        "saturated_fraction",
+        "max_abs_u",
+        "max_abs_u_cmd",
+        "u_total_variation",
+        "iae_after_T0",
+        "max_abs_z1_after_T0",
+        "controller_samples",
+    ] {
+        assert_eq!(s[k], m[k], "{k}");
+    }
+    assert_eq!(s["actuation"], m["actuation"]);
+    // A finished journal resumed gives the same search without running it again; without
+    // --resume the journal is refused.
+    let again = tune_cli(
+        &f,
+        &dir.join("j1"),
+        &["--jobs", "2", "--holdout", "2", "--resume"],
+    );
+    assert_eq!(again.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("(12 from the journal)"));
+    assert_eq!(read("j1", "tuned.toml"), read("j2", "tuned.toml"));
+    let refused = tune_cli(&f, &dir.join("j1"), &[]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--resume"));
+    // A journal planted as a symlink is refused, its target untouched.
+    let victim = dir.join("victim.txt");
+    std::fs::write(&victim, "keep").unwrap();
+    let planted = dir.join("planted");
+    std::fs::create_dir_all(&planted).unwrap();
+    std::os::unix::fs::symlink(&victim, planted.join("journal.jsonl")).unwrap();
+    let p = tune_cli(&f, &planted, &[]);
+    assert_eq!(
+        p.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&p.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+}
+
+#[test]
+fn a_tuned_design_that_fails_a_holdout_case_exits_3() {
+    let dir = tmp("tune-holdout");
+    // The drawn initial state x1(0) in [2, 3.15]: beyond 3.05 the tracking error starts
+    // outside the funnel (mu(0) = 1.05), so some fresh cases are refused.
+    let f = tune_file(
+        &dir,
+        "paper-example-1.toml",
+        r#"seed = 5
+max_runs = 8
+[vary]
+"controller.k[1]" = { min = 5.0, max = 7.0 }
+[[case]]
+"simulation.t_end" = 0.3
+[random]
+cases = 1
+"plant.initial_state[1]" = { uniform = [2.0, 3.15] }
+[require]
+completed = true
+[minimize]
+metric = "max_abs_u"
+"#,
+    );
+    let o = tune_cli(&f, &dir.join("out"), &["--holdout", "40"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains("does NOT hold on every fresh case"),
+        "{stdout}"
+    );
+    let doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/tune.json")).unwrap()).unwrap();
+    let v = &doc["verification"];
+    assert_eq!(v["all_held"], false);
+    assert!(v["holdout_held"].as_u64().unwrap() < 40);
+    assert_eq!(v["cases_held"], 2);
+}
+
+#[test]
+fn bad_tune_files_are_located_errors_and_write_nothing() {
+    let dir = tmp("tune-bad");
+    for (body, words) in [
+        (BOARD_TUNE.replace("controller.k[1]", "controller.kk[1]"), "vary.controller.kk[1]"),
+        (BOARD_TUNE.replace("min = 0.5, max = 4.0", "min = 4.0, max = 4.0"), "below max"),
+        (BOARD_TUNE.replace("min = 1.0, max = 3.0, scale = \"log\"", "min = -1.0, max = 3.0, scale = \"log\""), "min > 0"),
+        (BOARD_TUNE.replace("saturated_fraction", "saturation"), "unknown metric"),
+        (
+            BOARD_TUNE.replace(
+                "\"performance.mu_t0\" = { min = 1.0, max = 3.0, scale = \"log\" }\n\"controller.k[1]\" = { min = 0.5, max = 4.0, scale = \"log\" }\n",
+                "",
+            ),
+            "empty [vary]",
+        ),
+    ] {
+        let f = tune_file(&dir, "board-1khz.toml", &body);
+        let out = dir.join("out");
+        let o = tune_cli(&f, &out, &[]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{body}\n{stderr}");
+        assert!(stderr.contains(words) && stderr.contains("tune.toml:"), "{stderr}");
+        assert!(!out.exists(), "{stderr}");
+    }
+}
+
+#[test]
+fn run_calls_a_saturated_relay_a_relay() {
+    let dir = tmp("relay");
+    let text = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 3.0");
+    let file = dir.join("relay.toml");
+    std::fs::write(&file, text).unwrap();
+    let o = run_cli(&file, dir.join("out"));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("WARNING: actuation is a relay"), "{stdout}");
+    let s = summary(&dir.join("out"));
+    assert_eq!(s["actuation"], "relay");
+    assert!(s["saturated_fraction"].as_f64().unwrap() > 0.5);
+    assert!(s["max_abs_u_cmd"].as_f64().unwrap() > 1e3);
+    assert_eq!(s["max_abs_u"], 20.0);
 }

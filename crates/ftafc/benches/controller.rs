@@ -107,7 +107,7 @@ impl ftafc::Reference for Fixed {
     }
 }
 
-/// The exact Jacobian of the error-coordinate closed loop (SPEC §5a) at the benchmark point:
+/// The exact Jacobian of the error-coordinate closed loop (docs/method.md §5a) at the benchmark point:
 /// one pass over gradient numbers seeded in all `2n` states.
 fn jacobian(c: &mut Criterion) {
     for (group, evaluator) in [
@@ -208,7 +208,7 @@ fn closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
-/// Sampled-data runs (SPEC §5b), 20 s each: `sampled/sampled-1khz.toml` as bundled (1 kHz,
+/// Sampled-data runs (docs/method.md §5b), 20 s each: `sampled/sampled-1khz.toml` as bundled (1 kHz,
 /// saturation, noise), the same without noise and saturation, and Example 1's plant and
 /// reference with the same 1 kHz design in continuous time for comparison.
 fn sampled(c: &mut Criterion) {

@@ -1,4 +1,4 @@
-//! Runs the paper's Example 1 (SPEC §9) and prints the headline metrics.
+//! Runs the paper's Example 1 (docs/method.md §9) and prints the headline metrics.
 //!
 //! `cargo run --release -p ftafc --example paper_example_1 [radau5|bdf|tr-bdf2|esdirk34]`
 //! (diffsol's `bdf`, `tr-bdf2`, `esdirk34` with `--features diffsol`; the default is Radau IIA,

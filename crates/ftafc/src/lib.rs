@@ -1,12 +1,12 @@
 //! # ftafc
 //!
 //! Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems
-//! (Wu, Wang, Ma), as fixed by the project's `SPEC.md`.
+//! (Wu, Wang, Ma), as fixed by the project's `docs/method.md`.
 //!
 //! The crate is organised after the paper's concepts, one folder per layer (each module is
 //! also re-exported at the top level, so `ftafc::performance` is `ftafc::law::performance`):
 //!
-//! | module | paper / SPEC |
+//! | module | paper / docs/method.md |
 //! |---|---|
 //! | [`scalar`] | the numbers everything is written over (`f64` or dual numbers) |
 //! | [`law`]`::`[`performance`] | finite-time performance function `mu(t)` and the error transformation (§2) |
@@ -21,7 +21,7 @@
 //! | [`sim`]`::`[`closed_loop`] | simulation of plant + controller, in error coordinates (§5a) or plant coordinates (§5), or sampled (§5b) |
 //! | [`sim`]`::`[`implementation`] | the controller as it runs on hardware: sample period, actuator limits, noise, delay (§5b) |
 //! | [`model`]`::`[`expr`] | the expression language of scenario files (plants and references as text) |
-//! | [`analysis`] | [`assumptions`] (Assumption 1 on the constraint box), [`conditioning`] (stiffness and `f64` resolution of `u`), [`feasibility`] (largest feasible gains, SPEC §8) |
+//! | [`analysis`] | [`assumptions`] (Assumption 1 on the constraint box), [`conditioning`] (stiffness and `f64` resolution of `u`), [`feasibility`] (largest feasible gains, docs/method.md §8) |
 //! | [`scenario`] | scenario files, their rules and check lines; [`sweep`] files and runs; [`output`]: the text of `trajectory.csv` and `summary.json` |
 //!
 //! The library does no I/O. Every numeric routine of the controller is written once, generic
@@ -33,7 +33,7 @@
 //! use ftafc::reference::Sinusoid;
 //! use ftafc::{ControllerState, Simulation, SimulationOptions};
 //!
-//! // The controller of the paper's Example 1 at t = 0 (SPEC §9 conformance values).
+//! // The controller of the paper's Example 1 at t = 0 (docs/method.md §9 conformance values).
 //! let design = PaperExample1::paper_design();
 //! let state = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
 //! let out = design.evaluate(0.0, &[2.5, 0.1], &[2.0, 0.0, -2.0], &state).unwrap();

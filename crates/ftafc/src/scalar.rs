@@ -14,7 +14,7 @@ pub const MAX_ORDER: usize = 5;
 pub trait Scalar: num_dual::DualNum<Primitive = f64> + Copy {}
 impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
-/// What the backstepping steps of SPEC §4 are written over: every [`Scalar`], and the
+/// What the backstepping steps of docs/method.md §4 are written over: every [`Scalar`], and the
 /// recording symbol of the evaluation [`engine`](crate::controller::engine), which runs the same steps once per design to
 /// record them as an expression graph. It has the arithmetic the steps use plus three hooks
 /// where a value decides something: the removable singularity of `atanh(w)/w`, the shift of the
@@ -48,7 +48,7 @@ pub trait Real:
     /// exponentials of [`FuzzyBasis::factor_by_ratios`] (whose nearest centre is a value's
     /// choice), the symbol records one per centre.
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
-    /// The admissibility check `|v| < bound` of SPEC §5 ([`controller::Guard`]).
+    /// The admissibility check `|v| < bound` of docs/method.md §5 ([`controller::Guard`]).
     fn guard(g: Guard, v: Self, bound: Self) -> Result<(), controller::Fault>;
 }
 

@@ -218,14 +218,11 @@ impl RunData {
 
     /// From a run folder: `trajectory.csv`, `summary.json`, and `conditioning.csv` if present.
     pub fn load(dir: &Path) -> Result<RunData> {
-        let read = |f: &str| {
-            std::fs::read_to_string(dir.join(f))
-                .with_context(|| format!("cannot read {}", dir.join(f).display()))
-        };
+        let read = |f: &str| crate::read(&dir.join(f));
         let csv = read("trajectory.csv")?;
         let summary: Value = serde_json::from_str(&read("summary.json")?)
             .with_context(|| format!("{}: not JSON", dir.join("summary.json").display()))?;
-        let cond = std::fs::read_to_string(dir.join("conditioning.csv")).ok();
+        let cond = crate::read(&dir.join("conditioning.csv")).ok();
         RunData::new(&csv, &summary, cond.as_deref(), &dir.display().to_string())
     }
 

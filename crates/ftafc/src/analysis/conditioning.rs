@@ -1,5 +1,5 @@
 //! Conditioning of a design: how stiff the closed loop is and how large the controller's gains
-//! `du/dx_i` get as the funnel closes (SPEC §5). After `T0` the fastest closed-loop mode grows
+//! `du/dx_i` get as the funnel closes (docs/method.md §5). After `T0` the fastest closed-loop mode grows
 //! roughly like `mu^-4` (n = 2), `mu^-12` (n = 3), `mu^-28` (n = 4); past some point neither a
 //! double-precision integrator nor a sampled controller can follow it.
 //!
@@ -44,7 +44,7 @@ pub struct Point {
 
 /// The first bound on the sample period of a design whose fastest closed-loop mode is
 /// `stiffness` (1/s): `Ts < 2 / lambda_max`, the stability limit of a forward-Euler /
-/// zero-order-hold discretisation of that mode (SPEC §5b).
+/// zero-order-hold discretisation of that mode (docs/method.md §5b).
 pub fn sample_period_bound(stiffness: f64) -> f64 {
     if stiffness > 0.0 {
         2.0 / stiffness
@@ -192,7 +192,7 @@ pub fn along_trajectory<P: Plant, R: Reference>(
 /// along the reference after `T0` (where `mu = mu_t0` is constant, so only the funnel width
 /// varies) for `mu_t0` scaled by `1, 1/2, ..., 1/32` (towards the asymptotic regime of a
 /// closing funnel), and `p` is the least-squares slope of
-/// `log(stiffness)` against `log(mu_t0)`. Near -4 for n = 2, -12 for n = 3 (SPEC §5).
+/// `log(stiffness)` against `log(mu_t0)`. Near -4 for n = 2, -12 for n = 3 (docs/method.md §5).
 pub fn growth_exponent<P: Plant, R: Reference>(
     design: &Design,
     plant: &P,

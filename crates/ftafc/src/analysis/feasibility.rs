@@ -1,4 +1,4 @@
-//! Feasibility check and gain design (paper Section IV, SPEC §8): choose `K_1..K_{n-1}` to
+//! Feasibility check and gain design (paper Section IV, docs/method.md §8): choose `K_1..K_{n-1}` to
 //! maximise `sum K_j` subject to `k_ci > sup_Omega |alpha_{i-1}(K)|`, `i = 2..n`.
 //!
 //! The paper's `Omega` does not bound every argument of `alpha_{i-1}`; here it is explicit
@@ -135,7 +135,7 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// Also require the SPEC §7 initial-point rule `|alpha_{i-1}(0)| < k_ci` at `x(0)`,
+    /// Also require the docs/method.md §7 initial-point rule `|alpha_{i-1}(0)| < k_ci` at `x(0)`,
     /// `y_d^(0..n)(0)` and the initial adaptive state, which may lie outside `Omega`.
     pub fn with_initial_point(mut self, x0: &[f64], yd0: &[f64], state0: ControllerState) -> Self {
         self.initial = Some((x0.to_vec(), yd0.to_vec(), state0));

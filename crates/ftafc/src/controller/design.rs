@@ -1,4 +1,4 @@
-//! Design constants of the controller and their checks (SPEC §7).
+//! Design constants of the controller and their checks (docs/method.md §7).
 //!
 //! A [`Design`] holds everything the paper calls a design parameter: the performance function
 //! `(lambda, mu0, muT0, tau)`, the state constraints `k_ci`, the gains `K_i, a_i, beta_i,
@@ -11,7 +11,7 @@ use crate::law::performance::PerformanceFunction;
 use crate::scalar::MAX_ORDER;
 use thiserror::Error;
 
-/// Sign of the control gain `g_n = df_n/du` (SPEC §4, §6).
+/// Sign of the control gain `g_n = df_n/du` (docs/method.md §4, §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Direction {
     /// `g_n > 0`: `u = -B_n`.
@@ -98,7 +98,7 @@ pub enum DesignError {
     InitialEvaluation(String),
 }
 
-/// The design constants of the controller (SPEC §4, §7). Built and checked by
+/// The design constants of the controller (docs/method.md §4, §7). Built and checked by
 /// [`DesignBuilder`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Design {
@@ -237,7 +237,7 @@ impl Design {
     }
 }
 
-/// Builder of a [`Design`]; [`DesignBuilder::build`] runs the design checks of SPEC §7.
+/// Builder of a [`Design`]; [`DesignBuilder::build`] runs the design checks of docs/method.md §7.
 #[derive(Clone, Debug, Default)]
 pub struct DesignBuilder {
     n: usize,
@@ -293,7 +293,7 @@ impl DesignBuilder {
         self.direction = Some(d);
         self
     }
-    /// Uniform fuzzy grid with `p` centres per state (SPEC §3 default `p = 5`); replaces an
+    /// Uniform fuzzy grid with `p` centres per state (docs/method.md §3 default `p = 5`); replaces an
     /// explicit layout given before.
     pub fn centers_per_state(mut self, p: usize) -> Self {
         self.centers_per_state = Some(p);
@@ -307,7 +307,7 @@ impl DesignBuilder {
         self
     }
 
-    /// Checks every design rule of SPEC §7 and returns the design.
+    /// Checks every design rule of docs/method.md §7 and returns the design.
     pub fn build(self) -> Result<Design, DesignError> {
         let n = self.n;
         if !(2..=MAX_ORDER).contains(&n) {

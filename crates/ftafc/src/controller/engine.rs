@@ -1,4 +1,4 @@
-//! The evaluation engine: the backstepping recursion of SPEC §4 recorded once per design as an
+//! The evaluation engine: the backstepping recursion of docs/method.md §4 recorded once per design as an
 //! expression graph, with the exact partial derivatives every step needs built into the graph
 //! symbolically, and evaluated by a compact interpreter over a flat instruction array.
 //!
@@ -22,7 +22,7 @@
 //!
 //! The graph holds the states `x_2..x_n` as leaves with a rebuild rule, so one tape serves
 //! both coordinate forms: in plant coordinates they are inputs; in the error coordinates of
-//! SPEC §5a `x_{m+1} = alpha_m + z_{m+1}` is formed as soon as `alpha_m` is known, with the
+//! docs/method.md §5a `x_{m+1} = alpha_m + z_{m+1}` is formed as soon as `alpha_m` is known, with the
 //! rounding error of that sum passed to step `m + 1` exactly as the reference path does.
 
 use crate::controller::design::Design;
@@ -458,7 +458,7 @@ static TAPE_ID: AtomicU64 = AtomicU64::new(1);
 pub(crate) enum Leaves<'a, T> {
     /// Plant coordinates: `x_1..x_n` given.
     State(&'a [T]),
-    /// Error coordinates (SPEC §5a): `x_1` and `z_2..z_n` given (`z[i - 1]` is `z_i`, `z[0]`
+    /// Error coordinates (docs/method.md §5a): `x_1` and `z_2..z_n` given (`z[i - 1]` is `z_i`, `z[0]`
     /// unused).
     Error(T, &'a [T; MAXN]),
 }

@@ -1,4 +1,4 @@
-//! The backstepping recursion of SPEC §4 (known control direction) and §6 (Nussbaum gain).
+//! The backstepping recursion of docs/method.md §4 (known control direction) and §6 (Nussbaum gain).
 //!
 //! Step `i` needs the exact partial derivatives of the virtual control `alpha_{i-1}` with
 //! respect to every signal it depends on,
@@ -27,7 +27,7 @@ const MAXN: usize = MAX_ORDER;
 /// Size of the gradient of `alpha_{n-1}` for the largest `n`.
 pub(crate) const MAXV: usize = 4 * (MAXN - 1) + 2;
 
-/// Why the controller cannot be evaluated at a point (SPEC §5). Indices are 1-based.
+/// Why the controller cannot be evaluated at a point (docs/method.md §5). Indices are 1-based.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum Fault {
     /// `|z1| >= mu(t)`: the tracking error left the performance funnel.
@@ -72,7 +72,7 @@ pub struct FaultAt {
     pub fault: Fault,
 }
 
-/// An admissibility check of the recursion (SPEC §5), `|v| < bound`: where it fails the
+/// An admissibility check of the recursion (docs/method.md §5), `|v| < bound`: where it fails the
 /// point is outside the controller's domain and the check names the [`Fault`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Guard {
@@ -121,7 +121,7 @@ pub struct ControllerState {
 
 impl ControllerState {
     /// State with `thetahat = theta` and the given `zeta`; checks `thetahat_i >= 0` and
-    /// finiteness (SPEC §7).
+    /// finiteness (docs/method.md §7).
     pub fn new(theta: &[f64], zeta: f64) -> Result<Self, DesignError> {
         if theta.is_empty() || theta.len() > MAXN {
             return Err(DesignError::UnsupportedOrder {
@@ -246,7 +246,7 @@ impl<D: Copy> Evaluation<D> {
 pub type ControllerOutput = Evaluation<f64>;
 
 /// The signals of time at one instant `t`: the reference derivatives `y_d^(0..n)(t)` and the
-/// performance function `mu^(0..n)(t)` (SPEC §3, §4). Built by [`Design::clock`]; a loop that
+/// performance function `mu^(0..n)(t)` (docs/method.md §3, §4). Built by [`Design::clock`]; a loop that
 /// evaluates the controller many times at the same instant (the stages of an implicit step)
 /// builds it once.
 #[derive(Clone, Copy, Debug)]
@@ -443,7 +443,7 @@ fn lift<D: Scalar, U: Lifted<D>>(
     Ok(())
 }
 
-/// Step 1 (SPEC §4): `alpha_1` and `thetahat_1'`.
+/// Step 1 (docs/method.md §4): `alpha_1` and `thetahat_1'`.
 pub(crate) fn level1<D: Real>(
     d: &Design,
     v: &Signals<D>,
@@ -476,7 +476,7 @@ pub(crate) fn level1<D: Real>(
     Ok(())
 }
 
-/// Step `i >= 2` (SPEC §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
+/// Step `i >= 2` (docs/method.md §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
 pub(crate) fn step<D: Real>(
     d: &Design,
     i: usize,
@@ -555,7 +555,7 @@ fn level5<D: Scalar>(d: &Design, v: &Signals<D>, out: &mut StepOut<D>) -> Result
     step(d, 5, v, &lower, out)
 }
 
-/// The controller evaluated from error coordinates (SPEC §5a): the rebuilt states, the
+/// The controller evaluated from error coordinates (docs/method.md §5a): the rebuilt states, the
 /// controller output there, and the exact gradient of every virtual control.
 #[derive(Clone, Copy, Debug)]
 pub struct ErrorEvaluation<D> {
@@ -589,7 +589,7 @@ impl<D: Scalar> ErrorEvaluation<D> {
         &self.yd[..self.ev.n + 1]
     }
 
-    /// `alpha_m'` along the motion of the loop (SPEC §5a), by the chain rule through the exact
+    /// `alpha_m'` along the motion of the loop (docs/method.md §5a), by the chain rule through the exact
     /// partials: `sum_j dalpha/dx_j x_j' + sum_j dalpha/dy_d^(j) y_d^(j+1)
     /// + sum_j dalpha/dmu^(j) mu^(j+1) + sum_j dalpha/dthetahat_j thetahat_j'`, with `xdot`
     /// the true plant derivatives `x_1'..x_m'`.
@@ -727,7 +727,7 @@ fn on_stack<D, T>(n: usize, f: impl FnOnce() -> T) -> T {
 }
 
 impl Design {
-    /// Evaluates the controller at time `t` (SPEC §4, §6) for plant state `x`
+    /// Evaluates the controller at time `t` (docs/method.md §4, §6) for plant state `x`
     /// (`n` entries), reference derivatives `yd = y_d^(0..n)` (`n + 1` entries) and the
     /// adaptive state. Returns `u`, every `alpha_i`, `z_i`, `e`, `mu^(0..n)`, `thetahat'` and
     /// `zeta'`, or the [`Fault`] that makes the point inadmissible.
@@ -822,7 +822,7 @@ impl Design {
         Ok(ev)
     }
 
-    /// The controller from the error coordinates of SPEC §5a: the states are rebuilt in order,
+    /// The controller from the error coordinates of docs/method.md §5a: the states are rebuilt in order,
     /// `x_1 = x1`, `x_i = alpha_{i-1}(x_1..x_{i-1}, ...) + z_i` (`z = [z_2..z_n]`), and the
     /// controller is evaluated there. The result also holds the exact gradient of every
     /// `alpha_m`, from which [`ErrorEvaluation::alpha_dot`] forms `alpha_m'`.
@@ -1012,7 +1012,7 @@ impl Design {
         Ok(s)
     }
 
-    /// The last step's `B_n` turned into `u` by the control direction (SPEC §4, §6).
+    /// The last step's `B_n` turned into `u` by the control direction (docs/method.md §4, §6).
     fn finish<D: Scalar>(
         &self,
         o: &StepOut<D>,
@@ -1063,7 +1063,7 @@ impl Design {
         Ok(())
     }
 
-    /// The initial-point checks of SPEC §7: `|x_i(0)| < k_ci`, `|z1(0)| < mu(0)`,
+    /// The initial-point checks of docs/method.md §7: `|x_i(0)| < k_ci`, `|z1(0)| < mu(0)`,
     /// `|alpha_{i-1}(0)| < k_ci`, and a finite controller output. `yd0 = y_d^(0..n)(0)`.
     pub fn check_initial(
         &self,
@@ -1167,9 +1167,41 @@ impl Design {
         Ok(())
     }
 
+    /// The virtual controls `alpha_1..alpha_{n-1}` and the transformed error `e` at time `t`,
+    /// plant state `x` and adaptive parameters `theta`, with every admissibility check of a
+    /// full evaluation there (docs/method.md §5): `|x_i| < k_ci`, `|z1| < mu`,
+    /// `|alpha_{i-1}| < k_ci`. It runs the recursion to step `n - 1` in `f64` only, without
+    /// the derivatives the last step needs: what a simulation checks at the true state of a
+    /// sampled run between the board's own evaluations.
+    pub fn virtual_controls(
+        &self,
+        t: f64,
+        x: &[f64],
+        yd: &[f64],
+        theta: &[f64],
+    ) -> Result<(f64, [f64; MAXN]), Fault> {
+        let n = self.n;
+        let clock = self.clock(t, yd)?;
+        let s = self.signals(&clock, x, n, theta, 0.0)?;
+        let mut o = StepOut::zero();
+        let m = n - 1;
+        on_stack::<f64, _>(m, || match m {
+            1 => level1(self, &s, &mut o),
+            2 => level2(self, &s, &mut o),
+            3 => level3(self, &s, &mut o),
+            4 => level4(self, &s, &mut o),
+            _ => unreachable!("the builder admits 2 <= n <= MAX_ORDER"),
+        })?;
+        Guard::State(n).check(x[n - 1], self.k_c[n - 1])?;
+        Guard::VirtualControl(m).check(o.alpha[m - 1], self.k_c[n - 1])?;
+        let mut alpha = [0.0; MAXN];
+        alpha[..m].copy_from_slice(&o.alpha[..m]);
+        Ok((o.e, alpha))
+    }
+
     /// The virtual control `alpha_m` (`1 <= m < n`) as a function of its signals, laid out as
     /// `v = [x_1..x_m, y_d^(0..m), mu^(0..m), thetahat_1..thetahat_m]` (`4m + 2` values).
-    /// This is the function whose supremum the feasibility check bounds (SPEC §8).
+    /// This is the function whose supremum the feasibility check bounds (docs/method.md §8).
     pub fn virtual_control(&self, m: usize, v: &[f64]) -> Result<f64, Fault> {
         self.check_signals(m, v)?;
         let s = signals_from_slice(m, v);

@@ -1,4 +1,4 @@
-//! Barrier terms of the integral barrier Lyapunov function (SPEC §4):
+//! Barrier terms of the integral barrier Lyapunov function (docs/method.md §4):
 //! `c_i = (k_ci^2 - x_i^2) / k_ci^2`, `k_zi = k_ci^2 z_i / (k_ci^2 - x_i^2) = z_i / c_i`, and
 //! `rho_{i-1} = (k_ci / z_i) (atanh(x_i/k_ci) - atanh(alpha_{i-1}/k_ci))`.
 

@@ -1,4 +1,4 @@
-//! Fuzzy basis (SPEC §3): product inference, singleton fuzzifier, centre-average defuzzifier,
+//! Fuzzy basis (docs/method.md §3): product inference, singleton fuzzifier, centre-average defuzzifier,
 //! one rule per point of a tensor grid of Gaussian membership functions,
 //! `xi_j(Z) = prod_k exp(-(Z_k - c_{k,m_k(j)})^2 / w_k^2)`, `S(Z) = xi(Z) / sum_j xi_j(Z)`.
 //!
@@ -42,7 +42,7 @@ fn spacings(centers: &[Vec<f64>], widths: &[f64]) -> Vec<Option<(f64, f64)>> {
 }
 
 impl FuzzyBasis {
-    /// SPEC §3 defaults: `p` centres `linspace(-k_ck, k_ck, p)`, width `2 k_ck / (p - 1)`.
+    /// docs/method.md §3 defaults: `p` centres `linspace(-k_ck, k_ck, p)`, width `2 k_ck / (p - 1)`.
     /// With `p = 1` the single centre is 0 and the width `k_ck`.
     pub fn uniform(k_c: &[f64], p: usize) -> Self {
         let centers: Vec<Vec<f64>> = k_c

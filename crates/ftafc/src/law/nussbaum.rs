@@ -1,4 +1,4 @@
-//! Nussbaum gain (SPEC §6): `N(zeta) = exp(zeta^2) cos(pi zeta / 2)`, used when the sign of
+//! Nussbaum gain (docs/method.md §6): `N(zeta) = exp(zeta^2) cos(pi zeta / 2)`, used when the sign of
 //! `g_n` is unknown: `u = N(zeta) B_n`, `zeta' = k_zn B_n`.
 
 use crate::scalar::Scalar;

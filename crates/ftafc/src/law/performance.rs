@@ -1,4 +1,4 @@
-//! Finite-time performance function and error transformation (SPEC §2).
+//! Finite-time performance function and error transformation (docs/method.md §2).
 //!
 //! `mu(t) = muT0 + (mu0^lambda - lambda*tau*t)^(1/lambda)` for `t < T0`, `muT0` afterwards,
 //! with `T0 = mu0^lambda / (lambda*tau)`. The tracking error `z1 = x1 - y_d` is mapped to the
@@ -9,7 +9,7 @@ use crate::scalar::Real;
 use crate::scalar::Scalar;
 use std::f64::consts::PI;
 
-/// The finite-time performance function `mu(t)` of the paper (SPEC §2).
+/// The finite-time performance function `mu(t)` of the paper (docs/method.md §2).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PerformanceFunction {
     /// Exponent `lambda`, `0 < lambda < 1/n`.

@@ -1,4 +1,4 @@
-//! The plant class of SPEC §1 with the paper's plants, the reference signals, and the expression language of scenario files.
+//! The plant class of docs/method.md §1 with the paper's plants, the reference signals, and the expression language of scenario files.
 
 pub mod expr;
 pub mod plant;

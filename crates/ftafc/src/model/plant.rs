@@ -1,6 +1,6 @@
-//! The plant class (SPEC §1): a pure-feedback system
+//! The plant class (docs/method.md §1): a pure-feedback system
 //! `x_i' = f_i(x_1..x_{i+1}) + d_i(t)`, `x_n' = f_n(x, u) + d_n(t)`, `y = x_1`,
-//! and the paper's two examples (SPEC §9).
+//! and the paper's two examples (docs/method.md §9).
 
 use crate::scalar::Scalar;
 
@@ -31,13 +31,13 @@ pub trait Plant {
     fn name(&self) -> &str;
 }
 
-/// Example 1 of the paper (SPEC §9):
+/// Example 1 of the paper (docs/method.md §9):
 /// `x1' = 0.1 x1 + x2 + 0.5 cos t`, `x2' = 0.1 x1 x2 - 0.2 x1 + (1 + x1^2) u + 0.5 cos 10t`.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PaperExample1;
 
 impl PaperExample1 {
-    /// The design constants of the paper's Example 1 with the values SPEC §9 fills in:
+    /// The design constants of the paper's Example 1 with the values docs/method.md §9 fills in:
     /// `lambda = 0.3, mu0 = 1, muT0 = 0.05, tau = 1, k_c = (3.2, 8), K = (6.4, 3.2), a = (1, 1),
     /// beta = (5, 5), sigma = (5, 5)`, five fuzzy centres per state.
     pub fn paper_design() -> crate::controller::design::Design {
@@ -71,7 +71,7 @@ impl Plant for PaperExample1 {
     }
 }
 
-/// Example 2 of the paper, the inverted pendulum (SPEC §9), with `g = 9.8`, `m = 0.1`,
+/// Example 2 of the paper, the inverted pendulum (docs/method.md §9), with `g = 9.8`, `m = 0.1`,
 /// `m_c = 1`, `l = 0.5`. Its control gain `cos x1 / ((m + m_c) D)` is positive on the
 /// constraint box, but the paper controls it with the Nussbaum gain as if its sign were unknown.
 #[derive(Clone, Copy, Debug)]
@@ -98,7 +98,7 @@ impl Default for InvertedPendulum {
 }
 
 impl InvertedPendulum {
-    /// The design constants of the paper's Example 2 (SPEC §9): `muT0 = 0.01`,
+    /// The design constants of the paper's Example 2 (docs/method.md §9): `muT0 = 0.01`,
     /// `k_c = (1.2, 3.5)`, `K = (5.8, 10)`, the Nussbaum controller, otherwise as Example 1.
     pub fn paper_design() -> crate::controller::design::Design {
         crate::controller::design::Design::builder(2)

@@ -3,10 +3,11 @@
 //! column, and says what was expected. The format is documented in `docs/scenario.md`.
 //!
 //! Loading has two phases: [`parse`] reads the file into typed values (types, lengths,
-//! expressions), then [`rules`] applies the checks of SPEC §7, each as one [`CheckLine`];
+//! expressions), then [`rules`] applies the checks of docs/method.md §7, each as one [`CheckLine`];
 //! [`load`] does both and fails on the first failed rule.
 
 mod feasibility;
+pub mod implementable;
 mod locate;
 pub mod metrics;
 pub mod output;
@@ -39,6 +40,11 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 use thiserror::Error;
 use toml::Spanned;
+
+/// The largest input file (scenario, sweep, tune, CSV, summary) the front ends read: 64 MiB.
+/// A file beyond it, or one that is not a regular file (a FIFO, `/dev/zero`), is refused
+/// before it is read.
+pub const MAX_FILE_BYTES: u64 = 64 << 20;
 
 /// A scenario error at a place in a file.
 #[derive(Clone, Debug, Error, PartialEq)]
@@ -110,7 +116,7 @@ pub enum PlantSource {
 }
 
 /// A scenario after the first phase: typed, lengths checked, expressions parsed, but the
-/// rules of SPEC §7 not yet applied.
+/// rules of docs/method.md §7 not yet applied.
 #[derive(Clone, Debug)]
 pub struct Parsed {
     file: String,

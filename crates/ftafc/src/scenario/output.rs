@@ -274,7 +274,7 @@ pub fn printable(s: &str) -> String {
         .collect()
 }
 
-/// The conditioning of the closed loop at (at most) 400 rows of a run (SPEC §5a diagnostics).
+/// The conditioning of the closed loop at (at most) 400 rows of a run (docs/method.md §5a diagnostics).
 pub fn conditioning_points(
     s: &Scenario,
     traj: &Trajectory,
@@ -374,7 +374,7 @@ pub enum EvaluationError {
     /// An argument has the wrong length or value; the message names it.
     #[error("{0}")]
     Input(String),
-    /// The controller is not defined at the point (SPEC §5 admissibility).
+    /// The controller is not defined at the point (docs/method.md §5 admissibility).
     #[error("the controller cannot be evaluated at t = {t}: {fault}")]
     Fault {
         /// The time asked for.
@@ -386,7 +386,7 @@ pub enum EvaluationError {
 
 /// The controller of a scenario at one point, as `ftafc eval` prints it: `u`, the virtual
 /// controls `alpha_i`, the errors `z_i`, `e = z_1 / mu`, `mu` and its derivatives, the
-/// reference's derivatives, `thetahat'` and `zeta'` (SPEC §4, §6). `theta` and `zeta` default
+/// reference's derivatives, `thetahat'` and `zeta'` (docs/method.md §4, §6). `theta` and `zeta` default
 /// to the scenario's `controller.theta0` and `zeta0`.
 pub fn evaluation(
     s: &Scenario,
@@ -411,7 +411,7 @@ pub fn evaluation(
         return bad("--t, --x and --theta must be finite numbers".into());
     }
     let zeta = zeta.unwrap_or(s.state0.zeta);
-    // Validated like controller.theta0 and zeta0 (SPEC §7: thetahat >= 0, finite).
+    // Validated like controller.theta0 and zeta0 (docs/method.md §7: thetahat >= 0, finite).
     let st = ControllerState::new(theta, zeta)
         .map_err(|e| EvaluationError::Input(format!("--theta/--zeta: {e}")))?;
     let mut yd = vec![0.0; n + 1];

@@ -615,7 +615,7 @@ fn simulation(
     Ok((options, evaluator))
 }
 
-/// The `[implementation]` table (SPEC §5b): `None` when it is empty.
+/// The `[implementation]` table (docs/method.md §5b): `None` when it is empty.
 fn implementation(
     cx: &Ctx<'_>,
     raw: &Spanned<RawImplementation>,

@@ -1,4 +1,4 @@
-//! The checks of a parsed scenario: the rules of SPEC §7 ([`rules`]), Assumption 1 and the
+//! The checks of a parsed scenario: the rules of docs/method.md §7 ([`rules`]), Assumption 1 and the
 //! reference bounds ([`assumption_checks`]), the conditioning of the design
 //! ([`conditioning_checks`]), and all of them as `ftafc check` prints them ([`check`]).
 
@@ -95,7 +95,7 @@ impl Parsed {
     }
 }
 
-/// Phase two: the checks of SPEC §7, one line each, in a fixed order.
+/// Phase two: the checks of docs/method.md §7, one line each, in a fixed order.
 pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     use Status::*;
     let mut out = Vec::new();
@@ -385,7 +385,7 @@ pub const DEFAULT_U_RANGE: [f64; 2] = [-100.0, 100.0];
 pub const ASSUMPTION_SAMPLES: usize = 4096;
 
 /// The assumption check of `ftafc check`: the range of every control gain `g_i` on the
-/// constraint box (SPEC §1, Assumption 1), what it says about the control direction, and the
+/// constraint box (docs/method.md §1, Assumption 1), what it says about the control direction, and the
 /// reference bounds `A_j`.
 pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
     use crate::analysis::assumptions::{Sign, control_gains, reference_bounds};
@@ -642,7 +642,7 @@ pub fn conditioning_checks(
     (out, pts)
 }
 
-/// Every line of `ftafc check` for a scenario text, in order: the rules of SPEC §7, the
+/// Every line of `ftafc check` for a scenario text, in order: the rules of docs/method.md §7, the
 /// assumption checks, then (when no rule fails) the conditioning checks. A line without a
 /// place of its own is placed at its key. `Err` when the text does not parse.
 pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {

@@ -1,6 +1,6 @@
 //! Dormand–Prince 5(4) with step-size control (Hairer, Nørsett, Wanner, *Solving ODEs I*,
 //! II.5): the explicit integrator of the plant between two samples of a sampled-data run
-//! (SPEC §5b), where `u` is held constant and the plant alone is not stiff.
+//! (docs/method.md §5b), where `u` is held constant and the plant alone is not stiff.
 //!
 //! Written here rather than taken from a crate because a sampled run restarts the integration
 //! at every sample (the held `u` jumps): tens of millions of restarts per run at microsecond

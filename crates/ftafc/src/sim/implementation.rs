@@ -1,4 +1,4 @@
-//! The controller as it runs on hardware (SPEC §5b): a sample period, the actuator's limits,
+//! The controller as it runs on hardware (docs/method.md §5b): a sample period, the actuator's limits,
 //! the sensor's noise and resolution, and a computation delay. The settings only; the sampled
 //! loop itself is in [`crate::sim::closed_loop`].
 
@@ -24,7 +24,7 @@ impl Delay {
     }
 }
 
-/// A sampled-data implementation of the controller (SPEC §5b):
+/// A sampled-data implementation of the controller (docs/method.md §5b):
 ///
 /// ```text
 /// xm_k = q(x(t_k) + n_k)                          measured state (noise, then quantization)

@@ -36,7 +36,7 @@ pub fn run(s: &Scenario) -> Trajectory {
     s.simulate().unwrap()
 }
 
-/// The design of the paper's Example 1 (SPEC §9).
+/// The design of the paper's Example 1 (docs/method.md §9).
 pub fn example1() -> Design {
     ftafc::plant::PaperExample1::paper_design()
 }

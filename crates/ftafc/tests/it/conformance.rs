@@ -1,4 +1,4 @@
-//! SPEC §9 conformance values: Example 1 at t = 0, pure function evaluation.
+//! docs/method.md §9 conformance values: Example 1 at t = 0, pure function evaluation.
 
 use crate::common::example1;
 use ftafc::{ControllerState, Design};

@@ -1,4 +1,4 @@
-//! The closed loop in backstepping error coordinates (SPEC §5a): agreement with the plant
+//! The closed loop in backstepping error coordinates (docs/method.md §5a): agreement with the plant
 //! coordinates on the states, a resolved `u`, higher orders that complete, the exact Jacobian
 //! of the new right-hand side, and the estimate of the error of `u`.
 

@@ -1,4 +1,4 @@
-//! Feasibility and gain design (SPEC §8).
+//! Feasibility and gain design (docs/method.md §8).
 
 use crate::common::example_text as example;
 use ftafc::feasibility::{Omega, Problem, Settings, default_omega};

@@ -15,3 +15,4 @@ mod jacobian;
 mod properties;
 mod sampled;
 mod scenarios;
+mod tune;

@@ -1,4 +1,4 @@
-//! The sampled-data loop of SPEC §5b: convergence to the continuous loop, saturation, noise,
+//! The sampled-data loop of docs/method.md §5b: convergence to the continuous loop, saturation, noise,
 //! delay, and the largest sample period.
 
 use ftafc::implementation::{Trial, largest_sample_time};

@@ -34,6 +34,7 @@
 //!
 //! The search itself is in [`search`].
 
+pub mod report;
 pub mod search;
 
 use crate::scenario::ScenarioError;

@@ -288,9 +288,14 @@ impl Problem<'_> {
     fn objective(&self, values: &[f64], m: &RunMetrics) -> Option<f64> {
         let mut sum = 0.0;
         for (name, w) in &self.tune.objective.terms {
-            let v = match self.tune.vary.iter().position(|p| &p.key == name) {
-                Some(i) => values[i],
-                None => m.get(name)?.number()?,
+            let fixed = self.fixed.iter().find_map(|(k, v)| match v {
+                Value::Num(x) if k == name => Some(*x),
+                _ => None,
+            });
+            let v = match (self.tune.vary.iter().position(|p| &p.key == name), fixed) {
+                (Some(i), _) => values[i],
+                (None, Some(x)) => x,
+                (None, None) => m.get(name)?.number()?,
             };
             sum += w * v;
         }

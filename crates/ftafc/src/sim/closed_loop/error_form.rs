@@ -1,4 +1,4 @@
-//! The closed loop in backstepping error coordinates (SPEC §5a):
+//! The closed loop in backstepping error coordinates (docs/method.md §5a):
 //! `w = (x_1, z_2..z_n, thetahat_1..thetahat_n [, zeta])`, with the plant state rebuilt in
 //! order, `x_i = alpha_{i-1}(x_1..x_{i-1}, y_d^(0..i-1), mu^(0..i-1), thetahat_1..thetahat_{i-1}) + z_i`,
 //! and the dynamics
@@ -105,7 +105,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     }
 
     /// The error coordinates `w` of the plant-coordinate state `y = [x, thetahat (, zeta)]`:
-    /// `z_i = x_i - alpha_{i-1}` (SPEC §5a, `z_i(0) = x_i(0) - alpha_{i-1}(0)`).
+    /// `z_i = x_i - alpha_{i-1}` (docs/method.md §5a, `z_i(0) = x_i(0) - alpha_{i-1}(0)`).
     pub fn from_state(&self, t: f64, y: &[f64]) -> Result<Vec<f64>, Fault> {
         let n = self.n;
         let zeta = if self.nussbaum { y[2 * n] } else { 0.0 };

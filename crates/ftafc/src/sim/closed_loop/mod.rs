@@ -1,10 +1,10 @@
-//! Closed loop of plant and controller (SPEC §5), integrated by this crate's Radau IIA method
+//! Closed loop of plant and controller (docs/method.md §5), integrated by this crate's Radau IIA method
 //! (or, for comparison and with the `diffsol` feature, diffsol's BDF and SDIRK methods) with
 //! exact Jacobians from num-dual.
 //!
 //! Two formulations of the same loop:
 //! - [`ErrorLoop`] (default): backstepping error coordinates
-//!   `w = (x_1, z_2..z_n, thetahat, zeta)` (SPEC §5a). The fast errors `z_i` are states of
+//!   `w = (x_1, z_2..z_n, thetahat, zeta)` (docs/method.md §5a). The fast errors `z_i` are states of
 //!   their own, so their tolerances can be set by what they do to `u`: the absolute tolerance of
 //!   `z_i` is `min(atol, U_TOLERANCE (atol + rtol |u|) / |du/dz_i|)`, which holds the local
 //!   error of `u` to [`U_TOLERANCE`] times the `atol + rtol |x|` rule of the states.
@@ -132,9 +132,9 @@ impl Method {
 /// The coordinates the loop is integrated in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Coordinates {
-    /// Backstepping error coordinates `w = (x_1, z_2..z_n, thetahat, zeta)` (SPEC §5a; default).
+    /// Backstepping error coordinates `w = (x_1, z_2..z_n, thetahat, zeta)` (docs/method.md §5a; default).
     Error,
-    /// The plant's coordinates `[x, thetahat, zeta]` (SPEC §5).
+    /// The plant's coordinates `[x, thetahat, zeta]` (docs/method.md §5).
     State,
 }
 
@@ -177,7 +177,7 @@ pub struct SimulationOptions {
     pub method: Method,
     /// Coordinates of the integration (default [`Coordinates::Error`]).
     pub coordinates: Coordinates,
-    /// A sampled-data implementation of the controller (SPEC §5b); `None`: continuous time.
+    /// A sampled-data implementation of the controller (docs/method.md §5b); `None`: continuous time.
     pub implementation: Option<Implementation>,
 }
 
@@ -205,10 +205,10 @@ impl Default for SimulationOptions {
     }
 }
 
-/// Why a run stopped before `t_end` (SPEC §5). Indices are 1-based.
+/// Why a run stopped before `t_end` (docs/method.md §5). Indices are 1-based.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum StopReason {
-    /// The closed loop left the controller's domain (SPEC §5): the funnel, a state or
+    /// The closed loop left the controller's domain (docs/method.md §5): the funnel, a state or
     /// virtual-control constraint, the Nussbaum gain's range, or a non-finite value; located
     /// at the crossing.
     #[error("t = {t}: {fault}")]
@@ -398,7 +398,7 @@ pub struct SolverStats {
 }
 
 /// An estimate of the error in `u` along the run: the integrator's local error estimate of
-/// each accepted step projected through the exact `du/dw` (SPEC §5a). For the stiff errors
+/// each accepted step projected through the exact `du/dw` (docs/method.md §5a). For the stiff errors
 /// `z_i`, whose global error is their local error, this is the error with which `u` is known.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UErrorEstimate {
@@ -655,7 +655,7 @@ pub(crate) fn input_gain<P: Plant>(plant: &P, t: f64, x: &[f64], u: f64) -> f64 
     dx[n - 1].eps
 }
 
-/// Below this `|g_n|` the plant no longer responds to `u` (SPEC §1, Assumption 1 fails).
+/// Below this `|g_n|` the plant no longer responds to `u` (docs/method.md §1, Assumption 1 fails).
 pub const LOST_AUTHORITY: f64 = 1e-8;
 
 /// A formulation of the loop as an ODE `y' = F(t, y)` for the integrators.
@@ -1396,7 +1396,7 @@ pub struct Metrics {
 }
 
 impl Trajectory {
-    /// The metrics of SPEC's claims over every point the run computed.
+    /// The metrics of the paper's claims over every point the run computed.
     pub fn metrics(&self) -> Metrics {
         let d = &self.design;
         let n = self.n;

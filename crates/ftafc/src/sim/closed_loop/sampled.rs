@@ -1,4 +1,4 @@
-//! The sampled-data loop of SPEC §5b: the controller evaluated once per sample period at the
+//! The sampled-data loop of docs/method.md §5b: the controller evaluated once per sample period at the
 //! measured state, its adaptive laws advanced by forward Euler, its output held (and limited
 //! by the actuator) until the next sample, and the plant alone integrated in between by
 //! Dormand–Prince 5(4) at tight tolerances (the plant with `u` held is not stiff).
@@ -172,6 +172,46 @@ impl<R: Reference> Board<'_, R> {
         let n = self.n;
         let ev = self.evaluate(t, yd, &x[..n], &reg.theta[..n], reg.zeta)?;
         Ok(self.row_from(t, yd[0], &x[..n], &ev, reg))
+    }
+
+    /// The sample at `(t, x)` between output rows: the virtual controls at the true state
+    /// (which checks `|alpha_{i-1}| < k_ci` there, as [`Board::row_at`] does) without the
+    /// derivatives of the last step; `nussbaum` is `N(zeta)` of the board's evaluation.
+    fn light_row(
+        &self,
+        t: f64,
+        yd: &[f64],
+        x: &State,
+        reg: &Registers,
+        nussbaum: f64,
+    ) -> Result<Sample, Fault> {
+        let n = self.n;
+        let (e, alpha) = self
+            .design
+            .virtual_controls(t, &x[..n], &yd[..n + 1], &reg.theta[..n])?;
+        let mut s = Sample {
+            t,
+            x: [0.0; MAXN],
+            yd: yd[0],
+            mu: self.design.performance().value(t),
+            e,
+            alpha,
+            z: [0.0; MAXN],
+            u: reg.applied,
+            u_cmd: reg.u_cmd,
+            xm: [0.0; MAXN],
+            theta: [0.0; MAXN],
+            zeta: reg.zeta,
+            nussbaum,
+        };
+        s.x[..n].copy_from_slice(&x[..n]);
+        s.z[0] = x[0] - yd[0];
+        for i in 1..n {
+            s.z[i] = x[i] - alpha[i - 1];
+        }
+        s.xm[..n].copy_from_slice(&reg.xm[..n]);
+        s.theta[..n].copy_from_slice(&reg.theta[..n]);
+        Ok(s)
     }
 
     fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
@@ -363,9 +403,17 @@ pub(super) fn run<P: Plant, R: Reference>(
             applied,
             xm,
         };
-        // The true state at the sample, with the whole controller.
+        // The true state at the sample: with the whole controller where an output row shows
+        // it, else its virtual controls only (the same checks, without the last step's
+        // derivatives).
         let here = if inexact {
-            match b.row_at(tk, &yd, &x, &reg) {
+            let at_row = next_row <= last_row && grid(next_row) <= tk + eps_t;
+            let r = if at_row {
+                b.row_at(tk, &yd, &x, &reg)
+            } else {
+                b.light_row(tk, &yd, &x, &reg, ev.nussbaum)
+            };
+            match r {
                 Ok(s) => s,
                 Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
             }

@@ -1,5 +1,5 @@
 //! The closed loop in plant coordinates `y = [x_1..x_n, thetahat_1..thetahat_n (, zeta)]`
-//! (SPEC §5): the paper's formulation. Kept for comparison (`simulation.coordinates =
+//! (docs/method.md §5): the paper's formulation. Kept for comparison (`simulation.coordinates =
 //! "state"`) and for the conditioning diagnostics, which are stated in `x`.
 
 use super::{Form, Sample, plant_rates};

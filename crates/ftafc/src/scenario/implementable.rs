@@ -1,0 +1,263 @@
+//! The largest sample period at which a design holds on its board (docs/method.md §5b), found with
+//! real sampled runs, and the largest at which it also holds with actuation `ok`; the document
+//! `implementable.json` that the command line writes and the Python package returns.
+
+use crate::analysis::actuation::{self, Actuation, ActuationLimits};
+use crate::scenario::{Scenario, output};
+use crate::sim::closed_loop::Observer;
+use crate::sim::implementation::{Search, Trial, largest_sample_time};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+
+/// What the search keeps of one sampled run.
+#[derive(Clone, Debug)]
+pub struct Tried {
+    /// The funnel and every constraint held to `t_end`.
+    pub holds: bool,
+    /// It held with actuation `ok`.
+    pub ok: bool,
+    /// It held but chattered, with this ratio of total variations (the verdict's figure).
+    pub chattering: Option<f64>,
+    /// One line on the run (`holds; actuation relay`, `stopped: ...`).
+    pub what: String,
+    /// What `implementable.json` keeps of it.
+    pub json: Value,
+}
+
+/// Why the search cannot start.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct RangeError(pub String);
+
+/// Checks the search range and the thresholds for a run of `t_end` seconds.
+pub fn check_range(
+    lo: f64,
+    hi: f64,
+    t_end: f64,
+    limits: &ActuationLimits,
+) -> Result<(), RangeError> {
+    let bad = |m: String| Err(RangeError(m));
+    if !(lo.is_finite() && lo > 0.0 && hi.is_finite() && lo < hi) {
+        return bad(format!(
+            "--min {lo} and --max {hi}: need finite 0 < min < max"
+        ));
+    }
+    if hi > t_end {
+        return bad(format!(
+            "--max {hi}: longer than the run (simulation.t_end = {t_end} s)"
+        ));
+    }
+    if t_end / lo > crate::sim::implementation::MAX_SAMPLES {
+        return bad(format!(
+            "--min {lo}: more than {:e} samples over t_end = {t_end} s; no run of the range could be tested",
+            crate::sim::implementation::MAX_SAMPLES
+        ));
+    }
+    if !(limits.max_saturation.is_finite() && (0.0..=1.0).contains(&limits.max_saturation)) {
+        return bad(format!(
+            "--max-saturation {}: needs a share in [0, 1]",
+            limits.max_saturation
+        ));
+    }
+    if !(limits.max_chattering.is_finite() && limits.max_chattering >= 1.0) {
+        return bad(format!(
+            "--max-chattering {}: needs a finite ratio >= 1",
+            limits.max_chattering
+        ));
+    }
+    Ok(())
+}
+
+/// The two searches over `[lo, hi]`: sampled runs from `hi` down by decades, then bisection
+/// in `log Ts` to [`crate::sim::implementation::SEARCH_RATIO`]; once for the funnel and the
+/// constraints, then below that answer (reusing its runs) for actuation `ok`. The same design
+/// in continuous time is run once as the reference of the chattering verdict. `on_trial` is
+/// told of each run as it ends; the result is `implementable.json` (`file` names the scenario
+/// there).
+pub fn search(
+    scn: &Scenario,
+    file: &str,
+    lo: f64,
+    hi: f64,
+    limits: &ActuationLimits,
+    stop: &dyn Observer,
+    on_trial: &mut dyn FnMut(f64, &Tried),
+) -> Value {
+    let start = std::time::Instant::now();
+    let base = scn
+        .options
+        .implementation
+        .clone()
+        .unwrap_or_else(|| crate::sim::implementation::Implementation::new(hi));
+    let reference = scn.continuous_variation(Some(stop));
+    let mut tried: BTreeMap<u64, Tried> = BTreeMap::new();
+    let mut order: Vec<f64> = Vec::new();
+    let mut run = |ts: f64| -> Tried {
+        if let Some(t) = tried.get(&ts.to_bits()) {
+            return t.clone();
+        }
+        let mut o = scn.options.clone();
+        let mut imp = base.clone();
+        imp.sample_time = ts;
+        o.implementation = Some(imp);
+        let t = match scn.simulate_observed(o, stop) {
+            Ok(t) => {
+                let v = actuation::assess(&t, reference, limits);
+                let holds = t.held();
+                let mut json = output::trial(&t);
+                if let Value::Object(m) = &mut json {
+                    m.extend(output::actuation(v.as_ref(), limits));
+                }
+                let what = match (&t.stop, holds) {
+                    (None, true) => {
+                        format!("holds; actuation {}", v.map_or("n/a", |v| v.verdict.name()))
+                    }
+                    (None, false) => "completed, but a margin is not positive".into(),
+                    (Some(r), _) => format!("stopped: {r}"),
+                };
+                let ok = holds && v.is_some_and(|v| v.verdict == Actuation::Ok);
+                let chattering = v
+                    .filter(|v| holds && v.verdict == Actuation::Chattering)
+                    .and_then(|v| v.chattering_ratio);
+                Tried {
+                    holds,
+                    ok,
+                    chattering,
+                    what,
+                    json,
+                }
+            }
+            Err(e) => Tried {
+                holds: false,
+                ok: false,
+                chattering: None,
+                what: format!("error: {e}"),
+                json: json!({ "status": "error", "message": e.to_string() }),
+            },
+        };
+        on_trial(ts, &t);
+        tried.insert(ts.to_bits(), t.clone());
+        order.push(ts);
+        t
+    };
+    let ratio = crate::sim::implementation::SEARCH_RATIO;
+    let trial = |ts: f64, holds: bool| Trial {
+        sample_time: ts,
+        holds,
+        run: (),
+    };
+    let held: Search<()> = largest_sample_time(lo, hi, ratio, |ts| trial(ts, run(ts).holds));
+    // Actuation `ok` implies holding: search below the first answer only, down by decades to
+    // the first period that is ok, then bisection. Where the runs chatter more as the period
+    // shrinks (measurement noise: each sample adds |du/dx| sigma of variation, so the variation
+    // per second grows like 1/Ts), no smaller period can be ok and the descent stops there.
+    let mut worsening: Option<(f64, f64)> = None;
+    let actuated: Option<Search<()>> = match held.largest {
+        Some(top) if !stop.should_stop() => {
+            let first = run(top);
+            if first.ok {
+                Some(Search {
+                    largest: Some(top),
+                    smallest_failing: held.smallest_failing,
+                    trials: Vec::new(),
+                })
+            } else {
+                let (mut fail, mut prev) = (top, first.chattering);
+                let mut good = None;
+                let mut decade = 0;
+                let mut ts = top;
+                while ts > lo && !stop.should_stop() {
+                    decade += 1;
+                    ts = top / 10f64.powi(decade);
+                    if ts <= lo * (1.0 + 1e-9) {
+                        ts = lo;
+                    }
+                    let t = run(ts);
+                    if t.ok {
+                        good = Some(ts);
+                        break;
+                    }
+                    if let (Some(a), Some(b)) = (prev, t.chattering)
+                        && b >= a
+                    {
+                        worsening = Some((fail, ts));
+                        fail = ts;
+                        break;
+                    }
+                    prev = t.chattering;
+                    fail = ts;
+                }
+                match good {
+                    None => Some(Search {
+                        largest: None,
+                        smallest_failing: Some(fail),
+                        trials: Vec::new(),
+                    }),
+                    Some(mut g) => {
+                        while fail / g > ratio && !stop.should_stop() {
+                            let mid = (g * fail).sqrt();
+                            if run(mid).ok {
+                                g = mid;
+                            } else {
+                                fail = mid;
+                            }
+                        }
+                        Some(Search {
+                            largest: Some(g),
+                            smallest_failing: Some(fail),
+                            trials: Vec::new(),
+                        })
+                    }
+                }
+            }
+        }
+        _ => None,
+    };
+    let interrupted = stop.should_stop();
+    let runs: Vec<Value> = order
+        .iter()
+        .map(|ts| {
+            let t = &tried[&ts.to_bits()];
+            let mut v = json!({ "sample_time": ts, "holds": t.holds, "actuation_ok": t.ok });
+            if let (Value::Object(m), Value::Object(r)) = (&mut v, &t.json) {
+                m.extend(r.clone());
+            }
+            v
+        })
+        .collect();
+    let answer = |s: Option<&Search<()>>| {
+        if interrupted {
+            (None, None)
+        } else {
+            s.map_or((None, None), |s| (s.largest, s.smallest_failing))
+        }
+    };
+    let (largest, failing) = answer(Some(&held));
+    let (largest_ok, failing_ok) = answer(actuated.as_ref());
+    json!({
+        "scenario": scn.name,
+        "file": file,
+        "t_end": scn.options.t_end,
+        "bounds": [lo, hi],
+        "ratio": ratio,
+        "implementation": output::implementation(Some(&base)),
+        "largest_sample_time": largest,
+        "smallest_failing_sample_time": failing,
+        "largest_sample_time_actuation_ok": largest_ok,
+        "smallest_failing_sample_time_actuation_ok": failing_ok,
+        "actuation_search_stopped": worsening.map(|(a, b)| json!({
+            "why": "the runs chatter more as the period shrinks: no smaller period can be ok",
+            "between": [b, a],
+        })),
+        "actuation_limits": {
+            "max_saturation": limits.max_saturation,
+            "relay": limits.relay,
+            "max_chattering": limits.max_chattering,
+        },
+        "reference_u_total_variation": reference.map(output::num),
+        "interrupted": interrupted,
+        "runs": runs,
+        "wall_time_s": start.elapsed().as_secs_f64(),
+        "ftafc_version": env!("CARGO_PKG_VERSION"),
+    })
+}
