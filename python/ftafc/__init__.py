@@ -31,6 +31,7 @@ __all__ = [
     "SimulationResult",
     "TuneResult",
     "check",
+    "feasibility",
     "implementable",
     "load",
     "sweep",
@@ -241,3 +242,11 @@ def implementable(
     return json.loads(
         _native.implementable(scenario, min, max, max_saturation, max_chattering)
     )
+
+
+def feasibility(scenario: Scenario, *, mode: str = "set") -> Dict[str, Any]:
+    """``ftafc feasibility`` on ``scenario``: the largest feasible gains ``K_1..K_{n-1}``
+    (docs/method.md section 8) on the scenario's ``[feasibility]`` set (``mode="set"``) or by
+    closed-loop runs (``mode="simulate"``). Returns ``feasibility.json`` as a dict
+    (``infeasible`` in set mode, ``feasible`` in simulate mode, say whether gains were found)."""
+    return json.loads(_native.feasibility(scenario, mode))

@@ -62,3 +62,6 @@ def implementable(
     max_chattering: float = 3.0,
 ) -> Dict[str, Any]:
     """``ftafc implementable`` on ``scenario``: ``implementable.json`` as a dict."""
+
+def feasibility(scenario: Scenario, *, mode: str = "set") -> Dict[str, Any]:
+    """``ftafc feasibility`` on ``scenario``: ``feasibility.json`` as a dict."""

@@ -162,5 +162,8 @@ def implementable(
 ) -> str:
     """``implementable.json`` as JSON text."""
 
+def feasibility(scenario: Scenario, mode: str = "set") -> str:
+    """``feasibility.json`` as JSON text."""
+
 def version() -> str:
     """The ftafc library's version."""

@@ -925,6 +925,29 @@ fn implementable(
     Ok(doc.to_string())
 }
 
+/// `ftafc feasibility` on a scenario (`mode` "set" or "simulate"): `feasibility.json` as JSON
+/// text (the GIL is released while it runs).
+#[pyfunction]
+#[pyo3(signature = (scenario, mode = "set"))]
+fn feasibility(py: Python<'_>, scenario: &Bound<'_, ScenarioPy>, mode: &str) -> PyResult<String> {
+    use ftafc::scenario::feasibility::{Mode, find};
+    let mode = match mode {
+        "set" => Mode::Set,
+        "simulate" => Mode::Simulate,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "mode={other:?}: expected \"set\" or \"simulate\""
+            )));
+        }
+    };
+    let this = scenario.get();
+    let flag = Arc::new(AtomicBool::new(false));
+    let scn = &this.scn;
+    let found = detached(py, &flag, move || find(scn, mode))?;
+    let found = found.map_err(|e| key_error(py, &this.file, &e.key, e.message))?;
+    Ok(found.document.to_string())
+}
+
 /// The ftafc library's version.
 #[pyfunction]
 fn version() -> &'static str {
@@ -943,6 +966,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tune_run, m)?)?;
     m.add_function(wrap_pyfunction!(tune_files, m)?)?;
     m.add_function(wrap_pyfunction!(implementable, m)?)?;
+    m.add_function(wrap_pyfunction!(feasibility, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     Ok(())
 }

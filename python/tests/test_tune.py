@@ -81,3 +81,15 @@ def test_implementable_answers_both_questions(cli, tmp_path):
     assert [r["sample_time"] for r in other["runs"]] == [r["sample_time"] for r in doc["runs"]]
     with pytest.raises(ValueError):
         ftafc.implementable(scn, min=0.1, max=0.01)
+
+
+def test_feasibility_gives_the_command_lines_gains(cli, tmp_path):
+    scn = ftafc.load(EXAMPLES / "paper-example-1.toml")
+    doc = ftafc.feasibility(scn)
+    assert doc["mode"] == "set" and len(doc["gains"]) == 1
+    cli("feasibility", EXAMPLES / "paper-example-1.toml", "--out", tmp_path)
+    other = json.loads((tmp_path / "feasibility.json").read_text())
+    assert other["gains"] == doc["gains"]
+    assert other["constraints"] == doc["constraints"]
+    with pytest.raises(ValueError):
+        ftafc.feasibility(scn, mode="guess")

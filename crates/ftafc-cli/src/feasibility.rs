@@ -21,7 +21,7 @@ pub fn feasibility(
     apply: Option<&Path>,
     out: Option<PathBuf>,
 ) -> Result<u8> {
-    use ftafc::feasibility::{Problem, funnel_fraction, simulate};
+    use ftafc::feasibility::funnel_fraction;
     let text = read(file)?;
     let mut scn = scenario::load(&text, &file.display().to_string())?;
     scn.name = output::printable(&scn.name);
@@ -56,128 +56,69 @@ pub fn feasibility(
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_message(format!("{mode:?} mode: searching"));
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
-    let start = std::time::Instant::now();
-    let (gains, json) = match mode {
-        Mode::Set => {
-            let mut yd0 = vec![0.0; n + 1];
-            ftafc::Reference::derivatives(&scn.reference, 0.0, &mut yd0);
-            let rep = Problem::new(&scn.design, &om)
-                .with_initial_point(&scn.x0, &yd0, scn.state0)
-                .solve(&set);
-            bar.finish_and_clear();
-            say!();
-            if rep.infeasible {
+    let found = scenario::feasibility::find(
+        &scn,
+        match mode {
+            Mode::Set => scenario::feasibility::Mode::Set,
+            Mode::Simulate => scenario::feasibility::Mode::Simulate,
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    bar.finish_and_clear();
+    say!();
+    if let Some(rep) = &found.set {
+        if rep.infeasible {
+            say!(
+                "INFEASIBLE: already at the lower gain bounds some sup |alpha_(i-1)| >= k_ci; the terms without K are too large on this Omega (reduce e_max / z_max, or widen k_c)."
+            );
+        }
+        say!(
+            "{:<12} {:>14} {:>14} {:>14}  worst point (e, z_2.., theta.., y_d^(0..), t)",
+            "constraint",
+            "k_ci",
+            "sup|alpha|",
+            "margin"
+        );
+        for c in &rep.constraints {
+            say!(
+                "{:<12} {:>14.6} {:>14.6} {:>14.6}  {:?}",
+                format!("|alpha{}|<k_c{}", c.index - 1, c.index),
+                c.bound,
+                c.sup,
+                c.margin,
+                c.worst_point
+            );
+        }
+        if let Some(a) = &rep.initial_alpha {
+            for (j, v) in a.iter().enumerate() {
                 say!(
-                    "INFEASIBLE: already at the lower gain bounds some sup |alpha_(i-1)| >= k_ci; the terms without K are too large on this Omega (reduce e_max / z_max, or widen k_c)."
+                    "{:<12} {:>14.6} {:>14.6} {:>14.6}  initial point x(0), t = 0",
+                    format!("|alpha{}(0)|<k_c{}", j + 1, j + 2),
+                    scn.design.k_c()[j + 1],
+                    v,
+                    scn.design.k_c()[j + 1] - v
                 );
             }
-            say!(
-                "{:<12} {:>14} {:>14} {:>14}  worst point (e, z_2.., theta.., y_d^(0..), t)",
-                "constraint",
-                "k_ci",
-                "sup|alpha|",
-                "margin"
-            );
-            for c in &rep.constraints {
-                say!(
-                    "{:<12} {:>14.6} {:>14.6} {:>14.6}  {:?}",
-                    format!("|alpha{}|<k_c{}", c.index - 1, c.index),
-                    c.bound,
-                    c.sup,
-                    c.margin,
-                    c.worst_point
-                );
-            }
-            if let Some(a) = &rep.initial_alpha {
-                for (j, v) in a.iter().enumerate() {
-                    say!(
-                        "{:<12} {:>14.6} {:>14.6} {:>14.6}  initial point x(0), t = 0",
-                        format!("|alpha{}(0)|<k_c{}", j + 1, j + 2),
-                        scn.design.k_c()[j + 1],
-                        v,
-                        scn.design.k_c()[j + 1] - v
-                    );
-                }
-            }
-            let json = json!({
-                "mode": "set",
-                "initial_alpha": rep.initial_alpha,
-                "scenario": scn.name,
-                "gains": rep.gains,
-                "verified": rep.verified,
-                "infeasible": rep.infeasible,
-                "rounds": rep.rounds,
-                "evaluations": rep.evaluations,
-                "omega": {
-                    "e_max": om.e_max, "z_max": om.z_max, "theta_max": om.theta_max,
-                    "yd_bounds": om.yd_bounds, "t": [0.0, om.t_max],
-                },
-                "settings": { "k_bounds": set.k_bounds, "samples": set.samples, "verify_samples": set.verify_samples, "seed": set.seed, "margin": set.margin },
-                "constraints": rep.constraints.iter().map(|c| json!({
-                    "index": c.index, "k_c": c.bound, "sup_abs_alpha": output::num(c.sup), "margin": output::num(c.margin),
-                    "worst_point": c.worst_point, "worst_signals": c.worst_signals,
-                })).collect::<Vec<_>>(),
-            });
-            (
-                if rep.infeasible {
-                    None
-                } else {
-                    Some(rep.gains)
-                },
-                json,
-            )
         }
-        Mode::Simulate => {
-            let rep = simulate(
-                &scn.design,
-                &scn.plant,
-                &scn.reference,
-                &scn.x0,
-                &scn.state0,
-                &sim,
-            );
-            bar.finish_and_clear();
-            say!();
-            say!(
-                "simulate mode: {} closed-loop runs ({} per candidate, spread {} k_c, t_end {})",
-                rep.runs,
-                sim.runs,
-                sim.initial_state_spread,
-                sim.options.t_end
-            );
-            for (i, m) in rep.state_margins.iter().enumerate() {
-                say!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
-            }
-            for (i, m) in rep.alpha_margins.iter().enumerate() {
-                say!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
-            }
-            let kc = scn.design.k_c();
-            let ok = rep.all_completed
-                && rep
-                    .state_margins
-                    .iter()
-                    .enumerate()
-                    .all(|(i, &m)| m >= sim.margin * kc[i] && m > 0.0)
-                && rep
-                    .alpha_margins
-                    .iter()
-                    .enumerate()
-                    .all(|(i, &m)| m >= sim.margin * kc[i + 1] && m > 0.0);
-            let json = json!({
-                "mode": "simulate", "scenario": scn.name, "gains": rep.gains, "runs": rep.runs,
-                "all_completed": rep.all_completed, "feasible": ok,
-                "state_margins": rep.state_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
-                "alpha_margins": rep.alpha_margins.iter().map(|&v| output::num(v)).collect::<Vec<_>>(),
-                "settings": { "margin": sim.margin, "k_bounds": sim.k_bounds, "initial_state_spread": sim.initial_state_spread, "runs": sim.runs, "seed": sim.seed, "max_candidates": sim.max_candidates, "t_end": sim.options.t_end },
-            });
-            (ok.then_some(rep.gains), json)
+    }
+    if let Some(rep) = &found.simulated {
+        say!(
+            "simulate mode: {} closed-loop runs ({} per candidate, spread {} k_c, t_end {})",
+            rep.runs,
+            sim.runs,
+            sim.initial_state_spread,
+            sim.options.t_end
+        );
+        for (i, m) in rep.state_margins.iter().enumerate() {
+            say!("  k_c{} - max|x{}|      = {m:.6}", i + 1, i + 1);
         }
-    };
-    let wall = start.elapsed().as_secs_f64();
-    let mut json = json;
-    json["wall_time_s"] = json!(wall);
-    json["ftafc_version"] = json!(env!("CARGO_PKG_VERSION"));
-    json["paper_gains"] = json!(scn.design.k());
+        for (i, m) in rep.alpha_margins.iter().enumerate() {
+            say!("  k_c{} - max|alpha{}|  = {m:.6}", i + 2, i + 1);
+        }
+    }
+    let gains = found.gains.clone();
+    let mut json = found.document;
+    let wall = json["wall_time_s"].as_f64().unwrap_or(0.0);
     let old = &scn.design.k()[..n - 1];
     let bounds = match mode {
         Mode::Set => set.k_bounds.clone(),
@@ -192,12 +133,7 @@ pub fn feasibility(
                 old,
                 wall
             );
-            let at: Vec<bool> = g
-                .iter()
-                .zip(&bounds)
-                .map(|(v, b)| (v - b[1]).abs() <= 1e-6 * b[1] || (v - b[0]).abs() <= 1e-6 * b[0])
-                .collect();
-            for (j, (&a, b)) in at.iter().zip(&bounds).enumerate() {
+            for (j, (&a, b)) in found.at_bound.iter().zip(&bounds).enumerate() {
                 if a {
                     say!(
                         "  K_{} = {} sits at its search bound (k_bounds[{}] = [{}, {}]): the constraints may allow another value",
@@ -209,7 +145,6 @@ pub fn feasibility(
                     );
                 }
             }
-            json["at_bound"] = json!(at);
         }
         None => say!("\nno feasible gains found in k_bounds (file: {old:?}); {wall:.2} s"),
     }

@@ -245,7 +245,22 @@ fn metrics_table(s: &Value) -> String {
         rows.push(("sample time (s)", show(&s["implementation"]["sample_time"])));
         rows.push(("controller samples", show(&s["controller_samples"])));
         rows.push(("saturated fraction", show(&s["saturated_fraction"])));
+        rows.push(("slew-limited fraction", show(&s["rate_limited_fraction"])));
+        rows.push((
+            "max |u_cmd| (before the actuator)",
+            show(&s["max_abs_u_cmd"]),
+        ));
+        rows.push((
+            "total variation of u per s after T0",
+            show(&s["u_total_variation"]),
+        ));
+        rows.push((
+            "variation over the continuous design's",
+            show(&s["actuation_detail"]["chattering_ratio"]),
+        ));
+        rows.push(("actuation verdict", show(&s["actuation"])));
     }
+    rows.push(("integral of |z1| after T0", show(&s["iae_after_T0"])));
     for (k, v) in rows {
         let _ = write!(
             h,

@@ -3,7 +3,7 @@
 //! chattering); the search is the library's `scenario::implementable`.
 
 use crate::run::sample_period_estimate;
-use crate::{EXIT_STOPPED, default_out, interrupt_flag, load, report, watched};
+use crate::{EXIT_STOPPED, default_out, interrupt_flag, read, report, watched};
 use anyhow::Result;
 use ftafc::actuation::ActuationLimits;
 use ftafc::output;
@@ -19,7 +19,25 @@ pub fn implementable(
     hi: f64,
     limits: ActuationLimits,
 ) -> Result<u8> {
-    let scn = load(file)?;
+    // The period is what is searched: an [implementation] table without sample_time (its
+    // limits, noise and delay only) is completed with a placeholder that the search replaces.
+    let mut text = read(file)?;
+    if let Ok(doc) = text.parse::<toml_edit::DocumentMut>()
+        && doc
+            .get("implementation")
+            .and_then(|t| t.as_table_like())
+            .is_some_and(|t| !t.contains_key("sample_time"))
+    {
+        let placeholder = ftafc::sweep::Value::Num(hi.min(1e-3).max(lo));
+        if let Ok(t) = ftafc::sweep::apply(
+            &text,
+            &[("implementation.sample_time".to_string(), placeholder)],
+        ) {
+            text = t;
+        }
+    }
+    let mut scn = ftafc::scenario::load(&text, &file.display().to_string())?;
+    scn.name = output::printable(&scn.name);
     check_range(lo, hi, scn.options.t_end, &limits)?;
     let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), &["implementable.json"])?;

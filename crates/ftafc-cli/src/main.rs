@@ -319,6 +319,24 @@ pub(crate) fn default_out(file: &Path, out: Option<PathBuf>) -> PathBuf {
     out.unwrap_or_else(|| Path::new("out").join(stem))
 }
 
+/// Refuses an output folder that is one of the input folders (`compare A B --out A` would
+/// overwrite A's files).
+pub(crate) fn out_is_not_an_input(out: &Path, inputs: &[PathBuf]) -> Result<()> {
+    let Ok(o) = std::fs::canonicalize(out) else {
+        return Ok(());
+    };
+    for d in inputs {
+        if std::fs::canonicalize(d).is_ok_and(|i| i == o) {
+            bail!(
+                "--out {}: is the input {}; choose another folder",
+                out.display(),
+                d.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Reads an input file: a regular file (after symlinks) of at most
 /// [`ftafc::scenario::MAX_FILE_BYTES`], as UTF-8 text. A FIFO or a device (`/dev/zero`) is
 /// refused before any byte is read.

@@ -113,6 +113,7 @@ pub fn compare(dirs: &[std::path::PathBuf], out: &Path) -> Result<u8> {
     if dirs.is_empty() {
         bail!("compare: name at least one run folder");
     }
+    crate::out_is_not_an_input(out, dirs)?;
     let mut runs = Vec::new();
     let mut summaries = Vec::new();
     for d in dirs {

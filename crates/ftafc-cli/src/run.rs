@@ -95,20 +95,26 @@ pub(crate) fn run_to(
     let traj = watched(|| scn.simulate_observed(scn.options.clone(), &*flag))
         .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
     let wall = start.elapsed().as_secs_f64();
+    // The finished simulation is written first, so a signal in the phases after it (the
+    // continuous reference, the conditioning pass, the figures) never loses it: the summary
+    // is then completed with what those phases add.
+    let csv = output::csv(&traj);
+    report::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
+    report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
+    let first = output::summary(scn, &traj, wall, serde_json::Map::new());
+    let json = serde_json::to_string_pretty(&first)? + "\n";
+    report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
     // A sampled run's actuation is judged against the same design in continuous time.
     let limits = ActuationLimits::default();
     let verdict = watched(|| scn.actuation(&traj, &limits, Some(&*flag)));
     let points = output::conditioning_points(scn, &traj);
     let mut extra = output::conditioning_summary(&points, scn.design.performance().t0());
     extra.extend(output::actuation(verdict.as_ref(), &limits));
-    let csv = output::csv(&traj);
     let cond = output::conditioning_csv(&points);
     let summary = output::summary(scn, &traj, wall, extra);
-    report::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
     let json = serde_json::to_string_pretty(&summary)? + "\n";
     report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
     report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
-    report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
     figures::write_all(&figures::figures(&data), &out.join("figures"), stem)?;
     Ok((traj, summary, data, verdict))

@@ -227,9 +227,13 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         mine.len() - pending.len(),
         keys.join(", ")
     );
+    // No more threads than runs, nor than four per core (--jobs 100000 on 4 runs starts 4).
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = a
         .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        .unwrap_or(cores)
+        .min(4 * cores)
+        .min(pending.len().max(1));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))
         .build()
@@ -371,6 +375,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     if dirs.is_empty() {
         bail!("sweep merge: name the shard folders");
     }
+    crate::out_is_not_an_input(out, dirs)?;
     let mut header: Option<String> = None;
     let mut rows: BTreeMap<usize, String> = BTreeMap::new();
     for d in dirs {

@@ -447,6 +447,39 @@ fn implementable_finds_the_period_and_check_states_the_estimate() {
     times.dedup();
     assert_eq!(times.len(), runs.len());
     assert!(runs.iter().all(|r| r["actuation_ok"] == false));
+    // The period is what it searches: an [implementation] table without sample_time is fine.
+    let bare = out.join("bare.toml");
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replacen("sample_time = 1e-3\n", "", 1);
+    std::fs::write(&bare, text).unwrap();
+    let b = bin()
+        .arg("implementable")
+        .arg(&bare)
+        .args(["--min", "1e-3", "--out"])
+        .arg(out.join("bare"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        b.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&b.stderr)
+    );
+    let w: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("bare/implementable.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(w["largest_sample_time"], v["largest_sample_time"]);
+    // A range no run of which can be tested is bad input, not "no period holds".
+    let tiny = bin()
+        .arg("implementable")
+        .arg(&file)
+        .args(["--min", "1e-300", "--max", "1e-299", "--out"])
+        .arg(out.join("tiny"))
+        .output()
+        .unwrap();
+    assert_eq!(tiny.status.code(), Some(2));
 
     let c = bin().arg("check").arg(&file).output().unwrap();
     let text = String::from_utf8_lossy(&c.stdout);
@@ -1752,4 +1785,35 @@ fn run_calls_a_saturated_relay_a_relay() {
     assert!(s["saturated_fraction"].as_f64().unwrap() > 0.5);
     assert!(s["max_abs_u_cmd"].as_f64().unwrap() > 1e3);
     assert_eq!(s["max_abs_u"], 20.0);
+}
+
+#[test]
+fn an_output_folder_that_is_an_input_is_refused() {
+    let dir = tmp("out-input");
+    let f = variant_edits(&dir, "short.toml", &[("t_end = 20.0", "t_end = 0.5")]);
+    let a = dir.join("a");
+    assert_eq!(run_cli(&f, &a).status.code(), Some(0));
+    let before = std::fs::read(a.join("summary.json")).unwrap();
+    let o = bin()
+        .arg("compare")
+        .arg(&a)
+        .arg("--out")
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is the input"));
+    let m = bin()
+        .args(["sweep", "merge"])
+        .arg(&a)
+        .arg("--out")
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert_eq!(m.status.code(), Some(2));
+    assert_eq!(std::fs::read(a.join("summary.json")).unwrap(), before);
+    // A scenario that is a FIFO or a device is refused before a byte is read.
+    let d = bin().arg("check").arg("/dev/zero").output().unwrap();
+    assert_eq!(d.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&d.stderr).contains("not a regular file"));
 }

@@ -6,7 +6,7 @@
 //! expressions), then [`rules`] applies the checks of docs/method.md §7, each as one [`CheckLine`];
 //! [`load`] does both and fails on the first failed rule.
 
-mod feasibility;
+pub mod feasibility;
 pub mod implementable;
 mod locate;
 pub mod metrics;

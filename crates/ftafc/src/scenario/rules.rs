@@ -432,7 +432,26 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
         } else {
             "assumption_gn"
         };
-        let line = if i < n {
+        // A gain that is zero at every point: the plant does not depend on x_{i+1} (on u for
+        // i = n) at all, so no controller acts through it.
+        let vanishes = g.samples > 0 && g.non_finite == 0 && g.min == 0.0 && g.max == 0.0;
+        let line = if vanishes {
+            let var = if i < n {
+                format!("x{}", i + 1)
+            } else {
+                "u".to_string()
+            };
+            p.line(
+                Fail,
+                rule,
+                None,
+                "plant",
+                format!(
+                    "g{i} = df{i}/d{var} is zero at every one of the {} points of the box: f{i} does not depend on {var}, so Assumption 1 (0 < g{i}0 < |g{i}|) fails and no control acts through it",
+                    g.samples
+                ),
+            )
+        } else if i < n {
             match sign {
                 Sign::Positive => p.line(
                     if nf.is_empty() { Pass } else { Warn },

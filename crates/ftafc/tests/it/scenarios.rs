@@ -134,6 +134,29 @@ fn a_vanishing_input_gain_is_named_not_called_either_sign() {
 }
 
 #[test]
+fn a_plant_without_its_input_fails_assumption_1() {
+    // f2 = -x2: no u at all, so g2 = 0 everywhere; likewise f1 without x2.
+    let t =
+        text("paper-example-1-expr.toml").replacen("0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u", "-x2", 1);
+    let p = scenario::parse(&t, "no-u.toml").unwrap();
+    let lines = scenario::assumption_checks(&p);
+    let gn = lines.iter().find(|l| l.rule == "assumption_gn").unwrap();
+    assert_eq!(gn.status, Status::Fail, "{}", gn.message);
+    assert!(
+        gn.message.contains("does not depend on u"),
+        "{}",
+        gn.message
+    );
+    // `run` refuses it unless forced.
+    let s = scenario::load(&t, "no-u.toml").unwrap();
+    assert!(
+        scenario::failed_checks(&p, &s)
+            .iter()
+            .any(|l| l.rule == "assumption_gn")
+    );
+}
+
+#[test]
 fn a_nussbaum_start_that_blows_up_is_warned_about() {
     let line = |t: &str| {
         let p = scenario::parse(t, "n.toml").unwrap();
