@@ -60,7 +60,7 @@ fn bad_tune_files_are_located_errors() {
     let swap = |from: &str, to: &str| GOOD.replace(from, to);
     let cases = [
         // An empty [vary].
-        ("[vary]\n[[case]]".to_string(), "vary", "empty"),
+        ("base = \"b.toml\"\n[vary]\n".to_string(), "vary", "empty"),
         (
             swap("min = 0.5, max = 8.0", "min = 8.0, max = 0.5"),
             "vary.controller.k[1]",
@@ -113,7 +113,7 @@ fn bad_tune_files_are_located_errors() {
         (
             swap(
                 "\"plant.initial_state[1]\" = 2.4",
-                "\"plant.initial_state[1]\" = 9.0",
+                "\"plant.initial_state[1]\" = \"far\"",
             ),
             "case[1].plant.initial_state[1]",
             "refuses",
