@@ -862,14 +862,7 @@ fn tune_run(
     let file = tune_file.clone();
     let (r, wall) = detached(py, &flag, move || {
         let start = Instant::now();
-        let p = ftafc::tune::search::Problem {
-            tune: t,
-            base_text: bt,
-            base_file: bf,
-            limits: ftafc::actuation::ActuationLimits::default(),
-            fixed: Vec::new(),
-            until_feasible: false,
-        };
+        let p = ftafc::tune::search::Problem::new(t, bt, bf);
         let r = report::run(
             &p,
             &file,

@@ -6,7 +6,6 @@
 use crate::report as files;
 use crate::{EXIT_STOPPED, read, watched};
 use anyhow::{Context, Result, bail};
-use ftafc::actuation::ActuationLimits;
 use ftafc::tune::Tune;
 use ftafc::tune::report::{self, Report, Settings};
 use ftafc::tune::search::{Candidate, Generation, Problem, TuneObserver};
@@ -263,15 +262,7 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
         best: Mutex::new(None),
         per,
     };
-    let limits = ActuationLimits::default();
-    let problem = Problem {
-        tune: &tune,
-        base_text: &base_text,
-        base_file: &base_file,
-        limits,
-        fixed: Vec::new(),
-        until_feasible: false,
-    };
+    let problem = Problem::new(&tune, &base_text, &base_file);
     let start = std::time::Instant::now();
     let settings = Settings {
         jobs,

@@ -250,19 +250,7 @@ pub fn write(
             }
         }
     }
-    let objective = tune
-        .objective
-        .terms
-        .iter()
-        .map(|(m, w)| {
-            if *w == 1.0 {
-                m.clone()
-            } else {
-                format!("{w} {m}")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let objective = ftafc::tune::report::objective_name(tune);
     write_figure(
         &Convergence {
             points,

@@ -154,14 +154,7 @@ fn an_interrupted_search_keeps_its_best_and_resumes_to_the_same_result() {
     let base = example_text("board-1khz.toml");
     let tune = Tune::parse(TUNE, "t.toml").unwrap();
     tune.validate(&base, "board-1khz.toml").unwrap();
-    let p = Problem {
-        tune: &tune,
-        base_text: &base,
-        base_file: "board-1khz.toml",
-        limits: ActuationLimits::default(),
-        fixed: Vec::new(),
-        until_feasible: false,
-    };
+    let p = Problem::new(&tune, &base, "board-1khz.toml");
     let never = AtomicBool::new(false);
     let full = p.search(2, &[], &never, &Unobserved).unwrap();
     assert!(!full.interrupted);
@@ -204,14 +197,7 @@ metric = "performance.mu_t0"
 "#;
     let tune = Tune::parse(text, "t.toml").unwrap();
     tune.validate(&base, "board-1khz.toml").unwrap();
-    let p = Problem {
-        tune: &tune,
-        base_text: &base,
-        base_file: "board-1khz.toml",
-        limits: ActuationLimits::default(),
-        fixed: Vec::new(),
-        until_feasible: false,
-    };
+    let p = Problem::new(&tune, &base, "board-1khz.toml");
     let never = AtomicBool::new(false);
     let (_, f) = frontier(&p, 0, false, 2, &[], &never, &Unobserved).unwrap();
     let (best, beyond) = ftafc::tune::search::frontier_answer(&f, false);

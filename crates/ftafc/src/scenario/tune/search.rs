@@ -146,6 +146,21 @@ pub struct Problem<'a> {
     pub until_feasible: bool,
 }
 
+impl<'a> Problem<'a> {
+    /// The search of `tune` over its base scenario (`base_text`, named `base_file` in
+    /// messages), with the default thresholds of the actuation verdict.
+    pub fn new(tune: &'a Tune, base_text: &'a str, base_file: &'a str) -> Problem<'a> {
+        Problem {
+            tune,
+            base_text,
+            base_file,
+            limits: ActuationLimits::default(),
+            fixed: Vec::new(),
+            until_feasible: false,
+        }
+    }
+}
+
 /// Folds a point of `R` into `[0, 1]` by reflection at 0 and 1.
 pub fn fold(y: f64) -> f64 {
     let r = y.rem_euclid(2.0);
