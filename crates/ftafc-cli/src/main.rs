@@ -209,6 +209,8 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    #[cfg(unix)]
+    report::capture_umask();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -45,10 +45,33 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     r
 }
 
+/// The process's file-creation mask, read once at start ([`capture_umask`]).
+static UMASK: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0o022);
+
+/// Reads the umask (which can only be read by setting it) and puts it back; called once in
+/// `main` before any thread starts. Output files then get `0666 & !umask` like any file a
+/// shell command creates, instead of the `0600` of a temporary file.
+#[cfg(unix)]
+pub fn capture_umask() {
+    // SAFETY: umask only swaps the process's mask; this runs before any other thread exists,
+    // and the second call restores the value the first returned.
+    let m = unsafe { libc::umask(0o022) };
+    unsafe { libc::umask(m) };
+    UMASK.store(m as u32, std::sync::atomic::Ordering::Relaxed);
+}
+
 fn finish_atomic(mut tmp: tempfile::NamedTempFile, path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.write_all(bytes)
         .and_then(|_| tmp.flush())
         .with_context(|| format!("cannot write {}", path.display()))?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        let mode = 0o666 & !UMASK.load(std::sync::atomic::Ordering::Relaxed);
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(mode))
+            .with_context(|| format!("cannot set the mode of {}", path.display()))?;
+    }
     tmp.as_file().sync_all().ok();
     tmp.persist(path)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;

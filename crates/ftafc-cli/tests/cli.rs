@@ -1817,3 +1817,38 @@ fn an_output_folder_that_is_an_input_is_refused() {
     assert_eq!(d.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&d.stderr).contains("not a regular file"));
 }
+
+#[cfg(unix)]
+#[test]
+fn output_files_follow_the_umask() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = tmp("umask");
+    let f = variant_edits(&dir, "short.toml", &[("t_end = 20.0", "t_end = 0.2")]);
+    let out = dir.join("out");
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("umask 027; exec \"$0\" run \"$1\" --out \"$2\"")
+        .arg(env!("CARGO_BIN_EXE_ftafc"))
+        .arg(&f)
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for name in [
+        "summary.json",
+        "trajectory.csv",
+        "figures/tracking_error.svg",
+    ] {
+        let mode = std::fs::metadata(out.join(name))
+            .unwrap()
+            .permissions()
+            .mode()
+            & 0o777;
+        assert_eq!(mode, 0o640, "{name}: {mode:o}");
+    }
+}
