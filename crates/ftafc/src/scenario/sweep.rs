@@ -138,12 +138,7 @@ pub(crate) fn in_file_order<T>(map: &BTreeMap<String, Spanned<T>>) -> Vec<(&Stri
 
 impl Sweep {
     fn err(&self, key: &str, message: impl Into<String>) -> ScenarioError {
-        let span = self
-            .spans
-            .iter()
-            .find(|(k, _)| k == key)
-            .map_or(0..0, |(_, s)| s.clone());
-        error_at(&self.file, &self.text, key, &span, message)
+        error_at_key(&self.file, &self.text, &self.spans, key, message)
     }
 
     /// Parses a sweep file (`file` names it in errors).
@@ -343,6 +338,21 @@ impl Sweep {
         }
         Ok(())
     }
+}
+
+/// [`error_at`] at the place recorded for `key` in `spans` (the file's start if none).
+pub(crate) fn error_at_key(
+    file: &str,
+    text: &str,
+    spans: &[(String, Range<usize>)],
+    key: &str,
+    message: impl Into<String>,
+) -> ScenarioError {
+    let span = spans
+        .iter()
+        .find(|(k, _)| k == key)
+        .map_or(0..0, |(_, s)| s.clone());
+    error_at(file, text, key, &span, message)
 }
 
 pub(crate) fn error_at(

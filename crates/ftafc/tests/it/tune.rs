@@ -128,6 +128,14 @@ saturated_fraction = { max = 0.05 }
 metric = "performance.mu_t0"
 "#;
 
+/// The 1 kHz board's text and a tune file over it, parsed and validated.
+fn board_tune(text: &str) -> (String, Tune) {
+    let base = example_text("board-1khz.toml");
+    let tune = Tune::parse(text, "t.toml").unwrap();
+    tune.validate(&base, "board-1khz.toml").unwrap();
+    (base, tune)
+}
+
 /// Records the candidates evaluated and asks the search to stop after `limit`.
 struct Count {
     seen: AtomicUsize,
@@ -151,9 +159,7 @@ impl Observer for Count {
 
 #[test]
 fn an_interrupted_search_keeps_its_best_and_resumes_to_the_same_result() {
-    let base = example_text("board-1khz.toml");
-    let tune = Tune::parse(TUNE, "t.toml").unwrap();
-    tune.validate(&base, "board-1khz.toml").unwrap();
+    let (base, tune) = board_tune(TUNE);
     let p = Problem::new(&tune, &base, "board-1khz.toml");
     let never = AtomicBool::new(false);
     let full = p.search(2, &[], &never, &Unobserved).unwrap();
@@ -182,7 +188,6 @@ fn an_interrupted_search_keeps_its_best_and_resumes_to_the_same_result() {
 
 #[test]
 fn the_frontier_of_one_key_agrees_with_a_fine_sweep_over_it() {
-    let base = example_text("board-1khz.toml");
     let text = r#"base = "board-1khz.toml"
 max_runs = 10
 [vary]
@@ -195,8 +200,7 @@ saturated_fraction = { max = 0.05 }
 [minimize]
 metric = "performance.mu_t0"
 "#;
-    let tune = Tune::parse(text, "t.toml").unwrap();
-    tune.validate(&base, "board-1khz.toml").unwrap();
+    let (base, tune) = board_tune(text);
     let p = Problem::new(&tune, &base, "board-1khz.toml");
     let never = AtomicBool::new(false);
     let (_, f) = frontier(&p, 0, false, 2, &[], &never, &Unobserved).unwrap();

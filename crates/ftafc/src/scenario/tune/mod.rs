@@ -40,7 +40,7 @@ pub mod search;
 use crate::scenario::ScenarioError;
 use crate::scenario::metrics;
 use crate::scenario::sweep::{
-    self, Dist, Value, apply, error_at, has_key, in_file_order, split_key, value_of,
+    self, Dist, Value, apply, error_at, error_at_key, has_key, in_file_order, split_key, value_of,
 };
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -185,12 +185,7 @@ fn number(v: &toml::Value) -> Option<f64> {
 
 impl Tune {
     fn err(&self, key: &str, message: impl Into<String>) -> ScenarioError {
-        let span = self
-            .spans
-            .iter()
-            .find(|(k, _)| k == key)
-            .map_or(0..0, |(_, s)| s.clone());
-        error_at(&self.file, &self.text, key, &span, message)
+        error_at_key(&self.file, &self.text, &self.spans, key, message)
     }
 
     /// The tune file's name, as given to [`Tune::parse`].

@@ -21,7 +21,7 @@
 //! the recorded costs of its journal, which gives the same candidates again.
 
 use super::{Bound, OverCases, Scale, Tune};
-use crate::analysis::actuation::{Actuation, ActuationLimits};
+use crate::analysis::actuation::ActuationLimits;
 use crate::scenario::metrics::RunMetrics;
 use crate::scenario::sweep::{Value, apply};
 use crate::sim::closed_loop::Observer;
@@ -774,9 +774,4 @@ pub fn frontier_answer(points: &[FrontierPoint], largest: bool) -> (Option<f64>,
             Some(a) => Some(if better(a, v) { v } else { a }),
         });
     (best, beyond)
-}
-
-/// Whether `a` is the verdict `ok` (for callers that hold a name).
-pub fn is_ok(a: Option<Actuation>) -> bool {
-    a == Some(Actuation::Ok)
 }
