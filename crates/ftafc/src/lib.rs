@@ -52,6 +52,7 @@
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod analysis;
+pub mod board;
 pub mod controller;
 pub mod law;
 pub mod model;
@@ -70,6 +71,7 @@ pub use sim::{closed_loop, implementation};
 pub use controller::{
     ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault, FaultAt,
 };
+pub use board::{Board, BoardState, BoardStep};
 pub use design::{Design, DesignBuilder, DesignError, Direction, Evaluator};
 pub use fuzzy::FuzzyBasis;
 pub use implementation::{Delay, Implementation};

@@ -14,13 +14,13 @@
 
 use super::Observer;
 use super::{Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
-use crate::controller::design::{Design, Direction};
+use crate::controller::design::Design;
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::model::plant::Plant;
 use crate::model::reference::Reference;
 use crate::scalar::MAX_ORDER;
 use crate::sim::dopri::{Dopri, State, StepError};
-use crate::sim::implementation::{Delay, Implementation};
+use crate::sim::implementation::Implementation;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -88,14 +88,15 @@ enum Halt {
     },
 }
 
-struct Board<'a, R: Reference> {
+/// The rig around the board: the true plant state, its checks and the sensor.
+struct Rig<'a, R: Reference> {
     design: &'a Design,
     reference: &'a R,
     n: usize,
     imp: &'a Implementation,
 }
 
-impl<R: Reference> Board<'_, R> {
+impl<R: Reference> Rig<'_, R> {
     fn yd(&self, t: f64) -> [f64; MAXN + 1] {
         let mut yd = [0.0; MAXN + 1];
         self.reference.derivatives(t, &mut yd[..self.n + 1]);
@@ -175,7 +176,7 @@ impl<R: Reference> Board<'_, R> {
     }
 
     /// The sample at `(t, x)` between output rows: the virtual controls at the true state
-    /// (which checks `|alpha_{i-1}| < k_ci` there, as [`Board::row_at`] does) without the
+    /// (which checks `|alpha_{i-1}| < k_ci` there, as [`Rig::row_at`] does) without the
     /// derivatives of the last step; `nussbaum` is `N(zeta)` of the board's evaluation.
     fn light_row(
         &self,
@@ -294,7 +295,7 @@ pub(super) fn run<P: Plant, R: Reference>(
 ) -> (Drive, SolverStats, SampledStats) {
     let n = design.order();
     let t0 = design.performance().t0();
-    let b = Board {
+    let b = Rig {
         design,
         reference,
         n,
@@ -323,14 +324,7 @@ pub(super) fn run<P: Plant, R: Reference>(
 
     let mut x: State = [0.0; MAXN];
     x[..n].copy_from_slice(x0);
-    let mut theta = [0.0; MAXN];
-    theta[..n].copy_from_slice(state0.theta());
-    let mut zeta = state0.zeta;
-    let nussbaum = design.direction() == Direction::Unknown;
-    // The actuator's last output (at rest before the loop starts) and, with a delay, the value
-    // waiting to be applied.
-    let mut last_v = 0.0;
-    let mut pending = 0.0;
+    let mut board = crate::board::Board::new(design, reference, imp, *state0);
     let mut last_ok: Option<Sample> = None;
     let mut next_row = 0usize;
 
@@ -364,42 +358,31 @@ pub(super) fn run<P: Plant, R: Reference>(
                 last_ok
             );
         }
-        // The board: measure, compute, update its adaptive state.
+        // The board: measure, compute, limit, update its adaptive state.
         let xm = b.measure(&x, &mut rng);
         let yd = b.yd(tk);
-        let ev = match b.evaluate(tk, &yd, &xm[..n], &theta[..n], zeta) {
-            Ok(ev) => ev,
-            Err(fault) if inexact && b.check_state(tk, &x).is_ok() => {
+        let (theta, zeta) = (board.state().theta, board.state().zeta);
+        let out = match board.step_with(tk, &xm[..n], &yd[..n + 1]) {
+            Ok(out) => out,
+            Err(fault)
+                if inexact
+                    && !matches!(fault, Fault::NonFinite { what: "adaptive law" })
+                    && b.check_state(tk, &x).is_ok() =>
+            {
                 halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
             }
             Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
         };
+        let ev = out.evaluation;
         stats.samples += 1;
-        let u_cmd = ev.u;
-        let mut v = u_cmd;
-        if let Some(r) = imp.u_rate {
-            let lim = r * ts;
-            let c = v.clamp(last_v - lim, last_v + lim);
-            if c != v {
-                stats.rate_limited += 1;
-            }
-            v = c;
-        }
-        let s = imp.saturate(v);
-        if s != v {
-            stats.saturated += 1;
-        }
-        v = s;
-        last_v = v;
-        let applied = match imp.delay {
-            Delay::None => v,
-            Delay::OneSample => std::mem::replace(&mut pending, v),
-        };
+        stats.rate_limited += usize::from(out.rate_limited);
+        stats.saturated += usize::from(out.saturated);
+        let applied = out.u;
         u_held.set(applied);
         let reg = Registers {
             theta,
             zeta,
-            u_cmd,
+            u_cmd: out.u_cmd,
             applied,
             xm,
         };
@@ -428,24 +411,6 @@ pub(super) fn run<P: Plant, R: Reference>(
             r.t = grid(next_row);
             d.samples.push(r);
             next_row += 1;
-        }
-        // Forward Euler of the adaptive laws, as the board does.
-        for i in 0..n {
-            theta[i] += ts * ev.theta_dot()[i];
-        }
-        if nussbaum {
-            zeta += ts * ev.zeta_dot;
-        }
-        if theta[..n].iter().any(|v| !v.is_finite()) || !zeta.is_finite() {
-            halt!(
-                StopReason::Fault {
-                    t: tk,
-                    fault: Fault::NonFinite {
-                        what: "adaptive law"
-                    }
-                },
-                last_ok
-            );
         }
         if k == k_last && end_is_sample {
             break;
