@@ -22,24 +22,7 @@ pub(crate) const RUN_OUTPUTS: &[&str] = &[
 /// `ftafc run FILE [--out DIR] [--force] [--report]`.
 pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) -> Result<u8> {
     let text = read(file)?;
-    let parsed = scenario::parse(&text, &file.display().to_string())?;
-    let failed_assumptions = parsed.clone();
-    let mut scn = scenario::finish(parsed)?;
-    scn.name = output::printable(&scn.name);
-    let failed = scenario::failed_checks(&failed_assumptions, &scn);
-    if !failed.is_empty() {
-        for c in &failed {
-            eprintln!("{}", check_line(&file.display().to_string(), &text, c));
-        }
-        if force {
-            eprintln!("--force: running although `ftafc check` fails");
-        } else {
-            bail!(
-                "{}: `ftafc check` fails (above); pass --force to run anyway",
-                file.display()
-            );
-        }
-    }
+    let scn = checked_text(file, &text, force)?;
     let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
     if let Some(imp) = &scn.options.implementation
@@ -59,6 +42,35 @@ pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) ->
         say!("  wrote {}", out.join("report.html").display());
     }
     Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
+}
+
+/// The scenario of `file` (text `text`) if `ftafc check` passes on it, or with `force` (the
+/// failed checks printed either way).
+fn checked_text(file: &Path, text: &str, force: bool) -> Result<Scenario> {
+    let parsed = scenario::parse(text, &file.display().to_string())?;
+    let failed_assumptions = parsed.clone();
+    let mut scn = scenario::finish(parsed)?;
+    scn.name = output::printable(&scn.name);
+    let failed = scenario::failed_checks(&failed_assumptions, &scn);
+    if !failed.is_empty() {
+        for c in &failed {
+            eprintln!("{}", check_line(&file.display().to_string(), text, c));
+        }
+        if force {
+            eprintln!("--force: going on although `ftafc check` fails");
+        } else {
+            bail!(
+                "{}: `ftafc check` fails (above); pass --force to go on anyway",
+                file.display()
+            );
+        }
+    }
+    Ok(scn)
+}
+
+/// [`checked_text`] of a file.
+pub(crate) fn checked(file: &Path, force: bool) -> Result<Scenario> {
+    checked_text(file, &read(file)?, force)
 }
 
 /// The estimate `2 / max|eig(J)|` along the ideal manifold (`None` where it cannot be formed).

@@ -14,7 +14,7 @@
 //! and FMUs of `ftafc export` are generated to do exactly what [`Board::step`] does, so the
 //! board's behaviour is written once. No allocation after [`Board::new`], no I/O.
 
-use crate::controller::design::{Design, Direction};
+use crate::controller::design::{Design, Direction, Evaluator};
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::reference::Reference;
 use crate::scalar::MAX_ORDER;
@@ -54,9 +54,14 @@ pub struct BoardState {
 
 /// The controller on a board: a design, its reference, the `[implementation]` settings that
 /// the board itself applies (period, actuator limits, delay) and the adaptive state.
+///
+/// With the default [`Evaluator::Auto`] the board evaluates the controller by the engine's
+/// tape at every order: that is the computation the exported C performs, operation for
+/// operation, so a run of the simulator and a loop around the generated code take the same
+/// values (the nested path agrees only to rounding, which a sensitive loop amplifies).
 #[derive(Clone, Debug)]
 pub struct Board<'a, R: Reference> {
-    design: &'a Design,
+    design: Design,
     reference: &'a R,
     imp: &'a Implementation,
     initial: ControllerState,
@@ -71,6 +76,10 @@ impl<'a, R: Reference> Board<'a, R> {
         imp: &'a Implementation,
         initial: ControllerState,
     ) -> Self {
+        let design = match design.evaluator() {
+            Evaluator::Auto => design.with_evaluator(Evaluator::Engine),
+            _ => design.clone(),
+        };
         Board {
             design,
             reference,
@@ -104,7 +113,7 @@ impl<'a, R: Reference> Board<'a, R> {
 
     /// The design.
     pub fn design(&self) -> &Design {
-        self.design
+        &self.design
     }
 
     /// One sample at `t` from the measured state `xm` (`n` entries), `y_d^(0..n)(t)` from the
@@ -121,12 +130,9 @@ impl<'a, R: Reference> Board<'a, R> {
     pub fn step_with(&mut self, t: f64, xm: &[f64], yd: &[f64]) -> Result<BoardStep, Fault> {
         let n = self.design.order();
         let s = &self.state;
-        let ev = self.design.evaluate(
-            t,
-            xm,
-            yd,
-            &ControllerState::from_raw(&s.theta[..n], s.zeta),
-        )?;
+        let ev =
+            self.design
+                .evaluate(t, xm, yd, &ControllerState::from_raw(&s.theta[..n], s.zeta))?;
         let ts = self.imp.sample_time;
         let mut theta = s.theta;
         for i in 0..n {

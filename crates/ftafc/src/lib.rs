@@ -54,6 +54,7 @@
 pub mod analysis;
 pub mod board;
 pub mod controller;
+pub mod export;
 pub mod law;
 pub mod model;
 pub mod scalar;
@@ -68,10 +69,10 @@ pub use model::{expr, plant, reference};
 pub use scenario::{metrics, output, sweep, tune};
 pub use sim::{closed_loop, implementation};
 
+pub use board::{Board, BoardState, BoardStep};
 pub use controller::{
     ControllerOutput, ControllerState, ErrorEvaluation, Evaluation, Fault, FaultAt,
 };
-pub use board::{Board, BoardState, BoardStep};
 pub use design::{Design, DesignBuilder, DesignError, Direction, Evaluator};
 pub use fuzzy::FuzzyBasis;
 pub use implementation::{Delay, Implementation};

@@ -143,11 +143,11 @@ impl Evaluator {
 }
 
 impl Design {
-    /// The same design computed by `evaluator`.
+    /// The same design computed by `evaluator` (sharing the recorded tape, which does not
+    /// depend on it).
     pub fn with_evaluator(&self, evaluator: Evaluator) -> Design {
         Design {
             evaluator,
-            engine: Default::default(),
             ..self.clone()
         }
     }

@@ -42,7 +42,7 @@ const MAXN: usize = MAX_ORDER;
 
 /// Unary operations of the graph.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-enum Un {
+pub(crate) enum Un {
     Neg,
     Exp,
     Tan,
@@ -63,7 +63,7 @@ enum Bin {
 
 /// An input signal: `x_1`, `y_d^(j)`, `mu^(j)`, `thetahat_j` (1-based).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-enum Input {
+pub(crate) enum Input {
     X1,
     Yd(u8),
     Mu(u8),
@@ -362,7 +362,7 @@ impl Real for Sym<'_> {
 
 /// What an instruction computes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Op {
+pub(crate) enum Op {
     Add,
     Sub,
     Mul,
@@ -383,22 +383,22 @@ enum Op {
 /// One instruction: the op, its parameter and the slots of its operands; it writes the next
 /// slot. Every operand slot is below the instruction's own (checked when the tape is built).
 #[derive(Clone, Copy, Debug)]
-struct Instr {
-    op: Op,
-    k: u8,
-    a: u32,
-    b: u32,
+pub(crate) struct Instr {
+    pub(crate) op: Op,
+    pub(crate) k: u8,
+    pub(crate) a: u32,
+    pub(crate) b: u32,
 }
 
 /// The slots of the recursion's outputs.
 #[derive(Clone, Debug)]
-struct Outputs {
+pub(crate) struct Outputs {
     /// `alpha_1..alpha_{n-1}`, then `-B_n`.
-    alpha: [u32; MAXN],
-    z: [u32; MAXN],
-    theta_dot: [u32; MAXN],
-    kz: u32,
-    e: u32,
+    pub(crate) alpha: [u32; MAXN],
+    pub(crate) z: [u32; MAXN],
+    pub(crate) theta_dot: [u32; MAXN],
+    pub(crate) kz: u32,
+    pub(crate) e: u32,
     /// `x_1..x_n`.
     x: [u32; MAXN],
     /// `grads[m - 1]`: the gradient of `alpha_m` in the layout of the controller.
@@ -409,20 +409,20 @@ struct Outputs {
 /// and the admissibility checks in the recursion's order.
 #[derive(Debug)]
 pub struct Tape {
-    id: u64,
-    n: usize,
-    slots: usize,
-    consts: Vec<(u32, f64)>,
-    inputs: Vec<(u32, Input)>,
-    first: u32,
-    code: Vec<Instr>,
+    pub(crate) id: u64,
+    pub(crate) n: usize,
+    pub(crate) slots: usize,
+    pub(crate) consts: Vec<(u32, f64)>,
+    pub(crate) inputs: Vec<(u32, Input)>,
+    pub(crate) first: u32,
+    pub(crate) code: Vec<Instr>,
     /// Whether a slot depends on the state (`x`, `z`, `thetahat`): only those carry tangents.
-    active: Vec<bool>,
-    guards: Vec<(Guard, u32, u32)>,
-    out: Outputs,
-    fuzzy: FuzzyBasis,
+    pub(crate) active: Vec<bool>,
+    pub(crate) guards: Vec<(Guard, u32, u32)>,
+    pub(crate) out: Outputs,
+    pub(crate) fuzzy: FuzzyBasis,
     /// Nodes recorded (before dead-code removal).
-    recorded: usize,
+    pub(crate) recorded: usize,
 }
 
 /// The tape of a design, recorded on first use and shared by its clones.

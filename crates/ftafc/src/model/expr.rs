@@ -615,6 +615,8 @@ impl Expr {
     }
 }
 
+pub(crate) mod c;
+
 #[cfg(test)]
 mod tests {
     use super::*;

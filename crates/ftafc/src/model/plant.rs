@@ -238,6 +238,17 @@ impl ExprPlant {
     }
 }
 
+impl ExprPlant {
+    /// The rows `f_1..f_n` (slots `t, x1..xn, u`).
+    pub(crate) fn rows(&self) -> &[Expr] {
+        &self.f
+    }
+    /// The disturbances `d_1..d_n` (slot `t`; none: zero).
+    pub(crate) fn disturbances(&self) -> &[Option<Expr>] {
+        &self.d
+    }
+}
+
 impl Plant for ExprPlant {
     fn order(&self) -> usize {
         self.n

@@ -98,6 +98,11 @@ impl ExprReference {
     pub fn source(&self) -> &str {
         self.expr.source()
     }
+
+    /// The parsed expression.
+    pub(crate) fn expr(&self) -> &Expr {
+        &self.expr
+    }
 }
 
 impl Reference for ExprReference {

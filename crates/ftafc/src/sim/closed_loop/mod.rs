@@ -19,7 +19,7 @@
 #[cfg(feature = "diffsol")]
 mod diffsol_adapter;
 mod error_form;
-mod sampled;
+pub(crate) mod sampled;
 mod state_form;
 
 pub use error_form::ErrorLoop;

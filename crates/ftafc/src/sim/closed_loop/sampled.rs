@@ -366,7 +366,12 @@ pub(super) fn run<P: Plant, R: Reference>(
             Ok(out) => out,
             Err(fault)
                 if inexact
-                    && !matches!(fault, Fault::NonFinite { what: "adaptive law" })
+                    && !matches!(
+                        fault,
+                        Fault::NonFinite {
+                            what: "adaptive law"
+                        }
+                    )
                     && b.check_state(tk, &x).is_ok() =>
             {
                 halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
