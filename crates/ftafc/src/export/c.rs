@@ -10,7 +10,7 @@ use crate::scenario::Scenario;
 use crate::sim::implementation::{Delay, Implementation};
 use std::fmt::Write;
 
-const RUNTIME: &str = include_str!("runtime.c");
+pub(crate) const RUNTIME: &str = include_str!("runtime.c");
 const SERIES: &str = include_str!("series.c");
 
 /// The board's implementation settings of `s`, or why it has none.

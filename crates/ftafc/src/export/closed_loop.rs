@@ -5,7 +5,7 @@
 //! loop does in C what [`crate::sim::closed_loop`] does for a sampled run, so that it stops at
 //! the same output times with the same steps.
 
-use super::c::implementation;
+use super::c::{RUNTIME, implementation, math_defines};
 use super::{CFiles, ExportError, Options, ReferenceMode};
 use crate::model::expr::c::literal;
 use crate::model::plant::PlantModel;
@@ -137,11 +137,17 @@ pub fn closed_loop(s: &Scenario, o: &Options) -> Result<CFiles, ExportError> {
         x0.join(", "),
         kc.join(", ")
     );
+    let rates = plant_c(&s.plant);
     let _ = writeln!(
         c,
-        "/* The plant's rates; 0 when they are not finite. */\nstatic int ft_rates(double t, const double x[FT_N], double u, double dx[FT_N])\n{{\n    int i;\n{}    \
-         for (i = 0; i < FT_N; ++i) {{\n        if (!isfinite(dx[i])) return 0;\n    }}\n    return 1;\n}}\n",
-        plant_c(&s.plant)
+        "#define FT_REAL double\n{}\n{}",
+        math_defines(false),
+        super::used_helpers(&rates, RUNTIME)
+    );
+    let _ = writeln!(
+        c,
+        "/* The plant's rates; 0 when they are not finite. */\nstatic int ft_rates(double t, const double x[FT_N], double u, double dx[FT_N])\n{{\n    int i;\n    (void)t;\n{rates}    \
+         for (i = 0; i < FT_N; ++i) {{\n        if (!isfinite(dx[i])) return 0;\n    }}\n    return 1;\n}}\n"
     );
     let _ = writeln!(
         c,

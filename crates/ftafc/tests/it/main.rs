@@ -7,6 +7,7 @@ mod bad_inputs;
 mod conditioning;
 mod conformance;
 mod error_coordinates;
+mod export;
 mod faults;
 mod feasibility;
 mod golden;
