@@ -1852,3 +1852,287 @@ fn output_files_follow_the_umask() {
         assert_eq!(mode, 0o640, "{name}: {mode:o}");
     }
 }
+
+/// `ftafc export FILE --out DIR ARGS...`.
+fn export_cli(file: &Path, out: &Path, args: &[&str]) -> std::process::Output {
+    bin()
+        .arg("export")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn json_file(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// The files of a folder, sorted (the lock file left out).
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|r| {
+            r.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n != ".ftafc.lock")
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+fn has(tool: &str) -> bool {
+    Command::new(tool)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+#[test]
+fn export_c_writes_strict_c99_and_measures_it_on_its_own_trajectory() {
+    let dir = tmp("export-c");
+    let file = root().join("examples/sampled-1khz.toml");
+    let out = dir.join("c");
+    let o = export_cli(&file, &out, &[]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        listing(&out),
+        ["README.md", "export.json", "ftafc.c", "ftafc.h"],
+        "nothing else is left in DIR"
+    );
+    // It compiles, as the export said, with warnings as errors.
+    let c = Command::new("cc")
+        .current_dir(&out)
+        .args([
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-O2",
+            "-c",
+            "ftafc.c",
+            "-o",
+        ])
+        .arg(dir.join("x.o"))
+        .output()
+        .unwrap();
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    // Only <math.h> and <stdint.h>, no allocation.
+    let src = std::fs::read_to_string(out.join("ftafc.c")).unwrap()
+        + &std::fs::read_to_string(out.join("ftafc.h")).unwrap();
+    let includes: Vec<&str> = src.lines().filter(|l| l.starts_with("#include")).collect();
+    assert_eq!(
+        includes,
+        [
+            "#include <math.h>",
+            "#include <stdint.h>",
+            "#include \"ftafc.h\"",
+            "#include <stdint.h>"
+        ]
+    );
+    assert!(!src.contains("malloc") && !src.contains("static FT_REAL ft_state"));
+    let j = json_file(&out.join("export.json"));
+    let m = &j["measured"];
+    assert_eq!(m["library_max_rel_u"], 0.0, "{m}");
+    assert_eq!(m["library_status_mismatches"], 0);
+    assert!(m["code_bytes"]["text"].as_u64().unwrap() > 1000, "{m}");
+    assert!(m["stack_bytes_step"].as_u64().unwrap() > 0, "{m}");
+    assert!(m["ns_per_step_median"].as_f64().unwrap() > 0.0, "{m}");
+    if has("valgrind") {
+        let i = m["instructions_per_step"].as_f64().unwrap();
+        assert!((500.0..1e6).contains(&i), "{m}");
+    }
+    assert!(stdout.contains("instructions") && stdout.contains("stack of step"));
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(readme.contains("ftafc_step(&board, t, x, &u)"), "{readme}");
+    // The same input gives the same code.
+    let again = dir.join("c2");
+    assert_eq!(export_cli(&file, &again, &[]).status.code(), Some(0));
+    for f in ["ftafc.c", "ftafc.h", "README.md"] {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // float: the verdict line, the same shape of code.
+    let f32 = dir.join("f32");
+    let o = export_cli(
+        &file,
+        &f32,
+        &[
+            "--precision",
+            "f32",
+            "--reference",
+            "input",
+            "--prefix",
+            "arm",
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("f32: u off by"))
+        .unwrap();
+    let j = json_file(&f32.join("export.json"));
+    let v = &j["measured"]["f32"];
+    assert!(
+        line.trim_start().starts_with(v["status"].as_str().unwrap()),
+        "{line} {v}"
+    );
+    let rel = v["max_abs_u_error"].as_f64().unwrap() / v["u_range"].as_f64().unwrap();
+    assert!(
+        rel > 0.0 && rel < 1e-2,
+        "a mild design is usable in float: {v}"
+    );
+    let h = std::fs::read_to_string(f32.join("arm.h")).unwrap();
+    assert!(h.contains("typedef float arm_real;"));
+    assert!(h.contains("int arm_step(arm_state *s, arm_real t, const arm_real x[ARM_N],\n    const arm_real yd[ARM_N + 1], arm_real *u);"), "{h}");
+}
+
+#[test]
+fn export_fmu_is_a_unit_with_its_binary_and_sources() {
+    let dir = tmp("export-fmu");
+    let base = std::fs::read_to_string(root().join("examples/sampled-1khz.toml")).unwrap();
+    let file = dir.join("s.toml");
+    std::fs::write(
+        &file,
+        base.replace("noise_std = [1e-3, 1e-3]", "noise_std = [0.0, 0.0]"),
+    )
+    .unwrap();
+    for (args, name) in [
+        (vec![], "ftafc.fmu"),
+        (vec!["--closed-loop"], "ftafc_loop.fmu"),
+    ] {
+        let out = dir.join(name);
+        let mut a = vec!["--target", "fmu"];
+        a.extend(args);
+        let o = export_cli(&file, &out, &a);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let fmu = out.join(name);
+        let z = Command::new("python3")
+            .args(["-c", "import sys, zipfile; print('\\n'.join(sorted(zipfile.ZipFile(sys.argv[1]).namelist())))"])
+            .arg(&fmu)
+            .output()
+            .unwrap();
+        let names = String::from_utf8_lossy(&z.stdout);
+        let stem = name.trim_end_matches(".fmu");
+        for want in [
+            "modelDescription.xml",
+            "sources/ftafc.c",
+            "sources/ftafc.h",
+            "sources/fmu.c",
+            "sources/fmi2Functions.h",
+        ] {
+            assert!(names.lines().any(|l| l == want), "{want} in {names}");
+        }
+        assert!(
+            names
+                .lines()
+                .any(|l| l == format!("binaries/linux64/{stem}.so")),
+            "{names}"
+        );
+        // Deterministic: the same unit again.
+        let again = dir.join(format!("{name}-again"));
+        assert_eq!(export_cli(&file, &again, &a).status.code(), Some(0));
+        assert_eq!(
+            std::fs::read(&fmu).unwrap(),
+            std::fs::read(again.join(name)).unwrap()
+        );
+    }
+    // The closed loop cannot reproduce the simulator's noise: refused, with the key.
+    let noisy = root().join("examples/sampled-1khz.toml");
+    let o = export_cli(
+        &noisy,
+        &dir.join("noisy"),
+        &["--target", "fmu", "--closed-loop"],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("implementation.noise_std[1]"));
+    assert!(!dir.join("noisy").exists());
+}
+
+#[test]
+fn export_refuses_bad_input_before_writing_anything() {
+    let dir = tmp("export-bad");
+    let good = root().join("examples/sampled-1khz.toml");
+    let err = |o: &std::process::Output| String::from_utf8_lossy(&o.stderr).into_owned();
+    // An unknown target.
+    let o = export_cli(&good, &dir.join("t"), &["--target", "simulink"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(err(&o).contains("simulink"), "{}", err(&o));
+    // No [implementation]: the key.
+    let o = export_cli(
+        &root().join("examples/paper-example-1.toml"),
+        &dir.join("i"),
+        &[],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        err(&o).contains("implementation.sample_time"),
+        "{}",
+        err(&o)
+    );
+    // A design `check` fails: refused unless --force.
+    let wrong = variant_edits(
+        &dir,
+        "wrong.toml",
+        &[
+            ("direction = \"positive\"", "direction = \"negative\""),
+            ("t_end = 20.0", "t_end = 0.05"),
+            (
+                "[simulation]",
+                "[implementation]\nsample_time = 1e-3\n\n[simulation]",
+            ),
+        ],
+    );
+    let o = export_cli(&wrong, &dir.join("w"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        err(&o).contains("fail  assumption_gn") && err(&o).contains("--force"),
+        "{}",
+        err(&o)
+    );
+    let o = export_cli(&wrong, &dir.join("w"), &["--force"]);
+    assert_eq!(o.status.code(), Some(0), "{}", err(&o));
+    // An output folder that is a file, or a symbolic link: nothing written.
+    let file_out = dir.join("afile");
+    std::fs::write(&file_out, "keep").unwrap();
+    let o = export_cli(&good, &file_out, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(err(&o).contains("is a file"), "{}", err(&o));
+    assert_eq!(std::fs::read_to_string(&file_out).unwrap(), "keep");
+    #[cfg(unix)]
+    {
+        let target = dir.join("target");
+        std::fs::create_dir_all(&target).unwrap();
+        let link = dir.join("link");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let o = export_cli(&good, &link, &[]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(err(&o).contains("symbolic link"), "{}", err(&o));
+        assert!(listing(&target).is_empty());
+    }
+    // A prefix that is no C identifier; --closed-loop without fmu.
+    for args in [vec!["--prefix", "2x"], vec!["--closed-loop"]] {
+        let out = dir.join("p");
+        let o = export_cli(&good, &out, &args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(!out.exists(), "{args:?}");
+    }
+}
