@@ -310,16 +310,25 @@ pub struct Measured {
 type Point = (f64, Vec<f64>, Vec<f64>, f64, Vec<f64>);
 
 fn trajectory_points(scn: &Scenario) -> Result<Vec<Point>> {
-    let traj = crate::watched(|| scn.simulate_with(scn.options.clone()))
-        .map_err(|e| anyhow::anyhow!("the design's own run, for the measurements: {e}"))?;
     let n = scn.design.order();
-    let sampled = scn.options.implementation.is_some();
     let mut pts = Vec::new();
-    for s in &traj.samples {
-        let mut yd = vec![0.0; n + 1];
-        ftafc::Reference::derivatives(&scn.reference, s.t, &mut yd);
-        let x = if sampled { &s.xm[..n] } else { &s.x[..n] };
-        pts.push((s.t, x.to_vec(), s.theta[..n].to_vec(), s.zeta, yd));
+    let mut options = scn.options.clone();
+    // The board's own run; where it stops early, the continuous-time run of the same design
+    // too (the cost of a step does not depend on the sampling).
+    for _ in 0..2 {
+        let sampled = options.implementation.is_some();
+        let traj = crate::watched(|| scn.simulate_with(options.clone()))
+            .map_err(|e| anyhow::anyhow!("the design's own run, for the measurements: {e}"))?;
+        for s in &traj.samples {
+            let mut yd = vec![0.0; n + 1];
+            ftafc::Reference::derivatives(&scn.reference, s.t, &mut yd);
+            let x = if sampled { &s.xm[..n] } else { &s.x[..n] };
+            pts.push((s.t, x.to_vec(), s.theta[..n].to_vec(), s.zeta, yd));
+        }
+        if pts.len() >= 200 || !sampled {
+            break;
+        }
+        options.implementation = None;
     }
     if pts.is_empty() {
         bail!("the design's own run has no output row to measure the code on");
