@@ -2136,3 +2136,46 @@ fn export_refuses_bad_input_before_writing_anything() {
         assert!(!out.exists(), "{args:?}");
     }
 }
+
+/// docs/export.md's example: `examples/c/board_loop.c` around the export of the tuned design
+/// compiles and holds the funnel for 20 s.
+#[test]
+fn the_documented_c_example_runs_the_tuned_design() {
+    let dir = tmp("export-example");
+    let out = dir.join("board-c");
+    let o = export_cli(&root().join("examples/board-1khz-tuned.toml"), &out, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let exe = dir.join("board_loop");
+    let c = Command::new("cc")
+        .args([
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-O2",
+            "-I",
+        ])
+        .arg(&out)
+        .arg(root().join("examples/c/board_loop.c"))
+        .arg(out.join("ftafc.c"))
+        .args(["-lm", "-o"])
+        .arg(&exe)
+        .output()
+        .unwrap();
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let r = Command::new(&exe).output().unwrap();
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(r.status.success(), "{stdout}");
+    assert!(stdout.starts_with("completed t = 20.0 s"), "{stdout}");
+    let docs = std::fs::read_to_string(root().join("docs/export.md")).unwrap();
+    assert!(
+        docs.contains(stdout.trim()),
+        "docs/export.md shows this output: {stdout}"
+    );
+}

@@ -200,6 +200,7 @@ mod tests {
         let x = [2.5, 0.1];
         let first = b.step(0.0, &x).unwrap();
         let ev = d
+            .with_evaluator(Evaluator::Engine)
             .evaluate(0.0, &x, &[2.0, 0.0, -2.0], &st)
             .expect("Example 1 starts admissible");
         assert_eq!(first.u_cmd, ev.u);

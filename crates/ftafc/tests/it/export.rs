@@ -109,7 +109,10 @@ int main(void)
 
 /// Random points: most admissible (walked up the recursion, `x_i = alpha_{i-1} + z_i` with
 /// small `z_i`), some not (a state beyond its constraint, `x1` out of the funnel).
-fn points(s: &Scenario, count: usize, seed: u64) -> Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>, f64)> {
+/// `t`, `x`, `y_d^(0..n)`, `thetahat`, `zeta`.
+type Point = (f64, Vec<f64>, Vec<f64>, Vec<f64>, f64);
+
+fn points(s: &Scenario, count: usize, seed: u64) -> Vec<Point> {
     let d = &s.design;
     let n = d.order();
     let unknown = d.direction() == ftafc::Direction::Unknown;
