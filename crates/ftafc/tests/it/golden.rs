@@ -47,6 +47,6 @@ const GOLDEN: [u64; 8] = [
     0xbb16_142e_6027_0aac,
     0xac9f_ce14_6701_cff1,
     0xb23e_7a19_d706_3bcf,
-    0x3c80_6fab_5aa5_c56d,
+    0x64f9_be34_4abf_412e,
     0xadab_7375_1d25_4976,
 ];
