@@ -200,6 +200,13 @@ class TuneResult:
         return f"<TuneResult {self.document['runs']} runs, {what}, all_held={self.all_held}>"
 
 
+def _tune_candidate(
+    tune_text: str, tune_file: str, base_text: str, base_file: str, values: Sequence[float]
+) -> str:
+    """One task of an executor: a candidate of a tune's search on every case (JSON)."""
+    return _native.tune_candidate(tune_text, tune_file, base_text, base_file, list(values))
+
+
 def tune(
     path: "str | os.PathLike[str]",
     *,
@@ -207,20 +214,34 @@ def tune(
     holdout: int = 8,
     frontier: Optional[str] = None,
     largest: bool = False,
+    executor: Any = None,
 ) -> TuneResult:
     """Runs a tune file (docs/tune.md) as ``ftafc tune`` does, on ``jobs`` Rust threads
     (default: every core; the result does not depend on it), with the GIL released, and
     returns its outputs as a :class:`TuneResult`. ``frontier`` names a varied key whose best
     value (the smallest, or the largest with ``largest=True``) is bracketed.
 
-    The candidates of one generation run in parallel on Rust threads; the search itself is
-    sequential (each generation depends on the last), so there is no ``executor`` option.
+    The candidates of one generation run in parallel; the search itself is sequential (each
+    generation depends on the last). ``executor=None`` runs them on Rust threads. Any
+    :class:`concurrent.futures.Executor` (a ``ProcessPoolExecutor``, a Dask
+    ``Client.get_executor()``, ...) runs each candidate of a generation there as one task (all
+    of a generation at once), as ``sweep`` does; every candidate's runs are deterministic, so
+    the result is the same whichever executor runs them. The holdout cases and the searches of
+    ``frontier`` run on ``jobs`` Rust threads.
     Raises :class:`ScenarioError` for a bad tune file or base scenario (located in the file).
     """
     path = os.fspath(path)
     text, base_text, base_file = _native.tune_files(path)
+    runner = None
+    if executor is not None:
+
+        def runner(values: List[float]) -> str:
+            return executor.submit(
+                _tune_candidate, text, path, base_text, base_file, values
+            ).result()
+
     doc, csv_text, tuned = _native.tune_run(
-        text, path, base_text, base_file, jobs, holdout, frontier, largest
+        text, path, base_text, base_file, jobs, holdout, frontier, largest, runner
     )
     return TuneResult(json.loads(doc), csv_text, tuned)
 

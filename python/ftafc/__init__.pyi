@@ -50,8 +50,10 @@ def tune(
     holdout: int = 8,
     frontier: Optional[str] = None,
     largest: bool = False,
+    executor: Any = None,
 ) -> TuneResult:
-    """Runs a tune file (docs/tune.md) as ``ftafc tune`` does."""
+    """Runs a tune file (docs/tune.md) as ``ftafc tune`` does (its candidates on ``executor``
+    when one is given)."""
 
 def implementable(
     scenario: Scenario,

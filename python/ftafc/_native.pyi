@@ -1,7 +1,7 @@
 """Type stubs of ``ftafc._native``, the Rust extension module (see ``ftafc/__init__.py``)."""
 
 from os import PathLike
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -150,8 +150,19 @@ def tune_run(
     holdout: int = 8,
     frontier: Optional[str] = None,
     largest: bool = False,
+    runner: Optional[Callable[[List[float]], str]] = None,
 ) -> Tuple[str, str, Optional[str]]:
-    """Runs a tune: ``tune.json`` (JSON text), ``tune.csv`` and ``tuned.toml``."""
+    """Runs a tune: ``tune.json`` (JSON text), ``tune.csv`` and ``tuned.toml``; ``runner``
+    runs the search's candidates (given their values, returns ``tune_candidate``'s JSON)."""
+
+def tune_candidate(
+    tune_text: str,
+    tune_file: str,
+    base_text: str,
+    base_file: str,
+    values: List[float],
+) -> str:
+    """One candidate of a tune's search on every case, as JSON."""
 
 def implementable(
     scenario: Scenario,

@@ -824,7 +824,7 @@ fn tune_files(py: Python<'_>, path: std::path::PathBuf) -> PyResult<(String, Str
 /// `ftafc tune` does: returns `tune.json` (JSON text), `tune.csv` and `tuned.toml` (`None`
 /// without a feasible design). The GIL is released while it runs.
 #[pyfunction]
-#[pyo3(signature = (tune_text, tune_file, base_text, base_file, jobs = None, holdout = 8, frontier = None, largest = false))]
+#[pyo3(signature = (tune_text, tune_file, base_text, base_file, jobs = None, holdout = 8, frontier = None, largest = false, runner = None))]
 #[allow(clippy::too_many_arguments)]
 fn tune_run(
     py: Python<'_>,
@@ -836,6 +836,7 @@ fn tune_run(
     holdout: usize,
     frontier: Option<String>,
     largest: bool,
+    runner: Option<Py<PyAny>>,
 ) -> PyResult<(String, String, Option<String>)> {
     use ftafc::tune::report;
     let tune =
@@ -860,9 +861,13 @@ fn tune_run(
     let watch = flag.clone();
     let (t, bt, bf) = (&tune, &base_text, &base_file);
     let file = tune_file.clone();
+    let runner = runner.map(PyRunner);
     let (r, wall) = detached(py, &flag, move || {
         let start = Instant::now();
-        let p = ftafc::tune::search::Problem::new(t, bt, bf);
+        let mut p = ftafc::tune::search::Problem::new(t, bt, bf);
+        p.runner = runner
+            .as_ref()
+            .map(|r| r as &dyn ftafc::tune::search::CandidateRunner);
         let r = report::run(
             &p,
             &file,
@@ -879,6 +884,61 @@ fn tune_run(
         .transpose()
         .map_err(|m| simulation_error(py, m))?;
     Ok((doc.to_string(), report::csv(&tune, &r), tuned))
+}
+
+/// A Python callable as the runner of a tune's candidates: called with the values of the
+/// varied keys, it returns [`tune_candidate`]'s JSON (from wherever it ran them).
+struct PyRunner(Py<PyAny>);
+
+impl ftafc::tune::search::CandidateRunner for PyRunner {
+    fn run(&self, values: &[f64]) -> Result<ftafc::tune::search::Evaluated, String> {
+        Python::attach(|py| {
+            let r = self
+                .0
+                .call1(py, (values.to_vec(),))
+                .map_err(|e| e.to_string())?;
+            let text: String = r.extract(py).map_err(|e: PyErr| e.to_string())?;
+            serde_json::from_str(&text).map_err(|e| format!("not a candidate's result: {e}"))
+        })
+    }
+}
+
+/// One candidate of a tune's search (the values of its varied keys) on every case, as the
+/// search scores it: JSON of `Evaluated`. What an executor's task of `tune()` runs.
+#[pyfunction]
+fn tune_candidate(
+    py: Python<'_>,
+    tune_text: String,
+    tune_file: String,
+    base_text: String,
+    base_file: String,
+    values: Vec<f64>,
+) -> PyResult<String> {
+    let tune =
+        ftafc::tune::Tune::parse(&tune_text, &tune_file).map_err(|e| scenario_error(py, &e))?;
+    tune.validate(&base_text, &base_file)
+        .map_err(|e| scenario_error(py, &e))?;
+    if values.len() != tune.vary.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} values for the {} keys of [vary]",
+            values.len(),
+            tune.vary.len()
+        )));
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let watch = flag.clone();
+    let (t, bt, bf) = (&tune, &base_text, &base_file);
+    let e = detached(py, &flag, move || {
+        let p = ftafc::tune::search::Problem::new(t, bt, bf);
+        let (runs, feasible, objective, cost) = p.evaluate(&values, &p.cases(), &*watch);
+        ftafc::tune::search::Evaluated {
+            runs,
+            feasible,
+            objective,
+            cost,
+        }
+    })?;
+    serde_json::to_string(&e).map_err(|e| simulation_error(py, e.to_string()))
 }
 
 /// `ftafc implementable` on a scenario: `implementable.json` as JSON text (the GIL is
@@ -957,6 +1017,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(tune_run, m)?)?;
+    m.add_function(wrap_pyfunction!(tune_candidate, m)?)?;
     m.add_function(wrap_pyfunction!(tune_files, m)?)?;
     m.add_function(wrap_pyfunction!(implementable, m)?)?;
     m.add_function(wrap_pyfunction!(feasibility, m)?)?;

@@ -47,6 +47,26 @@ def test_tune_gives_the_command_lines_result(tune_file, cli, tmp_path):
     assert s["actuation"] == res.best["cases"][0]["metrics"]["actuation"]
 
 
+def test_tune_on_an_executor_gives_the_same_search(tune_file):
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    local = ftafc.tune(tune_file, jobs=2, holdout=2)
+    for make in (ThreadPoolExecutor, ProcessPoolExecutor):
+        with make(2) as ex:
+            remote = ftafc.tune(tune_file, holdout=2, executor=ex)
+        assert remote.csv_text == local.csv_text, make
+        assert remote.best == local.best
+        assert remote.tuned_toml == local.tuned_toml
+        assert remote.document["verification"] == local.document["verification"]
+
+    class Broken:
+        def submit(self, *args):
+            raise RuntimeError("the cluster is down")
+
+    with pytest.raises(ftafc.SimulationError, match="the cluster is down"):
+        ftafc.tune(tune_file, holdout=0, executor=Broken())
+
+
 def test_tune_refuses_bad_input(tune_file, tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(tune_file.read_text().replace("controller.k[1]", "controller.kk[1]"))

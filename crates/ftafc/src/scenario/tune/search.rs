@@ -33,6 +33,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Cost of an infeasible candidate before its shortfall: above every feasible cost.
 pub const INFEASIBLE: f64 = 1e6;
+/// Threads that wait for a [`CandidateRunner`]'s results (candidates in flight at once).
+pub const RUNNER_THREADS: usize = 64;
 /// Initial step of CMA-ES in the unit cube.
 pub const SIGMA0: f64 = 0.3;
 /// A run of CMA-ES ends (and the next starts) when its steps are below this in the cube.
@@ -129,6 +131,27 @@ pub trait TuneObserver: Sync {
 pub struct Unobserved;
 impl TuneObserver for Unobserved {}
 
+/// A candidate's runs on every case of the search, as [`Problem::evaluate`] scores them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluated {
+    /// The runs, one per case.
+    pub runs: Vec<CaseRun>,
+    /// Every case feasible.
+    pub feasible: bool,
+    /// The objective over the cases.
+    pub objective: Option<f64>,
+    /// What the optimiser is told.
+    pub cost: f64,
+}
+
+/// Runs the search's candidates elsewhere (the Python package's executors): for the values of
+/// the varied keys, what [`Problem::evaluate`] gives on [`Problem::cases`] of a problem without
+/// fixed values. An error ends the search.
+pub trait CandidateRunner: Sync {
+    /// The candidate `values` on every case.
+    fn run(&self, values: &[f64]) -> Result<Evaluated, String>;
+}
+
 /// A tune file with its base scenario's text: what a candidate's runs are built from.
 pub struct Problem<'a> {
     /// The tune file.
@@ -144,6 +167,9 @@ pub struct Problem<'a> {
     /// End the search after the first generation with a feasible candidate (the frontier's
     /// question is whether one exists).
     pub until_feasible: bool,
+    /// Where the search's candidates run (none: here, on the search's threads). Used only
+    /// without `fixed` values (the frontier's searches run here).
+    pub runner: Option<&'a dyn CandidateRunner>,
 }
 
 impl<'a> Problem<'a> {
@@ -157,6 +183,7 @@ impl<'a> Problem<'a> {
             limits: ActuationLimits::default(),
             fixed: Vec::new(),
             until_feasible: false,
+            runner: None,
         }
     }
 }
@@ -383,6 +410,7 @@ impl Problem<'_> {
             .map(|c| (c.point.iter().map(|v| v.to_bits()).collect(), c))
             .collect();
         let record: Mutex<Vec<Candidate>> = Mutex::new(Vec::new());
+        let failure: Mutex<Option<String>> = Mutex::new(None);
         let replayed = AtomicUsize::new(0);
         let generation = AtomicUsize::new(0);
         let restart_no = AtomicUsize::new(0);
@@ -414,7 +442,16 @@ impl Problem<'_> {
                 return 1e300;
             }
             let values = self.values_at(&point);
-            let (runs, feasible, obj, cost) = self.evaluate(&values, &cases, stop);
+            let (runs, feasible, obj, cost) = match self.runner.filter(|_| self.fixed.is_empty()) {
+                Some(r) => match r.run(&values) {
+                    Ok(e) => (e.runs, e.feasible, e.objective, e.cost),
+                    Err(m) => {
+                        failure.lock().expect("failure").get_or_insert(m);
+                        return 1e300;
+                    }
+                },
+                None => self.evaluate(&values, &cases, stop),
+            };
             if stop.should_stop() {
                 return 1e300;
             }
@@ -433,8 +470,15 @@ impl Problem<'_> {
             record.lock().expect("record").push(c);
             cost
         };
+        // With a runner the threads only wait for its results: enough of them to keep a
+        // generation in flight.
+        let threads = if self.runner.is_some() && self.fixed.is_empty() {
+            jobs.max(RUNNER_THREADS)
+        } else {
+            jobs
+        };
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(jobs.max(1))
+            .num_threads(threads.max(1))
             .build()
             .map_err(|e| format!("cannot start the worker threads: {e}"))?;
         let mut history = Vec::new();
@@ -479,6 +523,9 @@ impl Problem<'_> {
                 generation.store(g, Ordering::SeqCst);
                 let term = pool.install(|| es.next_parallel());
                 used += pop;
+                if let Some(m) = failure.lock().expect("failure").take() {
+                    return Err(format!("a candidate's runs failed where they ran: {m}"));
+                }
                 if stop.should_stop() {
                     interrupted = true;
                     end = "interrupted".into();
@@ -632,6 +679,7 @@ pub fn frontier(
             limits: p.limits,
             fixed,
             until_feasible: true,
+            runner: None,
         };
         let (feasible, obj, r, cands, h, rep) = if rest.vary.is_empty() {
             let (cases, feasible, objective, cost) = q.evaluate(&[], &q.cases(), stop);
