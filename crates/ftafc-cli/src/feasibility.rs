@@ -127,8 +127,12 @@ pub fn feasibility(
     match &gains {
         Some(g) => {
             say!(
-                "\ngains K_1..K_{} = {:?} (file: {:?}); {:.2} s",
-                n - 1,
+                "\ngains {} = {:?} (file: {:?}); {:.2} s",
+                if n == 2 {
+                    "K_1".to_string()
+                } else {
+                    format!("K_1..K_{}", n - 1)
+                },
                 g,
                 old,
                 wall

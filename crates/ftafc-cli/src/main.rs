@@ -51,7 +51,8 @@ pub(crate) const EXIT_BAD: u8 = 2;
 #[command(
     name = "ftafc",
     version,
-    about = "Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems"
+    about = "Finite-time adaptive fuzzy tracking control of state-constrained pure-feedback systems",
+    disable_help_subcommand = true
 )]
 struct Cli {
     #[command(subcommand)]
@@ -60,6 +61,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Print the help of ftafc or of one of its commands (`ftafc help run`).
+    Help {
+        /// The command (and subcommand) whose help to print.
+        command: Vec<String>,
+    },
     /// Simulate a scenario: writes DIR/trajectory.csv, DIR/summary.json and DIR/figures/.
     Run {
         /// Scenario file (TOML).
@@ -266,6 +272,20 @@ fn dispatch(cmd: Command) -> Result<u8> {
     // The signal handler for every phase (see `WATCHED`).
     interrupt_flag();
     match cmd {
+        Command::Help { command } => {
+            use clap::CommandFactory as _;
+            let mut c = Cli::command();
+            let mut target = &mut c;
+            for name in &command {
+                target = match target.find_subcommand_mut(name) {
+                    Some(t) => t,
+                    None => bail!("help: no command '{name}' (ftafc help lists them)"),
+                };
+            }
+            let text = target.render_long_help().to_string();
+            say!("{}", text.trim_end());
+            Ok(0)
+        }
         Command::Run {
             file,
             out,

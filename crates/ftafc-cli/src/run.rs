@@ -25,17 +25,26 @@ pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) ->
     let scn = checked_text(file, &text, force)?;
     let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
-    if let Some(imp) = &scn.options.implementation
-        && let Some(bound) = sample_period_estimate(&scn)
-        && imp.sample_time > bound
-    {
+    let beyond = scn.options.implementation.as_ref().and_then(|imp| {
+        let bound = sample_period_estimate(&scn)?;
+        (imp.sample_time > bound).then_some((imp.sample_time, bound))
+    });
+    if let Some((ts, bound)) = beyond {
         say!(
-            "WARNING: implementation.sample_time = {} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); expect the funnel or the constraints to be lost",
-            imp.sample_time
+            "WARNING: implementation.sample_time = {ts} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); the funnel or the constraints may be lost"
         );
     }
     let (traj, _, data, verdict) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
     print_run(&scn, &traj, verdict.as_ref(), &out);
+    if let Some((ts, bound)) = beyond
+        && traj.completed()
+    {
+        // The run contradicts the warning: say so, and what the estimate is.
+        say!(
+            "  the run held at Ts = {ts} s, {:.1e} times the estimate: 2 / max|eig(J)| is taken on the ideal manifold without the actuator's limits and is a first bound only (`ftafc implementable` measures the largest period that holds)",
+            ts / bound
+        );
+    }
     if with_report {
         let page = html::report(&[html::Run::read(&out, data)?], None)?;
         report::write_atomic(&out.join("report.html"), page.as_bytes())?;

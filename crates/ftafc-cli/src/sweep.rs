@@ -378,7 +378,63 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     crate::out_is_not_an_input(out, dirs)?;
     let mut header: Option<String> = None;
     let mut rows: BTreeMap<usize, String> = BTreeMap::new();
+    // The shards must be of one sweep: the same sweep file and base (by their hashes), the
+    // same number of runs and of shards, each shard once.
+    let mut first: Option<(PathBuf, serde_json::Value)> = None;
+    let mut shards_seen: BTreeMap<u64, PathBuf> = BTreeMap::new();
+    let mut wall = 0.0;
     for d in dirs {
+        let jpath = d.join("sweep.json");
+        let doc: serde_json::Value =
+            serde_json::from_str(&crate::read(&jpath).with_context(|| {
+                format!("{}: not a sweep's folder (no sweep.json)", d.display())
+            })?)
+            .with_context(|| format!("{}: not a sweep.json of ftafc", jpath.display()))?;
+        let field = |k: &str| doc.get(k).cloned().unwrap_or(serde_json::Value::Null);
+        let shard = field("shard");
+        let (k, n) = match (
+            shard.get(0).and_then(|v| v.as_u64()),
+            shard.get(1).and_then(|v| v.as_u64()),
+        ) {
+            (Some(k), Some(n)) if k >= 1 && k <= n => (k, n),
+            _ => bail!(
+                "{}: no valid \"shard\" (a sweep.json of ftafc sweep?)",
+                jpath.display()
+            ),
+        };
+        if field("runs").as_u64().is_none() {
+            bail!("{}: no \"runs\"", jpath.display());
+        }
+        wall += field("wall_time_s").as_f64().unwrap_or(0.0);
+        match &first {
+            None => first = Some((jpath.clone(), doc.clone())),
+            Some((p0, d0)) => {
+                for key in ["sweep_sha256", "base_sha256", "runs"] {
+                    if d0.get(key) != doc.get(key) {
+                        bail!(
+                            "{}: {key} differs from {}'s: the shards are not of one sweep",
+                            jpath.display(),
+                            p0.display()
+                        );
+                    }
+                }
+                if d0["shard"][1] != shard[1] {
+                    bail!(
+                        "{}: shard {k}/{n}, but {} is of {} shards: the shards are not of one split",
+                        jpath.display(),
+                        p0.display(),
+                        d0["shard"][1]
+                    );
+                }
+            }
+        }
+        if let Some(other) = shards_seen.insert(k, d.clone()) {
+            bail!(
+                "shard {k}/{n} is given twice: {} and {}",
+                other.display(),
+                d.display()
+            );
+        }
         let path = d.join("runs.csv");
         let text = crate::read(&path)?;
         let mut lines = text.lines();
@@ -403,13 +459,55 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
             }
         }
     }
+    let (_, doc0) = first.expect("at least one shard");
+    let total = doc0["runs"].as_u64().unwrap_or(0) as usize;
+    let n = doc0["shard"][1].as_u64().unwrap_or(1);
+    let missing: Vec<u64> = (1..=n).filter(|k| !shards_seen.contains_key(k)).collect();
+    if !missing.is_empty() {
+        bail!(
+            "sweep merge: shard(s) {} of {n} missing: every run of the sweep must be present",
+            missing
+                .iter()
+                .map(|k| format!("{k}/{n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if rows.len() != total || rows.keys().next_back().is_some_and(|&i| i >= total) {
+        bail!(
+            "sweep merge: the shards hold {} of the sweep's {total} runs (finish the shards, \
+             with --resume, then merge)",
+            rows.len()
+        );
+    }
     let _lock = report::prepare_out(out, None, &[])?;
-    let mut csv = header.unwrap_or_default() + "\n";
+    let header = header.unwrap_or_default();
+    let mut csv = header.clone() + "\n";
+    let status_col = header.split(',').position(|c| c == "status");
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for r in rows.values() {
         csv.push_str(r);
         csv.push('\n');
+        if let Some(c) = status_col {
+            *counts
+                .entry(r.split(',').nth(c).unwrap_or("").to_string())
+                .or_default() += 1;
+        }
     }
+    let mut doc = doc0.clone();
+    doc["shard"] = json!([1, 1]);
+    doc["runs_in_shard"] = json!(total);
+    doc["counts"] = json!(counts);
+    doc["jobs"] = serde_json::Value::Null;
+    doc["wall_time_s"] = json!(wall);
+    doc["merged_from"] = json!(
+        dirs.iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+    );
     report::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    report::write_atomic(&out.join("sweep.json"), text.as_bytes())?;
     crate::sweep_figures::write_figures(out, &csv, metric)?;
     say!(
         "merged {} runs from {} folders into {}",

@@ -339,7 +339,19 @@ pub fn write_figures(dir: &Path, csv: &str, metric: &str) -> Result<Vec<PathBuf>
                 ys,
                 cells,
             };
-            let stem = figdir.join(format!("map_{metric}"));
+            // The metric in a file name: every character but letters, digits, '_' and '-'
+            // as '_' (a dot would be cut as an extension, and two metrics would collide).
+            let safe: String = metric
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                        c
+                    } else {
+                        '_'
+                    }
+                })
+                .collect();
+            let stem = figdir.join(format!("map_{safe}"));
             write(&map, &stem)?;
             written.push(stem);
             return Ok(written);

@@ -2179,3 +2179,151 @@ fn the_documented_c_example_runs_the_tuned_design() {
         "docs/export.md shows this output: {stdout}"
     );
 }
+
+/// `sweep merge` joins the shards of one sweep only, all of them, and writes the merged
+/// `sweep.json` (attack B2 of the hardening round).
+#[test]
+fn sweep_merge_refuses_shards_of_different_or_incomplete_sweeps() {
+    let dir = tmp("sweep-merge");
+    let small = "[grid]\n\"controller.k[1]\" = [4.0, 6.4, 8.0]\n";
+    let file = sweep_files(&dir, small);
+    let other_dir = dir.join("other");
+    std::fs::create_dir_all(&other_dir).unwrap();
+    let other = sweep_files(
+        &other_dir,
+        "[grid]\n\"controller.k[1]\" = [4.0, 5.0, 8.0]\n",
+    );
+    let shard = |f: &Path, name: &str, s: &str| {
+        let out = dir.join(name);
+        assert_eq!(sweep_cli(f, &out, &["--shard", s]).status.code(), Some(0));
+        out
+    };
+    let (a, b) = (shard(&file, "a", "1/2"), shard(&file, "b", "2/2"));
+    let c3 = shard(&file, "c", "2/3");
+    let o2 = shard(&other, "o", "2/2");
+    let merge = |dirs: &[&Path], out: &str| {
+        let mut c = bin();
+        c.args(["sweep", "merge"]);
+        for d in dirs {
+            c.arg(d);
+        }
+        c.arg("--out").arg(dir.join(out)).output().unwrap()
+    };
+    for (dirs, why, out) in [
+        (vec![a.as_path()], "missing", "m1"),
+        (
+            vec![a.as_path(), o2.as_path()],
+            "sweep_sha256 differs",
+            "m2",
+        ),
+        (vec![a.as_path(), c3.as_path()], "not of one split", "m3"),
+        (vec![a.as_path(), a.as_path()], "given twice", "m4"),
+        (vec![dir.as_path(), b.as_path()], "no sweep.json", "m5"),
+    ] {
+        let o = merge(&dirs, out);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{why}: {err}");
+        assert!(err.contains(why), "{why}: {err}");
+        assert!(!dir.join(out).exists(), "{why}: nothing written");
+    }
+    let o = merge(&[&a, &b], "merged");
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("merged/sweep.json")).unwrap())
+            .unwrap();
+    assert_eq!(doc["runs"], 3);
+    assert_eq!(doc["runs_in_shard"], 3);
+    assert_eq!(doc["shard"], serde_json::json!([1, 1]));
+    assert_eq!(doc["counts"]["completed"], 3);
+    assert_eq!(doc["merged_from"].as_array().unwrap().len(), 2);
+}
+
+/// A grid value the scenario's rules refuse is a refused row, whatever rule refuses it (attack
+/// B13): `t_end = 0` and `sample_time = 0` do not end the sweep.
+#[test]
+fn refused_grid_values_are_rows_not_a_failed_sweep() {
+    let dir = tmp("sweep-refused");
+    let file = sweep_files(&dir, "[grid]\n\"simulation.t_end\" = [0.5, 0.0, -1.0]\n");
+    let out = dir.join("o");
+    let o = sweep_cli(&file, &out, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let status: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap())
+        .collect();
+    assert_eq!(status, ["completed", "refused", "refused"], "{csv}");
+    // A value of the wrong type is still an error at its key, before any run.
+    let bad = sweep_files(&dir, "[grid]\n\"simulation.t_end\" = [\"long\"]\n");
+    let o = sweep_cli(&bad, &dir.join("bad"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!dir.join("bad/runs.csv").exists());
+}
+
+#[test]
+fn help_of_help_and_of_each_command() {
+    for args in [
+        vec!["help", "--help"],
+        vec!["help"],
+        vec!["help", "export"],
+        vec!["help", "sweep"],
+    ] {
+        let o = bin().args(&args).output().unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("Usage"),
+            "{args:?}"
+        );
+    }
+    let o = bin().args(["help", "nonsense"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no command 'nonsense'"));
+}
+
+/// Messages of the hardening round (B15): a gain that cannot be evaluated anywhere says so
+/// instead of `[inf, -inf] over 0 points`; a sweep map of a dotted metric keeps its whole name.
+#[test]
+fn messages_say_what_happened() {
+    let dir = tmp("messages");
+    let nowhere = variant_edits(&dir, "nan.toml", &[("(1 + x1^2)*u", "sqrt(-1 - x1^2)*u")]);
+    let c = bin().arg("check").arg(&nowhere).output().unwrap();
+    let out = String::from_utf8_lossy(&c.stdout);
+    let line = out.lines().find(|l| l.contains("assumption_gn")).unwrap();
+    assert!(
+        line.contains("could not be evaluated at any of the points"),
+        "{line}"
+    );
+    assert!(!line.contains("inf, -inf"), "{line}");
+    let file = sweep_files(
+        &dir,
+        "metric = \"x\"\n[grid]\n\"performance.mu_t0\" = [0.1, 0.2]\n\"controller.k[1]\" = [4.0, 6.4]\n",
+    );
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("metric = \"x\"\n", "");
+    std::fs::write(&file, text).unwrap();
+    let o = sweep_cli(&file, &dir.join("o"), &["--metric", "controller.k[1]"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(dir.join("o/figures/map_controller_k_1_.svg").exists());
+}

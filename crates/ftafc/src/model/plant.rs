@@ -182,10 +182,24 @@ impl ExprPlant {
         };
         let mut rows = Vec::with_capacity(n);
         for (i, src) in f.iter().enumerate() {
-            let e = Expr::parse(src, &sym).map_err(|error| ExprPlantError {
-                list: "f",
-                row: i,
-                error,
+            let e = Expr::parse(src, &sym).map_err(|mut error| {
+                // The variables this row may use, not every slot of the plant.
+                if let Some(rest) = error.message.strip_prefix("unknown variable ")
+                    && let Some((name, _)) = rest.split_once(" (known here:")
+                {
+                    let mut known = vec!["t".to_string()];
+                    known.extend((1..=(i + 2).min(n)).map(|j| format!("x{j}")));
+                    if i + 1 == n {
+                        known.push("u".into());
+                    }
+                    error.message =
+                        format!("unknown variable {name} (known here: {})", known.join(", "));
+                }
+                ExprPlantError {
+                    list: "f",
+                    row: i,
+                    error,
+                }
             })?;
             // Row i (0-based) is f_{i+1}: it may use x1..x(i+2); u only in the last row.
             for j in (i + 3)..=n {

@@ -78,9 +78,13 @@ pub fn feasibility_setup(
                 return Err(bad(
                     "k_bounds",
                     format!(
-                        "needs {} pairs [lo, hi] with 0 < lo < hi (one per gain K_1..K_{})",
+                        "needs {} pair(s) [lo, hi] with 0 < lo < hi (one per gain {})",
                         n - 1,
-                        n - 1
+                        if n == 2 {
+                            "K_1".to_string()
+                        } else {
+                            format!("K_1..K_{}", n - 1)
+                        }
                     ),
                 ));
             }

@@ -604,10 +604,13 @@ fn simulation(
                 key,
                 &span,
                 format!(
-                    "gives more than {:e} rows (t_end = {} s, output_step = {} s)",
-                    crate::sim::closed_loop::MAX_ROWS,
+                    "gives {:.3e} rows (t_end = {} s, output_step = {} s), about {:.1} GB in memory at {} bytes a row; at most {:e} rows are written (make output_step larger)",
+                    options.output_rows(),
                     options.t_end,
-                    options.output_step
+                    options.output_step,
+                    options.output_rows() * crate::sim::closed_loop::BYTES_PER_ROW / 1e9,
+                    crate::sim::closed_loop::BYTES_PER_ROW,
+                    crate::sim::closed_loop::MAX_ROWS,
                 ),
             ));
         }

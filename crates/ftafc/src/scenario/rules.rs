@@ -406,17 +406,22 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
         } else {
             format!("g{i} = df{i}/du")
         };
-        let range = format!(
-            "{what} in [{:.6e}, {:.6e}] over {} points of |x_i| < k_ci{}",
-            g.min,
-            g.max,
-            g.samples,
-            if i == n {
-                format!(", u in [{}, {}]", u_range[0], u_range[1])
-            } else {
-                String::new()
-            }
-        );
+        let box_u = if i == n {
+            format!(", u in [{}, {}]", u_range[0], u_range[1])
+        } else {
+            String::new()
+        };
+        let range = if g.samples == 0 {
+            format!(
+                "{what} could not be evaluated at any of the points of |x_i| < k_ci{box_u} (not finite at all {} of them)",
+                g.non_finite
+            )
+        } else {
+            format!(
+                "{what} in [{:.6e}, {:.6e}] over {} points of |x_i| < k_ci{box_u}",
+                g.min, g.max, g.samples,
+            )
+        };
         let nf = if g.non_finite > 0 {
             format!("; not finite at {} points", g.non_finite)
         } else {
@@ -640,7 +645,7 @@ pub fn conditioning_checks(
             key: "implementation.sample_time".into(),
             location: None,
             message: format!(
-                "{estimate}: implementation.sample_time = {} s is beyond it; expect the funnel or the constraints to be lost",
+                "{estimate}: implementation.sample_time = {} s is beyond it, so the funnel or the constraints may be lost; the bound is taken on the ideal manifold without the actuator's limits and is often orders of magnitude below what holds (`ftafc implementable` measures the largest period)",
                 imp.sample_time
             ),
         }),

@@ -324,6 +324,11 @@ impl Sweep {
         }
         for (k, v) in trials {
             let text = apply(base_text, &[(k.clone(), v.clone())]).map_err(|m| self.err(&k, m))?;
+            // A number where the base has a number is a value the rules may refuse: that run
+            // is a refused row (docs/sweep.md), not an error of the sweep file.
+            if matches!(v, Value::Num(_)) && read_number(base_text, &k).is_some() {
+                continue;
+            }
             crate::scenario::parse(&text, base_file).map_err(|e| {
                 self.err(
                     &k,

@@ -299,6 +299,15 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "output_step",
         ),
         (
+            "1e-6 s rows over 20 s: 2e7 rows, 17 GB, beyond the memory cap",
+            r(
+                "t_end = 20.0\noutput_step = 0.005",
+                "t_end = 20.0\noutput_step = 1e-6",
+            ),
+            "simulation.output_step",
+            "output_step",
+        ),
+        (
             "u_range too wide for f64",
             e("u_range = [-50.0, 50.0]", "u_range = [-1e308, 1e308]"),
             "check.u_range",
@@ -429,6 +438,25 @@ fn expression_error_points_at_the_character() {
     assert!(
         e.to_string()
             .contains("plant.f[2], column 18: unknown function 'sni'"),
+        "{e}"
+    );
+}
+
+/// The variables an error in row `f_i` lists are those the row may use (pure-feedback form),
+/// not every slot of the plant (attack B15).
+#[test]
+fn an_unknown_variable_in_an_early_row_lists_what_that_row_may_use() {
+    let f1 = EXPR
+        .lines()
+        .find(|l| l.trim_start().starts_with("f = ["))
+        .unwrap();
+    let (head, rest) = f1.split_once('"').unwrap();
+    let text = EXPR.replacen(f1, &format!("{head}\"q + {rest}"), 1);
+    let e = scenario::load(&text, "bad.toml").unwrap_err();
+    assert_eq!(e.key, "plant.f[1]", "{e}");
+    assert!(
+        e.message
+            .contains("unknown variable 'q' (known here: t, x1, x2)"),
         "{e}"
     );
 }

@@ -449,10 +449,13 @@ fn closed_loop_in_c_reproduces_the_sampled_simulator() {
                     (code, index),
                     "case {case}: {fault} at {t}"
                 );
+                // The same sample interval (t_(k-1), t_k]: the C reports a breach at the end of
+                // its step or at the sample that finds it, the simulator locates it inside.
                 let ts = s.options.implementation.as_ref().unwrap().sample_time;
+                let interval = |t: f64| (t / ts - 1e-9).ceil();
                 assert_eq!(
-                    (last[2] / ts).floor(),
-                    (t / ts).floor(),
+                    interval(last[2]),
+                    interval(*t),
                     "case {case}: C stops at {}, the simulator at {t}",
                     last[2]
                 );

@@ -202,3 +202,57 @@ fn controller_faults_are_typed() {
         .to_string();
     assert!(e.contains("|z1| = 1.1") && e.contains("mu = 1.05"), "{e}");
 }
+
+/// A stop before the first row still writes the initial point, and the margins come from
+/// `x(0)` (attack B5): a quantizer of 100 measures Example 1's `x(0) = (2.2, 0)` as 0, which
+/// the board cannot control from.
+#[test]
+fn a_stop_at_t0_keeps_the_initial_row_and_its_margins() {
+    let text = crate::common::example_text("sampled-1khz.toml").replacen(
+        "noise_std = [1e-3, 1e-3]",
+        "quantization = [100.0, 100.0]",
+        1,
+    );
+    let s = scenario::load(&text, "q.toml").unwrap();
+    let t = s.simulate().unwrap();
+    assert!(
+        matches!(t.stop, Some(StopReason::MeasuredState { t, .. }) if t == 0.0),
+        "{:?}",
+        t.stop
+    );
+    assert_eq!(t.samples.len(), 1);
+    let r = &t.samples[0];
+    assert_eq!((r.t, r.x[0], r.x[1]), (0.0, 2.2, 0.0));
+    assert_eq!(r.u, 0.0, "nothing was applied");
+    assert!(r.u_cmd.is_nan(), "nothing was commanded");
+    let m = t.metrics();
+    assert_eq!(m.constraint_margin[0], 3.2 - 2.2);
+    assert_eq!(m.constraint_margin[1], 8.0);
+}
+
+/// A virtual control that leaves its constraint between two samples is located there, and the
+/// last row is the last admissible point before it (attack B6: the stop was reported at the
+/// sample after, with the last row a sample earlier).
+#[test]
+fn a_sampled_virtual_control_breach_is_located_between_samples() {
+    let text = crate::common::example_text("sampled-1khz.toml")
+        .replacen("noise_std = [1e-3, 1e-3]", "u_rate = 1e-300", 1)
+        .replacen("sample_time = 1e-3", "sample_time = 0.05", 1);
+    let s = scenario::load(&text, "slew.toml").unwrap();
+    let t = s.simulate().unwrap();
+    let Some(StopReason::Fault { t: ts, .. }) = &t.stop else {
+        panic!("{:?}", t.stop)
+    };
+    let last = t.samples.last().unwrap();
+    assert!(
+        last.t <= *ts && ts - last.t <= 1e-9 * ts.max(1.0),
+        "stop at {ts}, last row at {}",
+        last.t
+    );
+    // Not at a sample: between two.
+    let k = ts / 0.05;
+    assert!(
+        (k - k.round()).abs() > 1e-6,
+        "located at {ts}, a sample time"
+    );
+}

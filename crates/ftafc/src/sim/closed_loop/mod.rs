@@ -61,8 +61,14 @@ pub const U_TOLERANCE: f64 = 300.0;
 /// 1e-10: 641365 steps).
 const ROUNDING_FLOOR: f64 = 100.0;
 
-/// Most output rows a run may have (`t_end / output_step`).
-pub const MAX_ROWS: f64 = 1e8;
+/// Most output rows a run may have (`t_end / output_step`): a run keeps its rows in memory
+/// and writes them as CSV and figures, about [`BYTES_PER_ROW`] each, so 5e6 rows need about
+/// 4.4 GB; beyond, a run is refused before it starts rather than failing an allocation.
+pub const MAX_ROWS: f64 = 5e6;
+
+/// Memory a run needs per output row (the row, its CSV text and the figures' points), for the
+/// messages of [`MAX_ROWS`].
+pub const BYTES_PER_ROW: f64 = 870.0;
 
 /// Smallest relative tolerance accepted: below it the error test asks for more than f64
 /// resolves.
@@ -760,7 +766,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             return Err(SimulationError::Option {
                 name: "output_step",
                 value: o.output_step,
-                expected: "gives more than 1e8 output rows",
+                expected: "gives more than 5e6 output rows (about 4.4 GB in memory)",
             });
         }
         if let Some(imp) = &o.implementation {
@@ -811,6 +817,28 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 self.run_form(&ef, &w0)?
             }
         };
+        let mut run = run;
+        if run.samples.is_empty() {
+            // A stop before the first row (the board could not compute its first sample, a
+            // plant's rates failed at once): the initial point, admissible by the checks above,
+            // is still the first row, and the extremes and margins start from it. On a board
+            // nothing was commanded or applied there.
+            let mut yd = [0.0; MAXN + 1];
+            self.reference.derivatives(0.0, &mut yd[..n + 1]);
+            if let Ok(ev) = self
+                .design
+                .evaluate(0.0, &self.x0, &yd[..n + 1], &self.state0)
+            {
+                let mut s = Sample::from_evaluation(0.0, yd[0], &self.x0, &ev);
+                if self.options.implementation.is_some() {
+                    s.u = 0.0;
+                    s.u_cmd = f64::NAN;
+                    s.xm = [f64::NAN; MAXN];
+                }
+                run.extremes.observe(&s, n, self.design.performance().t0());
+                run.samples.push(s);
+            }
+        }
         let options = self.options.clone();
         Ok(Trajectory {
             n,

@@ -175,6 +175,17 @@ impl<R: Reference> Rig<'_, R> {
         Ok(self.row_from(t, yd[0], &x[..n], &ev, reg))
     }
 
+    /// [`Rig::check_state`] and the virtual controls `|alpha_{i-1}| < k_ci` at the true state
+    /// with the board's `thetahat` (what locates a breach of them between two evaluations).
+    fn check_controls(&self, t: f64, x: &State, theta: &[f64; MAXN]) -> Result<(), Fault> {
+        self.check_state(t, x)?;
+        let n = self.n;
+        let yd = self.yd(t);
+        self.design
+            .virtual_controls(t, &x[..n], &yd[..n + 1], &theta[..n])
+            .map(|_| ())
+    }
+
     /// The sample at `(t, x)` between output rows: the virtual controls at the true state
     /// (which checks `|alpha_{i-1}| < k_ci` there, as [`Rig::row_at`] does) without the
     /// derivatives of the last step; `nussbaum` is `N(zeta)` of the board's evaluation.
@@ -326,6 +337,8 @@ pub(super) fn run<P: Plant, R: Reference>(
     x[..n].copy_from_slice(x0);
     let mut board = crate::board::Board::new(design, reference, imp, *state0);
     let mut last_ok: Option<Sample> = None;
+    // The start of the last interval integrated: its sample time, state and registers.
+    let mut last_interval: Option<(f64, State, Registers)> = None;
     let mut next_row = 0usize;
 
     let solver_stats = |dopri: &Dopri| SolverStats {
@@ -376,6 +389,18 @@ pub(super) fn run<P: Plant, R: Reference>(
             {
                 halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
             }
+            Err(fault @ Fault::VirtualControl { .. }) if last_interval.is_some() => {
+                // The virtual controls are checked at the samples only: locate the breach in
+                // the interval that ended here, at the true state, with the command that was
+                // held over it.
+                let (ta, ya, rega) = last_interval.expect("checked");
+                let check = |tt: f64, yy: &State| b.check_controls(tt, yy, &rega.theta);
+                let (tb, fault, ok) = locate(&mut dopri, &mut f, ta, &ya, tk, fault, &check);
+                let last = ok
+                    .and_then(|(tt, yy)| b.row(tt, &yy, &rega).ok())
+                    .or(last_ok);
+                halt!(StopReason::from_fault(tb, fault), last)
+            }
             Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
         };
         let ev = out.evaluation;
@@ -421,9 +446,12 @@ pub(super) fn run<P: Plant, R: Reference>(
             break;
         }
         let t_next = if k == k_last { t_end } else { sample_t(k + 1) };
+        last_interval = Some((tk, x, reg));
         // The plant alone until the next sample, stopping at the output rows in between.
         let mut t = tk;
         loop {
+            // Where this segment starts (a sample or an output row).
+            let (t_seg, x_seg) = (t, x);
             let row_here = next_row <= last_row && grid(next_row) < t_next - eps_t;
             let target = if row_here { grid(next_row) } else { t_next };
             let step_limit = o.max_steps.saturating_add(stats.samples);
@@ -484,6 +512,16 @@ pub(super) fn run<P: Plant, R: Reference>(
                             s.t = grid(next_row);
                             last_ok = Some(s);
                             d.samples.push(s);
+                        }
+                        Err(fault @ Fault::VirtualControl { .. }) => {
+                            // Located between the segment's start and this row.
+                            let check = |tt: f64, yy: &State| b.check_controls(tt, yy, &reg.theta);
+                            let (tb, fault, ok) =
+                                locate(&mut dopri, &mut f, t_seg, &x_seg, t, fault, &check);
+                            let last = ok
+                                .and_then(|(tt, yy)| b.row(tt, &yy, &reg).ok())
+                                .or(last_ok);
+                            halt!(StopReason::from_fault(tb, fault), last)
                         }
                         Err(fault) => halt!(StopReason::from_fault(t, fault), last_ok),
                     }
