@@ -39,14 +39,33 @@ pub enum ReferenceArg {
 }
 
 /// The arguments of `ftafc export`.
+#[derive(clap::Args)]
 pub struct Args {
+    /// Scenario file (TOML) with an [implementation] table (its sample_time is the board's
+    /// period).
     pub file: PathBuf,
-    pub out: PathBuf,
+    /// Output folder (default: out/<file stem>/export).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// `c`: C99 source; `fmu`: an FMI 2.0 co-simulation unit built with the system's C
+    /// compiler.
+    #[arg(long, value_enum, default_value = "c")]
     pub target: Target,
+    /// The real type of the generated code.
+    #[arg(long, value_enum, default_value = "f64")]
     pub precision: PrecisionArg,
+    /// `compiled`: y_d and its derivatives computed in the C from the scenario's reference;
+    /// `input`: passed to `step`.
+    #[arg(long, value_enum, default_value = "compiled")]
     pub reference: ReferenceArg,
+    /// With --target fmu: plant and controller in one unit (no inputs).
+    #[arg(long)]
     pub closed_loop: bool,
+    /// Export even when a check of `ftafc check` fails.
+    #[arg(long)]
     pub force: bool,
+    /// Prefix of the C names and files.
+    #[arg(long, default_value = "ftafc")]
     pub prefix: String,
 }
 
@@ -77,16 +96,6 @@ fn compiler() -> Option<String> {
             .is_ok_and(|o| o.status.success())
     })
 }
-
-/// Flags the generated controller must compile with, warnings as errors.
-pub const STRICT: [&str; 6] = [
-    "-std=c99",
-    "-Wall",
-    "-Wextra",
-    "-Werror",
-    "-pedantic",
-    "-O2",
-];
 
 fn run_cc(cc: &str, dir: &Path, args: &[&str]) -> Result<()> {
     let out = Command::new(cc)
@@ -128,6 +137,10 @@ fn check_out(out: &Path) -> Result<()> {
 
 /// `ftafc export`.
 pub fn export(a: Args) -> Result<u8> {
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::default_out(&a.file, None).join("export"));
     ex::check_prefix(&a.prefix)?;
     let scn = crate::run::checked(&a.file, a.force)?;
     let options = Options {
@@ -153,7 +166,7 @@ pub fn export(a: Args) -> Result<u8> {
     } else {
         None
     };
-    check_out(&a.out)?;
+    check_out(&out)?;
     let cc = compiler();
     if a.target == Target::Fmu && cc.is_none() {
         bail!(
@@ -163,11 +176,11 @@ pub fn export(a: Args) -> Result<u8> {
     }
     let names = outputs(&a.prefix);
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    let _lock = report::prepare_out(&a.out, Some(&a.file), &names)?;
+    let _lock = report::prepare_out(&out, Some(&a.file), &names)?;
     let work = tempfile::Builder::new()
         .prefix(".ftafc-export-")
-        .tempdir_in(&a.out)
-        .with_context(|| format!("cannot create a work folder in {}", a.out.display()))?;
+        .tempdir_in(&out)
+        .with_context(|| format!("cannot create a work folder in {}", out.display()))?;
     let w = work.path();
     let mut written: Vec<(String, Vec<u8>)> = Vec::new();
     let mut fmu_name = None;
@@ -227,10 +240,10 @@ pub fn export(a: Args) -> Result<u8> {
     let json = export_json(&scn, &options, &a, &written, m.as_ref(), cc.as_deref());
     written.push(("export.json".into(), json.into_bytes()));
     for (name, bytes) in &written {
-        report::write_atomic(&a.out.join(name), bytes)?;
+        report::write_atomic(&out.join(name), bytes)?;
     }
     drop(work);
-    print_summary(&scn, &options, &a, &written, m.as_ref());
+    print_summary(&scn, &options, &out, &written, m.as_ref());
     Ok(0)
 }
 
@@ -477,7 +490,7 @@ fn measure(cc: &str, w: &Path, scn: &Scenario, o: &Options, files: &CFiles) -> R
     let obj = w.join("object");
     std::fs::create_dir_all(&obj)?;
     write_files(&obj, files)?;
-    let mut args: Vec<&str> = STRICT.to_vec();
+    let mut args: Vec<&str> = ex::STRICT_FLAGS.to_vec();
     args.extend([
         "-fstack-usage",
         "-c",
@@ -740,7 +753,7 @@ fn export_json(
 fn print_summary(
     scn: &Scenario,
     o: &Options,
-    a: &Args,
+    out: &Path,
     written: &[(String, Vec<u8>)],
     m: Option<&Measured>,
 ) {
@@ -753,7 +766,7 @@ fn print_summary(
             ReferenceMode::Compiled => "compiled",
             ReferenceMode::Input => "input",
         },
-        a.out.display()
+        out.display()
     );
     for (name, bytes) in written {
         say!("  {name} ({bytes} bytes)", bytes = bytes.len());

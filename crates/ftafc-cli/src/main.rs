@@ -181,34 +181,7 @@ enum Command {
     /// The board's controller as C99 (one .c, one .h) or as an FMI 2.0 co-simulation unit,
     /// compiled and measured (code size, stack, instructions and time per step, f32 error):
     /// writes DIR/<prefix>.c and .h (or DIR/<prefix>.fmu), DIR/README.md and DIR/export.json.
-    Export {
-        /// Scenario file (TOML) with an [implementation] table (its sample_time is the
-        /// board's period).
-        file: PathBuf,
-        /// Output folder (default: out/<file stem>/export).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// `c`: C99 source; `fmu`: an FMI 2.0 co-simulation unit built with the system's C
-        /// compiler.
-        #[arg(long, value_enum, default_value = "c")]
-        target: export::Target,
-        /// The real type of the generated code.
-        #[arg(long, value_enum, default_value = "f64")]
-        precision: export::PrecisionArg,
-        /// `compiled`: y_d and its derivatives computed in the C from the scenario's
-        /// reference; `input`: passed to `step`.
-        #[arg(long, value_enum, default_value = "compiled")]
-        reference: export::ReferenceArg,
-        /// With --target fmu: plant and controller in one unit (no inputs).
-        #[arg(long)]
-        closed_loop: bool,
-        /// Export even when a check of `ftafc check` fails.
-        #[arg(long)]
-        force: bool,
-        /// Prefix of the C names and files.
-        #[arg(long, default_value = "ftafc")]
-        prefix: String,
-    },
+    Export(export::Args),
     /// Search the design space for a controller that meets the tune file's [require] on every
     /// case (CMA-ES with restarts): writes DIR/tuned.toml, tune.csv, tune.json, figures/ and
     /// the best design's run in DIR/best/. Exit 0 when the best design holds on every case
@@ -328,25 +301,7 @@ fn dispatch(cmd: Command) -> Result<u8> {
                 ..Default::default()
             },
         ),
-        Command::Export {
-            file,
-            out,
-            target,
-            precision,
-            reference,
-            closed_loop,
-            force,
-            prefix,
-        } => export::export(export::Args {
-            out: out.unwrap_or_else(|| default_out(&file, None).join("export")),
-            file,
-            target,
-            precision,
-            reference,
-            closed_loop,
-            force,
-            prefix,
-        }),
+        Command::Export(a) => export::export(a),
         Command::Tune {
             file,
             out,

@@ -20,6 +20,17 @@ pub use fmu::{FMI2_HEADERS, FmuKind, fmu_glue, model_description};
 use crate::controller::Fault;
 use thiserror::Error;
 
+/// The flags the generated controller compiles with, warnings as errors (the export's own
+/// compile and the tests use them).
+pub const STRICT_FLAGS: [&str; 6] = [
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-O2",
+];
+
 /// The real type of the generated code.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Precision {
