@@ -82,6 +82,42 @@ pub(crate) fn checked(file: &Path, force: bool) -> Result<Scenario> {
     checked_text(file, &read(file)?, force)
 }
 
+/// Samples beyond which a sampled run says up front that it is long (about a minute here).
+const LONG_RUN_SAMPLES: f64 = 1e8;
+
+/// The interrupt flag, and a bar of the simulated time with the time left (drawn only on a
+/// terminal, a few times a second).
+struct Progress<'a> {
+    flag: &'a std::sync::atomic::AtomicBool,
+    bar: indicatif::ProgressBar,
+}
+
+impl ftafc::Observer for Progress<'_> {
+    fn should_stop(&self) -> bool {
+        self.flag.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    fn progress(&self, t: f64, t_end: f64) {
+        if t_end > 0.0 {
+            self.bar
+                .set_position((1000.0 * (t / t_end).clamp(0.0, 1.0)) as u64);
+        }
+    }
+}
+
+fn progress_bar() -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(1000),
+        indicatif::ProgressDrawTarget::stderr_with_hz(4),
+    );
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {percent}% of the simulated time, {elapsed} so far, about {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
 /// The estimate `2 / max|eig(J)|` along the ideal manifold (`None` where it cannot be formed).
 pub(crate) fn sample_period_estimate(scn: &Scenario) -> Option<f64> {
     let pts = ftafc::conditioning::along_reference(
@@ -112,9 +148,23 @@ pub(crate) fn run_to(
     Option<ActuationVerdict>,
 )> {
     let flag = interrupt_flag();
+    if let Some(imp) = &scn.options.implementation {
+        let samples = scn.options.t_end / imp.sample_time;
+        if samples > LONG_RUN_SAMPLES {
+            eprintln!(
+                "{}: {samples:.2e} samples (sample_time = {} s over t_end = {} s): a long run; its progress and time left are shown on a terminal, and Ctrl-C stops it and keeps what was computed",
+                scn.name, imp.sample_time, scn.options.t_end
+            );
+        }
+    }
+    let progress = Progress {
+        flag: &flag,
+        bar: progress_bar(),
+    };
     let start = std::time::Instant::now();
-    let traj = watched(|| scn.simulate_observed(scn.options.clone(), &*flag))
+    let traj = watched(|| scn.simulate_observed(scn.options.clone(), &progress))
         .map_err(|e| anyhow::anyhow!("{}: {e}", scn.name))?;
+    progress.bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
     // The finished simulation is written first, so a signal in the phases after it (the
     // continuous reference, the conditioning pass, the figures) never loses it: the summary

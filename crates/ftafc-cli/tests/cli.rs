@@ -2327,3 +2327,30 @@ fn messages_say_what_happened() {
     );
     assert!(dir.join("o/figures/map_controller_k_1_.svg").exists());
 }
+
+/// A sampled run of more than 1e8 samples says so before it starts (attack B18); this one
+/// stops at its first sample, so the test is quick.
+#[test]
+fn a_long_sampled_run_says_so_up_front() {
+    let dir = tmp("long-run");
+    let text = std::fs::read_to_string(root().join("examples/sampled-1khz.toml"))
+        .unwrap()
+        .replacen(
+            "noise_std = [1e-3, 1e-3]",
+            "quantization = [100.0, 100.0]",
+            1,
+        )
+        .replacen("sample_time = 1e-3", "sample_time = 1e-7", 1);
+    let file = dir.join("long.toml");
+    std::fs::write(&file, text).unwrap();
+    let o = run_cli(&file, dir.join("o"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("2.00e8 samples") && err.contains("a long run"),
+        "{err}"
+    );
+    // The stop at t = 0 still wrote its initial row.
+    let csv = std::fs::read_to_string(dir.join("o/trajectory.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+}
