@@ -41,6 +41,21 @@ fn compile(dir: &Path, args: &[&str]) {
     );
 }
 
+/// Writes the harness `main` into `dir`, compiles each of `sources` with the strict flags and
+/// links them with it into `dir/h`.
+fn build(dir: &Path, main: &str, sources: &[&str]) {
+    std::fs::write(dir.join("main.c"), main).unwrap();
+    for src in sources {
+        let mut args = STRICT.to_vec();
+        args.extend(["-c", src]);
+        compile(dir, &args);
+    }
+    let mut args = vec!["-O2", "-o", "h", "main.c"];
+    args.extend(sources);
+    args.push("-lm");
+    compile(dir, &args);
+}
+
 fn write(dir: &Path, f: &export::CFiles) {
     std::fs::write(dir.join(&f.header_name), &f.header).unwrap();
     std::fs::write(dir.join(&f.source_name), &f.source).unwrap();
@@ -183,21 +198,7 @@ fn generated_c_matches_the_library_at_random_points() {
         let w = dir.path().join(&o.prefix);
         std::fs::create_dir_all(&w).unwrap();
         write(&w, &files);
-        std::fs::write(w.join("main.c"), harness(&o.prefix)).unwrap();
-        let mut args = STRICT.to_vec();
-        args.extend(["-c", files.source_name.as_str()]);
-        compile(&w, &args);
-        compile(
-            &w,
-            &[
-                "-O2",
-                "-o",
-                "h",
-                "main.c",
-                files.source_name.as_str(),
-                "-lm",
-            ],
-        );
+        build(&w, &harness(&o.prefix), &[files.source_name.as_str()]);
         let pts = points(&s, 1000, n as u64);
         let engine = s.design.with_evaluator(ftafc::Evaluator::Engine);
         let mut input = String::new();
@@ -303,31 +304,14 @@ fn compiled_reference_derivatives_match_automatic_differentiation() {
             let w = dir.path().join(&o.prefix);
             std::fs::create_dir_all(&w).unwrap();
             write(&w, &files);
-            let mut args = STRICT.to_vec();
-            args.extend(["-c", files.source_name.as_str()]);
-            compile(&w, &args);
             let p = &o.prefix;
-            std::fs::write(
-                w.join("main.c"),
-                format!(
-                    "#include <stdio.h>\n#include \"{p}.h\"\nint main(void)\n{{\n    double v;\n    \
-                     while (scanf(\"%lf\", &v) == 1) {{\n        {p}_real yd[{n} + 1];\n        int j;\n        \
-                     {p}_reference(({p}_real)v, yd);\n        for (j = 0; j <= {n}; ++j) printf(\"%.17g \", (double)yd[j]);\n        \
-                     printf(\"\\n\");\n    }}\n    return 0;\n}}\n"
-                ),
-            )
-            .unwrap();
-            compile(
-                &w,
-                &[
-                    "-O2",
-                    "-o",
-                    "h",
-                    "main.c",
-                    files.source_name.as_str(),
-                    "-lm",
-                ],
+            let main = format!(
+                "#include <stdio.h>\n#include \"{p}.h\"\nint main(void)\n{{\n    double v;\n    \
+                 while (scanf(\"%lf\", &v) == 1) {{\n        {p}_real yd[{n} + 1];\n        int j;\n        \
+                 {p}_reference(({p}_real)v, yd);\n        for (j = 0; j <= {n}; ++j) printf(\"%.17g \", (double)yd[j]);\n        \
+                 printf(\"\\n\");\n    }}\n    return 0;\n}}\n"
             );
+            build(&w, &main, &[files.source_name.as_str()]);
             let ts: Vec<f64> = (0..200).map(|k| 0.017 * k as f64).collect();
             let input: String = ts.iter().map(|t| format!("{t:e}\n")).collect();
             let out = run_with_input(&w.join("h"), &input);
@@ -389,34 +373,17 @@ fn closed_loop_in_c_reproduces_the_sampled_simulator() {
         write(&w, &export::controller(&s, &o).unwrap());
         let l = export::closed_loop(&s, &o).unwrap();
         write(&w, &l);
-        let mut args = STRICT.to_vec();
-        args.extend(["-c", l.source_name.as_str()]);
-        compile(&w, &args);
         let traj = s.simulate_with(s.options.clone()).unwrap();
         let p = &o.prefix;
-        std::fs::write(
-            w.join("main.c"),
-            format!(
-                "#include <stdio.h>\n#include \"{p}_loop.h\"\nint main(void)\n{{\n    double t;\n    {p}_loop L;\n    \
-                 {p}_loop_init(&L);\n    while (scanf(\"%lf\", &t) == 1) {{\n        int i, st = {p}_loop_advance(&L, t);\n        \
-                 printf(\"%d %d %.17g %.17g\", st, (int)L.fault_index, L.fault_time, L.u);\n        \
-                 for (i = 0; i < {n}; ++i) printf(\" %.17g\", L.x[i]);\n        printf(\"\\n\");\n        \
-                 if (st) return 0;\n    }}\n    return 0;\n}}\n"
-            ),
-        )
-        .unwrap();
-        compile(
-            &w,
-            &[
-                "-O2",
-                "-o",
-                "h",
-                "main.c",
-                l.source_name.as_str(),
-                &format!("{p}.c"),
-                "-lm",
-            ],
+        let main = format!(
+            "#include <stdio.h>\n#include \"{p}_loop.h\"\nint main(void)\n{{\n    double t;\n    {p}_loop L;\n    \
+             {p}_loop_init(&L);\n    while (scanf(\"%lf\", &t) == 1) {{\n        int i, st = {p}_loop_advance(&L, t);\n        \
+             printf(\"%d %d %.17g %.17g\", st, (int)L.fault_index, L.fault_time, L.u);\n        \
+             for (i = 0; i < {n}; ++i) printf(\" %.17g\", L.x[i]);\n        printf(\"\\n\");\n        \
+             if (st) return 0;\n    }}\n    return 0;\n}}\n"
         );
+        let controller = format!("{p}.c");
+        build(&w, &main, &[l.source_name.as_str(), controller.as_str()]);
         // The simulator's output times, then (for a stopped run) the end.
         let mut times: Vec<f64> = traj.samples.iter().map(|r| r.t).collect();
         if traj.stop.is_some() {
