@@ -11,6 +11,7 @@ mod export;
 mod faults;
 mod feasibility;
 mod golden;
+mod independent;
 mod gradients;
 mod jacobian;
 mod properties;
