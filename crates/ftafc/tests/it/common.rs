@@ -40,3 +40,52 @@ pub fn run(s: &Scenario) -> Trajectory {
 pub fn example1() -> Design {
     ftafc::plant::PaperExample1::paper_design()
 }
+
+/// How a completed run tracked, beyond what completing already guarantees: every evaluation
+/// checks `|z1| < mu`, `|x_i| < k_ci` and `|alpha_i| < k_c(i+1)` and a failing point stops the
+/// run, so "the funnel held" and positive margins hold by construction. These do not.
+#[derive(Debug)]
+pub struct Tracking {
+    /// The largest `|z1|` at or after `T0` over `mu_t0`: the funnel only needs it below 1.
+    pub worst_after_t0: f64,
+    /// The last output time at which `|z1|` exceeds a tenth of `mu_t0` (0 if never).
+    pub settling_time: f64,
+    /// `T0`.
+    pub t0: f64,
+}
+
+/// [`Tracking`] of a run of `s`.
+pub fn tracking(s: &Scenario, t: &Trajectory) -> Tracking {
+    let p = s.design.performance();
+    let (t0, tenth) = (p.t0(), 0.1 * p.mu_t0);
+    let z1 = |r: &ftafc::Sample| (r.x[0] - r.yd).abs();
+    let worst = t
+        .samples
+        .iter()
+        .filter(|r| r.t >= t0)
+        .map(z1)
+        .fold(f64::NAN, f64::max);
+    let settling_time = t
+        .samples
+        .iter()
+        .filter(|r| z1(r) > tenth)
+        .map(|r| r.t)
+        .fold(0.0, f64::max);
+    Tracking {
+        worst_after_t0: worst / p.mu_t0,
+        settling_time,
+        t0,
+    }
+}
+
+/// A run of `s` that completed and tracks well inside its funnel: `|z1|` stays below a tenth
+/// of `mu_t0` from before `T0` on (the paper's claim is only that it stays below `mu_t0`).
+pub fn assert_tracks(name: &str, s: &Scenario, t: &Trajectory) -> Tracking {
+    assert!(t.completed(), "{name}: {:?}", t.stop);
+    let tr = tracking(s, t);
+    assert!(
+        tr.worst_after_t0 < 0.1 && tr.settling_time < tr.t0,
+        "{name}: {tr:?}"
+    );
+    tr
+}

@@ -1,7 +1,7 @@
 //! Conditioning diagnostics: the stiffness measured along simulated runs, the
 //! pre-run estimate of `check`, its growth with 1/mu, and the flag on a third-order design.
 
-use crate::common::{example_text as example, load_text, run};
+use crate::common::{assert_tracks, example_text as example, load_text, run};
 use ftafc::conditioning::{
     self, along_reference, along_trajectory, growth_exponent, suggest_mu_t0,
 };
@@ -92,7 +92,5 @@ fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
         .replace("t_end = 20.0", "t_end = 6.0");
     let s2 = load_text(&fixed);
     let t = run(&s2);
-    assert!(t.completed(), "{:?}", t.stop);
-    let met = t.metrics();
-    assert!(met.funnel_held && met.settled);
+    assert_tracks("suggested mu_t0", &s2, &t);
 }

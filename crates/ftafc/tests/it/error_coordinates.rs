@@ -2,7 +2,7 @@
 //! coordinates on the states, a resolved `u`, higher orders that complete, the exact Jacobian
 //! of the new right-hand side, and the estimate of the error of `u`.
 
-use crate::common::load;
+use crate::common::{assert_tracks, load};
 use ftafc::scenario::Scenario;
 use ftafc::{Coordinates, ErrorLoop, Trajectory};
 
@@ -137,13 +137,7 @@ fn third_order_examples_complete_in_error_coordinates() {
     ] {
         let s = load(path);
         let t = s.simulate().unwrap();
-        assert!(t.completed(), "{path}: {:?}", t.stop);
-        let m = t.metrics();
-        assert!(m.funnel_held && m.settled, "{path}: {m:?}");
-        assert!(
-            m.constraint_margin.iter().all(|&c| c > 0.0),
-            "{path}: {m:?}"
-        );
+        assert_tracks(path, &s, &t);
         if path.contains("large") {
             assert!(t.samples[0].u.abs() > 1e3, "u(0) = {}", t.samples[0].u);
         }
@@ -152,14 +146,11 @@ fn third_order_examples_complete_in_error_coordinates() {
 }
 
 #[test]
-fn fourth_order_with_a_wide_funnel_completes_with_the_funnel_held() {
+fn fourth_order_with_a_wide_funnel_tracks_inside_a_tenth_of_it() {
     let s = load("tests/data/fourth-order-mu1.toml");
     assert_eq!(s.options.t_end, 20.0);
     let t = s.simulate().unwrap();
-    assert!(t.completed(), "{:?}", t.stop);
-    let m = t.metrics();
-    assert!(m.funnel_held && m.settled, "{m:?}");
-    assert!(m.constraint_margin.iter().all(|&c| c > 0.0), "{m:?}");
+    assert_tracks("fourth-order mu_t0 = 1", &s, &t);
 }
 
 /// The error-form Jacobian (one pass over gradient numbers) against central differences of

@@ -1,37 +1,32 @@
 //! Whole runs of the bundled scenario files through the library.
 
-use crate::common::{example as load, run};
-use ftafc::Trajectory;
+use crate::common::{assert_tracks, example as load, run};
 use ftafc::scenario::{self, Status};
 use std::path::Path;
 
-fn assert_claims(name: &str, t: &Trajectory) {
-    let m = t.metrics();
-    assert!(t.completed(), "{name}: {:?}", t.stop);
-    assert!(m.funnel_held, "{name}: funnel");
-    assert!(
-        m.settled,
-        "{name}: settled, max |z1| after T0 = {:?}",
-        m.max_abs_z1_after_t0
-    );
-    assert!(
-        m.constraint_margin.iter().all(|&c| c > 0.0),
-        "{name}: {:?}",
-        m.constraint_margin
-    );
-    assert!(
-        m.virtual_control_margin.iter().all(|&c| c > 0.0),
-        "{name}: {:?}",
-        m.virtual_control_margin
-    );
-}
-
 #[test]
 fn expression_plant_matches_builtin_example_1() {
-    let a = run(&load("paper-example-1.toml"));
-    let b = run(&load("paper-example-1-expr.toml"));
-    assert_claims("builtin", &a);
-    assert_claims("expr", &b);
+    let (sa, sb) = (
+        load("paper-example-1.toml"),
+        load("paper-example-1-expr.toml"),
+    );
+    let (a, b) = (run(&sa), run(&sb));
+    assert_tracks("builtin", &sa, &a);
+    assert_tracks("expr", &sb, &b);
+    // The early transient of docs/method.md §5: u(0) about -3.2e3 and x2 swinging from 0.1
+    // to about -4.8 within milliseconds.
+    assert!(
+        (a.samples[0].u + 3158.1).abs() < 0.1,
+        "u(0) = {}",
+        a.samples[0].u
+    );
+    let dip = a
+        .samples
+        .iter()
+        .filter(|r| r.t <= 0.05)
+        .map(|r| r.x[1])
+        .fold(f64::INFINITY, f64::min);
+    assert!((-4.9..-4.7).contains(&dip), "x2 dips to {dip}");
     assert_eq!(a.samples.len(), b.samples.len());
     let mut worst: f64 = 0.0;
     let scale: Vec<f64> = (0..2)
@@ -53,13 +48,20 @@ fn expression_plant_matches_builtin_example_1() {
 fn third_order_example_completes_inside_constraints() {
     let s = load("third-order.toml");
     assert_eq!(s.design.order(), 3);
-    assert_claims("third-order", &run(&s));
+    let tr = assert_tracks("third-order", &s, &run(&s));
+    assert!(tr.settling_time < 2.0, "{tr:?}");
 }
 
 #[test]
-fn negative_and_unknown_direction_examples_complete() {
-    for f in ["negative-direction.toml", "unknown-direction.toml"] {
-        assert_claims(f, &run(&load(f)));
+fn the_other_bundled_examples_track_inside_a_tenth_of_the_funnel() {
+    for f in [
+        "paper-example-2.toml",
+        "negative-direction.toml",
+        "unknown-direction.toml",
+        "fourth-order.toml",
+    ] {
+        let s = load(f);
+        assert_tracks(f, &s, &run(&s));
     }
 }
 
