@@ -2,7 +2,12 @@
 //! coordinates on the states, a resolved `u`, higher orders that complete, the exact Jacobian
 //! of the new right-hand side, and the estimate of the error of `u`.
 
-use crate::common::{assert_tracks, load};
+use crate::common::{assert_tracks, derivative_agrees, load, richardson, row_size};
+
+/// Per-entry tolerance of the Jacobian check: relative to the difference, plus a floor
+/// relative to the row.
+const REL: f64 = 1e-6;
+const ABS: f64 = 1e-9;
 use ftafc::scenario::Scenario;
 use ftafc::{Coordinates, ErrorLoop, Trajectory};
 
@@ -171,35 +176,23 @@ fn check_jacobian(s: &Scenario, t_end: f64) {
         }
         let w = lp.from_state(smp.t, &y).unwrap();
         let jac = lp.jacobian(smp.t, &w).unwrap();
-        let scale = jac.iter().map(|v| v.abs()).fold(0.0, f64::max);
         for c in 0..m {
-            // Richardson-extrapolated central differences.
-            let n = s.design.order();
-            // An error z_i that is zero (on the manifold) still gets a step well above the
-            // rounding of the right-hand side (1e-13 would leave differences of rounding).
-            let h = if (1..n).contains(&c) {
-                1e-4 * w[c].abs().max(1e-7)
-            } else {
-                1e-5 * w[c].abs().max(1e-2)
-            };
-            let d = |h: f64| {
-                let (mut wp, mut wm) = (w.clone(), w.clone());
-                wp[c] += h;
-                wm[c] -= h;
-                let (mut fp, mut fm) = (vec![0.0; m], vec![0.0; m]);
-                lp.right_hand_side(smp.t, &wp, &mut fp).unwrap();
-                lp.right_hand_side(smp.t, &wm, &mut fm).unwrap();
-                (0..m)
-                    .map(|r| (fp[r] - fm[r]) / (2.0 * h))
-                    .collect::<Vec<_>>()
-            };
-            let (d1, d2) = (d(h), d(h / 2.0));
-            for r in 0..m {
-                let fd = (4.0 * d2[r] - d1[r]) / 3.0;
-                let ad = jac[r * m + c];
+            // Richardson-extrapolated central differences. An error z_i near zero (on the
+            // manifold) still gets steps well above the rounding of the right-hand side: a step
+            // of 1e-10 leaves differences of rounding of 1e-6 relative in the z1' row.
+            let column = richardson(1e-3 * w[c].abs().max(1e-2), |h| {
+                let mut wh = w.clone();
+                wh[c] += h;
+                let mut f = vec![0.0; m];
+                lp.right_hand_side(smp.t, &wh, &mut f).ok()?;
+                Some(f)
+            })
+            .expect("the differences stay inside the admissible set");
+            for (r, &fd) in column.iter().enumerate() {
+                let (ad, row) = (jac[r * m + c], row_size(&jac, m, r));
                 assert!(
-                    (fd - ad).abs() <= 1e-6 * scale + 1e-5 * ad.abs(),
-                    "{} t = {}: J[{r}][{c}] AD {ad:e} FD {fd:e} (scale {scale:e})",
+                    derivative_agrees(ad, fd, row, REL, ABS),
+                    "{} t = {}: J[{r}][{c}] AD {ad:e} FD {fd:e} (row {row:e})",
                     s.name,
                     smp.t
                 );

@@ -1,7 +1,13 @@
 //! The exact gradients of `alpha_{i-1}` used by the recursion agree with Richardson-extrapolated
 //! central differences at random admissible points, for n = 2, 3 and 4.
 
+use crate::common::{derivative_agrees, richardson};
 use ftafc::Design;
+
+/// Per-entry tolerance: relative to the difference, plus a floor relative to the largest
+/// partial of the gradient.
+const REL: f64 = 1e-6;
+const ABS: f64 = 1e-9;
 use ftafc::controller::signal_count;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -41,18 +47,13 @@ fn random_point(rng: &mut StdRng, d: &Design, m: usize) -> Vec<f64> {
     v
 }
 
-fn richardson(d: &Design, m: usize, v: &[f64], k: usize) -> Option<f64> {
-    let h0 = 1e-3 * v[k].abs().max(0.05);
+fn partial(d: &Design, m: usize, v: &[f64], k: usize) -> Option<f64> {
     let f = |h: f64| {
         let mut p = v.to_vec();
         p[k] += h;
-        d.virtual_control(m, &p).ok()
+        Some(vec![d.virtual_control(m, &p).ok()?])
     };
-    let cd = |h: f64| Some((f(h)? - f(-h)?) / (2.0 * h));
-    let (d1, d2, d3) = (cd(h0)?, cd(h0 / 2.0)?, cd(h0 / 4.0)?);
-    let r1 = (4.0 * d2 - d1) / 3.0;
-    let r2 = (4.0 * d3 - d2) / 3.0;
-    Some((16.0 * r2 - r1) / 15.0)
+    Some(richardson(1e-2 * v[k].abs().max(0.05), f)?[0])
 }
 
 fn check_order(n: usize, points: usize) {
@@ -75,7 +76,7 @@ fn check_order(n: usize, points: usize) {
         let mut ok = true;
         let mut fds = Vec::new();
         for k in 0..grad.len() {
-            match richardson(&d, m, &v, k) {
+            match partial(&d, m, &v, k) {
                 Some(fd) => fds.push(fd),
                 None => {
                     ok = false;
@@ -87,17 +88,17 @@ fn check_order(n: usize, points: usize) {
             continue;
         }
         for (k, (&g, &fd)) in grad.iter().zip(&fds).enumerate() {
-            let err = (g - fd).abs() / scale;
-            worst = worst.max(err);
+            // In units of the per-entry tolerance.
+            worst = worst.max((g - fd).abs() / (REL * fd.abs() + ABS * scale));
             assert!(
-                err < 1e-6,
+                derivative_agrees(g, fd, scale, REL, ABS),
                 "n={n} variable {k}: AD {g:e} vs FD {fd:e} at {v:?}"
             );
         }
         accepted += 1;
     }
     assert_eq!(accepted, points, "n={n}: too few admissible points");
-    eprintln!("n={n}: {accepted} points, worst relative deviation {worst:e}");
+    eprintln!("n={n}: {accepted} points, worst deviation {worst:.2} of the tolerance");
 }
 
 #[test]

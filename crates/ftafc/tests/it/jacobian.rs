@@ -1,32 +1,33 @@
 //! The closed-loop Jacobian the stiff solver uses (forward-mode duals through the whole nested
-//! controller) agrees with central differences of the right-hand side.
+//! controller) agrees entry by entry with Richardson-extrapolated central differences of the
+//! right-hand side.
 
+use crate::common::{derivative_agrees, richardson, row_size};
 use ftafc::plant::{InvertedPendulum, PaperExample1};
+
+/// Per-entry tolerance: relative to the difference, plus a floor relative to the row.
+const REL: f64 = 1e-6;
+const ABS: f64 = 1e-9;
 use ftafc::reference::Sinusoid;
 use ftafc::{ClosedLoop, ControllerState, Design, Simulation, SimulationOptions};
 
 fn check<P: ftafc::Plant, R: ftafc::Reference>(lp: &ClosedLoop<P, R>, t: f64, y: &[f64]) {
     let m = lp.dim();
     let jac = lp.jacobian(t, y).unwrap();
-    let mut f0 = vec![0.0; m];
-    lp.right_hand_side(t, y, &mut f0).unwrap();
     for c in 0..m {
-        let h = 1e-7 * y[c].abs().max(1e-3);
-        let mut yp = y.to_vec();
-        let mut ym = y.to_vec();
-        yp[c] += h;
-        ym[c] -= h;
-        let mut fp = vec![0.0; m];
-        let mut fm = vec![0.0; m];
-        lp.right_hand_side(t, &yp, &mut fp).unwrap();
-        lp.right_hand_side(t, &ym, &mut fm).unwrap();
-        for r in 0..m {
-            let fd = (fp[r] - fm[r]) / (2.0 * h);
-            let ad = jac[r * m + c];
-            let scale = jac.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let column = richardson(1e-3 * y[c].abs().max(1e-3), |h| {
+            let mut yh = y.to_vec();
+            yh[c] += h;
+            let mut f = vec![0.0; m];
+            lp.right_hand_side(t, &yh, &mut f).ok()?;
+            Some(f)
+        })
+        .expect("the differences stay inside the admissible set");
+        for (r, &fd) in column.iter().enumerate() {
+            let (ad, row) = (jac[r * m + c], row_size(&jac, m, r));
             assert!(
-                (fd - ad).abs() <= 1e-5 * scale + 1e-6 * ad.abs(),
-                "J[{r}][{c}]: AD {ad:e} FD {fd:e} (scale {scale:e})"
+                derivative_agrees(ad, fd, row, REL, ABS),
+                "t = {t}: J[{r}][{c}]: AD {ad:e} FD {fd:e} (row {row:e})"
             );
         }
     }
