@@ -69,7 +69,8 @@ def test_with_values_unknown_key_names_it(example1, values, key):
     with pytest.raises(ftafc.ScenarioError) as e:
         example1.with_values(values)
     assert key in str(e.value)
-    assert e.value.key.startswith(key.split("[")[0].split(".")[0])
+    # The whole key, down to the part that is unknown (an unknown table ends the key there).
+    assert e.value.key == key
     assert e.value.line is None  # the value came from Python, not from a line of the file
 
 

@@ -58,13 +58,14 @@ def test_unknown_column(example1):
 
 
 def test_stopped_run_is_a_result_not_an_error(cli, tmp_path):
-    # A funnel far too narrow for the design: the run stops and says why.
+    # A step budget far too small for the horizon: the run stops, keeps what it computed and
+    # says why.
     text = (EXAMPLES / "paper-example-1.toml").read_text()
     scn = ftafc.Scenario.from_toml(text, "p.toml").with_values(
         {"simulation.max_steps": 50, "simulation.t_end": 5.0})
     r = scn.simulate()
     assert r.status == "stopped" and not r.completed
-    assert r.stop_reason["kind"] == r.summary["stop_reason"]["kind"]
+    assert r.stop_reason["kind"] == r.summary["stop_reason"]["kind"] == "step_limit"
     assert r.summary["t_stop"] == r.stop_reason["t"] < 5.0
     assert len(r.t) == r.summary["samples"] and r.t[-1] == r.summary["t_last"]
 
@@ -80,7 +81,12 @@ def test_failed_check_refuses_unless_forced():
     with pytest.raises(ftafc.SimulationError, match="force=True") as e:
         scn.simulate()
     assert "assumption_gn" in str(e.value)
-    assert scn.simulate(force=True).status in ("completed", "stopped")
+    # Forced, the wrong sign drives the loop away at once: x2 races to its constraint and the
+    # step size collapses within 1e-4 s.
+    forced = scn.simulate(force=True)
+    assert forced.status == "stopped", forced.summary
+    assert forced.stop_reason["kind"] == "step_size_underflow"
+    assert forced.stop_reason["t"] < 1e-3
 
 
 def test_to_pandas(example1):
@@ -93,53 +99,40 @@ def test_to_pandas(example1):
 
 
 def test_simulate_releases_the_gil(example1):
-    """While one thread runs a long simulation, another Python thread keeps counting."""
-    import time
+    """While one thread runs a long simulation, another Python thread counts to N.
 
-    # Long enough that the edges of the call (two switch intervals) are small against the run:
-    # 400 s of Example 1 took 0.18 s in a CI run, 1200 s took 1.06 s on a loaded machine.
+    Event-based, no clock: the counter starts when the simulating thread is about to call
+    simulate() and, having counted to N, records whether the simulation is still running. Were
+    the GIL held through the run, the counter could only move in a switch interval (5 ms) before
+    the call enters Rust, far fewer than N = 1e5 iterations (about 30 ms of counting), and would
+    finish after the run. The run (1200 s of Example 1) lasts 20 to 60 times as long as the count
+    on the machines measured: both are CPU-bound, so the ratio does not depend on their speed.
+    """
     long = example1.with_values({"simulation.t_end": 1200.0})
-    counter = [0]
-    stop = threading.Event()
-
-    def count():
-        while not stop.is_set():
-            counter[0] += 1
-
-    # How fast the counter moves on its own.
-    t = threading.Thread(target=count)
-    t.start()
-    time.sleep(0.2)
-    stop.set()
-    t.join()
-    rate = counter[0] / 0.2
-
-    counter[0] = 0
-    stop.clear()
+    n = 100_000
+    started, done = threading.Event(), threading.Event()
     seen = {}
 
-    def simulate():
-        seen["before"] = counter[0]
-        seen["result"] = long.simulate()
-        seen["after"] = counter[0]
+    def count():
+        started.wait()
+        i = 0
+        while i < n:
+            i += 1
+        seen["simulating"] = not done.is_set()
 
-    t = threading.Thread(target=count)
-    t.start()
-    try:
-        s = threading.Thread(target=simulate)
-        s.start()
-        s.join()
-    finally:
-        stop.set()
-        t.join()
-    wall = seen["result"].summary["wall_time_s"]
-    # The bound below separates the two cases once 0.2 * wall > 0.01 s.
-    assert seen["result"].completed and wall > 0.1, f"run too short to judge: {wall:.3f} s"
-    moved = seen["after"] - seen["before"]
-    # Holding the GIL for the whole run, the counter could move only in the switch intervals
-    # (5 ms) at the call's edges: rate * 0.01 at most. Released, it counts through the run.
-    assert moved > 0.2 * rate * wall, (
-        f"the counter moved {moved} times during a {wall:.2f} s run ({rate:.3g}/s alone)")
+    def simulate():
+        started.set()
+        seen["result"] = long.simulate()
+        done.set()
+
+    c = threading.Thread(target=count)
+    c.start()
+    s = threading.Thread(target=simulate)
+    s.start()
+    s.join()
+    c.join()
+    assert seen["result"].completed
+    assert seen["simulating"], "the counter could not run while simulate() ran: the GIL was held"
 
 
 def test_results_are_deterministic(example1):

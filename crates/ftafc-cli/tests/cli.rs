@@ -37,6 +37,77 @@ fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// Checks that an SVG figure is drawn with finite geometry: every number in its elements'
+/// attributes and every tick label that is a number is finite, no label reads NaN or inf, and
+/// every polyline point lies on the canvas. Returns the number of polylines with two or more
+/// points (the curves, swatches and markers).
+fn assert_svg_finite(path: &Path) -> usize {
+    let svg = std::fs::read_to_string(path).unwrap();
+    let (w, h) = {
+        let head = svg.lines().next().unwrap();
+        let attr = |name: &str| -> f64 {
+            let at = head.find(&format!("{name}=\"")).unwrap() + name.len() + 2;
+            head[at..].split('"').next().unwrap().parse().unwrap()
+        };
+        (attr("width"), attr("height"))
+    };
+    let mut curves = 0;
+    let mut rest = svg.as_str();
+    while let Some(start) = rest.find('<') {
+        let end = rest[start..]
+            .find('>')
+            .map_or(rest.len(), |e| start + e + 1);
+        let tag = &rest[start..end];
+        // Attribute values: numbers must be finite.
+        for value in tag.split('"').skip(1).step_by(2) {
+            for token in value.split([' ', ',']) {
+                if let Ok(v) = token.parse::<f64>() {
+                    assert!(v.is_finite(), "{}: {token} in {tag}", path.display());
+                }
+            }
+        }
+        if tag.starts_with("<polyline") {
+            let points = tag
+                .split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            let xy: Vec<f64> = points
+                .split([' ', ','])
+                .filter(|t| !t.is_empty())
+                .map(|t| t.parse::<f64>().unwrap())
+                .collect();
+            for p in xy.chunks(2) {
+                assert!(
+                    (-1.0..=w + 1.0).contains(&p[0]) && (-1.0..=h + 1.0).contains(&p[1]),
+                    "{}: point {p:?} off the {w}x{h} canvas",
+                    path.display()
+                );
+            }
+            curves += usize::from(xy.len() >= 4);
+        }
+        // Text content up to the next element: a label.
+        let after = &rest[end..];
+        let text = after[..after.find('<').unwrap_or(after.len())].trim();
+        let lower = text.to_ascii_lowercase();
+        assert!(
+            !lower.contains("nan")
+                && lower
+                    .split(|c: char| !c.is_alphanumeric())
+                    .all(|w| w != "inf"),
+            "{}: label {text:?}",
+            path.display()
+        );
+        if let Ok(v) = text.replace('\u{2212}', "-").parse::<f64>() {
+            assert!(v.is_finite(), "{}: tick {text}", path.display());
+        }
+        rest = after;
+    }
+    curves
+}
+
 #[test]
 fn reproduce_backs_the_papers_claims() {
     let out = tmp("reproduce");
@@ -684,7 +755,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert_eq!(summary(&out)["stop_reason"]["kind"], "non_finite");
-    assert!(out.join("figures/stiffness.svg").exists());
+    assert_svg_finite(&out.join("figures/stiffness.svg"));
     // Stopped at t = 0 with no conditioning point: the log-scale figure still draws.
     let abs = variant(
         &dir,
@@ -696,6 +767,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
     let o = run_cli(&abs, &out);
     assert_eq!(o.status.code(), Some(3));
     assert!(out.join("figures/stiffness.png").exists());
+    assert_svg_finite(&out.join("figures/stiffness.svg"));
     // Constraints near f64's limit: the figures' axes stay finite.
     let big = variant_edits(
         &dir,
@@ -714,6 +786,13 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(out.join("figures/states.png").exists());
+    // Each state's curve and its constraint lines, with finite ticks up to 1e150.
+    assert!(assert_svg_finite(&out.join("figures/states.svg")) >= 4);
+    assert!(
+        std::fs::read_to_string(out.join("figures/states.svg"))
+            .unwrap()
+            .contains("1e150")
+    );
 }
 
 #[test]
@@ -770,12 +849,17 @@ fn run_and_check_agree_and_small_inputs_are_validated() {
         .arg(dir.join("wrong"))
         .output()
         .unwrap();
-    assert!(
-        matches!(f.status.code(), Some(0 | 3)),
+    // Forced, the wrong sign drives x2 to its constraint at once and the step size collapses:
+    // a stop (exit 3) with what was computed written.
+    assert_eq!(
+        f.status.code(),
+        Some(3),
         "{}",
         String::from_utf8_lossy(&f.stderr)
     );
-    assert!(dir.join("wrong/summary.json").exists());
+    let s = summary(&dir.join("wrong"));
+    assert_eq!(s["stop_reason"]["kind"], "step_size_underflow");
+    assert!(s["t_stop"].as_f64().unwrap() < 1e-3, "{s}");
 
     // eval --theta is validated like theta0.
     let e = bin()

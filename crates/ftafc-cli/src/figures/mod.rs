@@ -415,7 +415,10 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                         yd.style = Style::Dashed;
                         s.push(yd);
                     }
-                    s.push(bound(format!("±k_c{} = ±{k}", i + 1), r.constant(k)));
+                    s.push(bound(
+                        format!("±k_c{} = ±{}", i + 1, axis::value(k)),
+                        r.constant(k),
+                    ));
                     s.push(bound("", r.constant(-k)));
                     Panel {
                         robust: false,
@@ -465,7 +468,10 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                         RunData::with_unit(&a, unit),
                         vec![
                             series(a.clone(), r.points(&a), i),
-                            bound(format!("±k_c{} = ±{k}", i + 2), r.constant(k)),
+                            bound(
+                                format!("±k_c{} = ±{}", i + 2, axis::value(k)),
+                                r.constant(k),
+                            ),
                             bound("", r.constant(-k)),
                         ],
                     )

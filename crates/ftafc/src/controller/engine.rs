@@ -1081,7 +1081,11 @@ mod tests {
         let walker = d.with_evaluator(Evaluator::Engine);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut out = Vec::new();
-        while out.len() < count {
+        // A bounded number of draws: a design with no admissible point fails instead of hanging.
+        for _ in 0..100 * count {
+            if out.len() == count {
+                break;
+            }
             let t = rng.random_range(0.0..3.0);
             let yd: Vec<f64> = (0..=n).map(|_| rng.random_range(-1.0..1.0)).collect();
             let theta: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..2.0)).collect();
@@ -1095,18 +1099,20 @@ mod tests {
                 probe[i] = 0.0;
                 match walker.evaluate(t, &probe, &yd, &st) {
                     Ok(o) => x[i] = o.alpha()[i - 1] + rng.random_range(-0.2..0.2),
-                    Err(f) => {
-                        if std::env::var("PROBE").is_ok() {
-                            eprintln!("{f}");
-                        }
-                        ok = false
-                    }
+                    Err(_) => ok = false,
                 }
             }
             if ok && walker.evaluate(t, &x, &yd, &st).is_ok() {
                 out.push((t, x, yd, theta));
             }
         }
+        assert_eq!(
+            out.len(),
+            count,
+            "order {n}: only {} admissible points in {} draws",
+            out.len(),
+            100 * count
+        );
         (d, out)
     }
 

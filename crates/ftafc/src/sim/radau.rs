@@ -824,6 +824,52 @@ mod tests {
         assert!(order > 4.6 && order < 5.6, "observed order {order}");
     }
 
+    /// Every output row of a run comes from the dense output, so it is checked inside the
+    /// steps too: at five interior points of every accepted step of the Prothero problem
+    /// (exact solution `y0 = cos t`, `y1 = (2 cos t + sin t)/5 - 2/5 e^{-2t}`), within a small
+    /// multiple of the tolerance, and more accurate at a tighter tolerance.
+    #[test]
+    fn dense_output_inside_the_steps_matches_the_exact_solution() {
+        let exact = |t: f64| {
+            [
+                t.cos(),
+                (2.0 * t.cos() + t.sin()) / 5.0 - 0.4 * (-2.0 * t).exp(),
+            ]
+        };
+        let worst = |rtol: f64| {
+            let atol = rtol * 1e-2;
+            let mut r = Radau::new(&[1.0, 0.0], 2.0, rtol, &[atol; 2], 0.03, 1_000_000);
+            let mut worst: f64 = 0.0;
+            let mut interior = 0;
+            loop {
+                let done = r.step(&Prothero).unwrap();
+                let (t0, t1) = r.last_step().unwrap();
+                for k in 1..=5 {
+                    let t = t0 + (t1 - t0) * f64::from(k) / 6.0;
+                    let y = r.interpolate(t).unwrap();
+                    let e = exact(t);
+                    for i in 0..2 {
+                        worst = worst.max((y[i] - e[i]).abs() / (atol + rtol * e[i].abs()));
+                    }
+                    interior += 1;
+                }
+                if done {
+                    break;
+                }
+            }
+            assert!(interior > 50, "{interior} interior points");
+            worst
+        };
+        let (loose, tight) = (worst(1e-5), worst(1e-8));
+        assert!(
+            loose < 10.0 && tight < 10.0,
+            "{loose} {tight} tolerance units"
+        );
+        eprintln!(
+            "dense output: worst {loose:.3} (rtol 1e-5), {tight:.3} (rtol 1e-8) tolerance units"
+        );
+    }
+
     #[test]
     fn dense_output_matches_endpoints() {
         let mut r = Radau::new(&[1.0, 0.0], 1.0, 1e-6, &[1e-8; 2], 0.03, 1000);

@@ -254,3 +254,17 @@ fn engine_and_nested_runs_agree_on_the_third_order_example() {
     let ug = u_gap_after_t0(&a, &b);
     assert!(ug < 1e-5, "u after T0 differs by {ug:e} of its range");
 }
+
+/// Order 5, the largest the builder admits: its closed loop (by the evaluation engine's tape,
+/// gradients four levels deep) runs to its horizon and tracks inside a tenth of its funnel, and
+/// its Jacobian agrees with differences entry by entry. (Its `u` after T0 is not resolved at
+/// any tolerance: `u` reaches 4e7 in the transient, and the run says so.)
+#[test]
+fn fifth_order_with_a_wide_funnel_runs_and_tracks() {
+    let s = load("tests/data/fifth-order-mu1.toml");
+    assert_eq!(s.design.order(), 5);
+    let t = s.simulate().unwrap();
+    assert_tracks("fifth-order mu_t0 = 1", &s, &t);
+    assert_eq!(t.u_error.unwrap().resolved(), Some(false));
+    check_jacobian(&s, 2.0);
+}

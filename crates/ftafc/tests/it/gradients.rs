@@ -1,5 +1,6 @@
 //! The exact gradients of `alpha_{i-1}` used by the recursion agree with Richardson-extrapolated
-//! central differences at random admissible points, for n = 2, 3 and 4.
+//! central differences at random admissible points, for n = 2, 3 and 4 (order 5: through the
+//! closed-loop Jacobian in `error_coordinates`).
 
 use crate::common::{derivative_agrees, richardson};
 use ftafc::Design;
