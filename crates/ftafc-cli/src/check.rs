@@ -1,6 +1,6 @@
 //! `ftafc check` and `ftafc eval`: the design's checks, and the controller at one point.
 
-use crate::{EXIT_BAD, load, read};
+use crate::{EXIT_BAD, read};
 use anyhow::Result;
 use ftafc::output;
 use ftafc::scenario::{self, Status};
@@ -57,7 +57,7 @@ pub fn eval(
     theta: Option<Vec<f64>>,
     zeta: Option<f64>,
 ) -> Result<u8> {
-    let scn = load(file)?;
+    let (scn, _) = crate::load_for_diagnosis(file)?;
     let v = output::evaluation(&scn, t, x, theta.as_deref(), zeta)?;
     say!("{}", serde_json::to_string_pretty(&v)?);
     Ok(0)

@@ -1,6 +1,6 @@
 //! `ftafc feasibility`: the largest feasible gains (paper Section IV, docs/method.md §8).
 
-use crate::{EXIT_BAD, default_out, interrupt_flag, read, report, watched};
+use crate::{EXIT_BAD, default_out, interrupt_flag, report, watched};
 use anyhow::{Context, Result, bail};
 use ftafc::output;
 use ftafc::scenario::{self};
@@ -22,9 +22,7 @@ pub fn feasibility(
     out: Option<PathBuf>,
 ) -> Result<u8> {
     use ftafc::feasibility::funnel_fraction;
-    let text = read(file)?;
-    let mut scn = scenario::load(&text, &file.display().to_string())?;
-    scn.name = output::printable(&scn.name);
+    let (scn, text) = crate::load_for_diagnosis(file)?;
     let (om, set, sim) = scenario::feasibility_setup(&scn).map_err(|e| {
         let (line, col) = scenario::locate_key(&text, &e.key).unwrap_or((1, 1));
         anyhow::anyhow!("{}:{line}:{col}: {e}", file.display())

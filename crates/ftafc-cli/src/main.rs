@@ -396,11 +396,26 @@ pub(crate) fn read(file: &Path) -> Result<String> {
     Ok(text)
 }
 
-pub(crate) fn load(file: &Path) -> Result<Scenario> {
+/// The scenario of `file` for `eval` and `feasibility`, the tools that diagnose a design: a
+/// file whose only failures are rules about the initial point is loaded (they decide where a
+/// run starts, not what the controller is), and those failures are shown as notes on standard
+/// error.
+pub(crate) fn load_for_diagnosis(file: &Path) -> Result<(Scenario, String)> {
     let text = read(file)?;
-    let mut scn = scenario::load(&text, &file.display().to_string())?;
+    let (mut scn, initial) = scenario::load_for_diagnosis(&text, &file.display().to_string())?;
     scn.name = output::printable(&scn.name);
-    Ok(scn)
+    for l in &initial {
+        let at = l
+            .location
+            .map_or(String::new(), |(line, col)| format!(":{line}:{col}"));
+        eprintln!(
+            "note: {}{at}: {}: {} (a run would refuse this start; diagnosing anyway)",
+            file.display(),
+            l.rule,
+            l.message
+        );
+    }
+    Ok((scn, text))
 }
 
 /// Whether the current phase watches the interrupt flag (a simulation, which then stops and

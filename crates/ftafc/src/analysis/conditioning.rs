@@ -21,6 +21,7 @@ use crate::model::plant::Plant;
 use crate::model::reference::Reference;
 use crate::sim::closed_loop::{ClosedLoop, Trajectory};
 use nalgebra::DMatrix;
+use num_dual::Dual64;
 
 /// Fastest mode a controller sampled at 1 kHz can follow (1/s).
 pub const SAMPLED_LIMIT: f64 = 2000.0;
@@ -162,6 +163,210 @@ pub fn worst_rounding<P: Plant, R: Reference>(
         worst = worst.max(rounding(&lp.input_gains(t, &y).ok()?, &y));
     }
     Some(worst)
+}
+
+/// How finely `u` can be computed on the ideal manifold (after `T0` when the horizon reaches
+/// it, where the funnel is narrowest), two ways (docs/method.md §5a, §5b):
+/// - from measured plant states, as a board does: one unit in the last place of `x_i` moves `u`
+///   by `eps |x_i| |du/dx_i|`, in `f64` and in `f32`;
+/// - by the simulation in error coordinates, which integrates `z_i` instead of `x_i`: each
+///   `z_k` cannot be held finer than its rounding floor (the floor of its tolerance,
+///   `100 eps sum_j |J_kj| |w_j| / |J_kk|`), which moves `u` by `|du/dz_k|` times that.
+///
+/// Both are set against the range of `u` a run needs there, the scale by which a run judges
+/// whether `u` is resolved. On the ideal manifold the controller's own `u` is 0 (every `z_i`
+/// is), so the scale is the feed-forward the plant needs to follow the reference exactly
+/// ([`feed_forward`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Precision {
+    /// Largest `|du/dx_i|`.
+    pub max_du_dx: f64,
+    /// Largest `max_i eps_f64 |x_i| |du/dx_i|`.
+    pub ulp_f64: f64,
+    /// Largest `max_i eps_f32 |x_i| |du/dx_i|`.
+    pub ulp_f32: f64,
+    /// Largest `sum_k |du/dz_k| floor_k` of the error-coordinate loop.
+    pub error_floor: f64,
+    /// `max u - min u` of the feed-forward over the points, or its largest `|u|` if that is
+    /// larger than the range (at least `1e-300`).
+    pub u_range: f64,
+    /// Whether the points lie after `T0` (else the horizon ends before it).
+    pub after_t0: bool,
+}
+
+impl Precision {
+    /// The share of `u`'s range below which a run counts `u` as resolved (the threshold of the
+    /// run's own warning).
+    pub const RESOLVED: f64 = 0.01;
+
+    /// The error-coordinate loop's floor on `u` as a share of its range.
+    pub fn simulation_share(&self) -> f64 {
+        self.error_floor / self.u_range
+    }
+
+    /// What a share `v` of `u`'s range (a floor or the effect of one ulp) means for resolving
+    /// `u`: below a tenth of [`Precision::RESOLVED`] it is resolved with room to spare
+    /// (`Some(true)`), above [`Precision::RESOLVED`] it is not (`Some(false)`), and between the
+    /// two the floor is within a factor 10 of the limit, where the run's own error estimate
+    /// (which adds the integrator's local errors to the floor) decides (`None`). Measured on
+    /// the bundled examples: floors of 3e-8 to 3e-3 of the range, all resolved; the third-order
+    /// example at `mu_t0 = 0.05` has 7.8e-3 and is not.
+    pub fn resolves(v: f64) -> Option<bool> {
+        if v <= 0.1 * Self::RESOLVED {
+            Some(true)
+        } else if v <= Self::RESOLVED {
+            None
+        } else {
+            Some(false)
+        }
+    }
+}
+
+/// [`Precision`] at about `points` times of [`times`] on the ideal manifold (`thetahat`, `zeta`
+/// at their initial values); `None` where the loop cannot be evaluated there.
+pub fn precision<P: Plant, R: Reference>(
+    design: &Design,
+    plant: &P,
+    reference: &R,
+    state0: &ControllerState,
+    t_end: f64,
+    points: usize,
+) -> Option<Precision> {
+    use crate::sim::closed_loop::{ErrorLoop, Form, rounding_floor};
+    let lp = ClosedLoop::new(design, plant, reference);
+    let el = ErrorLoop::new(design, plant, reference);
+    let t0 = design.performance().t0();
+    let all = times(design.performance(), t_end);
+    let after: Vec<f64> = all.iter().copied().filter(|&t| t >= t0).collect();
+    let after_t0 = !after.is_empty();
+    let ts = if after_t0 { after } else { all };
+    let stride = (ts.len() / points.max(1)).max(1);
+    let m = el.dim();
+    let (mut jac, mut du) = (vec![0.0; m * m], vec![0.0; m]);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut p = Precision {
+        max_du_dx: 0.0,
+        ulp_f64: 0.0,
+        ulp_f32: 0.0,
+        error_floor: 0.0,
+        u_range: 0.0,
+        after_t0,
+    };
+    for &t in ts.iter().rev().step_by(stride) {
+        let y = lp.on_manifold(t, state0.theta(), state0.zeta).ok()?;
+        let g = lp.input_gains(t, &y).ok()?;
+        for (gi, xi) in g.iter().zip(&y) {
+            p.max_du_dx = p.max_du_dx.max(gi.abs());
+            p.ulp_f64 = p.ulp_f64.max(f64::EPSILON * xi.abs() * gi.abs());
+            p.ulp_f32 = p.ulp_f32.max(f64::from(f32::EPSILON) * xi.abs() * gi.abs());
+        }
+        let w = el.from_state(t, &y).ok()?;
+        let u = Form::jacobian_u(&el, t, &w, &mut jac, &mut du).ok()?;
+        let floor: f64 = (0..m)
+            .filter(|&k| Form::scaled(&el, k))
+            .map(|k| du[k].abs() * rounding_floor(&jac, &w, k))
+            .sum();
+        if !(u.is_finite() && floor.is_finite() && p.max_du_dx.is_finite()) {
+            return None;
+        }
+        let _ = u;
+        p.error_floor = p.error_floor.max(floor);
+        let ff = feed_forward(plant, reference, t)?;
+        lo = lo.min(ff);
+        hi = hi.max(ff);
+    }
+    p.u_range = (hi - lo).max(lo.abs().max(hi.abs())).max(1e-300);
+    Some(p)
+}
+
+/// Step of the central differences in time of [`feed_forward`].
+const FEED_FORWARD_STEP: f64 = 1e-3;
+
+/// The states `x_1..x_k` of the plant following the reference exactly at `t`: `x_1 = y_d`,
+/// and each `x_{i+1}` solving `f_i(t, x_1..x_{i+1}) + d_i(t) = x_i'` (docs/method.md §1: `f_i`
+/// depends on `x_1..x_{i+1}` only), with `x_i'` by central differences of the same chain in
+/// time. `None` where Newton does not converge or a value is not finite.
+fn following<P: Plant, R: Reference>(
+    plant: &P,
+    reference: &R,
+    t: f64,
+    k: usize,
+) -> Option<Vec<f64>> {
+    use crate::scalar::MAX_ORDER;
+    let n = plant.order();
+    if k == 1 {
+        let mut yd = [0.0; MAX_ORDER + 1];
+        reference.derivatives(t, &mut yd[..=n]);
+        return Some(vec![yd[0]]);
+    }
+    let mut x = following(plant, reference, t, k - 1)?;
+    let h = FEED_FORWARD_STEP;
+    let a = following(plant, reference, t - h, k - 1)?;
+    let b = following(plant, reference, t + h, k - 1)?;
+    let target = (b[k - 2] - a[k - 2]) / (2.0 * h);
+    let mut d = [0.0; MAX_ORDER];
+    plant.disturbance(t, &mut d[..n]);
+    // Newton on x_k in f_{k-1}(t, x_1..x_k) + d_{k-1} = target, from x_k = 0.
+    x.push(0.0);
+    solve(|s, dual| {
+        let mut xd = [Dual64::from(0.0); MAX_ORDER];
+        for (j, v) in x.iter().enumerate() {
+            xd[j] = Dual64::from(*v);
+        }
+        xd[k - 1] = if dual {
+            Dual64::new(s, 1.0)
+        } else {
+            Dual64::from(s)
+        };
+        let mut dx = [Dual64::from(0.0); MAX_ORDER];
+        plant.f(t, &xd[..n], Dual64::from(0.0), &mut dx[..n]);
+        (dx[k - 2].re + d[k - 2] - target, dx[k - 2].eps)
+    })
+    .map(|s| {
+        x[k - 1] = s;
+        x
+    })
+}
+
+/// A root of `g` by Newton from 0 (`g(s) -> (value, slope)`), `None` when it does not converge
+/// in 50 steps or stalls on a zero slope.
+fn solve(g: impl Fn(f64, bool) -> (f64, f64)) -> Option<f64> {
+    let mut s = 0.0;
+    for _ in 0..50 {
+        let (v, dv) = g(s, true);
+        if !(v.is_finite() && dv.is_finite()) || dv == 0.0 {
+            return None;
+        }
+        let step = v / dv;
+        s -= step;
+        if step.abs() <= 1e-12 * (1.0 + s.abs()) {
+            return s.is_finite().then_some(s);
+        }
+    }
+    None
+}
+
+/// The feed-forward `u` of the plant following the reference exactly at `t`: the `u` with
+/// `f_n(t, x, u) + d_n(t) = x_n'` on [`following`]'s states. The controller's own `u` is 0 on
+/// the ideal manifold (every `z_i` is), so this is the scale of `u` a run needs after `T0`.
+fn feed_forward<P: Plant, R: Reference>(plant: &P, reference: &R, t: f64) -> Option<f64> {
+    use crate::scalar::MAX_ORDER;
+    let n = plant.order();
+    let h = FEED_FORWARD_STEP;
+    let x = following(plant, reference, t, n)?;
+    let a = following(plant, reference, t - h, n)?;
+    let b = following(plant, reference, t + h, n)?;
+    let target = (b[n - 1] - a[n - 1]) / (2.0 * h);
+    let mut d = [0.0; MAX_ORDER];
+    plant.disturbance(t, &mut d[..n]);
+    solve(|u, _| {
+        let mut dx = [0.0; MAX_ORDER];
+        plant.f(t, &x, u, &mut dx[..n]);
+        (
+            dx[n - 1] + d[n - 1] - target,
+            crate::sim::closed_loop::input_gain(plant, t, &x, u),
+        )
+    })
 }
 
 /// The conditioning along a simulated trajectory, at (at most about) `max_points` samples.

@@ -272,6 +272,37 @@ pub fn load(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
     finish(p)
 }
 
+/// The rules about the initial point only: a scenario that fails just these can still be
+/// diagnosed (`eval` at any point, `feasibility` of its gains).
+pub const INITIAL_POINT_RULES: &[&str] = &[
+    "initial_state",
+    "funnel",
+    "virtual_controls",
+    "nussbaum_start",
+];
+
+/// [`load`] for the diagnostic tools: every rule applies except those of
+/// [`INITIAL_POINT_RULES`], which decide only where a run starts. Returns the scenario and the
+/// failed initial-point rules (to show, not to refuse).
+pub fn load_for_diagnosis(
+    text: &str,
+    file: &str,
+) -> Result<(Scenario, Vec<CheckLine>), ScenarioError> {
+    let p = parse(text, file)?;
+    let checks = rules(&p);
+    if let Some(bad) = checks
+        .iter()
+        .find(|c| c.status == Status::Fail && !INITIAL_POINT_RULES.contains(&c.rule))
+    {
+        return Err(p.error_of(bad));
+    }
+    let initial: Vec<CheckLine> = checks
+        .into_iter()
+        .filter(|c| c.status == Status::Fail)
+        .collect();
+    Ok((build(p)?, initial))
+}
+
 /// Applies [`rules`] to a parsed scenario and builds it.
 pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
     let checks = rules(&p);

@@ -299,15 +299,20 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
                     }
                 }
                 Err(e) => {
+                    let mut message = e.to_string();
                     let at = match &e {
                         crate::controller::design::DesignError::InitialVirtualControl {
+                            index,
                             next,
                             ..
-                        } => Some(&p.k_c[next - 1]),
+                        } => {
+                            message.push_str(&on_the_reference(&d, &x0, &yd[..n + 1], &st, *index));
+                            Some(&p.k_c[next - 1])
+                        }
                         // The controller fails at the initial point: name that point.
                         _ => p.initial_state.first(),
                     };
-                    out.push(p.line(Fail, "virtual_controls", at, "controller", e.to_string()));
+                    out.push(p.line(Fail, "virtual_controls", at, "controller", message));
                 }
             }
         }
@@ -334,6 +339,49 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     out
 }
 
+/// What starting on the reference (`x1(0) = y_d(0)`, so `z1(0) = 0`) does to `alpha_index(0)`,
+/// as a clause for the message of a failed initial virtual control: most often the tracking
+/// error's terms dominate `alpha_i` at the start, and this is the change that removes them.
+fn on_the_reference(
+    d: &crate::Design,
+    x0: &[f64],
+    yd: &[f64],
+    st: &ControllerState,
+    index: usize,
+) -> String {
+    if x0[0] == yd[0] {
+        return String::new();
+    }
+    let mut x = x0.to_vec();
+    x[0] = yd[0];
+    let bound = d.k_c()[index];
+    let value = match d.evaluate(0.0, &x, yd, st) {
+        Ok(o) => o.alpha()[index - 1].abs(),
+        Err(crate::Fault::VirtualControl {
+            index: i, value, ..
+        }) if i == index => value.abs(),
+        // An earlier virtual control or the controller itself fails there: nothing to say.
+        Err(_) => return String::new(),
+    };
+    if value < bound {
+        format!(
+            "; it comes from the tracking error z1(0) = {}: starting on the reference \
+             (x1(0) = y_d(0) = {}) gives |alpha{index}(0)| = {}, inside k_c{} = {bound}",
+            fmt_short(x0[0] - yd[0]),
+            fmt_short(yd[0]),
+            fmt_short(value),
+            index + 1
+        )
+    } else {
+        format!(
+            "; starting on the reference (x1(0) = y_d(0) = {}) still gives |alpha{index}(0)| = \
+             {}: the gains or the later states' initial values dominate it",
+            fmt_short(yd[0]),
+            fmt_short(value)
+        )
+    }
+}
+
 pub(super) fn fmt_short(v: f64) -> String {
     let s = format!("{v:.6}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
@@ -341,33 +389,151 @@ pub(super) fn fmt_short(v: f64) -> String {
 }
 
 /// The checks of `ftafc check` that can fail beyond the rules of [`load`]: Assumption 1 on the
-/// constraint box, and the representability of the gains on the ideal manifold (the same
-/// criterion as [`conditioning_checks`], without its bisection for a better `mu_t0`). Empty when
+/// constraint box, and whether the run can resolve `u` on the ideal manifold ([`precision_lines`],
+/// the same criterion as [`conditioning_checks`], without its bisection for a better `mu_t0`,
+/// at [`FAILED_CHECK_POINTS`] points). Empty when
 /// nothing fails; `ftafc run` refuses a design with a failed line unless forced.
 pub fn failed_checks(p: &Parsed, s: &Scenario) -> Vec<CheckLine> {
     let mut out: Vec<CheckLine> = assumption_checks(p)
         .into_iter()
         .filter(|c| c.status == Status::Fail)
         .collect();
-    if let Some(rounding) = crate::analysis::conditioning::worst_rounding(
+    if let Some(pr) = crate::analysis::conditioning::precision(
         &s.design,
         &s.plant,
         &s.reference,
         &s.state0,
         s.options.t_end,
         FAILED_CHECK_POINTS,
-    ) && rounding > 1.0
-    {
-        out.push(CheckLine {
-            status: Status::Fail,
-            rule: "conditioning",
-            key: "performance.mu_t0".into(),
-            location: None,
-            message: format!(
-                "the gains exceed what f64 represents on the ideal manifold (one ulp of x moves u by {rounding:.1e}); `ftafc check` bisects for the smallest mu_t0 that brings it back"
-            ),
-        });
+    ) {
+        out.extend(
+            precision_lines(
+                s,
+                &pr,
+                "; `ftafc check` bisects for the smallest mu_t0 that brings it back",
+            )
+            .into_iter()
+            .filter(|l| l.status == Status::Fail),
+        );
     }
+    out
+}
+
+/// The two verdicts on the precision of `u` (docs/method.md §5a, §5b), from [`Precision`]:
+/// - `conditioning`: whether the run can resolve `u` after `T0` (to 1 % of its range, the run's
+///   own test). In error coordinates (the default) that is the floor the loop's `z_i` cannot go
+///   below; in plant coordinates, and in a sampled run, whose board computes `u` from the
+///   measured `x`, it is what one ulp of `x` does to `u`. A fail here is a run whose `u` would
+///   not be resolved, so `run` refuses it unless forced.
+/// - `board_precision`: whether a board that computes `u` from measured `x` can, in `f64` and
+///   in `f32`, and what measurement noise of the file's `noise_std` does to `u`. For a
+///   continuous design it is information (a warning at most): the simulation does not compute
+///   `u` that way.
+///
+/// `fix` is appended to a failing `conditioning` message.
+///
+/// [`Precision`]: crate::analysis::conditioning::Precision
+pub fn precision_lines(
+    s: &Scenario,
+    pr: &crate::analysis::conditioning::Precision,
+    fix: &str,
+) -> Vec<CheckLine> {
+    use crate::analysis::conditioning::Precision;
+    use crate::sim::closed_loop::Coordinates;
+    let line = |status, rule, key: &str, message: String| CheckLine {
+        status,
+        rule,
+        key: key.into(),
+        location: None,
+        message,
+    };
+    let share = |v: f64| v / pr.u_range;
+    let span = if pr.after_t0 {
+        "on the ideal manifold after T0"
+    } else {
+        "on the ideal manifold (the horizon ends before T0)"
+    };
+    let range = format!("the range {:.3e} of the feed-forward u {span}", pr.u_range);
+    let board = |ulp: f64, kind: &str| {
+        format!(
+            "in {kind} one ulp of the measured x moves u by {ulp:.1e} ({:.1e} of {range})",
+            share(ulp)
+        )
+    };
+    let sampled = s.options.implementation.as_ref();
+    let mut out = Vec::new();
+    // What the run itself computes u from, and how finely.
+    let from_x = sampled.is_some() || s.options.coordinates == Coordinates::State;
+    let (what, value) = if from_x {
+        let how = if sampled.is_some() {
+            "the sampled run computes u from the measured x"
+        } else {
+            "simulation.coordinates = \"state\" computes u from x"
+        };
+        (
+            format!("{how}: {}", board(pr.ulp_f64, "f64")),
+            share(pr.ulp_f64),
+        )
+    } else {
+        (
+            format!(
+                "in error coordinates the rounding floor of the z_i moves u by {:.1e} ({:.1e} of {range})",
+                pr.error_floor,
+                pr.simulation_share()
+            ),
+            pr.simulation_share(),
+        )
+    };
+    let tenth = 0.1 * Precision::RESOLVED;
+    out.push(match Precision::resolves(value) {
+        Some(true) => line(Status::Pass, "conditioning", "performance.mu_t0", format!("{what}: the run can resolve u")),
+        None => line(Status::Warn, "conditioning", "performance.mu_t0", format!(
+            "{what}: between {tenth} and {} of the range, close to the limit; the run's own estimate of u's error says whether it is resolved{fix}",
+            Precision::RESOLVED
+        )),
+        Some(false) => line(Status::Fail, "conditioning", "performance.mu_t0", format!(
+            "{what}: more than {} of the range, so the run cannot resolve u{fix}",
+            Precision::RESOLVED
+        )),
+    });
+    // The board's view, in f64 and f32, and the noise.
+    let kind = |ulp: f64, name: &str| match Precision::resolves(share(ulp)) {
+        Some(true) => format!("{name} resolves u"),
+        None => format!("{name} is close to the limit"),
+        Some(false) => format!("{name} cannot resolve u"),
+    };
+    let mut verdict = format!(
+        "a board computing u from measured x: {}, {}",
+        kind(pr.ulp_f64, "f64"),
+        kind(pr.ulp_f32, "f32")
+    );
+    let mut msg = format!("{}; {}", board(pr.ulp_f64, "f64"), board(pr.ulp_f32, "f32"));
+    let mut noisy = false;
+    if let Some(sigma) = sampled.and_then(|i| i.noise_std.as_ref()) {
+        let worst = sigma.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let du = pr.max_du_dx * worst;
+        msg.push_str(&format!(
+            "; measurement noise of noise_std up to {worst:e} moves u by up to |du/dx| sigma = {du:.1e} ({:.1e} of the range)",
+            share(du)
+        ));
+        if share(du) > 1.0 {
+            noisy = true;
+            verdict.push_str(
+                "; the noise alone moves u by more than its range: expect a saturated or chattering command",
+            );
+        }
+    }
+    let f64_ok = Precision::resolves(share(pr.ulp_f64)) == Some(true);
+    out.push(line(
+        if f64_ok && !noisy {
+            Status::Pass
+        } else {
+            Status::Warn
+        },
+        "board_precision",
+        "performance.mu_t0",
+        format!("{msg}: {verdict}"),
+    ));
     out
 }
 
@@ -608,26 +774,43 @@ pub fn conditioning_checks(
             )
         })
     };
-    if rounding > 1.0 {
-        out.push(line(Fail, "conditioning", format!("{summary}: the gains exceed what f64 represents (one ulp of x moves u by {rounding:.1e}); {}", suggestion())));
-    } else if stiff > F64_LIMIT {
-        out.push(line(
+    let _ = rounding;
+    let suggestion = suggestion();
+    // The stiffness along the manifold: information, with the suggested mu_t0.
+    out.push(if stiff > F64_LIMIT {
+        line(
+            Warn,
+            "stiffness",
+            format!(
+                "{summary}: above {F64_LIMIT:e} /s an f64 integrator cannot follow; {suggestion}"
+            ),
+        )
+    } else {
+        line(
+            Pass,
+            "stiffness",
+            format!("{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {suggestion}"),
+        )
+    });
+    // Whether the run resolves u, and whether a board could compute it (the same verdicts as
+    // `run`'s gate, at every point of the walk).
+    match crate::analysis::conditioning::precision(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+        usize::MAX,
+    ) {
+        Some(pr) => {
+            let fix = format!("; {suggestion}");
+            out.extend(precision_lines(s, &pr, &fix));
+        }
+        None => out.push(line(
             Warn,
             "conditioning",
-            format!(
-                "{summary}: above {F64_LIMIT:e} /s an f64 integrator cannot follow; {}",
-                suggestion()
-            ),
-        ));
-    } else {
-        out.push(line(
-            Pass,
-            "conditioning",
-            format!(
-                "{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {}",
-                suggestion()
-            ),
-        ));
+            "cannot evaluate u's precision on the ideal manifold".into(),
+        )),
     }
     let bound = crate::analysis::conditioning::sample_period_bound(stiff);
     let at = pts

@@ -74,7 +74,8 @@ fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
     let s = load_text(&text);
     let (lines, _) = scenario::conditioning_checks(&s);
     let c = lines.iter().find(|l| l.rule == "conditioning").unwrap();
-    assert_eq!(c.status, Status::Fail, "{}", c.message);
+    // Close to the limit (its run does not resolve u: the agreement test below).
+    assert_eq!(c.status, Status::Warn, "{}", c.message);
     let m = suggest_mu_t0(
         &s.design,
         &s.plant,
@@ -93,4 +94,68 @@ fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
     let s2 = load_text(&fixed);
     let t = run(&s2);
     assert_tracks("suggested mu_t0", &s2, &t);
+}
+
+/// `check`'s verdict on `u` (`conditioning`) agrees with what the run does: a continuous design
+/// it passes runs with `u` resolved after `T0`, one it fails does not (a warning is the zone
+/// where the run's own estimate decides). Over every bundled example and the designs of the
+/// issue: a fourth-order design with `mu_t0 = 1` (runs cleanly in error coordinates, and used to
+/// fail `check` on plant coordinates), a fifth-order one, the third-order example with
+/// `mu_t0 = 0.05`. Sampled designs compute `u` from the measured `x` in f64, which every bundled
+/// one resolves: they pass.
+#[test]
+fn the_conditioning_verdict_agrees_with_the_run() {
+    let dir = crate::common::crate_path("../../examples");
+    let mut files: Vec<(String, String)> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .map(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read_to_string(&p).unwrap())
+        })
+        .collect();
+    files.sort();
+    for f in [
+        "tests/data/fourth-order-mu1.toml",
+        "tests/data/fifth-order-mu1.toml",
+    ] {
+        let text = std::fs::read_to_string(crate::common::crate_path(f)).unwrap();
+        files.push((f.into(), text));
+    }
+    let narrow = example("third-order.toml").replace("mu_t0 = 0.3", "mu_t0 = 0.05");
+    files.push(("third-order mu_t0 = 0.05".into(), narrow));
+    let mut seen = [0; 3];
+    let mut table = Vec::new();
+    for (name, text) in &files {
+        // Sweep and tune files are not scenarios.
+        let Ok(s) = ftafc::scenario::load(text, name) else {
+            assert!(
+                name.starts_with("sweep") || name.starts_with("tune"),
+                "{name}"
+            );
+            continue;
+        };
+        let (lines, _) = scenario::conditioning_checks(&s);
+        let c = lines.iter().find(|l| l.rule == "conditioning").unwrap();
+        let t = s.simulate().unwrap();
+        let resolved = t.u_error.and_then(|e| e.resolved());
+        table.push(format!("{name}: {:?}, run resolved {resolved:?}", c.status));
+        match (c.status, s.options.implementation.is_some()) {
+            (Status::Pass, false) => {
+                seen[0] += 1;
+                assert_eq!(resolved, Some(true), "{name}: {}", c.message)
+            }
+            (Status::Fail, false) => {
+                seen[2] += 1;
+                assert!(resolved != Some(true), "{name}: {}", c.message)
+            }
+            (Status::Pass, true) => seen[0] += 1,
+            (Status::Warn, _) => seen[1] += 1,
+            (st, true) => panic!("{name}: a bundled board design is {st:?}: {}", c.message),
+        }
+    }
+    eprintln!("{}", table.join("\n"));
+    // Both verdicts were put to the test.
+    assert!(seen[0] >= 8 && seen[2] >= 1, "{seen:?}");
 }

@@ -59,7 +59,21 @@ pub const U_TOLERANCE: f64 = 300.0;
 /// cannot be computed more finely than that; a tolerance near it makes the error estimate sit
 /// at a noise floor of about 1 whatever the step, and the steps collapse (Example 2 at rtol
 /// 1e-10: 641365 steps).
-const ROUNDING_FLOOR: f64 = 100.0;
+pub(crate) const ROUNDING_FLOOR: f64 = 100.0;
+
+/// The rounding floor of component `k` at `y` for the row-major `m x m` Jacobian `jac`:
+/// [`ROUNDING_FLOOR`] `eps sum_j |J_kj| |y_j| / |J_kk|` (0 where `J_kk` vanishes).
+pub(crate) fn rounding_floor(jac: &[f64], y: &[f64], k: usize) -> f64 {
+    let m = y.len();
+    let row = &jac[k * m..(k + 1) * m];
+    let diag = row[k].abs();
+    let spread: f64 = row.iter().zip(y).map(|(j, v)| (j * v).abs()).sum();
+    if crate::value::is_positive(diag) {
+        ROUNDING_FLOOR * f64::EPSILON * spread / diag
+    } else {
+        0.0
+    }
+}
 
 /// Most output rows a run may have (`t_end / output_step`): a run keeps its rows in memory
 /// and writes them as CSV and figures, about [`BYTES_PER_ROW`] each, so 5e6 rows need about
@@ -941,20 +955,11 @@ impl<'f, F: Form> Recording<'f, F> {
     /// floor `eps sum_j |J_kj| |y_j| / |J_kk|` of each scaled component.
     fn keep(&self, y: &[f64], u: f64, du: Vec<f64>, jac: &[f64]) {
         *self.du.borrow_mut() = (u, du);
-        let m = y.len();
         let mut floor = self.floor.borrow_mut();
         for (k, f) in floor.iter_mut().enumerate() {
-            if !self.form.scaled(k) {
-                continue;
+            if self.form.scaled(k) {
+                *f = rounding_floor(jac, y, k);
             }
-            let row = &jac[k * m..(k + 1) * m];
-            let diag = row[k].abs();
-            let spread: f64 = row.iter().zip(y).map(|(j, v)| (j * v).abs()).sum();
-            *f = if crate::value::is_positive(diag) {
-                ROUNDING_FLOOR * f64::EPSILON * spread / diag
-            } else {
-                0.0
-            };
         }
     }
 
