@@ -221,6 +221,9 @@ impl ScenarioPy {
                 .extract()
                 .map_err(|_| PyTypeError::new_err("with_values: keys must be strings"))?;
             let val = value_of(py, &self.file, &key, &v)?;
+            if let Some(m) = sweep::unknown_constant(&self.text, &key) {
+                return Err(key_error(py, &self.file, &key, format!("'{key}': {m}")));
+            }
             vals.push((key, val));
         }
         let first = vals.first().map_or("", |(k, _)| k.as_str()).to_string();
@@ -424,7 +427,7 @@ pub struct SimulationResult {
         f64,
         Option<ftafc::actuation::ActuationVerdict>,
     ),
-    summary: OnceLock<Py<PyAny>>,
+    summary: OnceLock<serde_json::Value>,
 }
 
 impl SimulationResult {
@@ -494,17 +497,16 @@ impl SimulationResult {
 
 #[pymethods]
 impl SimulationResult {
-    /// `summary.json` of `ftafc run` as a dict (made on first access: the conditioning along
-    /// the run that it reports takes a few milliseconds).
+    /// `summary.json` of `ftafc run` as a new dict on every access (computed once, on first
+    /// access: the conditioning along the run that it reports takes a few milliseconds). A
+    /// caller that changes the dict changes its own copy, not the result.
     #[getter]
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        if let Some(s) = self.summary.get() {
-            return Ok(s.bind(py).clone());
-        }
-        let (traj, scn, wall, verdict) = &self.run;
-        let v = output::run_summary(&scn.get().scn, traj, *wall, verdict.as_ref());
-        let d = to_python(py, &v)?.unbind();
-        Ok(self.summary.get_or_init(|| d).bind(py).clone())
+        let v = self.summary.get_or_init(|| {
+            let (traj, scn, wall, verdict) = &self.run;
+            output::run_summary(&scn.get().scn, traj, *wall, verdict.as_ref())
+        });
+        to_python(py, v)
     }
 
     /// One column of `trajectory.csv` by name (`result["x1"]`).
@@ -671,9 +673,18 @@ fn sweep_plan(
         table("random", random, &[("samples", samples), ("seed", seed)])?;
     }
     let text = doc.to_string();
-    let sw = Sweep::parse(&text, file).map_err(|e| scenario_error(py, &e))?;
+    // The sweep file is made here from Python dicts: an error names the key, and has no line
+    // (docs/python.md), as with_values' do.
+    let from_dicts = |e: ScenarioError| {
+        if e.file == file {
+            key_error(py, file, &e.key, e.message.clone())
+        } else {
+            scenario_error(py, &e)
+        }
+    };
+    let sw = Sweep::parse(&text, file).map_err(from_dicts)?;
     sw.validate(&scenario.text, &scenario.file)
-        .map_err(|e| scenario_error(py, &e))?;
+        .map_err(from_dicts)?;
     let runs = sw.len().filter(|&r| r <= sweep::MAX_RUNS).ok_or_else(|| {
         key_error(
             py,

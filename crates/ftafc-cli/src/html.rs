@@ -53,15 +53,15 @@ pub fn claims(s: &Value) -> Vec<Claim> {
         },
         Claim {
             claim: format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", f(&s["T0"])),
-            measured: format!(
-                "{} (max {} vs {})",
-                yes(b(&s["settled"])),
-                s["max_abs_z1_after_T0"]
-                    .as_f64()
-                    .map_or("n/a".into(), |v| format!("{v:.2e}")),
-                f(&s["mu_t0"])
-            ),
-            holds: Some(b(&s["settled"])),
+            measured: match s["max_abs_z1_after_T0"].as_f64() {
+                Some(v) => format!(
+                    "{} (max {v:.2e} vs {})",
+                    yes(b(&s["settled"])),
+                    f(&s["mu_t0"])
+                ),
+                None => "not reached (the run ended before T0)".into(),
+            },
+            holds: s["settled"].as_bool(),
         },
     ];
     let margin = |key: &str, i: usize| f(&s[key][i]);

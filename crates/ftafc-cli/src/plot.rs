@@ -38,7 +38,10 @@ fn stems(figdir: &Path) -> impl Fn(figures::Kind) -> Option<String> {
 /// `ftafc plot DIR [--out DIR/figures]`.
 pub fn plot(dir: &Path, out: Option<&Path>) -> Result<u8> {
     let data = RunData::load(dir)?;
-    let out = out.map_or_else(|| dir.join("figures"), Path::to_path_buf);
+    let out = match out {
+        Some(o) => o.to_path_buf(),
+        None => report::subdir(dir, "figures")?,
+    };
     let _lock = report::prepare_out(&out, None, &[])?;
     let figs = figures::figures(&data);
     figures::write_all(&figs, &out, stems(&dir.join("figures")))?;
@@ -125,7 +128,9 @@ pub fn compare(dirs: &[std::path::PathBuf], out: &Path) -> Result<u8> {
     figures::label_runs(&mut runs, &paths);
     let _lock = report::prepare_out(out, None, &["compare.csv"])?;
     let figs = figures::compare(&runs);
-    figures::write_all(&figs, &out.join("figures"), |k| Some(k.stem().to_string()))?;
+    figures::write_all(&figs, &report::subdir(out, "figures")?, |k| {
+        Some(k.stem().to_string())
+    })?;
     let n = runs.iter().map(|r| r.n).max().unwrap_or(2);
     let mut csv = String::from("metric");
     for r in &runs {

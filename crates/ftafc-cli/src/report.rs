@@ -100,6 +100,25 @@ pub fn open_append(path: &Path) -> Result<std::fs::File> {
     })
 }
 
+/// The folder `root/name` for outputs (`figures`, `runs`, `best`, a run's index), created if
+/// missing, never through a symlink: a planted `OUT/figures -> elsewhere` would make every
+/// figure land outside `--out`, so a symlink (or a file) there is refused. `root` itself, the
+/// user's `--out`, may be a symlink.
+pub fn subdir(root: &Path, name: &str) -> Result<PathBuf> {
+    let d = root.join(name);
+    match std::fs::symlink_metadata(&d) {
+        Ok(m) if m.file_type().is_symlink() => {
+            anyhow::bail!("{} is a symlink: refusing to write through it", d.display())
+        }
+        Ok(m) if !m.is_dir() => anyhow::bail!("{} exists and is not a folder", d.display()),
+        Ok(_) => Ok(d),
+        Err(_) => {
+            std::fs::create_dir(&d).with_context(|| format!("cannot create {}", d.display()))?;
+            Ok(d)
+        }
+    }
+}
+
 /// An exclusive lock on an output folder for the lifetime of the value: a second `ftafc`
 /// writing into the same folder gets a clear error instead of a mixed folder. The lock is the
 /// operating system's (released when the process ends, however it ends).
@@ -144,6 +163,18 @@ pub fn prepare_out(dir: &Path, input: Option<&Path>, outputs: &[&str]) -> Result
                     input.display()
                 );
             }
+        }
+    }
+    // The folders any command writes into, refused before any computation when planted as
+    // symlinks (as `subdir` refuses them when it comes to write).
+    for sub in ["figures", "runs", "best"] {
+        let d = dir.join(sub);
+        if std::fs::symlink_metadata(&d).is_ok_and(|m| m.file_type().is_symlink()) {
+            anyhow::bail!(
+                "--out {}: {} is a symlink: refusing to write through it",
+                dir.display(),
+                d.display()
+            );
         }
     }
     tempfile::Builder::new()

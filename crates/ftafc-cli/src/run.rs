@@ -187,7 +187,11 @@ pub(crate) fn run_to(
     report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
     report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
-    figures::write_all(&figures::figures(&data), &out.join("figures"), stem)?;
+    figures::write_all(
+        &figures::figures(&data),
+        &report::subdir(out, "figures")?,
+        stem,
+    )?;
     Ok((traj, summary, data, verdict))
 }
 
@@ -203,13 +207,14 @@ pub(crate) fn print_run(
         Some(r) => say!("{}: STOPPED: {r}", scn.name),
     }
     say!(
-        "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {} (max |z1| = {})",
+        "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {}",
         yes(m.funnel_held),
         m.mu_t0,
         m.t0,
-        yes(m.settled),
         m.max_abs_z1_after_t0
-            .map_or("not reached".into(), |v| format!("{v:.3e}"))
+            .map_or("not reached (the run ended before T0)".into(), |v| {
+                format!("{} (max |z1| = {v:.3e})", yes(m.settled))
+            })
     );
     let margins: Vec<String> = m
         .constraint_margin

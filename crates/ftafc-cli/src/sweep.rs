@@ -70,8 +70,7 @@ fn keep_run(
     t: &ftafc::Trajectory,
     wall: f64,
 ) -> Result<()> {
-    let d = dir.join("runs").join(index.to_string());
-    std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+    let d = report::subdir(&report::subdir(dir, "runs")?, &index.to_string())?;
     report::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
     let s = ftafc::output::summary(scn, t, wall, serde_json::Map::new());
     report::write_atomic(

@@ -271,8 +271,7 @@ pub fn write_figures(dir: &Path, csv: &str, metric: &str) -> Result<Vec<PathBuf>
     let mcol = t
         .col(metric)
         .ok_or_else(|| anyhow!("--metric {metric}: runs.csv has no such column"))?;
-    let figdir = dir.join("figures");
-    std::fs::create_dir_all(&figdir)?;
+    let figdir = crate::report::subdir(dir, "figures")?;
     let mut written = Vec::new();
     let keys = t.keys();
     let done = |r: &Vec<String>| r.get(status).is_some_and(|s| s == "completed");

@@ -319,8 +319,7 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
             .worst_case()
             .and_then(|j| report::best_case_text(tune, r, base_text, j))
         {
-            let dir = a.out.join("best");
-            std::fs::create_dir_all(&dir)?;
+            let dir = crate::report::subdir(&a.out, "best")?;
             let scn = ftafc::scenario::load(&t, &a.out.join("tuned.toml").display().to_string())?;
             crate::run::run_to(&scn, &t, &dir, &|k| Some(k.stem().to_string()))?;
         }

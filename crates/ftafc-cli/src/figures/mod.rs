@@ -208,6 +208,22 @@ impl RunData {
                 bail!("{what}/trajectory.csv: no column {c}");
             }
         }
+        // Times finite and increasing: a NaN or a step back would draw lines back across the
+        // figure.
+        let t = d.col("t").unwrap_or(&[]);
+        for (i, w) in t.windows(2).enumerate() {
+            if !w[1].is_finite() || !(w[1] > w[0]) {
+                bail!(
+                    "{what}/trajectory.csv:{}: t = {} after t = {}: times must be finite and increasing",
+                    i + 3,
+                    w[1],
+                    w[0]
+                );
+            }
+        }
+        if t.first().is_some_and(|v| !v.is_finite()) {
+            bail!("{what}/trajectory.csv:2: t = {} is not finite", t[0]);
+        }
         // The time axis covers the horizon, or what was computed of a stopped run.
         if let Some((ts, _)) = &d.stop {
             let last = d.col("t").and_then(|t| t.last().copied()).unwrap_or(0.0);
@@ -293,7 +309,55 @@ impl RunData {
     }
 }
 
+/// Above this many points a curve is decimated ([`decimate`]).
+const DECIMATE_ABOVE: usize = 50_000;
+/// Time buckets of a decimated curve: four points each at most.
+const DECIMATE_BUCKETS: usize = 5_000;
+
+/// A curve of more than [`DECIMATE_ABOVE`] points reduced to the first, lowest, highest and last
+/// point of each of [`DECIMATE_BUCKETS`] equal time buckets, in time order: at the figures'
+/// width (1100 px, a bucket under a quarter of a pixel) it draws the same envelope, and a 1e6-row
+/// run writes figures of megabytes instead of 74 MB. Shorter curves are kept as they are.
+fn decimate(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    if points.len() <= DECIMATE_ABOVE {
+        return points;
+    }
+    let (t0, t1) = (points[0].0, points[points.len() - 1].0);
+    let width = (t1 - t0) / DECIMATE_BUCKETS as f64;
+    if !(width > 0.0) {
+        return points;
+    }
+    let bucket = |t: f64| (((t - t0) / width) as usize).min(DECIMATE_BUCKETS - 1);
+    let mut out = Vec::with_capacity(4 * DECIMATE_BUCKETS);
+    let mut i = 0;
+    while i < points.len() {
+        let b = bucket(points[i].0);
+        let start = i;
+        let (mut lo, mut hi) = (i, i);
+        while i < points.len() && bucket(points[i].0) == b {
+            if points[i].1 < points[lo].1 {
+                lo = i;
+            }
+            if points[i].1 > points[hi].1 {
+                hi = i;
+            }
+            i += 1;
+        }
+        let mut keep = [start, lo, hi, i - 1];
+        keep.sort_unstable();
+        let mut last = usize::MAX;
+        for k in keep {
+            if k != last {
+                out.push(points[k]);
+                last = k;
+            }
+        }
+    }
+    out
+}
+
 fn series(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Series {
+    let points = decimate(points);
     Series {
         label: label.into(),
         points,
@@ -304,6 +368,7 @@ fn series(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Se
 }
 
 fn bound(label: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
+    let points = decimate(points);
     Series {
         label: label.into(),
         points,
@@ -672,4 +737,36 @@ pub fn write_all(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A million-point curve keeps its ends, its global extremes and its order in at most four
+    /// points per bucket; a short curve is untouched.
+    #[test]
+    fn decimation_keeps_the_envelope() {
+        let n = 1_000_000;
+        let pts: Vec<(f64, f64)> = (0..n)
+            .map(|i| {
+                let t = i as f64 * 1e-5;
+                (t, (37.0 * t).sin() + if i == 123_457 { 5.0 } else { 0.0 })
+            })
+            .collect();
+        let d = decimate(pts.clone());
+        assert!(
+            d.len() <= 4 * DECIMATE_BUCKETS && d.len() >= DECIMATE_BUCKETS,
+            "{}",
+            d.len()
+        );
+        assert_eq!((d[0], d[d.len() - 1]), (pts[0], pts[n - 1]));
+        assert!(d.windows(2).all(|w| w[1].0 > w[0].0));
+        let max = |v: &[(f64, f64)]| v.iter().fold(f64::MIN, |a, p| a.max(p.1));
+        let min = |v: &[(f64, f64)]| v.iter().fold(f64::MAX, |a, p| a.min(p.1));
+        assert_eq!((max(&d), min(&d)), (max(&pts), min(&pts)));
+        assert!(d.contains(&pts[123_457]), "the spike survives");
+        let short: Vec<(f64, f64)> = pts[..DECIMATE_ABOVE].to_vec();
+        assert_eq!(decimate(short.clone()), short);
+    }
 }

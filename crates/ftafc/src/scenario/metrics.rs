@@ -11,8 +11,8 @@ pub enum MetricValue {
     Num(Option<f64>),
     /// A count.
     Count(Option<usize>),
-    /// A yes/no.
-    Flag(bool),
+    /// A yes/no (`None` where the run cannot tell: `settled` of a run that ended before `T0`).
+    Flag(Option<bool>),
     /// A name (`status`, `stop_reason`, `actuation`), empty where there is none.
     Name(Option<String>),
 }
@@ -23,7 +23,7 @@ impl MetricValue {
         match self {
             MetricValue::Num(v) => v.map_or(String::new(), |x| format!("{x:?}")),
             MetricValue::Count(v) => v.map_or(String::new(), |x| x.to_string()),
-            MetricValue::Flag(b) => b.to_string(),
+            MetricValue::Flag(b) => b.map_or(String::new(), |b| b.to_string()),
             MetricValue::Name(s) => s.as_deref().map_or(String::new(), super::sweep::csv_field),
         }
     }
@@ -33,7 +33,7 @@ impl MetricValue {
         match self {
             MetricValue::Num(v) => *v,
             MetricValue::Count(v) => v.map(|c| c as f64),
-            MetricValue::Flag(b) => Some(if *b { 1.0 } else { 0.0 }),
+            MetricValue::Flag(b) => b.map(|b| if b { 1.0 } else { 0.0 }),
             MetricValue::Name(_) => None,
         }
     }
@@ -171,8 +171,8 @@ impl RunMetrics {
             )),
             Name(self.stop_reason.map(String::from)),
             Num(self.t_stop),
-            Flag(self.funnel_held),
-            Flag(self.settled),
+            Flag(Some(self.funnel_held)),
+            Flag(self.max_abs_z1_after_t0.map(|_| self.settled)),
             Num(self.max_abs_z1_after_t0),
         ];
         v.extend(self.constraint_margin.iter().map(|&x| Num(Some(x))));
@@ -197,7 +197,7 @@ impl RunMetrics {
     /// Names match without regard to case (`iae_after_t0` is `iae_after_T0`).
     pub fn get(&self, name: &str) -> Option<MetricValue> {
         match name {
-            "completed" => return Some(MetricValue::Flag(self.completed)),
+            "completed" => return Some(MetricValue::Flag(Some(self.completed))),
             "t_reached" => return Some(MetricValue::Num(Some(self.t_reached))),
             _ => {}
         }

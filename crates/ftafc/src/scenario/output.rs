@@ -220,7 +220,8 @@ pub fn summary(
         "T0": num(m.t0),
         "mu_t0": num(m.mu_t0),
         "max_abs_z1_after_T0": m.max_abs_z1_after_t0.map_or(Value::Null, num),
-        "settled": m.settled,
+        // Null when the run ended before T0: the claim was never put to the test.
+        "settled": if m.max_abs_z1_after_t0.is_some() { json!(m.settled) } else { Value::Null },
         "funnel_held": m.funnel_held,
         "constraint_margin": m.constraint_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
         "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),

@@ -312,14 +312,8 @@ impl Sweep {
             }
         }
         for k in self.keys() {
-            // A constant is a free-form key: one the base does not have would vary nothing.
-            if let Some(name) = k.strip_prefix("plant.constants.")
-                && !has_key(base_text, &["plant", "constants", name])
-            {
-                return Err(self.err(
-                    k,
-                    format!("the base scenario has no constant '{name}' in [plant] constants"),
-                ));
+            if let Some(m) = unknown_constant(base_text, k) {
+                return Err(self.err(k, m));
             }
         }
         for (k, v) in trials {
@@ -499,6 +493,15 @@ pub fn read_number(text: &str, key: &str) -> Option<f64> {
         Some(i) => item.as_array()?.get(i - 1)?,
     };
     v.as_float().or(v.as_integer().map(|i| i as f64))
+}
+
+/// Why `key` names a constant the scenario `text` does not have (`plant.constants.mm` where
+/// the plant defines `m`), or `None`. A constant is a free-form key: writing one the plant does
+/// not use would vary nothing, so a sweep, `tune` and Python's `with_values` all refuse it.
+pub fn unknown_constant(text: &str, key: &str) -> Option<String> {
+    let name = key.strip_prefix("plant.constants.")?;
+    (!has_key(text, &["plant", "constants", name]))
+        .then(|| format!("the base scenario has no constant '{name}' in [plant] constants"))
 }
 
 /// Writes `values` into the scenario `text` at their dotted keys, keeping comments and layout;
