@@ -2438,3 +2438,346 @@ fn a_long_sampled_run_says_so_up_front() {
     let csv = std::fs::read_to_string(dir.join("o/trajectory.csv")).unwrap();
     assert_eq!(csv.lines().count(), 2, "{csv}");
 }
+
+/// Seconds of CPU time process `pid` has used (user + system), from `/proc/PID/stat`; `None`
+/// once it has exited.
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The fields after the command name (which may hold spaces) in parentheses.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    if f[0] == "Z" {
+        return None;
+    }
+    let ticks: f64 = f[11].parse::<f64>().ok()? + f[12].parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(ticks / hz)
+}
+
+/// SIGTERM during a long simulation: the run stops where it is, writes the trajectory computed
+/// so far, the summary with the stop and the figures, and exits 3. Event-based: the signal is
+/// sent once the process has used 0.5 s of CPU, beyond its checks (0.1 s) and well inside a
+/// 5000 s simulation (several seconds), so the phase does not depend on the machine's speed.
+#[test]
+fn sigterm_during_a_simulation_keeps_what_was_computed() {
+    let dir = tmp("sigterm");
+    let file = variant(&dir, "long.toml", "t_end = 20.0", "t_end = 5000.0");
+    let out = dir.join("o");
+    let child = bin()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    loop {
+        match cpu_seconds(child.id()) {
+            Some(s) if s >= 0.5 => break,
+            Some(_) => std::thread::yield_now(),
+            None => panic!("the run ended before it could be interrupted"),
+        }
+    }
+    // SAFETY: kill has no memory preconditions; the pid is our child, not yet reaped.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+        0
+    );
+    let o = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{stdout}");
+    assert!(
+        stdout.contains("STOPPED") && stdout.contains("interrupted"),
+        "{stdout}"
+    );
+    let s = summary(&out);
+    assert_eq!(s["stop_reason"]["kind"], "interrupted");
+    let t_stop = s["t_stop"].as_f64().unwrap();
+    assert!(t_stop > 0.0 && t_stop < 5000.0, "{t_stop}");
+    // The trajectory ends at the stop, one row per line after the header.
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let last = csv.lines().last().unwrap();
+    let t_last: f64 = last.split(',').next().unwrap().parse().unwrap();
+    assert_eq!(t_last, t_stop);
+    assert_eq!(
+        csv.lines().count() - 1,
+        s["samples"].as_u64().unwrap() as usize
+    );
+    assert!(out.join("figures/tracking_error.svg").exists());
+}
+
+/// `feasibility --mode simulate`: the gains it finds are verified by closed-loop runs with the
+/// stated margins, and the applied copy runs inside them.
+#[test]
+fn feasibility_by_simulation_finds_gains_that_run() {
+    let dir = tmp("feas-sim");
+    let applied = dir.join("applied.toml");
+    let o = bin()
+        .arg("feasibility")
+        .arg(root().join("examples/paper-example-1.toml"))
+        .args(["--mode", "simulate", "--out"])
+        .arg(dir.join("f"))
+        .arg("--apply")
+        .arg(&applied)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("f/feasibility.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["mode"], "simulate");
+    assert_eq!(v["feasible"], true);
+    assert_eq!(v["all_completed"], true);
+    let runs_per = v["settings"]["runs"].as_u64().unwrap();
+    assert!(v["runs"].as_u64().unwrap() >= runs_per);
+    let k1 = v["gains"][0].as_f64().unwrap();
+    assert!(k1 > 0.01 && k1 < 100.0 && k1 != 6.4, "{k1}");
+    let margin = v["settings"]["margin"].as_f64().unwrap();
+    let state: Vec<f64> = v["state_margins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_f64().unwrap())
+        .collect();
+    // Margins of k_c: at least the stated fraction of each bound (k_c = 3.2, 8).
+    for (m, kc) in state.iter().zip([3.2, 8.0]) {
+        assert!(*m >= margin * kc, "margin {m} of k_c = {kc}");
+    }
+    // The applied file runs with the nominal initial state, at least as far inside.
+    let r = run_cli(&applied, dir.join("run"));
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let s = summary(&dir.join("run"));
+    for (i, m) in state.iter().enumerate() {
+        let got = s["constraint_margin"][i].as_f64().unwrap();
+        assert!(got >= m - 1e-9, "x{}: {got} < {m}", i + 1);
+    }
+    assert!(
+        std::fs::read_to_string(&applied)
+            .unwrap()
+            .contains(&format!("{k1}"))
+    );
+}
+
+/// `compare A B` puts A's numbers in A's column and B's in B's, and swapping the runs swaps
+/// the columns (a run compared with itself cannot tell).
+#[test]
+fn compare_puts_each_runs_numbers_in_its_column() {
+    let dir = tmp("compare-two");
+    let mut runs = Vec::new();
+    for ex in ["paper-example-1", "paper-example-2"] {
+        let text = std::fs::read_to_string(root().join(format!("examples/{ex}.toml")))
+            .unwrap()
+            .replacen("t_end = 20.0", "t_end = 4.0", 1);
+        let f = dir.join(format!("{ex}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let out = dir.join(ex);
+        assert!(run_cli(&f, &out).status.success());
+        runs.push(out);
+    }
+    let table = |a: &Path, b: &Path, out: &str| -> Vec<Vec<String>> {
+        let o = bin()
+            .arg("compare")
+            .arg(a)
+            .arg(b)
+            .arg("--out")
+            .arg(dir.join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(dir.join(out).join("compare.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect()
+    };
+    let ab = table(&runs[0], &runs[1], "ab");
+    let ba = table(&runs[1], &runs[0], "ba");
+    assert_eq!(ab[0], ["metric", "paper-example-1", "paper-example-2"]);
+    assert_eq!(ba[0], ["metric", "paper-example-2", "paper-example-1"]);
+    let (s1, s2) = (summary(&runs[0]), summary(&runs[1]));
+    let row = |t: &[Vec<String>], name: &str| t.iter().find(|r| r[0] == name).unwrap().clone();
+    for (key, json) in [
+        ("max_abs_u", "max_abs_u"),
+        ("mu_t0", "mu_t0"),
+        ("max_abs_z1_after_T0", "max_abs_z1_after_T0"),
+    ] {
+        let r = row(&ab, key);
+        assert_eq!(
+            r[1].parse::<f64>().unwrap(),
+            s1[json].as_f64().unwrap(),
+            "{key}"
+        );
+        assert_eq!(
+            r[2].parse::<f64>().unwrap(),
+            s2[json].as_f64().unwrap(),
+            "{key}"
+        );
+        assert_ne!(r[1], r[2], "{key}: the runs differ");
+        let swapped = row(&ba, key);
+        assert_eq!((&swapped[1], &swapped[2]), (&r[2], &r[1]), "{key}");
+    }
+    let m = row(&ab, "constraint_margin_x1");
+    assert_eq!(
+        m[1].parse::<f64>().unwrap(),
+        s1["constraint_margin"][0].as_f64().unwrap()
+    );
+}
+
+/// Folders planted as symlinks inside `--out` (`figures -> elsewhere`, `runs -> elsewhere`,
+/// `runs/0 -> elsewhere`) are refused before anything is computed; the folder they point to is
+/// untouched.
+#[cfg(unix)]
+#[test]
+fn planted_folder_symlinks_are_refused_before_running() {
+    let dir = tmp("symlink-dirs");
+    let elsewhere = dir.join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 0.2");
+    let sweep = sweep_files(&dir, "[grid]\n\"controller.k[1]\" = [6.0, 6.4]\n");
+    let cases: [(&str, &str, bool); 3] = [
+        ("run-figures", "figures", false),
+        ("sweep-runs", "runs", true),
+        ("plot-figures", "figures", false),
+    ];
+    for (case, planted, is_sweep) in cases {
+        let out = dir.join(case);
+        std::fs::create_dir_all(&out).unwrap();
+        if case == "plot-figures" {
+            // A finished run whose figures folder is then replaced by a link.
+            assert!(run_cli(&file, &out).status.success());
+            std::fs::remove_dir_all(out.join("figures")).unwrap();
+        }
+        std::os::unix::fs::symlink(&elsewhere, out.join(planted)).unwrap();
+        let o = if is_sweep {
+            sweep_cli(&sweep, &out, &[])
+        } else if case == "plot-figures" {
+            bin().arg("plot").arg(&out).output().unwrap()
+        } else {
+            run_cli(&file, &out)
+        };
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{case}: {err}");
+        assert!(
+            err.contains("is a symlink: refusing to write through it"),
+            "{case}: {err}"
+        );
+        assert_eq!(
+            std::fs::read_dir(&elsewhere).unwrap().count(),
+            0,
+            "{case} wrote through the link"
+        );
+        if case != "plot-figures" {
+            assert!(!out.join("summary.json").exists() && !out.join("runs.csv").exists());
+        }
+    }
+    // One level down: runs/0 planted inside a real runs/ folder.
+    let out = dir.join("sweep-run0");
+    std::fs::create_dir_all(out.join("runs")).unwrap();
+    std::os::unix::fs::symlink(&elsewhere, out.join("runs/0")).unwrap();
+    let o = sweep_cli(&sweep, &out, &["--keep-trajectories"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_ne!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("is a symlink: refusing to write through it"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_dir(&elsewhere).unwrap().count(), 0);
+}
+
+/// A design whose initial point fails a rule (`|alpha1(0)| = 5.13 >= k_c2 = 5.1`): `check` says
+/// what dominates it, and `eval` and `feasibility`, the tools for exactly such a design, still
+/// work on it (with a note) instead of refusing the file.
+#[test]
+fn a_failed_initial_point_can_still_be_diagnosed() {
+    let dir = tmp("diagnose");
+    let file = variant(&dir, "narrow.toml", "k = [3.2, 8.0]", "k = [3.2, 5.1]");
+    let c = bin().arg("check").arg(&file).output().unwrap();
+    let text = String::from_utf8_lossy(&c.stdout);
+    assert_eq!(c.status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("|alpha1(0)| = 5.12")
+            && text.contains("starting on the reference (x1(0) = y_d(0) = 2)")
+            && text.contains("inside k_c2 = 5.1"),
+        "{text}"
+    );
+    // eval at a point of the user's choice: the value, and a note about the start.
+    let e = bin()
+        .arg("eval")
+        .arg(&file)
+        .args(["--t", "0", "--x", "2.1,0.1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert_eq!(e.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("note:") && err.contains("virtual_controls"),
+        "{err}"
+    );
+    let v: Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert!(v["alpha"][0].as_f64().unwrap().abs() < 5.1, "{v}");
+    // At the failing start itself eval names the fault.
+    let e = bin()
+        .arg("eval")
+        .arg(&file)
+        .args(["--t", "0", "--x", "2.5,0.1"])
+        .output()
+        .unwrap();
+    assert_ne!(e.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("alpha1"));
+    // feasibility: the set mode works on Omega, not on the start.
+    let f = bin()
+        .arg("feasibility")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("f"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        f.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&f.stderr)
+    );
+    assert!(dir.join("f/feasibility.json").exists());
+    // run still refuses it.
+    assert_eq!(run_cli(&file, dir.join("r")).status.code(), Some(2));
+}
+
+/// `plot` of a run whose `t` column has a NaN, goes back or repeats: a clear error naming the
+/// file and line, nothing drawn (such times would draw lines back across the figure).
+#[test]
+fn plot_refuses_times_that_are_not_increasing() {
+    let dir = tmp("bad-times");
+    let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 0.1");
+    let out = dir.join("run");
+    assert!(run_cli(&file, &out).status.success());
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    for (case, line) in [("nan", "NaN"), ("back", "0.001"), ("repeat", "0.01")] {
+        let mut rows: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        // Row 5 (data row 4, t = 0.015): its time replaced.
+        let rest = rows[4].split_once(',').unwrap().1.to_string();
+        rows[4] = format!("{line},{rest}");
+        let bad = dir.join(case);
+        std::fs::create_dir_all(&bad).unwrap();
+        for f in ["summary.json", "conditioning.csv"] {
+            std::fs::copy(out.join(f), bad.join(f)).unwrap();
+        }
+        std::fs::write(bad.join("trajectory.csv"), rows.join("\n") + "\n").unwrap();
+        let o = bin().arg("plot").arg(&bad).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{case}: {err}");
+        assert!(
+            err.contains("trajectory.csv:5") && err.contains("finite and increasing"),
+            "{case}: {err}"
+        );
+        assert!(!bad.join("figures").exists(), "{case}: drew");
+    }
+}

@@ -187,3 +187,43 @@ fn a_nussbaum_start_that_blows_up_is_warned_about() {
         r.stop
     );
 }
+
+/// diffsol's methods (built with the `diffsol` feature; `.ci/run` runs this) on Example 1 in
+/// error coordinates to t = 5 (past T0): each completes and its states agree with Radau IIA's at
+/// every output row to 1e-4 of each state's size, which is what rtol = 1e-6 allows over a stiff
+/// run (the methods' own errors, not rounding).
+#[cfg(feature = "diffsol")]
+#[test]
+fn diffsol_methods_agree_with_radau_on_example_1() {
+    use ftafc::Method;
+    let s = load("paper-example-1.toml");
+    let run = |method: Method| {
+        let mut o = s.options.clone();
+        o.t_end = 5.0;
+        o.method = method;
+        s.simulate_with(o).unwrap()
+    };
+    let reference = run(Method::Radau5);
+    let scale: Vec<f64> = (0..2)
+        .map(|i| {
+            reference
+                .samples
+                .iter()
+                .fold(0.0f64, |a, r| a.max(r.x[i].abs()))
+        })
+        .collect();
+    for method in [Method::Bdf, Method::TrBdf2, Method::Esdirk34] {
+        let t = run(method);
+        assert!(t.completed(), "{method:?}: {:?}", t.stop);
+        assert_eq!(t.samples.len(), reference.samples.len());
+        let mut worst: f64 = 0.0;
+        for (a, b) in t.samples.iter().zip(&reference.samples) {
+            assert_eq!(a.t, b.t);
+            for i in 0..2 {
+                worst = worst.max((a.x[i] - b.x[i]).abs() / scale[i]);
+            }
+        }
+        eprintln!("{method:?}: worst state deviation {worst:.2e} of the state's size");
+        assert!(worst < 1e-4, "{method:?}: {worst:e}");
+    }
+}
