@@ -730,13 +730,19 @@ pub fn write_all(
     dir: &Path,
     name: impl Fn(Kind) -> Option<String>,
 ) -> Result<()> {
+    use rayon::prelude::*;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    for (k, f) in figs {
-        if let Some(stem) = name(*k) {
-            write(f, &dir.join(stem))?;
-        }
-    }
-    Ok(())
+    // Each figure is drawn, rendered and written on its own (the PNG rendering is most of a
+    // run's time after its simulation), on every core; the bytes do not depend on the order.
+    let jobs: Vec<(&Figure, String)> = figs
+        .iter()
+        .filter_map(|(k, f)| name(*k).map(|stem| (f, stem)))
+        .collect();
+    let results: Vec<Result<()>> = jobs
+        .par_iter()
+        .map(|(f, stem)| write(*f, &dir.join(stem)))
+        .collect();
+    results.into_iter().collect()
 }
 
 #[cfg(test)]
