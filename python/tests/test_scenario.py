@@ -169,3 +169,28 @@ def test_scenario_pickles(example1):
     s = example1.with_values({"performance.mu_t0": 0.2})
     back = pickle.loads(pickle.dumps(s))
     assert (back.text, back.file, back.name) == (s.text, s.file, s.name)
+
+
+def test_with_values_refuses_a_constant_the_plant_does_not_define():
+    # As `ftafc sweep` refuses it: writing plant.constants.mm would vary nothing.
+    s = ftafc.Scenario.from_toml((EXAMPLES / "third-order.toml").read_text(), "third-order.toml")
+    assert s.with_values({"plant.constants.m": 0.6}).simulate  # a constant it has
+    with pytest.raises(ftafc.ScenarioError) as e:
+        s.with_values({"plant.constants.mm": 1.0})
+    assert e.value.key == "plant.constants.mm" and e.value.line is None
+    assert "no constant 'mm'" in str(e.value)
+
+
+def test_with_values_takes_large_integers(example1):
+    # 10**20 does not fit an i64: it is taken as the number it is (and refused for what it
+    # does, not for its Python type).
+    with pytest.raises(ftafc.ScenarioError) as e:
+        example1.with_values({"simulation.t_end": 10**20})
+    assert "got int" not in str(e.value) and e.value.key == "simulation.output_step"
+
+
+def test_sweep_errors_from_dicts_have_no_line(example1):
+    with pytest.raises(ftafc.ScenarioError) as e:
+        ftafc.sweep(example1, grid={"performance.nosuch": [1.0]})
+    assert e.value.line is None and e.value.column is None
+    assert "performance.nosuch" in str(e.value)

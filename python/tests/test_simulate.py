@@ -171,3 +171,19 @@ def test_ctrl_c_stops_a_long_run(tmp_path):
         p.kill()
         raise AssertionError("simulate() ignored Ctrl-C")
     assert "KeyboardInterrupt" in err and "finished" not in out
+
+
+def test_summary_is_a_fresh_dict_each_time(example1):
+    r = example1.with_values({"simulation.t_end": 0.2}).simulate()
+    a = r.summary
+    a["max_abs_u"] = -1.0
+    a["parameters"]["n"] = 99
+    b = r.summary
+    assert b["max_abs_u"] > 0 and b["parameters"]["n"] == 2
+    assert b is not a
+
+
+def test_settled_is_none_before_t0(example1):
+    # A run that ends before T0 never put "settled" to the test.
+    r = example1.with_values({"simulation.t_end": 1.0}).simulate()
+    assert r.summary["settled"] is None and r.summary["max_abs_z1_after_T0"] is None
