@@ -142,29 +142,6 @@ pub fn along_reference<P: Plant, R: Reference>(
     Ok(out)
 }
 
-/// The largest `eps |x_i| |du/dx_i|` on the ideal manifold at `points` times spread over the
-/// horizon (more after `T0`, where the funnel is narrowest): the representability test of
-/// [`at`] without the eigenvalues (`n` dual evaluations per point). `None` where the loop
-/// cannot be evaluated.
-pub fn worst_rounding<P: Plant, R: Reference>(
-    design: &Design,
-    plant: &P,
-    reference: &R,
-    state0: &ControllerState,
-    t_end: f64,
-    points: usize,
-) -> Option<f64> {
-    let lp = ClosedLoop::new(design, plant, reference);
-    let all = times(design.performance(), t_end);
-    let stride = (all.len() / points.max(1)).max(1);
-    let mut worst: f64 = 0.0;
-    for &t in all.iter().rev().step_by(stride) {
-        let y = lp.on_manifold(t, state0.theta(), state0.zeta).ok()?;
-        worst = worst.max(rounding(&lp.input_gains(t, &y).ok()?, &y));
-    }
-    Some(worst)
-}
-
 /// How finely `u` can be computed on the ideal manifold (after `T0` when the horizon reaches
 /// it, where the funnel is narrowest), two ways (docs/method.md §5a, §5b):
 /// - from measured plant states, as a board does: one unit in the last place of `x_i` moves `u`
