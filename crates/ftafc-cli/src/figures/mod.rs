@@ -211,8 +211,11 @@ impl RunData {
         // Times finite and increasing: a NaN or a step back would draw lines back across the
         // figure.
         let t = d.col("t").unwrap_or(&[]);
+        if t.first().is_some_and(|v| !v.is_finite()) {
+            bail!("{what}/trajectory.csv:2: t = {} is not finite", t[0]);
+        }
         for (i, w) in t.windows(2).enumerate() {
-            if !w[1].is_finite() || !(w[1] > w[0]) {
+            if !w[1].is_finite() || w[1] <= w[0] {
                 bail!(
                     "{what}/trajectory.csv:{}: t = {} after t = {}: times must be finite and increasing",
                     i + 3,
@@ -220,9 +223,6 @@ impl RunData {
                     w[0]
                 );
             }
-        }
-        if t.first().is_some_and(|v| !v.is_finite()) {
-            bail!("{what}/trajectory.csv:2: t = {} is not finite", t[0]);
         }
         // The time axis covers the horizon, or what was computed of a stopped run.
         if let Some((ts, _)) = &d.stop {
@@ -324,7 +324,7 @@ fn decimate(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     }
     let (t0, t1) = (points[0].0, points[points.len() - 1].0);
     let width = (t1 - t0) / DECIMATE_BUCKETS as f64;
-    if !(width > 0.0) {
+    if !width.is_finite() || width <= 0.0 {
         return points;
     }
     let bucket = |t: f64| (((t - t0) / width) as usize).min(DECIMATE_BUCKETS - 1);
