@@ -219,8 +219,8 @@ fn diffsol_methods_agree_with_radau_on_example_1() {
         let mut worst: f64 = 0.0;
         for (a, b) in t.samples.iter().zip(&reference.samples) {
             assert_eq!(a.t, b.t);
-            for i in 0..2 {
-                worst = worst.max((a.x[i] - b.x[i]).abs() / scale[i]);
+            for (i, sc) in scale.iter().enumerate() {
+                worst = worst.max((a.x[i] - b.x[i]).abs() / sc);
             }
         }
         eprintln!("{method:?}: worst state deviation {worst:.2e} of the state's size");
