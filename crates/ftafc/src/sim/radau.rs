@@ -826,8 +826,8 @@ mod tests {
 
     /// Every output row of a run comes from the dense output, so it is checked inside the
     /// steps too: at five interior points of every accepted step of the Prothero problem
-    /// (exact solution `y0 = cos t`, `y1 = (2 cos t + sin t)/5 - 2/5 e^{-2t}`), within a small
-    /// multiple of the tolerance, and more accurate at a tighter tolerance.
+    /// (exact solution `y0 = cos t`, `y1 = (2 cos t + sin t)/5 - 2/5 e^{-2t}`), within the
+    /// tolerance `atol + rtol |y|` at rtol 1e-5 and at 1e-8 (measured: 0.36 and 0.37 of it).
     #[test]
     fn dense_output_inside_the_steps_matches_the_exact_solution() {
         let exact = |t: f64| {
@@ -862,7 +862,7 @@ mod tests {
         };
         let (loose, tight) = (worst(1e-5), worst(1e-8));
         assert!(
-            loose < 10.0 && tight < 10.0,
+            loose < 1.0 && tight < 1.0,
             "{loose} {tight} tolerance units"
         );
         eprintln!(
