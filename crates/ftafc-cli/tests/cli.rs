@@ -1988,17 +1988,8 @@ fn export_c_writes_strict_c99_and_measures_it_on_its_own_trajectory() {
     // It compiles, as the export said, with warnings as errors.
     let c = Command::new("cc")
         .current_dir(&out)
-        .args([
-            "-std=c99",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-O2",
-            "-c",
-            "ftafc.c",
-            "-o",
-        ])
+        .args(ftafc::export::STRICT_FLAGS)
+        .args(["-c", "ftafc.c", "-o"])
         .arg(dir.join("x.o"))
         .output()
         .unwrap();

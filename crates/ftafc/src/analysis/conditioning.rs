@@ -285,16 +285,12 @@ fn following<P: Plant, R: Reference>(
     plant.disturbance(t, &mut d[..n]);
     // Newton on x_k in f_{k-1}(t, x_1..x_k) + d_{k-1} = target, from x_k = 0.
     x.push(0.0);
-    solve(|s, dual| {
+    solve(|s| {
         let mut xd = [Dual64::from(0.0); MAX_ORDER];
         for (j, v) in x.iter().enumerate() {
             xd[j] = Dual64::from(*v);
         }
-        xd[k - 1] = if dual {
-            Dual64::new(s, 1.0)
-        } else {
-            Dual64::from(s)
-        };
+        xd[k - 1] = Dual64::new(s, 1.0);
         let mut dx = [Dual64::from(0.0); MAX_ORDER];
         plant.f(t, &xd[..n], Dual64::from(0.0), &mut dx[..n]);
         (dx[k - 2].re + d[k - 2] - target, dx[k - 2].eps)
@@ -307,10 +303,10 @@ fn following<P: Plant, R: Reference>(
 
 /// A root of `g` by Newton from 0 (`g(s) -> (value, slope)`), `None` when it does not converge
 /// in 50 steps or stalls on a zero slope.
-fn solve(g: impl Fn(f64, bool) -> (f64, f64)) -> Option<f64> {
+fn solve(g: impl Fn(f64) -> (f64, f64)) -> Option<f64> {
     let mut s = 0.0;
     for _ in 0..50 {
-        let (v, dv) = g(s, true);
+        let (v, dv) = g(s);
         if !(v.is_finite() && dv.is_finite()) || dv == 0.0 {
             return None;
         }
@@ -336,7 +332,7 @@ fn feed_forward<P: Plant, R: Reference>(plant: &P, reference: &R, t: f64) -> Opt
     let target = (b[n - 1] - a[n - 1]) / (2.0 * h);
     let mut d = [0.0; MAX_ORDER];
     plant.disturbance(t, &mut d[..n]);
-    solve(|u, _| {
+    solve(|u| {
         let mut dx = [0.0; MAX_ORDER];
         plant.f(t, &x, u, &mut dx[..n]);
         (

@@ -774,7 +774,6 @@ pub fn conditioning_checks(
             )
         })
     };
-    let _ = rounding;
     let suggestion = suggestion();
     // The stiffness along the manifold: information, with the suggested mu_t0.
     out.push(if stiff > F64_LIMIT {

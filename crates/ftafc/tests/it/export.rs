@@ -17,15 +17,6 @@ fn cc() -> String {
         .unwrap_or_else(|| "cc".into())
 }
 
-const STRICT: [&str; 6] = [
-    "-std=c99",
-    "-Wall",
-    "-Wextra",
-    "-Werror",
-    "-pedantic",
-    "-O2",
-];
-
 fn compile(dir: &Path, args: &[&str]) {
     let out = Command::new(cc())
         .current_dir(dir)
@@ -46,7 +37,7 @@ fn compile(dir: &Path, args: &[&str]) {
 fn build(dir: &Path, main: &str, sources: &[&str]) {
     std::fs::write(dir.join("main.c"), main).unwrap();
     for src in sources {
-        let mut args = STRICT.to_vec();
+        let mut args = ftafc::export::STRICT_FLAGS.to_vec();
         args.extend(["-c", src]);
         compile(dir, &args);
     }
