@@ -2220,15 +2220,8 @@ fn the_documented_c_example_runs_the_tuned_design() {
     );
     let exe = dir.join("board_loop");
     let c = Command::new("cc")
-        .args([
-            "-std=c99",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-O2",
-            "-I",
-        ])
+        .args(ftafc::export::STRICT_FLAGS)
+        .arg("-I")
         .arg(&out)
         .arg(root().join("examples/c/board_loop.c"))
         .arg(out.join("ftafc.c"))
