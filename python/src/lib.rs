@@ -13,7 +13,7 @@ use ftafc::output;
 use ftafc::scenario::{self, CheckLine, Scenario, ScenarioError};
 use ftafc::sweep::{self, Sweep};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -420,13 +420,15 @@ pub struct SimulationResult {
     /// Why the run stopped (`kind`, `t`, `index`, `message`), or `None`.
     #[pyo3(get)]
     stop_reason: Py<PyAny>,
-    /// What `summary` is made from, on first access.
-    run: (
+    /// The scenario that was run.
+    scenario: Py<ScenarioPy>,
+    /// What `summary` is made from, on first access (`None` in a result rebuilt by pickle,
+    /// which carries its summary).
+    run: Option<(
         ftafc::Trajectory,
-        Py<ScenarioPy>,
         f64,
         Option<ftafc::actuation::ActuationVerdict>,
-    ),
+    )>,
     summary: OnceLock<serde_json::Value>,
 }
 
@@ -439,14 +441,61 @@ impl SimulationResult {
         verdict: Option<ftafc::actuation::ActuationVerdict>,
     ) -> PyResult<SimulationResult> {
         let (columns, values) = output::table(&traj);
+        let status = if traj.completed() {
+            "completed"
+        } else {
+            "stopped"
+        };
+        let stop_reason = to_python(py, &output::stop_reason(&traj))?.unbind();
+        Self::from_table(
+            py,
+            columns,
+            values,
+            status,
+            stop_reason,
+            scenario,
+            Some((traj, wall, verdict)),
+            OnceLock::new(),
+        )
+    }
+
+    /// The result of the table `values` (row-major, `columns.len()` per row), as a run or as
+    /// pickle rebuilds it.
+    #[allow(clippy::too_many_arguments)]
+    fn from_table(
+        py: Python<'_>,
+        columns: Vec<String>,
+        values: Vec<f64>,
+        status: &str,
+        stop_reason: Py<PyAny>,
+        scenario: Py<ScenarioPy>,
+        run: Option<(
+            ftafc::Trajectory,
+            f64,
+            Option<ftafc::actuation::ActuationVerdict>,
+        )>,
+        summary: OnceLock<serde_json::Value>,
+    ) -> PyResult<SimulationResult> {
         let cols = columns.len();
+        if cols == 0 || values.len() % cols != 0 {
+            return Err(PyValueError::new_err(format!(
+                "a table of {} values does not have {cols} columns",
+                values.len()
+            )));
+        }
         let rows = values.len() / cols;
-        let n = traj.n;
-        let pick = |names: &[String]| -> PyResult<Py<PyArray2<f64>>> {
-            let idx: Vec<usize> = names
+        let n = scenario.get().scn.design.order();
+        let col = |c: &str| -> PyResult<usize> {
+            columns
                 .iter()
-                .map(|c| columns.iter().position(|h| h == c).expect("a column"))
-                .collect();
+                .position(|h| h == c)
+                .ok_or_else(|| PyValueError::new_err(format!("the table has no column {c:?}")))
+        };
+        let pick = |names: &[String]| -> PyResult<Py<PyArray2<f64>>> {
+            let idx = names
+                .iter()
+                .map(|c| col(c))
+                .collect::<PyResult<Vec<usize>>>()?;
             let mut out = Vec::with_capacity(rows * idx.len());
             for r in values.chunks(cols) {
                 out.extend(idx.iter().map(|&i| r[i]));
@@ -455,44 +504,82 @@ impl SimulationResult {
                 .map_err(|e| PyValueError::new_err(e.to_string()))?;
             Ok(a.into_pyarray(py).unbind())
         };
-        let one = |name: &str| -> Py<PyArray1<f64>> {
-            let i = columns.iter().position(|h| h == name).expect("a column");
+        let one = |name: &str| -> PyResult<Py<PyArray1<f64>>> {
+            let i = col(name)?;
             let v: Vec<f64> = values.chunks(cols).map(|r| r[i]).collect();
-            PyArray1::from_vec(py, v).unbind()
+            Ok(PyArray1::from_vec(py, v).unbind())
         };
         let names = |p: &str, r: std::ops::RangeInclusive<usize>| -> Vec<String> {
             r.map(|i| format!("{p}{i}")).collect()
         };
-        let data = Array2::from_shape_vec((rows, cols), values.clone())
-            .map_err(|e| PyValueError::new_err(e.to_string()))?
-            .into_pyarray(py)
-            .unbind();
-        let mut z = vec!["z1".to_string()];
-        z.extend(names("z", 2..=n));
+        let zeta = match columns.iter().any(|c| c == "zeta") {
+            true => Some(one("zeta")?),
+            false => None,
+        };
         Ok(SimulationResult {
-            data,
-            t: one("t"),
+            t: one("t")?,
             x: pick(&names("x", 1..=n))?,
-            u: one("u"),
-            z: pick(&z)?,
+            u: one("u")?,
+            z: pick(&names("z", 1..=n))?,
             alpha: pick(&names("alpha", 1..=n - 1))?,
             theta: pick(&names("theta", 1..=n))?,
-            mu: one("mu"),
-            yd: one("yd"),
-            e: one("e"),
-            zeta: traj.nussbaum.then(|| one("zeta")),
-            status: if traj.completed() {
-                "completed"
-            } else {
-                "stopped"
-            }
-            .to_string(),
-            stop_reason: to_python(py, &output::stop_reason(&traj))?.unbind(),
+            mu: one("mu")?,
+            yd: one("yd")?,
+            e: one("e")?,
+            zeta,
+            data: Array2::from_shape_vec((rows, cols), values)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?
+                .into_pyarray(py)
+                .unbind(),
+            status: status.to_string(),
+            stop_reason,
             columns,
-            run: (traj, scenario, wall, verdict),
-            summary: OnceLock::new(),
+            scenario,
+            run,
+            summary,
         })
     }
+
+    /// `summary.json`, computed once.
+    fn summary_value(&self) -> &serde_json::Value {
+        self.summary.get_or_init(|| match &self.run {
+            Some((traj, wall, verdict)) => {
+                output::run_summary(&self.scenario.get().scn, traj, *wall, verdict.as_ref())
+            }
+            // A rebuilt result always carries its summary.
+            None => serde_json::Value::Null,
+        })
+    }
+}
+
+/// Rebuilds a pickled [`SimulationResult`] from what its `__reduce__` gave.
+#[pyfunction]
+fn _simulation_result(
+    py: Python<'_>,
+    scenario: Py<ScenarioPy>,
+    columns: Vec<String>,
+    values: Vec<f64>,
+    status: String,
+    stop_reason: Py<PyAny>,
+    summary: String,
+) -> PyResult<SimulationResult> {
+    if status != "completed" && status != "stopped" {
+        return Err(PyValueError::new_err(format!(
+            "{status:?}: not a run's status"
+        )));
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&summary).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    SimulationResult::from_table(
+        py,
+        columns,
+        values,
+        &status,
+        stop_reason,
+        scenario,
+        None,
+        OnceLock::from(summary),
+    )
 }
 
 #[pymethods]
@@ -502,11 +589,45 @@ impl SimulationResult {
     /// caller that changes the dict changes its own copy, not the result.
     #[getter]
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let v = self.summary.get_or_init(|| {
-            let (traj, scn, wall, verdict) = &self.run;
-            output::run_summary(&scn.get().scn, traj, *wall, verdict.as_ref())
-        });
-        to_python(py, v)
+        to_python(py, self.summary_value())
+    }
+
+    /// Pickles as its scenario, its table, its status and its summary (so a result can be sent
+    /// to another process, or kept): the copy has every array and the same `summary`.
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(
+        Bound<'py, PyAny>,
+        (
+            Py<ScenarioPy>,
+            Vec<String>,
+            Vec<f64>,
+            String,
+            Py<PyAny>,
+            String,
+        ),
+    )> {
+        let py = slf.py();
+        let this = slf.get();
+        let values: Vec<f64> = this
+            .data
+            .bind(py)
+            .to_vec()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let summary = serde_json::to_string(this.summary_value())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok((
+            py.import("ftafc._native")?.getattr("_simulation_result")?,
+            (
+                this.scenario.clone_ref(py),
+                this.columns.clone(),
+                values,
+                this.status.clone(),
+                this.stop_reason.clone_ref(py),
+                summary,
+            ),
+        ))
     }
 
     /// One column of `trajectory.csv` by name (`result["x1"]`).
@@ -534,7 +655,7 @@ impl SimulationResult {
     }
 
     fn __repr__(&self, py: Python<'_>) -> String {
-        let name = &self.run.1.get().scn.name;
+        let name = &self.scenario.get().scn.name;
         format!(
             "SimulationResult(scenario={name:?}, status={:?}, rows={}, columns={})",
             self.status,
@@ -1033,5 +1154,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(implementable, m)?)?;
     m.add_function(wrap_pyfunction!(feasibility, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
+    m.add_function(wrap_pyfunction!(_simulation_result, m)?)?;
     Ok(())
 }

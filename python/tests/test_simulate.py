@@ -187,3 +187,38 @@ def test_settled_is_none_before_t0(example1):
     # A run that ends before T0 never put "settled" to the test.
     r = example1.with_values({"simulation.t_end": 1.0}).simulate()
     assert r.summary["settled"] is None and r.summary["max_abs_z1_after_T0"] is None
+
+
+@pytest.mark.parametrize("name", ["paper-example-1.toml", "unknown-direction.toml", "sampled-1khz.toml"])
+def test_result_pickles(name):
+    # A result sent to another process (multiprocessing, dask) or kept: every array, the
+    # status, the stop and the summary come back; the summary is the one computed here.
+    import pickle
+
+    s = ftafc.load(EXAMPLES / name).with_values({"simulation.t_end": 0.3})
+    r = s.simulate(force=True)
+    back = pickle.loads(pickle.dumps(r))
+    assert back.columns == r.columns and back.status == r.status
+    assert back.stop_reason == r.stop_reason
+    for a in ("data", "t", "x", "u", "z", "alpha", "theta", "mu", "yd", "e", "zeta"):
+        if getattr(r, a) is None:
+            assert getattr(back, a) is None
+        else:
+            np.testing.assert_array_equal(getattr(back, a), getattr(r, a))
+    assert back.summary == r.summary
+    assert repr(back) == repr(r) and len(back) == len(r)
+
+
+def test_a_stopped_result_pickles():
+    r = ftafc.load(EXAMPLES / "paper-example-1.toml").with_values(
+        {"simulation.max_steps": 50, "simulation.t_end": 5.0}).simulate()
+    back = pickle_roundtrip(r)
+    assert back.status == "stopped" and not back.completed
+    assert back.stop_reason == r.stop_reason and back.stop_reason["kind"] == "step_limit"
+    assert back.summary == r.summary
+
+
+def pickle_roundtrip(obj):
+    import pickle
+
+    return pickle.loads(pickle.dumps(obj))

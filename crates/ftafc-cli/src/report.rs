@@ -100,22 +100,47 @@ pub fn open_append(path: &Path) -> Result<std::fs::File> {
     })
 }
 
+/// Drops a last line cut short by a kill from the journal at `path` (if there is one), so that
+/// new lines are appended after a whole one. Opened never through a symlink.
+pub fn drop_partial_line(path: &Path) -> Result<()> {
+    let Ok(bytes) = std::fs::read(path) else {
+        return Ok(());
+    };
+    let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
+    if keep < bytes.len() {
+        open_append(path)?
+            .set_len(keep as u64)
+            .with_context(|| format!("cannot truncate {}", path.display()))?;
+    }
+    Ok(())
+}
+
 /// The folder `root/name` for outputs (`figures`, `runs`, `best`, a run's index), created if
 /// missing, never through a symlink: a planted `OUT/figures -> elsewhere` would make every
 /// figure land outside `--out`, so a symlink (or a file) there is refused. `root` itself, the
 /// user's `--out`, may be a symlink.
+/// Safe to call from several threads at once for the same folder (parallel runs of a sweep):
+/// a folder another thread has just created is taken as it is, after the same checks.
 pub fn subdir(root: &Path, name: &str) -> Result<PathBuf> {
     let d = root.join(name);
-    match std::fs::symlink_metadata(&d) {
-        Ok(m) if m.file_type().is_symlink() => {
+    let check = |m: std::fs::Metadata| {
+        if m.file_type().is_symlink() {
             anyhow::bail!("{} is a symlink: refusing to write through it", d.display())
         }
-        Ok(m) if !m.is_dir() => anyhow::bail!("{} exists and is not a folder", d.display()),
-        Ok(_) => Ok(d),
-        Err(_) => {
-            std::fs::create_dir(&d).with_context(|| format!("cannot create {}", d.display()))?;
-            Ok(d)
+        if !m.is_dir() {
+            anyhow::bail!("{} exists and is not a folder", d.display())
         }
+        Ok(d.clone())
+    };
+    if let Ok(m) = std::fs::symlink_metadata(&d) {
+        return check(m);
+    }
+    match std::fs::create_dir(&d) {
+        Ok(()) => Ok(d),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => check(
+            std::fs::symlink_metadata(&d).with_context(|| format!("cannot read {}", d.display()))?,
+        ),
+        Err(e) => Err(e).with_context(|| format!("cannot create {}", d.display())),
     }
 }
 

@@ -44,20 +44,25 @@ pub fn reproduce(out: &Path) -> Result<u8> {
         ),
     ];
     let _lock = report::prepare_out(out, None, &["report.html"])?;
+    // Each example's folder is refused up front when planted as a symlink, so nothing is
+    // computed (or written through it) first.
+    let dirs = cases
+        .iter()
+        .map(|(_, name, _)| report::subdir(out, name))
+        .collect::<Result<Vec<_>>>()?;
     let mut rows: Vec<(String, Vec<String>)> = Vec::new();
     let mut runs = Vec::new();
     let mut code = 0;
-    for (col, (text, name, figs)) in cases.iter().enumerate() {
+    for (col, ((text, name, figs), dir)) in cases.iter().zip(&dirs).enumerate() {
         let scn = scenario::load(text, &format!("<built-in {name}.toml>"))?;
-        let dir = out.join(name);
-        let _lock = report::prepare_out(&dir, None, &[])?;
+        let _lock = report::prepare_out(dir, None, &[])?;
         let stem = |k: figures::Kind| {
             figs.iter()
                 .find(|(kind, _)| *kind == k)
                 .map(|(_, f)| f.to_string())
         };
-        let (traj, summary, data, verdict) = run_to(&scn, text, &dir, &stem)?;
-        print_run(&scn, &traj, verdict.as_ref(), &dir);
+        let (traj, summary, data, verdict) = run_to(&scn, text, dir, &stem)?;
+        print_run(&scn, &traj, verdict.as_ref(), dir);
         if !traj.completed() {
             code = EXIT_STOPPED;
         }
@@ -70,7 +75,7 @@ pub fn reproduce(out: &Path) -> Result<u8> {
                 rows.push((c.claim, vec!["".into(), c.measured]));
             }
         }
-        runs.push(html::Run::read(&dir, data)?);
+        runs.push(html::Run::read(dir, data)?);
     }
     say!();
     say!(

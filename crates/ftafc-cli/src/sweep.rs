@@ -204,13 +204,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         .filter(|i| !done.contains_key(i))
         .collect();
     // A line cut short by a kill is dropped before new lines are appended after it.
-    if let Ok(bytes) = std::fs::read(&journal) {
-        let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
-        if keep < bytes.len() {
-            let f = std::fs::OpenOptions::new().write(true).open(&journal)?;
-            f.set_len(keep as u64)?;
-        }
-    }
+    report::drop_partial_line(&journal)?;
     let mut jf = report::open_append(&journal)?;
     if old_id.is_none() {
         jf.write_all(format!("# sweep {id}\n").as_bytes())?;

@@ -214,13 +214,7 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
             );
         }
     }
-    if let Ok(bytes) = std::fs::read(&journal) {
-        let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
-        if keep < bytes.len() {
-            let f = std::fs::OpenOptions::new().write(true).open(&journal)?;
-            f.set_len(keep as u64)?;
-        }
-    }
+    files::drop_partial_line(&journal)?;
     let mut jf = files::open_append(&journal)?;
     if old_id.is_none() {
         jf.write_all(format!("# {id}\n").as_bytes())?;

@@ -2758,3 +2758,290 @@ fn plot_refuses_times_that_are_not_increasing() {
         assert!(!bad.join("figures").exists(), "{case}: drew");
     }
 }
+
+/// Every path under `dir` (files and folders, relative, sorted), the lock file included.
+#[cfg(unix)]
+fn tree(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
+    fn walk(root: &Path, d: &Path, files: &mut Vec<PathBuf>, dirs: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            let rel = p.strip_prefix(root).unwrap().to_path_buf();
+            if std::fs::symlink_metadata(&p).unwrap().is_dir() {
+                dirs.push(rel);
+                walk(root, &p, files, dirs);
+            } else {
+                files.push(rel);
+            }
+        }
+    }
+    let (mut files, mut dirs) = (Vec::new(), Vec::new());
+    if dir.exists() {
+        walk(dir, dir, &mut files, &mut dirs);
+    }
+    files.sort();
+    dirs.sort();
+    (files, dirs)
+}
+
+/// One writing command of the suite below: what it needs in its output folder beforehand
+/// (`prepare`), and the command itself.
+#[cfg(unix)]
+struct Writer {
+    name: &'static str,
+    prepare: Box<dyn Fn(&Path)>,
+    command: Box<dyn Fn(&Path) -> Command>,
+}
+
+/// Every file and every folder that any command writes, planted as a symlink before the
+/// command runs (a file link to a victim file, a folder link to an empty folder elsewhere):
+/// the command either writes its outputs as files of its own (the link replaced) or refuses
+/// with exit 2, and never writes through the link. The paths are those the same command wrote
+/// into a clean folder, so a new output is covered as soon as it exists.
+#[cfg(unix)]
+#[test]
+fn no_command_writes_through_a_planted_symlink() {
+    let dir = tmp("planted-everywhere");
+    let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 0.3");
+    let other = variant(&dir, "other.toml", "t_end = 20.0", "t_end = 0.2");
+    let board = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replacen("t_end = 20.0", "t_end = 0.5", 1);
+    let board_file = dir.join("board.toml");
+    std::fs::write(&board_file, &board).unwrap();
+    let sweep = sweep_files(&dir, "[grid]\n\"controller.k[1]\" = [6.0, 6.4]\n");
+    let tune = dir.join("tune.toml");
+    std::fs::write(
+        &tune,
+        format!(
+            "base = \"board.toml\"\n{}",
+            BOARD_TUNE.replace("max_runs = 12", "max_runs = 6")
+        ),
+    )
+    .unwrap();
+    let (a, b) = (dir.join("run-a"), dir.join("run-b"));
+    assert!(run_cli(&file, &a).status.success());
+    assert!(run_cli(&other, &b).status.success());
+    let (s1, s2) = (dir.join("shard-1"), dir.join("shard-2"));
+    for (s, k) in [(&s1, "1/2"), (&s2, "2/2")] {
+        let o = sweep_cli(&sweep, s, &["--shard", k]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let cmd = |args: Vec<std::ffi::OsString>| {
+        move |o: &Path| {
+            let mut c = bin();
+            for a in &args {
+                if a == "OUT" {
+                    c.arg(o);
+                } else if a == "OUT/applied.toml" {
+                    c.arg(o.join("applied.toml"));
+                } else {
+                    c.arg(a);
+                }
+            }
+            c
+        }
+    };
+    let os = |v: &[&dyn AsRef<std::ffi::OsStr>]| -> Vec<std::ffi::OsString> {
+        v.iter().map(|s| s.as_ref().to_os_string()).collect()
+    };
+    let nothing = || Box::new(|_: &Path| {}) as Box<dyn Fn(&Path)>;
+    let run_first = {
+        let file = file.clone();
+        Box::new(move |o: &Path| assert!(run_cli(&file, o).status.success())) as Box<dyn Fn(&Path)>
+    };
+    let mut writers = vec![
+        Writer {
+            name: "run",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[&"run", &file, &"--report", &"--out", &"OUT"]))),
+        },
+        Writer {
+            name: "plot",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[&"plot", &a, &"--out", &"OUT"]))),
+        },
+        Writer {
+            name: "compare",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[&"compare", &a, &b, &"--out", &"OUT"]))),
+        },
+        Writer {
+            name: "report",
+            prepare: run_first,
+            command: Box::new(cmd(os(&[&"report", &"OUT"]))),
+        },
+        Writer {
+            name: "reproduce",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[&"reproduce", &"--out", &"OUT"]))),
+        },
+        Writer {
+            name: "feasibility",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[
+                &"feasibility",
+                &file,
+                &"--out",
+                &"OUT",
+                &"--apply",
+                &"OUT/applied.toml",
+            ]))),
+        },
+        Writer {
+            name: "sweep",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[
+                &"sweep",
+                &sweep,
+                &"--keep-trajectories",
+                &"--out",
+                &"OUT",
+            ]))),
+        },
+        Writer {
+            name: "sweep-merge",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[&"sweep", &"merge", &s1, &s2, &"--out", &"OUT"]))),
+        },
+        Writer {
+            name: "implementable",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[
+                &"implementable",
+                &board_file,
+                &"--min",
+                &"5e-4",
+                &"--max",
+                &"2e-3",
+                &"--out",
+                &"OUT",
+            ]))),
+        },
+        Writer {
+            name: "tune",
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[
+                &"tune",
+                &tune,
+                &"--holdout",
+                &"1",
+                &"--out",
+                &"OUT",
+            ]))),
+        },
+    ];
+    for target in ["c", "fmu"] {
+        writers.push(Writer {
+            name: if target == "c" {
+                "export-c"
+            } else {
+                "export-fmu"
+            },
+            prepare: nothing(),
+            command: Box::new(cmd(os(&[
+                &"export",
+                &board_file,
+                &"--target",
+                &target,
+                &"--out",
+                &"OUT",
+            ]))),
+        });
+    }
+    let code = |mut c: Command| {
+        let o = c.output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let mut planted = 0;
+    for w in &writers {
+        let case = dir.join(w.name);
+        // What the command writes into a clean folder.
+        let clean = case.join("clean");
+        std::fs::create_dir_all(&clean).unwrap();
+        (w.prepare)(&clean);
+        let before = tree(&clean);
+        let (expected, err) = code((w.command)(&clean));
+        assert!(
+            matches!(expected, Some(0 | 3)),
+            "{}: {expected:?} {err}",
+            w.name
+        );
+        let after = tree(&clean);
+        let files: Vec<&PathBuf> = after.0.iter().filter(|f| !before.0.contains(f)).collect();
+        let dirs: Vec<&PathBuf> = after.1.iter().filter(|d| !before.1.contains(d)).collect();
+        assert!(!files.is_empty(), "{}: wrote nothing", w.name);
+
+        // Every file it writes planted as a link to a victim.
+        let victim = case.join("victim.txt");
+        std::fs::write(&victim, "keep me").unwrap();
+        let out = case.join("files");
+        std::fs::create_dir_all(&out).unwrap();
+        (w.prepare)(&out);
+        for f in &files {
+            let p = out.join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            let _ = std::fs::remove_file(&p);
+            std::os::unix::fs::symlink(&victim, &p).unwrap();
+            planted += 1;
+        }
+        let (got, err) = code((w.command)(&out));
+        assert_eq!(
+            std::fs::read_to_string(&victim).unwrap(),
+            "keep me",
+            "{}: wrote through a planted file link ({got:?}) {err}",
+            w.name
+        );
+        assert!(
+            got == expected || got == Some(2),
+            "{}: {got:?} {err}",
+            w.name
+        );
+        if got == expected {
+            for f in &files {
+                let m = std::fs::symlink_metadata(out.join(f)).unwrap();
+                assert!(
+                    m.file_type().is_file() || f.ends_with(".ftafc.lock"),
+                    "{}: {} left a link",
+                    w.name,
+                    f.display()
+                );
+            }
+        } else {
+            assert!(err.contains("symlink"), "{}: {err}", w.name);
+        }
+
+        // Every folder it writes planted as a link to an empty folder elsewhere, one at a time.
+        for (i, d) in dirs.iter().enumerate() {
+            let elsewhere = case.join(format!("elsewhere-{i}"));
+            std::fs::create_dir_all(&elsewhere).unwrap();
+            let out = case.join(format!("dir-{i}"));
+            std::fs::create_dir_all(&out).unwrap();
+            (w.prepare)(&out);
+            let p = out.join(d);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            if p.exists() {
+                std::fs::remove_dir_all(&p).unwrap();
+            }
+            std::os::unix::fs::symlink(&elsewhere, &p).unwrap();
+            planted += 1;
+            let (got, err) = code((w.command)(&out));
+            assert_eq!(
+                tree(&elsewhere).0,
+                Vec::<PathBuf>::new(),
+                "{}: wrote through {} -> elsewhere ({got:?}) {err}",
+                w.name,
+                d.display()
+            );
+            assert!(
+                got == Some(2) && err.contains("symlink"),
+                "{}: {} planted as a link: {got:?} {err}",
+                w.name,
+                d.display()
+            );
+        }
+    }
+    assert!(planted > 40, "{planted} links planted");
+}
