@@ -42,13 +42,16 @@ __all__ = [
 __version__: str = _native.version()
 
 
-def load(path: "str | Any") -> Scenario:
+def load(path: "str | Any", plant: Any = None, jacobian: Any = None) -> Scenario:
     """Loads a scenario file (TOML, see docs/scenario.md) with every check of ``ftafc run``.
+
+    ``plant`` (and ``jacobian``): the plant as a Python function, as in
+    :meth:`Scenario.from_toml`.
 
     Raises :class:`ScenarioError` (with ``file``, ``key``, ``line``, ``column``) when the file
     cannot be read or a value is refused.
     """
-    return _native.load(path)
+    return _native.load(path, plant, jacobian)
 
 
 def check(source: "str | Any", *, text: Optional[str] = None) -> List[CheckLine]:
@@ -113,6 +116,11 @@ def sweep(
     is a row with its ``stop_reason``. A key that is unknown, a value of the wrong type or an
     empty axis raises :class:`ScenarioError` before any run.
     """
+    if scenario.plant_function[0] is not None:
+        raise ValueError(
+            f"{scenario.file}: a plant given as a Python function runs in simulate(), check(), "
+            "implementable() and feasibility(); a sweep builds its runs from the scenario's text "
+            "(in other processes too), so loop over with_values(...).simulate() instead")
     sweep_text, runs, header = _native.sweep_plan(scenario, grid, random, samples, seed)
     if executor is None:
         rows = _native.sweep_rows(

@@ -13,9 +13,35 @@ class Scenario:
     plant, reference, design constants of docs/method.md §7, initial state and simulation settings."""
 
     @staticmethod
-    def from_toml(text: str, file: str = "<string>") -> "Scenario":
+    def from_toml(
+        text: str,
+        file: str = "<string>",
+        plant: Optional[Callable[[float, FloatArray, float], Any]] = None,
+        jacobian: Optional[Callable[[float, FloatArray, float], Tuple[Any, Any]]] = None,
+    ) -> "Scenario":
         """Loads a scenario from its TOML text; ``file`` names it in error messages.
-        Raises ``ScenarioError`` with the line and column of a bad value."""
+        Raises ``ScenarioError`` with the line and column of a bad value. With ``plant``
+        (``plant(t, x, u) -> x'``, the disturbance included) the plant is that function and
+        ``[plant]`` holds ``initial_state`` but no ``builtin`` or ``f``; ``jacobian(t, x, u) ->
+        (df/dx, df/du)`` gives its first derivatives (else central differences)."""
+    @property
+    def plant_function(self) -> Tuple[Optional[Callable[..., Any]], Optional[Callable[..., Any]]]:
+        """The plant and Jacobian functions given to ``from_toml`` (``(None, None)`` else)."""
+    @property
+    def state_names(self) -> List[str]:
+        """``[plant] state_names`` (default ``x1..xn``)."""
+    @property
+    def input_name(self) -> str:
+        """``[plant] input_name`` (default ``u``)."""
+    @property
+    def sample_time(self) -> Optional[float]:
+        """``implementation.sample_time``, or ``None`` in continuous time."""
+    @property
+    def initial_state(self) -> Tuple[List[float], List[float], float]:
+        """``x(0)``, ``thetahat(0)`` and ``zeta(0)``."""
+    @property
+    def nussbaum(self) -> bool:
+        """Whether the control direction is unknown (the Nussbaum law, state ``zeta``)."""
     @property
     def name(self) -> str:
         """The scenario's ``name``."""
@@ -112,9 +138,18 @@ class SimulationResult:
         """The number of output rows."""
     def to_pandas(self) -> Any:
         """The table as a pandas ``DataFrame`` with the ``trajectory.csv`` columns."""
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario that was run."""
+    def to_control(self) -> Any:
+        """The run as python-control's ``TimeResponseData`` (``ftafc.control.to_control``)."""
 
-def load(path: Union[str, "PathLike[str]"]) -> Scenario:
-    """Loads a scenario file."""
+def load(
+    path: Union[str, "PathLike[str]"],
+    plant: Optional[Callable[..., Any]] = None,
+    jacobian: Optional[Callable[..., Any]] = None,
+) -> Scenario:
+    """Loads a scenario file (``plant``, ``jacobian`` as in ``Scenario.from_toml``)."""
 
 def check_toml(text: str, file: str = "<string>") -> List[CheckLine]:
     """The check lines of a scenario text (a failing design is reported, not raised)."""

@@ -106,6 +106,169 @@ fn detached<T: Send>(
     out.map_err(|_| simulation_error(py, "internal error: the run panicked".into()))
 }
 
+/// The rates of a plant written in Python: `f(t, x, u) -> x'` (NumPy in, NumPy or a sequence
+/// out) and optionally `jacobian(t, x, u) -> (df/dx, df/du)`; without it, central differences
+/// ([`ftafc::plant::central_differences`]). Each call takes the GIL; the first Python error
+/// is kept (the loop stops on the non-finite rate it leaves) and raised after the run.
+struct PyRates {
+    f: Py<PyAny>,
+    jacobian: Option<Py<PyAny>>,
+    n: usize,
+    error: std::sync::Mutex<Option<PyErr>>,
+}
+
+impl PyRates {
+    fn keep(&self, e: PyErr) {
+        if let Ok(mut g) = self.error.lock()
+            && g.is_none()
+        {
+            *g = Some(e);
+        }
+    }
+
+    /// The first error a call raised since the last `take_error`.
+    fn take_error(&self) -> Option<PyErr> {
+        self.error.lock().ok().and_then(|mut g| g.take())
+    }
+
+    fn floats(v: &Bound<'_, PyAny>, len: usize, what: &str) -> PyResult<Vec<f64>> {
+        let out: Vec<f64> = match v.extract::<numpy::PyReadonlyArrayDyn<'_, f64>>() {
+            Ok(a) => a.as_array().iter().copied().collect(),
+            Err(_) => v.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "{what}: expected {len} floats, got {}",
+                    v.get_type()
+                        .name()
+                        .map(|n| n.to_string())
+                        .unwrap_or_default()
+                ))
+            })?,
+        };
+        if out.len() != len {
+            return Err(PyValueError::new_err(format!(
+                "{what}: expected {len} values, got {}",
+                out.len()
+            )));
+        }
+        Ok(out)
+    }
+}
+
+impl ftafc::plant::PlantRates for PyRates {
+    fn rates(&self, t: f64, x: &[f64], u: f64, dx: &mut [f64]) -> bool {
+        Python::attach(|py| {
+            let r = (|| -> PyResult<()> {
+                let xa = PyArray1::from_slice(py, x);
+                let out = self.f.bind(py).call1((t, xa, u))?;
+                dx.copy_from_slice(&Self::floats(&out, self.n, "plant(t, x, u)")?);
+                Ok(())
+            })();
+            r.map_err(|e| self.keep(e)).is_ok()
+        })
+    }
+
+    fn jacobian(&self, t: f64, x: &[f64], u: f64, jx: &mut [f64], ju: &mut [f64]) -> bool {
+        let Some(j) = &self.jacobian else {
+            return ftafc::plant::central_differences(self, t, x, u, jx, ju);
+        };
+        Python::attach(|py| {
+            let r = (|| -> PyResult<()> {
+                let xa = PyArray1::from_slice(py, x);
+                let out = j.bind(py).call1((t, xa, u))?;
+                let (a, b): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out.extract().map_err(|_| {
+                    PyTypeError::new_err("jacobian(t, x, u): expected a pair (df/dx, df/du)")
+                })?;
+                let n = self.n;
+                jx.copy_from_slice(&Self::floats(
+                    &a,
+                    n * n,
+                    "jacobian(t, x, u)[0] (df/dx, n x n)",
+                )?);
+                ju.copy_from_slice(&Self::floats(&b, n, "jacobian(t, x, u)[1] (df/du)")?);
+                Ok(())
+            })();
+            r.map_err(|e| self.keep(e)).is_ok()
+        })
+    }
+}
+
+/// A plant given as Python functions, with the library's view of it.
+#[derive(Clone)]
+struct PyPlant {
+    rates: Arc<PyRates>,
+    model: ftafc::plant::ExternalPlant,
+}
+
+impl PyPlant {
+    fn new(
+        py: Python<'_>,
+        f: Py<PyAny>,
+        jacobian: Option<Py<PyAny>>,
+        text: &str,
+        file: &str,
+    ) -> PyResult<PyPlant> {
+        if !f.bind(py).is_callable() || jacobian.as_ref().is_some_and(|j| !j.bind(py).is_callable())
+        {
+            return Err(PyTypeError::new_err(
+                "plant and jacobian must be callables f(t, x, u)",
+            ));
+        }
+        // The order is the length of [plant] initial_state (a text that is no TOML gets the
+        // parser's located error).
+        let table = match toml::from_str::<toml::Table>(text) {
+            Ok(t) => t,
+            Err(_) => {
+                let e = scenario::parse(text, file).err();
+                return Err(match e {
+                    Some(e) => scenario_error(py, &e),
+                    None => PyValueError::new_err(format!("{file}: not a TOML text")),
+                });
+            }
+        };
+        let n = table
+            .get("plant")
+            .and_then(|p| p.get("initial_state"))
+            .and_then(|v| v.as_array())
+            .map(|a| a.len())
+            .ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "{file}: a plant given as a function needs [plant] initial_state (its length is the order)"
+                ))
+            })?;
+        if !(2..=ftafc::MAX_ORDER).contains(&n) {
+            return Err(PyValueError::new_err(format!(
+                "{file}: plant.initial_state has {n} entries; the controller handles orders 2..={}",
+                ftafc::MAX_ORDER
+            )));
+        }
+        let rates = Arc::new(PyRates {
+            f,
+            jacobian,
+            n,
+            error: std::sync::Mutex::new(None),
+        });
+        let model = ftafc::plant::ExternalPlant::new(n, rates.clone());
+        Ok(PyPlant { rates, model })
+    }
+
+    /// The first error the functions raised (and clears it).
+    fn raised(&self) -> Option<PyErr> {
+        self.rates.take_error()
+    }
+}
+
+/// Reads a scenario text, with the plant `plant` when one is given.
+fn parse_text(
+    text: &str,
+    file: &str,
+    plant: Option<&PyPlant>,
+) -> Result<scenario::Parsed, ScenarioError> {
+    match plant {
+        Some(p) => scenario::parse_with_plant(text, file, &p.model),
+        None => scenario::parse(text, file),
+    }
+}
+
 /// A scenario: the TOML text of a scenario file, loaded and checked as `ftafc run` loads it.
 #[pyclass(frozen, module = "ftafc", name = "Scenario")]
 pub struct ScenarioPy {
@@ -115,17 +278,33 @@ pub struct ScenarioPy {
     /// The lines of `ftafc check` that fail beyond the rules of loading (`ftafc run` refuses
     /// to run them unless forced), found at the first `simulate`.
     failed: OnceLock<Result<Vec<CheckLine>, ScenarioError>>,
+    /// The design as the board evaluates it (its tape recorded once, on the first sample).
+    board_design: OnceLock<ftafc::design::Design>,
+    /// A plant written in Python (`plant=` of `from_toml` / `load`), or `None`.
+    plant: Option<PyPlant>,
 }
 
 impl ScenarioPy {
-    fn new(py: Python<'_>, text: String, file: String) -> PyResult<ScenarioPy> {
-        let mut scn = scenario::load(&text, &file).map_err(|e| scenario_error(py, &e))?;
+    fn new(
+        py: Python<'_>,
+        text: String,
+        file: String,
+        plant: Option<PyPlant>,
+    ) -> PyResult<ScenarioPy> {
+        let mut scn = parse_text(&text, &file, plant.as_ref())
+            .and_then(scenario::finish)
+            .map_err(|e| scenario_error(py, &e))?;
+        if let Some(e) = plant.as_ref().and_then(|p| p.raised()) {
+            return Err(e);
+        }
         scn.name = output::printable(&scn.name);
         Ok(ScenarioPy {
             text,
             file,
             scn,
             failed: OnceLock::new(),
+            board_design: OnceLock::new(),
+            plant,
         })
     }
 }
@@ -162,11 +341,42 @@ fn value_of(py: Python<'_>, file: &str, key: &str, v: &Bound<'_, PyAny>) -> PyRe
 
 #[pymethods]
 impl ScenarioPy {
-    /// Loads a scenario from its TOML text; `file` names it in error messages.
+    /// Loads a scenario from its TOML text; `file` names it in error messages. With `plant`,
+    /// a function `plant(t, x, u) -> x'` (NumPy in, NumPy out; the disturbance included), the
+    /// scenario's plant is that function: its `[plant]` table holds `initial_state` (and the
+    /// names) but no `builtin` or `f`. `jacobian(t, x, u) -> (df/dx, df/du)` gives the first
+    /// derivatives the loop needs; without it they are taken by central differences.
     #[staticmethod]
-    #[pyo3(signature = (text, file = "<string>".to_string()))]
-    fn from_toml(py: Python<'_>, text: String, file: String) -> PyResult<ScenarioPy> {
-        ScenarioPy::new(py, text, file)
+    #[pyo3(signature = (text, file = "<string>".to_string(), plant = None, jacobian = None))]
+    fn from_toml(
+        py: Python<'_>,
+        text: String,
+        file: String,
+        plant: Option<Py<PyAny>>,
+        jacobian: Option<Py<PyAny>>,
+    ) -> PyResult<ScenarioPy> {
+        let plant = match plant {
+            Some(f) => Some(PyPlant::new(py, f, jacobian, &text, &file)?),
+            None if jacobian.is_some() => {
+                return Err(PyTypeError::new_err(
+                    "jacobian= is for a plant given as a function (plant=)",
+                ));
+            }
+            None => None,
+        };
+        ScenarioPy::new(py, text, file, plant)
+    }
+
+    /// The plant written in Python and its Jacobian (`None`, `None` for a plant of the file).
+    #[getter]
+    fn plant_function(&self, py: Python<'_>) -> (Option<Py<PyAny>>, Option<Py<PyAny>>) {
+        match &self.plant {
+            Some(p) => (
+                Some(p.rates.f.clone_ref(py)),
+                p.rates.jacobian.as_ref().map(|j| j.clone_ref(py)),
+            ),
+            None => (None, None),
+        }
     }
 
     /// The scenario's name (`name` in the file).
@@ -193,12 +403,20 @@ impl ScenarioPy {
         &self.file
     }
 
-    /// Pickles as its text and file name (so a scenario can be sent to another process).
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String, String))> {
+    /// Pickles as its text and file name, and its plant functions if it has them (so a
+    /// scenario can be sent to another process; functions pickle by name).
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(
+        Bound<'py, PyAny>,
+        (String, String, Option<Py<PyAny>>, Option<Py<PyAny>>),
+    )> {
         let this = slf.get();
+        let (f, j) = this.plant_function(slf.py());
         Ok((
             slf.get_type().getattr("from_toml")?,
-            (this.text.clone(), this.file.clone()),
+            (this.text.clone(), this.file.clone(), f, j),
         ))
     }
 
@@ -230,7 +448,11 @@ impl ScenarioPy {
         let text =
             sweep::apply(&self.text, &vals).map_err(|m| key_error(py, &self.file, &first, m))?;
         // The values come from Python, so an error names the key, not a line of the file.
-        let mut scn = scenario::load(&text, &self.file).map_err(|e| {
+        let loaded = parse_text(&text, &self.file, self.plant.as_ref()).and_then(scenario::finish);
+        if let Some(e) = self.plant.as_ref().and_then(|p| p.raised()) {
+            return Err(e);
+        }
+        let mut scn = loaded.map_err(|e| {
             let key = if e.key.is_empty() {
                 first.as_str()
             } else {
@@ -244,12 +466,25 @@ impl ScenarioPy {
             file: self.file.clone(),
             scn,
             failed: OnceLock::new(),
+            board_design: OnceLock::new(),
+            plant: self.plant.clone(),
         })
     }
 
     /// The lines of `ftafc check`.
     fn check(&self, py: Python<'_>) -> PyResult<Vec<CheckLinePy>> {
-        check_lines(py, &self.text, &self.file)
+        match &self.plant {
+            None => check_lines(py, &self.text, &self.file),
+            Some(p) => {
+                let parsed = parse_text(&self.text, &self.file, Some(p))
+                    .map_err(|e| scenario_error(py, &e))?;
+                let lines = scenario::check_parsed(&self.text, parsed);
+                if let Some(e) = p.raised() {
+                    return Err(e);
+                }
+                Ok(lines.iter().map(check_line).collect())
+            }
+        }
     }
 
     /// Simulates the closed loop (the GIL is released while it runs).
@@ -261,7 +496,7 @@ impl ScenarioPy {
             let failed = this
                 .failed
                 .get_or_init(|| {
-                    scenario::parse(&this.text, &this.file)
+                    parse_text(&this.text, &this.file, this.plant.as_ref())
                         .map(|p| scenario::failed_checks(&p, &this.scn))
                 })
                 .as_ref()
@@ -294,9 +529,162 @@ impl ScenarioPy {
             });
             (r, wall)
         })?;
+        // An exception of a plant written in Python is the error, not the stop it caused.
+        if let Some(e) = this.plant.as_ref().and_then(|p| p.raised()) {
+            return Err(e);
+        }
         let (traj, verdict) =
             res.map_err(|e| simulation_error(py, format!("{}: {e}", scn.name)))?;
         SimulationResult::new(py, traj, slf.clone().unbind(), wall, verdict)
+    }
+
+    /// The state names (`[plant] state_names`, default `x1..xn`).
+    #[getter]
+    fn state_names(&self) -> Vec<String> {
+        self.scn.labels.state_names.clone()
+    }
+
+    /// `implementation.sample_time` (s), or `None` in continuous time.
+    #[getter]
+    fn sample_time(&self) -> Option<f64> {
+        self.scn
+            .options
+            .implementation
+            .as_ref()
+            .map(|i| i.sample_time)
+    }
+
+    /// The input's name (`[plant] input_name`, default `u`).
+    #[getter]
+    fn input_name(&self) -> &str {
+        &self.scn.labels.input_name
+    }
+
+    /// `x(0)`, `thetahat(0)` and `zeta(0)` of the scenario.
+    #[getter]
+    fn initial_state(&self) -> (Vec<f64>, Vec<f64>, f64) {
+        (
+            self.scn.x0.clone(),
+            self.scn.state0.theta().to_vec(),
+            self.scn.state0.zeta,
+        )
+    }
+
+    /// Whether the control direction is unknown (the Nussbaum law, with the state `zeta`).
+    #[getter]
+    fn nussbaum(&self) -> bool {
+        self.scn.design.direction() == ftafc::design::Direction::Unknown
+    }
+
+    /// The control law at one point, for `ftafc.control`: `(fault, u, theta_dot, zeta_dot,
+    /// z1, mu, alpha)`. `fault` is `None` where the controller is defined, else why it is not
+    /// (the numbers are then zero).
+    #[allow(clippy::type_complexity)]
+    fn _law(
+        &self,
+        t: f64,
+        x: Vec<f64>,
+        theta: Vec<f64>,
+        zeta: f64,
+    ) -> PyResult<(Option<String>, f64, Vec<f64>, f64, f64, f64, Vec<f64>)> {
+        use ftafc::reference::Reference as _;
+        let n = self.scn.design.order();
+        if x.len() != n || theta.len() != n {
+            return Err(PyValueError::new_err(format!(
+                "x and thetahat need {n} entries each (got {} and {})",
+                x.len(),
+                theta.len()
+            )));
+        }
+        let mut yd = [0.0; ftafc::MAX_ORDER + 1];
+        self.scn.reference.derivatives(t, &mut yd[..n + 1]);
+        let state = ftafc::ControllerState::from_raw(&theta, zeta);
+        Ok(
+            match self.scn.design.evaluate(t, &x, &yd[..n + 1], &state) {
+                Ok(ev) => (
+                    None,
+                    ev.u,
+                    ev.theta_dot().to_vec(),
+                    ev.zeta_dot,
+                    ev.z()[0],
+                    ev.mu()[0],
+                    ev.alpha().to_vec(),
+                ),
+                Err(f) => (
+                    Some(f.to_string()),
+                    0.0,
+                    vec![0.0; n],
+                    0.0,
+                    0.0,
+                    0.0,
+                    vec![0.0; n - 1],
+                ),
+            },
+        )
+    }
+
+    /// One sample of the board (`[implementation]`), for `ftafc.control`: from the registers
+    /// `[thetahat_1..n, zeta, v_prev, pending]` and the measured state at `t`, `(fault, u,
+    /// u_cmd, saturated, rate_limited, registers')`. `fault` is `None` where the board computes
+    /// `u`, else why it cannot (then `u = u_cmd = 0` and the registers are returned unchanged).
+    #[allow(clippy::type_complexity)]
+    fn _board_step(
+        &self,
+        t: f64,
+        xm: Vec<f64>,
+        registers: Vec<f64>,
+    ) -> PyResult<(Option<String>, f64, f64, bool, bool, Vec<f64>)> {
+        let n = self.scn.design.order();
+        let Some(imp) = self.scn.options.implementation.as_ref() else {
+            return Err(PyValueError::new_err(format!(
+                "{}: no [implementation] table: a board needs implementation.sample_time",
+                self.file
+            )));
+        };
+        if xm.len() != n || registers.len() != n + 3 {
+            return Err(PyValueError::new_err(format!(
+                "x needs {n} entries and the registers {} (got {} and {})",
+                n + 3,
+                xm.len(),
+                registers.len()
+            )));
+        }
+        let design = self.board_design.get_or_init(|| {
+            self.scn
+                .design
+                .with_evaluator(ftafc::design::Evaluator::Engine)
+        });
+        let mut board = ftafc::board::Board::new(design, &self.scn.reference, imp, self.scn.state0);
+        let mut st = *board.state();
+        st.theta[..n].copy_from_slice(&registers[..n]);
+        st.zeta = registers[n];
+        st.last_v = registers[n + 1];
+        st.pending = registers[n + 2];
+        board.set_state(st);
+        Ok(match board.step(t, &xm) {
+            Ok(out) => {
+                let s = board.state();
+                let mut r = s.theta[..n].to_vec();
+                r.extend([s.zeta, s.last_v, s.pending]);
+                (None, out.u, out.u_cmd, out.saturated, out.rate_limited, r)
+            }
+            Err(f) => (Some(f.to_string()), 0.0, 0.0, false, false, registers),
+        })
+    }
+
+    /// The plant's rates `x' = f(t, x, u) + d(t)` (for `ftafc.control.closed_loop`).
+    fn _plant_rates(&self, t: f64, x: Vec<f64>, u: f64) -> PyResult<Vec<f64>> {
+        use ftafc::plant::Plant as _;
+        let n = self.scn.design.order();
+        if x.len() != n {
+            return Err(PyValueError::new_err(format!(
+                "x needs {n} entries (got {})",
+                x.len()
+            )));
+        }
+        let mut dx = vec![0.0; n];
+        self.scn.plant.dynamics(t, &x, u, &mut dx);
+        Ok(dx)
     }
 
     /// The controller at one point, as `ftafc eval` prints it (a dict).
@@ -664,6 +1052,21 @@ impl SimulationResult {
         )
     }
 
+    /// The scenario that was run.
+    #[getter]
+    fn scenario(&self, py: Python<'_>) -> Py<ScenarioPy> {
+        self.scenario.clone_ref(py)
+    }
+
+    /// The run as python-control's `TimeResponseData` (`ftafc.control.to_control`; needs the
+    /// `control` package).
+    fn to_control<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        slf.py()
+            .import("ftafc.control")?
+            .getattr("to_control")?
+            .call1((slf,))
+    }
+
     /// The table as a pandas `DataFrame`, one column per `trajectory.csv` column (needs pandas).
     fn to_pandas<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let pd = py.import("pandas").map_err(|_| {
@@ -676,11 +1079,17 @@ impl SimulationResult {
     }
 }
 
-/// Loads a scenario file.
+/// Loads a scenario file (`plant`, `jacobian` as in `Scenario.from_toml`).
 #[pyfunction]
-fn load(py: Python<'_>, path: std::path::PathBuf) -> PyResult<ScenarioPy> {
+#[pyo3(signature = (path, plant = None, jacobian = None))]
+fn load(
+    py: Python<'_>,
+    path: std::path::PathBuf,
+    plant: Option<Py<PyAny>>,
+    jacobian: Option<Py<PyAny>>,
+) -> PyResult<ScenarioPy> {
     let text = read_text(py, &path)?;
-    ScenarioPy::new(py, text, path.display().to_string())
+    ScenarioPy::from_toml(py, text, path.display().to_string(), plant, jacobian)
 }
 
 /// Reads an input file as the command line does: a regular file of at most

@@ -138,7 +138,8 @@ pub fn subdir(root: &Path, name: &str) -> Result<PathBuf> {
     match std::fs::create_dir(&d) {
         Ok(()) => Ok(d),
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => check(
-            std::fs::symlink_metadata(&d).with_context(|| format!("cannot read {}", d.display()))?,
+            std::fs::symlink_metadata(&d)
+                .with_context(|| format!("cannot read {}", d.display()))?,
         ),
         Err(e) => Err(e).with_context(|| format!("cannot create {}", d.display())),
     }

@@ -61,7 +61,7 @@ pub struct BoardState {
 /// values (the nested path agrees only to rounding, which a sensitive loop amplifies).
 #[derive(Clone, Debug)]
 pub struct Board<'a, R: Reference> {
-    design: Design,
+    design: std::borrow::Cow<'a, Design>,
     reference: &'a R,
     imp: &'a Implementation,
     initial: ControllerState,
@@ -76,9 +76,11 @@ impl<'a, R: Reference> Board<'a, R> {
         imp: &'a Implementation,
         initial: ControllerState,
     ) -> Self {
+        // Borrowed when the design already names its evaluator (its recorded tape is then
+        // shared with every board built from it), a copy for the engine otherwise.
         let design = match design.evaluator() {
-            Evaluator::Auto => design.with_evaluator(Evaluator::Engine),
-            _ => design.clone(),
+            Evaluator::Auto => std::borrow::Cow::Owned(design.with_evaluator(Evaluator::Engine)),
+            _ => std::borrow::Cow::Borrowed(design),
         };
         Board {
             design,
@@ -109,6 +111,13 @@ impl<'a, R: Reference> Board<'a, R> {
     /// The registers now (before the next sample).
     pub fn state(&self) -> &BoardState {
         &self.state
+    }
+
+    /// Puts the board in `state` (registers saved from an earlier [`Board::state`]), so that a
+    /// caller holding the state itself (a discrete-time system of another tool) steps the same
+    /// board.
+    pub fn set_state(&mut self, state: BoardState) {
+        self.state = state;
     }
 
     /// The design.

@@ -17,10 +17,12 @@ use std::fmt::Write;
 /// `t` resolves.
 pub const STEP_SIZE_UNDERFLOW: i32 = 6;
 
-/// The plant's rates `dx = f(t, x, u) + d(t)` as C statements (in `double`).
-fn plant_c(plant: &PlantModel) -> String {
+/// The plant's rates `dx = f(t, x, u) + d(t)` as C statements (in `double`); `None` for a plant
+/// given as a function, whose rates ftafc cannot write in C.
+fn plant_c(plant: &PlantModel) -> Option<String> {
     let l = |v: f64| literal(v, false);
-    match plant {
+    Some(match plant {
+        PlantModel::External(_) => return None,
         PlantModel::PaperExample1(_) => "    dx[0] = x[0] * 0.1 + x[1];\n    \
              dx[1] = x[0] * x[1] * 0.1 - x[0] * 0.2 + (x[0] * x[0] + 1.0) * u;\n    \
              dx[0] += 0.5 * cos(t);\n    dx[1] += 0.5 * cos(10.0 * t);\n"
@@ -55,7 +57,7 @@ fn plant_c(plant: &PlantModel) -> String {
             }
             s
         }
-    }
+    })
 }
 
 const DOPRI: &str = include_str!("dopri.c");
@@ -137,7 +139,10 @@ pub fn closed_loop(s: &Scenario, o: &Options) -> Result<CFiles, ExportError> {
         x0.join(", "),
         kc.join(", ")
     );
-    let rates = plant_c(&s.plant);
+    let rates = plant_c(&s.plant).ok_or_else(|| ExportError {
+        key: "plant".into(),
+        message: "a plant given as a function has no C form: the closed loop is exported for built-in and expression plants only (export the controller alone)".into(),
+    })?;
     let _ = writeln!(
         c,
         "#define FT_REAL double\n{}\n{}",

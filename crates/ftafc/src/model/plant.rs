@@ -286,7 +286,142 @@ impl Plant for ExprPlant {
     }
 }
 
-/// Any plant a scenario can name: a built-in one or an expression plant.
+/// The rates of a plant computed outside the library (a Python function, say), in `f64` only:
+/// `x' = F(t, x, u)` with the disturbance included, and its first derivatives.
+pub trait PlantRates: Send + Sync {
+    /// Writes `F(t, x, u)` into `dx`; `false` when it cannot be computed (the loop then stops
+    /// on a non-finite rate).
+    fn rates(&self, t: f64, x: &[f64], u: f64, dx: &mut [f64]) -> bool;
+    /// Writes `dF/dx` (row-major, `n x n`) into `jx` and `dF/du` into `ju`; `false` when they
+    /// cannot be computed. The default takes central differences of [`PlantRates::rates`] with
+    /// the step `h_j = eps^(1/3) max(1, |x_j|)` (`eps^(1/3) max(1, |u|)` for `u`): for a smooth
+    /// plant their error is about `1e-10` of the derivative's scale (truncation `h^2 |F'''| / 6`
+    /// against rounding `eps |F| / h`), at `2 (n + 1)` evaluations.
+    fn jacobian(&self, t: f64, x: &[f64], u: f64, jx: &mut [f64], ju: &mut [f64]) -> bool {
+        central_differences(self, t, x, u, jx, ju)
+    }
+}
+
+/// The default Jacobian of [`PlantRates::jacobian`].
+pub fn central_differences<R: PlantRates + ?Sized>(
+    r: &R,
+    t: f64,
+    x: &[f64],
+    u: f64,
+    jx: &mut [f64],
+    ju: &mut [f64],
+) -> bool {
+    const MAXN: usize = crate::scalar::MAX_ORDER;
+    let n = x.len();
+    let cbrt_eps = f64::EPSILON.cbrt();
+    let (mut hi, mut lo) = ([0.0; MAXN], [0.0; MAXN]);
+    let mut xs = [0.0; MAXN];
+    for j in 0..=n {
+        let v = if j < n { x[j] } else { u };
+        let h = cbrt_eps * v.abs().max(1.0);
+        // The step as the floating-point numbers represent it.
+        let (vp, vm) = (v + h, v - h);
+        xs[..n].copy_from_slice(x);
+        let ok = if j < n {
+            xs[j] = vp;
+            let a = r.rates(t, &xs[..n], u, &mut hi[..n]);
+            xs[j] = vm;
+            a && r.rates(t, &xs[..n], u, &mut lo[..n])
+        } else {
+            r.rates(t, x, vp, &mut hi[..n]) && r.rates(t, x, vm, &mut lo[..n])
+        };
+        if !ok {
+            return false;
+        }
+        for i in 0..n {
+            let d = (hi[i] - lo[i]) / (vp - vm);
+            if j < n {
+                jx[i * n + j] = d;
+            } else {
+                ju[i] = d;
+            }
+        }
+    }
+    true
+}
+
+/// A plant whose rates come from outside the library ([`PlantRates`]): `plant = callable` in
+/// Python. The closed loop needs the rates and their first derivatives (the Jacobian of the
+/// error-coordinate loop, Assumption 1's `df_n/du`); a dual number of the first order is
+/// formed from [`PlantRates::jacobian`] by the chain rule, exactly to that Jacobian's accuracy.
+/// Higher derivatives are not available: an evaluation that asks for them gets NaN, which
+/// stops a run or fails a check rather than returning a wrong value.
+#[derive(Clone)]
+pub struct ExternalPlant {
+    n: usize,
+    rates: std::sync::Arc<dyn PlantRates>,
+}
+
+impl ExternalPlant {
+    /// An order-`n` plant with the rates `rates`.
+    pub fn new(n: usize, rates: std::sync::Arc<dyn PlantRates>) -> ExternalPlant {
+        ExternalPlant { n, rates }
+    }
+}
+
+impl std::fmt::Debug for ExternalPlant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ExternalPlant(n = {})", self.n)
+    }
+}
+
+impl Plant for ExternalPlant {
+    fn order(&self) -> usize {
+        self.n
+    }
+    fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
+        const MAXN: usize = crate::scalar::MAX_ORDER;
+        let n = self.n;
+        let mut xr = [0.0; MAXN];
+        for i in 0..n {
+            xr[i] = x[i].re();
+        }
+        let ur = u.re();
+        let mut f0 = [0.0; MAXN];
+        let nan = |dx: &mut [D]| dx[..n].iter_mut().for_each(|v| *v = D::from(f64::NAN));
+        if !self.rates.rates(t, &xr[..n], ur, &mut f0[..n]) {
+            return nan(dx);
+        }
+        if D::NDERIV == 0 {
+            for i in 0..n {
+                dx[i] = D::from(f0[i]);
+            }
+            return;
+        }
+        let (mut jx, mut ju) = ([0.0; MAXN * MAXN], [0.0; MAXN]);
+        if D::NDERIV > 1
+            || !self
+                .rates
+                .jacobian(t, &xr[..n], ur, &mut jx[..n * n], &mut ju[..n])
+        {
+            return nan(dx);
+        }
+        // First order: F(x + dx) = F(x) + J dx, carried by the duals' derivative parts.
+        let du = u - D::from(ur);
+        for i in 0..n {
+            let mut v = D::from(f0[i]) + du * ju[i];
+            for j in 0..n {
+                v += (x[j] - D::from(xr[j])) * jx[i * n + j];
+            }
+            dx[i] = v;
+        }
+    }
+    fn disturbance(&self, _t: f64, d: &mut [f64]) {
+        // Included in the rates.
+        d[..self.n].iter_mut().for_each(|v| *v = 0.0);
+    }
+    fn name(&self) -> &str {
+        "external"
+    }
+}
+
+/// Any plant a scenario can name: a built-in one, an expression plant, or one given by the
+/// caller.
 #[derive(Clone, Debug)]
 pub enum PlantModel {
     /// `builtin = "paper-example-1"`.
@@ -295,6 +430,8 @@ pub enum PlantModel {
     PaperExample2(InvertedPendulum),
     /// `f = [...]`.
     Expression(ExprPlant),
+    /// Rates from outside the library ([`crate::scenario::parse_with_plant`]).
+    External(ExternalPlant),
 }
 
 impl PlantModel {
@@ -317,6 +454,7 @@ impl Plant for PlantModel {
             PlantModel::PaperExample1(p) => p.order(),
             PlantModel::PaperExample2(p) => p.order(),
             PlantModel::Expression(p) => p.order(),
+            PlantModel::External(p) => p.order(),
         }
     }
     fn f<D: Scalar>(&self, t: f64, x: &[D], u: D, dx: &mut [D]) {
@@ -324,6 +462,7 @@ impl Plant for PlantModel {
             PlantModel::PaperExample1(p) => p.f(t, x, u, dx),
             PlantModel::PaperExample2(p) => p.f(t, x, u, dx),
             PlantModel::Expression(p) => p.f(t, x, u, dx),
+            PlantModel::External(p) => p.f(t, x, u, dx),
         }
     }
     fn disturbance(&self, t: f64, d: &mut [f64]) {
@@ -331,6 +470,7 @@ impl Plant for PlantModel {
             PlantModel::PaperExample1(p) => p.disturbance(t, d),
             PlantModel::PaperExample2(p) => p.disturbance(t, d),
             PlantModel::Expression(p) => p.disturbance(t, d),
+            PlantModel::External(p) => p.disturbance(t, d),
         }
     }
     fn name(&self) -> &str {
@@ -338,6 +478,7 @@ impl Plant for PlantModel {
             PlantModel::PaperExample1(p) => p.name(),
             PlantModel::PaperExample2(p) => p.name(),
             PlantModel::Expression(p) => p.name(),
+            PlantModel::External(p) => p.name(),
         }
     }
 }

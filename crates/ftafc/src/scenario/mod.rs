@@ -20,11 +20,11 @@ pub mod tune;
 pub use feasibility::feasibility_setup;
 use locate::key_at;
 pub use locate::{KeyError, line_col, locate_key, place};
-pub use parse::parse;
+pub use parse::{parse, parse_with_plant};
 pub use rules::{
     ASSUMPTION_SAMPLES, CheckLine, DEFAULT_FEASIBILITY_MARGIN, DEFAULT_U_RANGE,
-    FAILED_CHECK_POINTS, Status, assumption_checks, check, conditioning_checks, failed_checks,
-    rules,
+    FAILED_CHECK_POINTS, Status, assumption_checks, check, check_parsed, conditioning_checks,
+    failed_checks, rules,
 };
 pub use schema::FeasibilityConfig;
 use schema::*;
@@ -113,6 +113,8 @@ pub enum PlantSource {
         /// `disturbance` (empty = none).
         disturbance: Vec<String>,
     },
+    /// A function given by the caller ([`parse_with_plant`]).
+    External,
 }
 
 /// A scenario after the first phase: typed, lengths checked, expressions parsed, but the

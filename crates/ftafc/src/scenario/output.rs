@@ -126,6 +126,7 @@ pub fn parameters(s: &Scenario) -> Value {
     let p = d.performance();
     let plant = match &s.plant_source {
         PlantSource::Builtin(b) => json!({ "builtin": b }),
+        PlantSource::External => json!({ "function": true }),
         PlantSource::Expressions { f, disturbance } => json!({
             "f": f,
             "disturbance": disturbance,

@@ -6,6 +6,8 @@ use super::*;
 struct Ctx<'a> {
     file: &'a str,
     text: &'a str,
+    /// The plant the caller gives instead of `plant.builtin` / `plant.f`.
+    external: Option<&'a crate::model::plant::ExternalPlant>,
 }
 
 impl Ctx<'_> {
@@ -157,7 +159,30 @@ impl Ctx<'_> {
 
 /// Phase one: reads `text` (named `file` in messages) into typed values.
 pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
-    let cx = Ctx { file, text };
+    parse_in(Ctx {
+        file,
+        text,
+        external: None,
+    })
+}
+
+/// [`parse`] of a scenario whose plant the caller gives (`plant`, rates computed outside the
+/// library): its `[plant]` table then holds `initial_state` (and names, units) but neither
+/// `builtin` nor `f`, and the scenario's checks and runs use `plant`.
+pub fn parse_with_plant(
+    text: &str,
+    file: &str,
+    plant: &crate::model::plant::ExternalPlant,
+) -> Result<Parsed, ScenarioError> {
+    parse_in(Ctx {
+        file,
+        text,
+        external: Some(plant),
+    })
+}
+
+fn parse_in(cx: Ctx<'_>) -> Result<Parsed, ScenarioError> {
+    let (text, file) = (cx.text, cx.file);
     let raw: Raw = toml::from_str(text).map_err(|e| {
         let span = e.span().unwrap_or(0..0);
         let mut key = key_at(text, span.start);
@@ -296,6 +321,39 @@ fn plant(
             out
         }
     };
+    if let Some(p) = cx.external {
+        if let Some(k) = [
+            (
+                "plant.builtin",
+                plant_raw.builtin.as_ref().map(|b| b.span()),
+            ),
+            ("plant.f", plant_raw.f.as_ref().map(|f| f.span())),
+        ]
+        .into_iter()
+        .find_map(|(k, s)| s.map(|s| (k, s)))
+        {
+            return Err(cx.err(
+                k.0,
+                &k.1,
+                "the plant is given as a function: remove plant.builtin and plant.f (or do not pass a plant)",
+            ));
+        }
+        if let Some(d) = &plant_raw.disturbance {
+            return Err(cx.err(
+                "plant.disturbance",
+                &d.span(),
+                "the plant is given as a function: its rates include the disturbance",
+            ));
+        }
+        let n = p.order();
+        return Ok((
+            constants,
+            PlantModel::External(p.clone()),
+            PlantSource::External,
+            n,
+            "plant.initial_state".to_string(),
+        ));
+    }
     let (plant, plant_source, n, from) = match (&plant_raw.builtin, &plant_raw.f) {
         (Some(_), Some(f)) => {
             return Err(cx.err(

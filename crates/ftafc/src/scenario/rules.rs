@@ -852,7 +852,12 @@ pub fn conditioning_checks(
 /// assumption checks, then (when no rule fails) the conditioning checks. A line without a
 /// place of its own is placed at its key. `Err` when the text does not parse.
 pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {
-    let parsed = parse(text, file)?;
+    Ok(check_parsed(text, parse(text, file)?))
+}
+
+/// [`check`] of the scenario `parsed` read from `text` (a scenario with a plant of the caller's,
+/// [`super::parse_with_plant`]).
+pub fn check_parsed(text: &str, parsed: Parsed) -> Vec<CheckLine> {
     let mut lines = rules(&parsed);
     lines.extend(assumption_checks(&parsed));
     // The rules have run: build the scenario without running them again.
@@ -864,7 +869,7 @@ pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {
     for l in &mut lines {
         place(text, l);
     }
-    Ok(lines)
+    lines
 }
 
 /// How fast the Nussbaum argument leaves `zeta0`: at the initial rate `zeta'(0)`, the time to
