@@ -482,3 +482,70 @@ impl Plant for PlantModel {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use num_dual::{Dual2_64, DualSVec64};
+
+    /// Example 1's rates in `f64`, as a caller outside the library would give them.
+    struct Rates;
+
+    impl PlantRates for Rates {
+        fn rates(&self, t: f64, x: &[f64], u: f64, dx: &mut [f64]) -> bool {
+            PaperExample1.dynamics(t, x, u, dx);
+            true
+        }
+    }
+
+    #[test]
+    fn an_external_plant_carries_first_derivatives_and_refuses_second_ones() {
+        let ext = ExternalPlant::new(2, std::sync::Arc::new(Rates));
+        let (t, x, u) = (0.3, [1.2, -0.7], 2.5);
+        // Values: exactly the built-in plant's.
+        let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+        ext.dynamics(t, &x, u, &mut a);
+        PaperExample1.dynamics(t, &x, u, &mut b);
+        assert_eq!(a, b);
+        // A gradient in (x1, x2, u): central differences against the built-in plant's duals,
+        // entry by entry, to 1e-9 of the entry's scale.
+        let seed = |i: usize, v: f64| {
+            let mut e = nalgebra::SVector::<f64, 3>::zeros();
+            e[i] = 1.0;
+            DualSVec64::<3>::new(v, num_dual::Derivative::some(e))
+        };
+        let xd = [seed(0, x[0]), seed(1, x[1])];
+        let ud = seed(2, u);
+        let (mut da, mut db) = (
+            [DualSVec64::<3>::from(0.0); 2],
+            [DualSVec64::<3>::from(0.0); 2],
+        );
+        ext.dynamics(t, &xd, ud, &mut da);
+        PaperExample1.dynamics(t, &xd, ud, &mut db);
+        for i in 0..2 {
+            assert_eq!(da[i].re, db[i].re);
+            let (ga, gb) = (
+                da[i]
+                    .eps
+                    .unwrap_generic(nalgebra::Const::<3>, nalgebra::Const::<1>),
+                db[i]
+                    .eps
+                    .unwrap_generic(nalgebra::Const::<3>, nalgebra::Const::<1>),
+            );
+            for j in 0..3 {
+                assert!(
+                    (ga[j] - gb[j]).abs() <= 1e-9 * gb[j].abs().max(1.0),
+                    "df{}/d{j}: {} against {}",
+                    i + 1,
+                    ga[j],
+                    gb[j]
+                );
+            }
+        }
+        // Second derivatives are not there: NaN, not a silent zero.
+        let x2 = [Dual2_64::from_re(x[0]).derivative(), Dual2_64::from(x[1])];
+        let mut d2 = [Dual2_64::from(0.0); 2];
+        ext.dynamics(t, &x2, Dual2_64::from(u), &mut d2);
+        assert!(d2.iter().all(|v| v.re.is_nan()));
+    }
+}
