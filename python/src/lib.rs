@@ -865,7 +865,7 @@ impl SimulationResult {
         summary: OnceLock<serde_json::Value>,
     ) -> PyResult<SimulationResult> {
         let cols = columns.len();
-        if cols == 0 || values.len() % cols != 0 {
+        if cols == 0 || !values.len().is_multiple_of(cols) {
             return Err(PyValueError::new_err(format!(
                 "a table of {} values does not have {cols} columns",
                 values.len()
