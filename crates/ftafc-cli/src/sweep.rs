@@ -318,7 +318,11 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let status_col = keys.len();
     for i in &mine {
         let row = &rows[i];
-        let status = row.split(',').nth(status_col).unwrap_or("").to_string();
+        // A field of the row may hold a comma inside its quotes (a reference `max(t, 0)`).
+        let status = crate::sweep_figures::split_csv(row)
+            .into_iter()
+            .nth(status_col)
+            .unwrap_or_default();
         *counts.entry(status).or_default() += 1;
         csv.push_str(&format!("{i},{row}\n"));
     }
@@ -476,14 +480,21 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     let _lock = report::prepare_out(out, None, &[])?;
     let header = header.unwrap_or_default();
     let mut csv = header.clone() + "\n";
-    let status_col = header.split(',').position(|c| c == "status");
+    let status_col = crate::sweep_figures::split_csv(&header)
+        .iter()
+        .position(|c| c == "status");
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for r in rows.values() {
         csv.push_str(r);
         csv.push('\n');
         if let Some(c) = status_col {
             *counts
-                .entry(r.split(',').nth(c).unwrap_or("").to_string())
+                .entry(
+                    crate::sweep_figures::split_csv(r)
+                        .into_iter()
+                        .nth(c)
+                        .unwrap_or_default(),
+                )
                 .or_default() += 1;
         }
     }

@@ -15,7 +15,7 @@ pub struct Table {
 }
 
 /// Splits one CSV line, with `"..."` fields and `""` inside them.
-fn split_csv(line: &str) -> Vec<String> {
+pub fn split_csv(line: &str) -> Vec<String> {
     let mut out = Vec::new();
     let mut cur = String::new();
     let mut quoted = false;

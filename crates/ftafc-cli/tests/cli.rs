@@ -3045,3 +3045,36 @@ fn no_command_writes_through_a_planted_symlink() {
     }
     assert!(planted > 40, "{planted} links planted");
 }
+
+/// A grid value with a comma inside its quotes (a reference `2*cos(t) + min(t, 0)`) moves no
+/// column: the counts of `sweep.json`, the console and `sweep merge` read the status where it
+/// is.
+#[test]
+fn a_comma_in_a_swept_value_moves_no_column() {
+    let dir = tmp("comma");
+    let sweep = sweep_files(
+        &dir,
+        "[grid]\n\"reference.y\" = [\"2*cos(t)\", \"2*cos(t) + min(t, 0)\"]\n",
+    );
+    let o = sweep_cli(&sweep, &dir.join("o"), &[]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}");
+    assert!(out.contains("): 2 completed; wrote"), "{out}");
+    let doc = json_file(&dir.join("o/sweep.json"));
+    assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+    for (s, k) in [("s1", "1/2"), ("s2", "2/2")] {
+        let o = sweep_cli(&sweep, &dir.join(s), &["--shard", k]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let m = bin()
+        .args(["sweep", "merge"])
+        .arg(dir.join("s1"))
+        .arg(dir.join("s2"))
+        .arg("--out")
+        .arg(dir.join("m"))
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let doc = json_file(&dir.join("m/sweep.json"));
+    assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+}
