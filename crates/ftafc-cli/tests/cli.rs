@@ -1333,8 +1333,9 @@ fn figures_fix_what_a_reviewer_sent_back() {
                             })
                     })
                     .collect();
-                let dashed =
-                    t.starts_with("±") || t.starts_with("T0") || t == "y_d" || t == "mu(t)";
+                let dashed = t.starts_with("±") || t == "y_d" || t == "mu(t)";
+                // T0 is a time, not a bound: dotted, so its swatch is none of theirs.
+                let dotted = t.starts_with("T0");
                 let solid = [
                     "z1",
                     "|z1|",
@@ -1349,6 +1350,8 @@ fn figures_fix_what_a_reviewer_sent_back() {
                 .contains(&t.as_str());
                 if dashed {
                     assert_eq!(swatch.len(), 3, "{name}: legend '{t}' should be dashed");
+                } else if dotted {
+                    assert_eq!(swatch.len(), 5, "{name}: legend '{t}' should be dotted");
                 } else if solid {
                     assert_eq!(swatch.len(), 1, "{name}: legend '{t}' should be solid");
                 }
@@ -1862,6 +1865,26 @@ fn run_calls_a_saturated_relay_a_relay() {
     assert!(s["saturated_fraction"].as_f64().unwrap() > 0.5);
     assert!(s["max_abs_u_cmd"].as_f64().unwrap() > 1e3);
     assert_eq!(s["max_abs_u"], 20.0);
+    // The input panel is scaled to the applied input and its limits (+-20), not to a command
+    // of thousands: the command is clipped at the axis and reported off scale.
+    let svg =
+        std::fs::read_to_string(dir.join("out/figures/virtual_control_and_input.svg")).unwrap();
+    let texts = svg_texts(&svg);
+    let widest = texts
+        .iter()
+        .filter(|t| t.0 < LEGEND_X && is_number(&t.3))
+        .map(|t| t.3.parse::<f64>().unwrap().abs())
+        .fold(0.0, f64::max);
+    assert!(widest <= 4.0 * 20.0 * 1.2, "a tick at {widest}");
+    let notes: String = texts
+        .iter()
+        .map(|t| t.3.as_str())
+        .collect::<Vec<_>>()
+        .join(" ");
+    assert!(
+        notes.contains("off scale") && notes.contains("u_cmd"),
+        "{notes}"
+    );
 }
 
 #[test]
@@ -3077,4 +3100,105 @@ fn a_comma_in_a_swept_value_moves_no_column() {
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     let doc = json_file(&dir.join("m/sweep.json"));
     assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+}
+
+/// The legend swatch drawn beside the legend text that starts with `label`: the polylines in
+/// the legend column left of the text and level with it, as (segments, length of the first).
+fn swatch(svg: &str, label: &str) -> Vec<(usize, i64)> {
+    let lines = svg_polylines(svg);
+    svg_texts(svg)
+        .iter()
+        .filter(|t| t.0 > LEGEND_X && t.3.starts_with(label))
+        .map(|(tx, ty, _, _)| {
+            let segs: Vec<&Vec<(f64, f64)>> = lines
+                .iter()
+                .filter(|l| {
+                    l.iter()
+                        .all(|&(x, y)| x >= LEGEND_X && x < *tx && y >= ty - 4.0 && y <= ty + 16.0)
+                })
+                .collect();
+            let first = segs.first().map_or(0.0, |l| {
+                let (a, b) = (l[0], l[l.len() - 1]);
+                ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt()
+            });
+            (segs.len(), first.round() as i64)
+        })
+        .collect()
+}
+
+/// `T0` and the bounds (`±mu(t)`, `±k_c2`, the actuator's limits) have swatches that differ:
+/// a reader tells the vertical line at `T0` from a bound by the legend alone.
+#[test]
+fn the_t0_swatch_is_not_a_bound_s() {
+    let dir = tmp("swatch");
+    let file = variant(&dir, "short.toml", "t_end = 20.0", "t_end = 4.0");
+    assert!(run_cli(&file, dir.join("o")).status.success());
+    let mut compared = 0;
+    for fig in ["tracking_error", "states", "virtual_control_and_input"] {
+        let svg = std::fs::read_to_string(dir.join(format!("o/figures/{fig}.svg"))).unwrap();
+        let t0 = swatch(&svg, "T0");
+        assert!(
+            !t0.is_empty() && t0.iter().all(|s| s.0 > 0),
+            "{fig}: {t0:?}"
+        );
+        for b in swatch(&svg, "±") {
+            assert!(b.0 > 0, "{fig}: a bound without a swatch");
+            assert!(
+                t0.iter().all(|s| *s != b),
+                "{fig}: T0 {t0:?} and a bound {b:?}"
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 3, "{compared} bounds compared");
+}
+
+/// No annotation on a plot covers another, and none runs into the legend column: the two
+/// off-scale values of Example 1's adaptive parameters were written at the same place, and an
+/// extreme near the right edge ran under the legend.
+#[test]
+fn off_scale_annotations_do_not_overlap() {
+    let dir = tmp("annotations");
+    let relay = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 3.0");
+    std::fs::write(dir.join("relay.toml"), relay).unwrap();
+    let mut seen = 0;
+    for (name, file) in [
+        ("ex1", root().join("examples/paper-example-1.toml")),
+        ("ex2", root().join("examples/paper-example-2.toml")),
+        ("relay", dir.join("relay.toml")),
+    ] {
+        let out = dir.join(name);
+        assert!(run_cli(&file, &out).status.success(), "{name}");
+        for e in std::fs::read_dir(out.join("figures")).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_none_or(|x| x != "svg") {
+                continue;
+            }
+            let svg = std::fs::read_to_string(&p).unwrap();
+            // Annotations on the plot: "<value> at t = <t> s", 9.7 px text (0.6 em a char).
+            let boxes: Vec<[f64; 4]> = svg_texts(&svg)
+                .into_iter()
+                .filter(|t| t.0 < LEGEND_X && t.3.contains(" at t = "))
+                .map(|t| {
+                    let w = t.3.chars().count() as f64 * 0.6 * 9.68;
+                    [t.0, t.1, t.0 + w, t.1 + 11.0]
+                })
+                .collect();
+            for (i, a) in boxes.iter().enumerate() {
+                seen += 1;
+                assert!(
+                    a[2] <= LEGEND_X + 2.0,
+                    "{}: {a:?} runs into the legend",
+                    p.display()
+                );
+                for b in &boxes[..i] {
+                    let overlap = a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+                    assert!(!overlap, "{}: {a:?} over {b:?}", p.display());
+                }
+            }
+        }
+    }
+    assert!(seen >= 4, "{seen} annotations");
 }

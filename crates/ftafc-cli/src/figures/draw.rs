@@ -41,7 +41,10 @@ pub const STOP: RGBColor = RGBColor(200, 30, 30);
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Style {
     Solid,
+    /// Bounds: the funnel, the constraints, the actuator's limits.
     Dashed,
+    /// The time `T0`, so that its swatch differs from every bound's.
+    Dotted,
 }
 
 /// One curve.
@@ -55,7 +58,15 @@ pub struct Series {
     /// A bound (funnel, constraint, limit): it widens the axis only when it is near the data,
     /// and is never reported as off scale.
     pub bound: bool,
+    /// Context for the other curves (the controller's command beside the applied input): it
+    /// fits the axis only while it stays within [`CONTEXT_RANGE`] times the others' extent,
+    /// else it is clipped at the axis and reported off scale, so that a command of 1e9 does not
+    /// flatten the applied input of a few units.
+    pub context: bool,
 }
+
+/// How far beyond the other curves' extent a context curve may widen the axis.
+pub const CONTEXT_RANGE: f64 = 4.0;
 
 /// One panel (subplot) of a figure.
 #[derive(Clone, Debug)]
@@ -312,10 +323,10 @@ fn y_range(fig: &Figure, panel: &Panel) -> (f64, f64, Option<f64>) {
         let (a, b) = log_range(panel);
         return (a, b, None);
     }
-    let data: Vec<(f64, f64)> = panel
+    let mut data: Vec<(f64, f64)> = panel
         .series
         .iter()
-        .filter(|s| !s.bound)
+        .filter(|s| !s.bound && !s.context)
         .flat_map(|s| s.points.iter().copied())
         .collect();
     let bounds: Vec<f64> = panel
@@ -324,6 +335,23 @@ fn y_range(fig: &Figure, panel: &Panel) -> (f64, f64, Option<f64>) {
         .filter(|s| s.bound)
         .flat_map(|s| s.points.iter().map(|p| p.1))
         .collect();
+    let extent = data
+        .iter()
+        .map(|p| p.1)
+        .chain(bounds.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    for c in panel.series.iter().filter(|s| s.context) {
+        let reach = c
+            .points
+            .iter()
+            .map(|p| p.1)
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        if reach <= CONTEXT_RANGE * extent {
+            data.extend(c.points.iter().copied());
+        }
+    }
     let r = axis::limits_with_bounds(&data, &bounds, time_span(fig), panel.robust);
     (r.lo, r.hi, r.fitted_from)
 }
@@ -390,12 +418,22 @@ where
                             m.color.stroke_width(1),
                         ))?;
                     }
+                    Style::Dotted => {
+                        chart.draw_series(DashedLineSeries::new(
+                            pts,
+                            2,
+                            4,
+                            m.color.stroke_width(2),
+                        ))?;
+                    }
                     Style::Solid => {
                         chart.draw_series(LineSeries::new(pts, m.color.stroke_width(2)))?;
                     }
                 }
             }
             let mut notes: Vec<String> = Vec::new();
+            // The annotations already written on the panel (pixel boxes), so no two overlap.
+            let mut placed: Vec<[i32; 4]> = Vec::new();
             for s in &panel.series {
                 let pts: Vec<(f64, f64)> = if panel.log_y {
                     s.points
@@ -409,6 +447,14 @@ where
                 let width = if s.style == Style::Dashed { 1 } else { 2 };
                 for seg in segs {
                     match s.style {
+                        Style::Dotted => {
+                            chart.draw_series(DashedLineSeries::new(
+                                seg,
+                                2,
+                                4,
+                                s.color.stroke_width(width),
+                            ))?;
+                        }
                         Style::Dashed => {
                             chart.draw_series(DashedLineSeries::new(
                                 seg,
@@ -423,7 +469,7 @@ where
                     }
                 }
                 if !panel.log_y && !s.bound {
-                    off_scale(&mut chart, s, &exc, &mut notes)?;
+                    off_scale(&mut chart, s, &exc, &mut notes, &mut placed)?;
                 }
             }
             if let Some(from) = fitted_from
@@ -460,6 +506,53 @@ where
     Ok(())
 }
 
+/// Width and height (pixels) of an annotation of `chars` characters at the annotations' size
+/// (DejaVu Sans at 12 units: 9.7 px, about 0.6 em per character), with a margin.
+fn annotation_box(chars: usize) -> (i32, i32) {
+    ((chars as f64 * 5.9).ceil() as i32 + 4, 14)
+}
+
+/// Where the annotation `label` of an excursion leaving the axis at `exit` goes, as an offset
+/// from `exit`: beside the exit (right of it, or left where the plot ends first), just inside
+/// the axis, moved down (up, below the axis) past the annotations already `placed` on the
+/// panel so that no two overlap, and kept inside the plotting area. The box it takes is added
+/// to `placed`.
+fn annotation_place<DB: DrawingBackend, CT>(
+    chart: &ChartContext<'_, DB, CT>,
+    exit: (f64, f64),
+    above: bool,
+    label: &str,
+    placed: &mut Vec<[i32; 4]>,
+) -> (i32, i32)
+where
+    CT: plotters::coord::CoordTranslate<From = (f64, f64)>,
+{
+    let (ex, ey) = chart.as_coord_spec().translate(&exit);
+    let (xr, yr) = chart.plotting_area().get_pixel_range();
+    let (w, h) = annotation_box(label.chars().count());
+    let x = if ex + 9 + w <= xr.end {
+        ex + 9
+    } else {
+        (ex - 9 - w).max(xr.start)
+    };
+    let mut y = if above { ey + 12 } else { ey - 12 - h };
+    let step = if above { h } else { -h };
+    let overlaps = |y: i32| {
+        placed
+            .iter()
+            .any(|b| x < b[2] && b[0] < x + w && y < b[3] && b[1] < y + h)
+    };
+    for _ in 0..40 {
+        if !overlaps(y) {
+            break;
+        }
+        y += step;
+    }
+    let y = y.clamp(yr.start, (yr.end - h).max(yr.start));
+    placed.push([x, y, x + w, y + h]);
+    (x - ex, y - ey)
+}
+
 /// Marks where a curve leaves the axis (a triangle on the edge, pointing the way it goes) and
 /// writes the extreme it reaches beside the largest excursion on each side; the panel's note
 /// gets the same numbers.
@@ -468,6 +561,7 @@ fn off_scale<DB: DrawingBackend, CT>(
     s: &Series,
     exc: &[Excursion],
     notes: &mut Vec<String>,
+    placed: &mut Vec<[i32; 4]>,
 ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>>
 where
     CT: plotters::coord::CoordTranslate<From = (f64, f64)>,
@@ -513,14 +607,11 @@ where
             if above { "up to" } else { "down to" },
             axis::value(worst.extreme.0)
         );
-        let dy = if above { 12 } else { -24 };
+        let label = format!("{v} at t = {} s", axis::value(worst.extreme.0));
+        let (dx, dy) = annotation_place(chart, worst.exit, above, &label, placed);
         chart.draw_series(std::iter::once(
             EmptyElement::at(worst.exit)
-                + Text::new(
-                    format!("{v} at t = {} s", axis::value(worst.extreme.0)),
-                    (9, dy),
-                    (FONT, 12).into_font().color(&STOP),
-                ),
+                + Text::new(label, (dx, dy), (FONT, 12).into_font().color(&STOP)),
         ))?;
         let more = side.len() - 1;
         notes.push(if more > 0 {
@@ -557,6 +648,15 @@ fn draw_legend<DB: DrawingBackend>(
                     area.draw(&PathElement::new(
                         vec![(a, mid), (a + 6, mid)],
                         en.color.stroke_width(1),
+                    ))?;
+                }
+            }
+            Style::Dotted => {
+                for k in 0..5 {
+                    let a = x0 + 6 * k;
+                    area.draw(&PathElement::new(
+                        vec![(a, mid), (a + 2, mid)],
+                        en.color.stroke_width(2),
                     ))?;
                 }
             }

@@ -364,6 +364,7 @@ fn series(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Se
         color: COLORS[color % COLORS.len()],
         style: Style::Solid,
         bound: false,
+        context: false,
     }
 }
 
@@ -375,6 +376,7 @@ fn bound(label: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
         color: BOUND,
         style: Style::Dashed,
         bound: true,
+        context: false,
     }
 }
 
@@ -405,6 +407,9 @@ fn input_series(r: &RunData) -> Vec<Series> {
         let share = r.saturated_fraction.unwrap_or(0.0);
         let mut c = series(format!("{u}_cmd (controller)"), r.steps("u_cmd"), 0);
         c.style = Style::Dashed;
+        // The applied input sets the axis; a command far beyond the actuator's limits is
+        // clipped at it and reported off scale.
+        c.context = true;
         out.push(c);
         let mut first = true;
         for v in [lo, hi].into_iter().flatten() {
@@ -575,13 +580,14 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
     })
 }
 
-/// The markers of a run: `T0` (dashed) and, for a stopped run, where it stopped.
+/// The markers of a run: `T0` (dotted, unlike every bound) and, for a stopped run, where it
+/// stopped.
 fn markers(r: &RunData, label_prefix: &str) -> Vec<Marker> {
     let mut m = vec![Marker {
         t: r.t0,
         label: format!("{label_prefix}T0 = {} s", axis::value(r.t0)),
         color: BOUND,
-        style: Style::Dashed,
+        style: Style::Dotted,
     }];
     if let Some((t, why)) = &r.stop {
         m.push(Marker {
@@ -668,10 +674,10 @@ pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
         let mut marks: Vec<Marker> = Vec::new();
         for r in runs {
             for mut m in markers(r, &format!("{}: ", r.label)) {
-                if m.style == Style::Dashed
+                if m.style == Style::Dotted
                     && let Some(prev) = marks
                         .iter_mut()
-                        .find(|p| p.t == m.t && p.style == Style::Dashed)
+                        .find(|p| p.t == m.t && p.style == Style::Dotted)
                 {
                     // One T0 line for every run that shares it.
                     if !prev.label.starts_with("T0") {
