@@ -1369,21 +1369,46 @@ fn figures_fix_what_a_reviewer_sent_back() {
     let t = svg_texts(&te);
     assert!(t.iter().any(|t| t.3 == "|z1|"), "no |z1| panel");
     assert!(t.iter().any(|t| t.3 == "1e-3"), "no log ticks");
-    // Off-scale notes tell the true extreme, off the axis, with spaces around the numbers.
+    // The transient of zeta (0.8 -> 1.15, no spike) is on the axis: not fitted away.
     let zeta = std::fs::read_to_string(e2.join("figures/nussbaum_argument.svg")).unwrap();
-    let notes: Vec<String> = svg_texts(&zeta)
-        .into_iter()
-        .map(|t| t.3)
-        .filter(|t| t.contains(" at t = "))
-        .collect();
+    let zt = svg_texts(&zeta);
+    assert!(
+        zt.iter()
+            .all(|t| !t.3.contains(" at t = ") && !t.3.contains("axis fitted")),
+        "{zt:?}"
+    );
     let zmin = csv_column(&e2, "zeta")
         .into_iter()
-        .fold((0.0, f64::INFINITY), |a, p| if p.1 < a.1 { p } else { a });
+        .fold(f64::INFINITY, |a, p| a.min(p.1));
+    let lowest_tick = zt
+        .iter()
+        .filter(|t| t.0 < LEGEND_X && t.2 == "end" && is_number(&t.3))
+        .map(|t| t.3.parse::<f64>().unwrap())
+        .fold(f64::INFINITY, f64::min);
     assert!(
-        notes
-            .iter()
-            .any(|n| n.contains(&format!("{} at t = {} s", zmin.1, zmin.0))),
-        "the lowest zeta ({zmin:?}) is not reported: {notes:?}"
+        lowest_tick <= zmin,
+        "the axis starts at {lowest_tick} above zeta = {zmin}"
+    );
+    // The funnel is whole in the tracking-error panel: a tick at or below -mu(0) = -1.05.
+    let lowest = t
+        .iter()
+        .filter(|t| t.0 < LEGEND_X && is_number(&t.3) && !t.3.starts_with("1e"))
+        .map(|t| t.3.parse::<f64>().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        lowest <= -1.0,
+        "the funnel's lower branch is cut at {lowest}"
+    );
+    // Off-scale notes tell the true extreme, off the axis, with spaces around the numbers.
+    let notes: Vec<String> =
+        svg_texts(&std::fs::read_to_string(e1.join("figures/adaptive_parameters.svg")).unwrap())
+            .into_iter()
+            .map(|t| t.3)
+            .filter(|t| t.contains(" at t = "))
+            .collect();
+    assert!(
+        notes.iter().any(|n| n.contains("1.044 at t = 0.005 s")),
+        "{notes:?}"
     );
     assert!(notes.iter().all(|n| !n.contains("e0at")));
     let vc = std::fs::read_to_string(e1.join("figures/virtual_control_and_input.svg")).unwrap();

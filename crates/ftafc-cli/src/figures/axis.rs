@@ -111,7 +111,8 @@ pub struct Range {
 }
 
 /// y-limits that stay readable when a few samples spike (with `robust`): the range of the values after the
-/// first 2 % of the horizon, unless the full range is not much wider; padded by 8 %. Axis
+/// first 2 % of the horizon, unless the full range is not much wider or the early values are
+/// not much larger (four times) than the later ones; padded by 8 %. Axis
 /// ranges stay within [`AXIS_LIMIT`] (ticks of an infinite span never end).
 pub fn limits_of(points: &[(f64, f64)], t_end: f64, robust: bool) -> Range {
     let fin: Vec<(f64, f64)> = points
@@ -139,7 +140,12 @@ pub fn limits_of(points: &[(f64, f64)], t_end: f64, robust: bool) -> Range {
     if robust && late.len() >= 10 {
         let (qlo, qhi) = bounds(late.iter().copied());
         let span = (qhi - qlo).max(1e-300);
-        if hi - lo > 4.0 * span {
+        // Early spikes only: values far beyond the later ones in size (u(0) = -3.2e3 against
+        // tens later), not a transient of the same size as the rest (zeta from 0.8 to 1.15,
+        // a rise to a level), which the axis shows.
+        let late_size = qlo.abs().max(qhi.abs());
+        let size = lo.abs().max(hi.abs());
+        if hi - lo > 4.0 * span && size > 4.0 * late_size {
             let (lo, hi) = pad(qlo, qhi);
             return Range {
                 lo,

@@ -352,7 +352,25 @@ fn y_range(fig: &Figure, panel: &Panel) -> (f64, f64, Option<f64>) {
             data.extend(c.points.iter().copied());
         }
     }
-    let r = axis::limits_with_bounds(&data, &bounds, time_span(fig), panel.robust);
+    let mut r = axis::limits_with_bounds(&data, &bounds, time_span(fig), panel.robust);
+    if !panel.robust {
+        // A panel whose whole course is the point (the tracking error in its funnel, the
+        // states in their constraints) shows a bound it shows at all whole: the lower branch
+        // of the funnel from -mu(0), not cut where the data end. A bound far from the data
+        // (k_c = 1e6) stays off the axis.
+        let (lo, hi) = (r.lo, r.hi);
+        let shown: Vec<f64> = panel
+            .series
+            .iter()
+            .filter(|s| s.bound && s.points.iter().any(|p| p.1 >= lo && p.1 <= hi))
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .filter(|v| v.is_finite() && (*v < lo || *v > hi))
+            .collect();
+        if !shown.is_empty() {
+            data.extend(shown.into_iter().map(|v| (0.0, v)));
+            r = axis::limits_with_bounds(&data, &bounds, time_span(fig), panel.robust);
+        }
+    }
     (r.lo, r.hi, r.fitted_from)
 }
 
