@@ -62,17 +62,20 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((k, n))
 }
 
-/// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run.
+/// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run: the files `ftafc run` writes
+/// for the same scenario (the summary with its conditioning along the run and its actuation
+/// verdict), `wall_time_s` aside.
 fn keep_run(
     dir: &Path,
     index: usize,
     scn: &ftafc::scenario::Scenario,
     t: &ftafc::Trajectory,
+    verdict: Option<&ftafc::actuation::ActuationVerdict>,
     wall: f64,
 ) -> Result<()> {
     let d = report::subdir(&report::subdir(dir, "runs")?, &index.to_string())?;
     report::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
-    let s = ftafc::output::summary(scn, t, wall, serde_json::Map::new());
+    let s = ftafc::output::run_summary(scn, t, wall, verdict);
     report::write_atomic(
         &d.join("summary.json"),
         (serde_json::to_string_pretty(&s)? + "\n").as_bytes(),
@@ -93,7 +96,7 @@ fn run_one(
     let r = ftafc::sweep::run_row(sweep, base_text, base_file, n, index, Some(&**interrupt));
     let wall: f64 = r.fields.last().and_then(|w| w.parse().ok()).unwrap_or(0.0);
     let kept = match (keep, &r.run) {
-        (Some(dir), Some((scn, t))) => keep_run(dir, index, scn, t, wall).err(),
+        (Some(dir), Some((scn, t, v))) => keep_run(dir, index, scn, t, v.as_ref(), wall).err(),
         _ => None,
     };
     (r.fields.join(","), r.status, kept)

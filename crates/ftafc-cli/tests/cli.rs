@@ -3227,3 +3227,49 @@ fn off_scale_annotations_do_not_overlap() {
     }
     assert!(seen >= 4, "{seen} annotations");
 }
+
+/// A kept run of a sweep (`--keep-trajectories`) has the files `ftafc run` writes for the same
+/// scenario: its summary.json with the conditioning along the run and the actuation verdict,
+/// not a shorter one.
+#[test]
+fn a_kept_sweep_run_is_the_single_run() {
+    let dir = tmp("kept");
+    let base = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 0.5");
+    std::fs::write(dir.join("base.toml"), &base).unwrap();
+    let sweep = dir.join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        "base = \"base.toml\"\n[grid]\n\"implementation.noise_seed\" = [3]\n",
+    )
+    .unwrap();
+    let o = sweep_cli(&sweep, &dir.join("s"), &["--keep-trajectories"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let one = ftafc::sweep::apply(
+        &base,
+        &[(
+            "implementation.noise_seed".into(),
+            ftafc::sweep::Value::Int(3),
+        )],
+    )
+    .unwrap();
+    std::fs::write(dir.join("base.toml"), one).unwrap();
+    assert!(
+        run_cli(dir.join("base.toml"), dir.join("r"))
+            .status
+            .success()
+    );
+    let strip = |mut v: Value| {
+        v.as_object_mut().unwrap().remove("wall_time_s");
+        v
+    };
+    let kept = strip(summary(&dir.join("s/runs/0")));
+    let single = strip(summary(&dir.join("r")));
+    assert!(kept.get("max_stiffness").is_some() && kept.get("actuation").is_some());
+    assert_eq!(kept, single);
+    assert_eq!(
+        std::fs::read(dir.join("s/runs/0/trajectory.csv")).unwrap(),
+        std::fs::read(dir.join("r/trajectory.csv")).unwrap()
+    );
+}

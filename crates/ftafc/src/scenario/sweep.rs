@@ -602,10 +602,13 @@ pub struct RunRow {
     pub fields: Vec<String>,
     /// The `status` column.
     pub status: RunStatus,
-    /// The scenario and trajectory of a run that was simulated (`None` when refused).
+    /// The scenario, trajectory and actuation verdict (sampled runs) of a run that was
+    /// simulated (`None` when refused).
+    #[allow(clippy::type_complexity)]
     pub run: Option<(
         crate::scenario::Scenario,
         crate::sim::closed_loop::Trajectory,
+        Option<crate::analysis::actuation::ActuationVerdict>,
     )>,
 }
 
@@ -658,7 +661,7 @@ pub fn run_row(
                     let verdict = scn.actuation(&t, &limits, observer);
                     let m = crate::scenario::metrics::RunMetrics::of(&t, verdict.as_ref());
                     fields.extend(m.values().iter().map(|v| v.to_field()));
-                    (fields, status, Some((scn, t)))
+                    (fields, status, Some((scn, t, verdict)))
                 }
             }
         }
