@@ -2,6 +2,7 @@
 //! controller evaluated by the engine's tape (`auto`, as shipped) and by nested dual numbers.
 //!
 //! `cargo run --release -p ftafc --example sampled_cost -- examples/sampled-1khz.toml`
+//! (`EVAL=auto|nested` times one of them).
 
 use ftafc::Evaluator;
 use std::time::Instant;
@@ -16,7 +17,12 @@ fn main() {
         let mut s = ftafc::scenario::load(&text, &f).unwrap();
         let base = s.design.clone();
         let mut first: Option<Vec<f64>> = None;
-        for ev in [Evaluator::Auto, Evaluator::Nested] {
+        let evs = match std::env::var("EVAL").as_deref() {
+            Ok("nested") => vec![Evaluator::Nested],
+            Ok("auto") => vec![Evaluator::Auto],
+            _ => vec![Evaluator::Auto, Evaluator::Nested],
+        };
+        for ev in evs {
             s.design = base.with_evaluator(ev);
             let mut times = Vec::with_capacity(runs);
             let mut last = None;
