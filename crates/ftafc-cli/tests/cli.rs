@@ -1081,7 +1081,12 @@ fn sweep_shards_jobs_and_resume_give_the_same_rows() {
 #[test]
 fn sweep_bad_inputs_exit_2_before_any_run() {
     let dir = tmp("sweep-bad");
-    let cases: [(&str, &str, &str); 9] = [
+    let cases: [(&str, &str, &str); 10] = [
+        (
+            "a range wider than f64",
+            "[random]\nsamples = 4\n\"performance.mu_t0\" = { uniform = [-1.7e308, 1.7e308] }\n",
+            "uniform [-1.7e308, 1.7e308]: the width of the range is not a finite number",
+        ),
         (
             "unknown key",
             "[grid]\n\"controller.q\" = [1.0]\n",
@@ -3272,4 +3277,23 @@ fn a_kept_sweep_run_is_the_single_run() {
         std::fs::read(dir.join("s/runs/0/trajectory.csv")).unwrap(),
         std::fs::read(dir.join("r/trajectory.csv")).unwrap()
     );
+}
+
+/// A sampled run that stops before its first sample (a measured state far outside the
+/// constraints) commanded nothing: it has no actuation verdict, not `ok`.
+#[test]
+fn a_run_without_samples_has_no_actuation_verdict() {
+    let dir = tmp("no-samples");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 0.5")
+        + "\n[implementation]\nsample_time = 1e-3\nnoise_std = [10.0, 10.0]\n";
+    std::fs::write(dir.join("noisy.toml"), text).unwrap();
+    let o = run_cli(dir.join("noisy.toml"), dir.join("o"));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    let s = summary(&dir.join("o"));
+    assert_eq!(s["controller_samples"], 0, "{s}");
+    assert!(s["actuation"].is_null(), "{s}");
+    assert!(!out.contains("actuation:"), "{out}");
 }

@@ -4,9 +4,27 @@
 
 use thiserror::Error;
 
+/// A number as a message shows it: as written in decimal where that is short (`0.001`, `-1`,
+/// `2.5`), in exponent form where the decimal would run to tens of digits (`1e300`, `5e-324`,
+/// `1.7e308`), so that no message holds a 300-digit number.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Num(pub f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.0;
+        let a = v.abs();
+        if v.is_finite() && (a >= 1e16 || (a != 0.0 && a < 1e-5)) {
+            write!(f, "{v:e}")
+        } else {
+            write!(f, "{v}")
+        }
+    }
+}
+
 /// A value that must be a positive finite number and is not.
 #[derive(Clone, Copy, Debug, PartialEq, Error)]
-#[error("must be a positive finite number, got {0}")]
+#[error("must be a positive finite number, got {}", Num(*.0))]
 pub struct NotPositive(pub f64);
 
 /// `v`, if it is a positive finite number.
@@ -37,5 +55,20 @@ mod tests {
             NotPositive(-1.0).to_string(),
             "must be a positive finite number, got -1"
         );
+        assert_eq!(
+            NotPositive(-1e300).to_string(),
+            "must be a positive finite number, got -1e300"
+        );
+        for (v, s) in [
+            (1e300, "1e300"),
+            (5e-324, "5e-324"),
+            (1.7e308, "1.7e308"),
+            (0.001, "0.001"),
+            (20.0, "20"),
+            (1e-7, "1e-7"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(Num(v).to_string(), s);
+        }
     }
 }

@@ -115,7 +115,8 @@ pub fn reference_variation(continuous: &Trajectory) -> Option<f64> {
     continuous.metrics().u_total_variation
 }
 
-/// The verdict of a sampled run (`None` for a continuous one). `reference` is
+/// The verdict of a sampled run (`None` for a continuous one, and for a run stopped before its
+/// first sample). `reference` is
 /// [`reference_variation`] of the same design in continuous time, when it was run.
 pub fn assess(
     run: &Trajectory,
@@ -123,6 +124,10 @@ pub fn assess(
     limits: &ActuationLimits,
 ) -> Option<ActuationVerdict> {
     let st = run.sampled?;
+    // A run that stopped before its first sample commanded nothing: there is no verdict.
+    if st.samples == 0 {
+        return None;
+    }
     let clipped = st.saturated_fraction().max(st.rate_limited_fraction());
     let chattering_ratio = match (run.metrics().u_total_variation, reference) {
         (Some(v), Some(r)) => Some(ratio(v, r)),

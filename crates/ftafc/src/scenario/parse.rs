@@ -233,7 +233,8 @@ fn parse_in(cx: Ctx<'_>) -> Result<Parsed, ScenarioError> {
 
     let (mut options, evaluator) = simulation(&cx, raw.simulation.as_ref())?;
     if let Some(imp) = &raw.implementation {
-        options.implementation = implementation(&cx, imp, n, options.t_end)?;
+        let bounds: Vec<f64> = k_c.iter().map(|k| k.value).collect();
+        options.implementation = implementation(&cx, imp, n, options.t_end, &bounds)?;
     }
     let u_range = match raw.check.as_ref().and_then(|c| c.u_range.as_ref()) {
         None => None,
@@ -682,6 +683,7 @@ fn implementation(
     raw: &Spanned<RawImplementation>,
     n: usize,
     t_end: f64,
+    k_c: &[f64],
 ) -> Result<Option<Implementation>, ScenarioError> {
     let r = raw.get_ref();
     let mut spans: Vec<(String, Range<usize>)> = Vec::new();
@@ -763,12 +765,17 @@ fn implementation(
         delay,
         quantization,
     };
-    imp.validate(n, t_end).map_err(|e| {
-        let span = spans
-            .iter()
-            .find(|(k, _)| *k == e.key)
-            .map_or(raw.span(), |(_, s)| s.clone());
-        cx.err(format!("implementation.{}", e.key), &span, e.message)
-    })?;
+    imp.validate(n, t_end)
+        .and_then(|()| imp.validate_quantization(k_c))
+        .map_err(|e| {
+            // At the entry's own key where it has a place, else at its list's.
+            let list = e.key.split('[').next().unwrap_or(&e.key);
+            let span = spans
+                .iter()
+                .find(|(k, _)| *k == e.key)
+                .or_else(|| spans.iter().find(|(k, _)| k == list))
+                .map_or(raw.span(), |(_, s)| s.clone());
+            cx.err(format!("implementation.{}", e.key), &span, e.message)
+        })?;
     Ok(Some(imp))
 }

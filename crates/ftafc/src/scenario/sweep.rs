@@ -393,7 +393,8 @@ pub(crate) fn dist(v: &toml::Value) -> Result<Dist, String> {
         if !(f[1] - f[0]).is_finite() {
             return Err(format!(
                 "[{}, {}]: the width of the range is not a finite number",
-                f[0], f[1]
+                crate::value::Num(f[0]),
+                crate::value::Num(f[1])
             ));
         }
         Ok((f[0], f[1]))

@@ -2,6 +2,7 @@
 //! the sensor's noise and resolution, and a computation delay. The settings only; the sampled
 //! loop itself is in [`crate::sim::closed_loop`].
 
+use crate::value::Num;
 use thiserror::Error;
 
 /// When the control value computed at `t_k` reaches the actuator.
@@ -108,6 +109,29 @@ impl Implementation {
         v
     }
 
+    /// Checks that each quantization step can quantize the states the constraints allow:
+    /// `q(x) = q round(x / q)` needs `x / q` finite for `|x| < k_ci`, and a step below the
+    /// smallest normal number (`5e-324`) cannot.
+    pub fn validate_quantization(&self, k_c: &[f64]) -> Result<(), ImplementationError> {
+        let Some(q) = &self.quantization else {
+            return Ok(());
+        };
+        for (i, (&qi, &k)) in q.iter().zip(k_c).enumerate() {
+            if qi > 0.0 && (qi < f64::MIN_POSITIVE || !(k / qi).is_finite()) {
+                return Err(ImplementationError {
+                    key: format!("quantization[{}]", i + 1),
+                    message: format!(
+                        "{} is too fine to quantize: x / q overflows for |x| up to k_c{} = {} (a step of 0 quantizes nothing)",
+                        Num(qi),
+                        i + 1,
+                        Num(k)
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Checks the settings for a plant of order `n` and a horizon `t_end`.
     pub fn validate(&self, n: usize, t_end: f64) -> Result<(), ImplementationError> {
         let err = |key: &str, message: String| {
@@ -123,20 +147,28 @@ impl Implementation {
         if ts > t_end {
             return err(
                 "sample_time",
-                format!("{ts} s is longer than the run (simulation.t_end = {t_end} s)"),
+                format!(
+                    "{} s is longer than the run (simulation.t_end = {} s)",
+                    Num(ts),
+                    Num(t_end)
+                ),
             );
         }
         if t_end / ts > MAX_SAMPLES {
             return err(
                 "sample_time",
-                format!("{ts} s gives more than {MAX_SAMPLES:e} samples over {t_end} s"),
+                format!(
+                    "{} s gives more than {MAX_SAMPLES:e} samples over {} s",
+                    Num(ts),
+                    Num(t_end)
+                ),
             );
         }
         for (key, v) in [("u_min", self.u_min), ("u_max", self.u_max)] {
             if let Some(v) = v
                 && !v.is_finite()
             {
-                return err(key, format!("must be a finite number, got {v}"));
+                return err(key, format!("must be a finite number, got {}", Num(v)));
             }
         }
         if let (Some(lo), Some(hi)) = (self.u_min, self.u_max)
@@ -144,7 +176,7 @@ impl Implementation {
         {
             return err(
                 "u_max",
-                format!("must be greater than u_min = {lo}, got {hi}"),
+                format!("must be greater than u_min = {}, got {}", Num(lo), Num(hi)),
             );
         }
         if let Some(r) = self.u_rate
@@ -167,7 +199,7 @@ impl Implementation {
                 if !(s.is_finite() && s >= 0.0) {
                     return err(
                         &format!("{key}[{}]", i + 1),
-                        format!("must be a finite number >= 0, got {s}"),
+                        format!("must be a finite number >= 0, got {}", Num(s)),
                     );
                 }
             }

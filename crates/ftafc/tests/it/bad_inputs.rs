@@ -356,6 +356,18 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "quantization",
         ),
         (
+            "quantization too fine to quantize",
+            im("sample_time = 1e-3\nquantization = [5e-324, 0.0]"),
+            "implementation.quantization[1]",
+            "quantization",
+        ),
+        (
+            "a sample period of 1e300",
+            im("sample_time = 1e300"),
+            "implementation.sample_time",
+            "sample_time",
+        ),
+        (
             "unknown implementation key",
             im("sample_time = 1e-3\nsample_rate = 1000.0"),
             "implementation.sample_rate",
@@ -412,6 +424,15 @@ fn every_bad_input_names_file_key_line_and_column() {
             Err(e) => e,
         };
         assert_eq!(err.file, "bad.toml", "{what}");
+        // Numbers in messages as people write them: never a run of 20 digits (1e300 printed
+        // in full was 301).
+        let digits = err
+            .message
+            .split(|c: char| !c.is_ascii_digit())
+            .map(str::len)
+            .max()
+            .unwrap_or(0);
+        assert!(digits < 20, "{what}: {}", err.message);
         assert_eq!(err.key, key, "{what}: {err}");
         if !needle.is_empty() {
             let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;

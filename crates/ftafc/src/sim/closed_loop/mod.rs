@@ -785,6 +785,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
         }
         if let Some(imp) = &o.implementation {
             imp.validate(n, o.t_end)
+                .and_then(|()| imp.validate_quantization(self.design.k_c()))
                 .map_err(SimulationError::Implementation)?;
         }
         let mut yd = [0.0; MAXN + 1];
