@@ -152,7 +152,6 @@ def controller(
 def _board(ct, scenario, outputs, out_names, inputs, x0, zeta0, name):
     sample_time = _sample_time(scenario)
     n = scenario.order
-    nuss = scenario.nussbaum
     states = [f"thetahat{i}" for i in range(1, n + 1)] + ["zeta", "v_prev", "pending"]
     registers0 = list(x0[:n]) + [zeta0, 0.0, 0.0]
 
@@ -168,10 +167,10 @@ def _board(ct, scenario, outputs, out_names, inputs, x0, zeta0, name):
         fault, u, u_cmd, sat, rate, _ = memo(t, regs, xm)
         values = {"u": u, "admissible": float(fault is None), "u_cmd": u_cmd,
                   "saturated": float(sat), "rate_limited": float(rate)}
-        need_law = any(o in ("z1", "mu", "alpha") for o in outputs)
-        if need_law:
-            theta = list(regs[:n])
-            lf, _, _, _, z1, mu, alpha = scenario._law(t, list(xm), theta, regs[n] if nuss else zeta0)
+        alpha: List[float] = []
+        if any(o in ("z1", "mu", "alpha") for o in outputs):
+            # The law at the board's registers (zeta stays zeta(0) with a known direction).
+            _, _, _, _, z1, mu, alpha = scenario._law(t, list(xm), list(regs[:n]), regs[n])
             values.update(z1=z1, mu=mu)
         y: List[float] = []
         for o in outputs:

@@ -812,13 +812,16 @@ pub struct SimulationResult {
     scenario: Py<ScenarioPy>,
     /// What `summary` is made from, on first access (`None` in a result rebuilt by pickle,
     /// which carries its summary).
-    run: Option<(
-        ftafc::Trajectory,
-        f64,
-        Option<ftafc::actuation::ActuationVerdict>,
-    )>,
+    run: Option<RunParts>,
     summary: OnceLock<serde_json::Value>,
 }
+
+/// A run's trajectory, wall time and actuation verdict: what its `summary` is made from.
+type RunParts = (
+    ftafc::Trajectory,
+    f64,
+    Option<ftafc::actuation::ActuationVerdict>,
+);
 
 impl SimulationResult {
     fn new(
@@ -857,11 +860,7 @@ impl SimulationResult {
         status: &str,
         stop_reason: Py<PyAny>,
         scenario: Py<ScenarioPy>,
-        run: Option<(
-            ftafc::Trajectory,
-            f64,
-            Option<ftafc::actuation::ActuationVerdict>,
-        )>,
+        run: Option<RunParts>,
         summary: OnceLock<serde_json::Value>,
     ) -> PyResult<SimulationResult> {
         let cols = columns.len();

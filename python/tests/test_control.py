@@ -91,13 +91,16 @@ def test_the_board_as_a_discrete_system_is_the_board_ftafc_runs():
     scn = short("sampled-1khz.toml", 0.5, step=1e-3)
     own = scn.simulate()
     assert own.completed
-    board = fc.controller(scn, sampled=True, outputs=("u", "u_cmd", "saturated", "admissible"))
+    board = fc.controller(scn, sampled=True,
+                          outputs=("u", "u_cmd", "saturated", "admissible", "z1"))
     assert board.dt == 1e-3 and board.nstates == scn.order + 3
     xm = np.vstack([own["xm1"], own["xm2"]])
     t = np.arange(len(own.t)) * 1e-3
     r = ct.input_output_response(board, t, xm, initial_state=board.x0)
     np.testing.assert_array_equal(r.outputs[0], own.u)
     np.testing.assert_array_equal(r.outputs[1], own["u_cmd"])
+    # z1 as the board sees it: at the measured state.
+    np.testing.assert_allclose(r.outputs[4], own["xm1"] - own.yd, rtol=0, atol=1e-12)
     assert np.all(r.outputs[3] == 1.0)
     s = own.summary
     assert np.sum(r.outputs[2]) == round(s["saturated_fraction"] * s["controller_samples"])
