@@ -113,7 +113,6 @@ fn detached<T: Send>(
 struct PyRates {
     f: Py<PyAny>,
     jacobian: Option<Py<PyAny>>,
-    n: usize,
     error: std::sync::Mutex<Option<PyErr>>,
 }
 
@@ -160,7 +159,7 @@ impl ftafc::plant::PlantRates for PyRates {
             let r = (|| -> PyResult<()> {
                 let xa = PyArray1::from_slice(py, x);
                 let out = self.f.bind(py).call1((t, xa, u))?;
-                dx.copy_from_slice(&Self::floats(&out, self.n, "plant(t, x, u)")?);
+                dx.copy_from_slice(&Self::floats(&out, dx.len(), "plant(t, x, u)")?);
                 Ok(())
             })();
             r.map_err(|e| self.keep(e)).is_ok()
@@ -178,7 +177,7 @@ impl ftafc::plant::PlantRates for PyRates {
                 let (a, b): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out.extract().map_err(|_| {
                     PyTypeError::new_err("jacobian(t, x, u): expected a pair (df/dx, df/du)")
                 })?;
-                let n = self.n;
+                let n = ju.len();
                 jx.copy_from_slice(&Self::floats(
                     &a,
                     n * n,
@@ -192,63 +191,34 @@ impl ftafc::plant::PlantRates for PyRates {
     }
 }
 
-/// A plant given as Python functions, with the library's view of it.
+/// A plant given as Python functions.
 #[derive(Clone)]
 struct PyPlant {
     rates: Arc<PyRates>,
-    model: ftafc::plant::ExternalPlant,
 }
 
 impl PyPlant {
-    fn new(
-        py: Python<'_>,
-        f: Py<PyAny>,
-        jacobian: Option<Py<PyAny>>,
-        text: &str,
-        file: &str,
-    ) -> PyResult<PyPlant> {
+    /// The functions `f` and `jacobian` (the order is the length of the scenario's
+    /// `[plant] initial_state`, which the library reads and checks at its key).
+    fn new(py: Python<'_>, f: Py<PyAny>, jacobian: Option<Py<PyAny>>) -> PyResult<PyPlant> {
         if !f.bind(py).is_callable() || jacobian.as_ref().is_some_and(|j| !j.bind(py).is_callable())
         {
             return Err(PyTypeError::new_err(
                 "plant and jacobian must be callables f(t, x, u)",
             ));
         }
-        // The order is the length of [plant] initial_state (a text that is no TOML gets the
-        // parser's located error).
-        let table = match toml::from_str::<toml::Table>(text) {
-            Ok(t) => t,
-            Err(_) => {
-                let e = scenario::parse(text, file).err();
-                return Err(match e {
-                    Some(e) => scenario_error(py, &e),
-                    None => PyValueError::new_err(format!("{file}: not a TOML text")),
-                });
-            }
-        };
-        let n = table
-            .get("plant")
-            .and_then(|p| p.get("initial_state"))
-            .and_then(|v| v.as_array())
-            .map(|a| a.len())
-            .ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "{file}: a plant given as a function needs [plant] initial_state (its length is the order)"
-                ))
-            })?;
-        if !(2..=ftafc::MAX_ORDER).contains(&n) {
-            return Err(PyValueError::new_err(format!(
-                "{file}: plant.initial_state has {n} entries; the controller handles orders 2..={}",
-                ftafc::MAX_ORDER
-            )));
-        }
-        let rates = Arc::new(PyRates {
-            f,
-            jacobian,
-            n,
-            error: std::sync::Mutex::new(None),
-        });
-        let model = ftafc::plant::ExternalPlant::new(n, rates.clone());
-        Ok(PyPlant { rates, model })
+        Ok(PyPlant {
+            rates: Arc::new(PyRates {
+                f,
+                jacobian,
+                error: std::sync::Mutex::new(None),
+            }),
+        })
+    }
+
+    /// The rates as the library takes them.
+    fn dyn_rates(&self) -> Arc<dyn ftafc::plant::PlantRates> {
+        self.rates.clone()
     }
 
     /// The first error the functions raised (and clears it).
@@ -264,7 +234,7 @@ fn parse_text(
     plant: Option<&PyPlant>,
 ) -> Result<scenario::Parsed, ScenarioError> {
     match plant {
-        Some(p) => scenario::parse_with_plant(text, file, &p.model),
+        Some(p) => scenario::parse_with_plant(text, file, &p.dyn_rates()),
         None => scenario::parse(text, file),
     }
 }
@@ -356,7 +326,7 @@ impl ScenarioPy {
         jacobian: Option<Py<PyAny>>,
     ) -> PyResult<ScenarioPy> {
         let plant = match plant {
-            Some(f) => Some(PyPlant::new(py, f, jacobian, &text, &file)?),
+            Some(f) => Some(PyPlant::new(py, f, jacobian)?),
             None if jacobian.is_some() => {
                 return Err(PyTypeError::new_err(
                     "jacobian= is for a plant given as a function (plant=)",

@@ -87,6 +87,11 @@ def test_bad_plant_arguments_are_clear_errors():
         ftafc.Scenario.from_toml(text_without_plant(), "x.toml", plant=3.0)
     with pytest.raises(TypeError, match="plant="):
         ftafc.Scenario.from_toml(text, "x.toml", jacobian=example_1_jacobian)
+    # The order is initial_state's length, checked by the library at its key and line.
+    short = text_without_plant().replace("initial_state = [2.5, 0.1]", "initial_state = [2.5]")
+    with pytest.raises(ftafc.ScenarioError, match="orders 2") as e:
+        ftafc.Scenario.from_toml(short, "short.toml", plant=example_1)
+    assert e.value.key == "plant.initial_state" and e.value.line is not None
     scn = ftafc.Scenario.from_toml(text_without_plant(), "py.toml", plant=example_1)
     with pytest.raises(ValueError, match="sweep"):
         ftafc.sweep(scn, grid={"performance.mu_t0": [0.05, 0.1]})

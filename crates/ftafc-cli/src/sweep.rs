@@ -62,6 +62,15 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((k, n))
 }
 
+/// Field `i` of a line of `runs.csv`, unquoted: a field may hold a comma inside its quotes (a
+/// reference `max(t, 0)`), so the line is split as CSV, not at every comma.
+fn field(line: &str, i: usize) -> String {
+    crate::sweep_figures::split_csv(line)
+        .into_iter()
+        .nth(i)
+        .unwrap_or_default()
+}
+
 /// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run: the files `ftafc run` writes
 /// for the same scenario (the summary with its conditioning along the run and its actuation
 /// verdict), `wall_time_s` aside.
@@ -321,11 +330,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let status_col = keys.len();
     for i in &mine {
         let row = &rows[i];
-        // A field of the row may hold a comma inside its quotes (a reference `max(t, 0)`).
-        let status = crate::sweep_figures::split_csv(row)
-            .into_iter()
-            .nth(status_col)
-            .unwrap_or_default();
+        let status = field(row, status_col);
         *counts.entry(status).or_default() += 1;
         csv.push_str(&format!("{i},{row}\n"));
     }
@@ -491,14 +496,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
         csv.push_str(r);
         csv.push('\n');
         if let Some(c) = status_col {
-            *counts
-                .entry(
-                    crate::sweep_figures::split_csv(r)
-                        .into_iter()
-                        .nth(c)
-                        .unwrap_or_default(),
-                )
-                .or_default() += 1;
+            *counts.entry(field(r, c)).or_default() += 1;
         }
     }
     let mut doc = doc0.clone();

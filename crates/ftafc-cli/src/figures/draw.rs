@@ -660,21 +660,18 @@ fn draw_legend<DB: DrawingBackend>(
                     en.color.stroke_width(2),
                 ))?;
             }
-            Style::Dashed => {
-                for k in 0..3 {
-                    let a = x0 + 11 * k;
+            Style::Dashed | Style::Dotted => {
+                // Three dashes, or five dots: (pieces, length, pitch, width).
+                let (count, len, pitch, width) = if en.style == Style::Dashed {
+                    (3, 6, 11, 1)
+                } else {
+                    (5, 2, 6, 2)
+                };
+                for k in 0..count {
+                    let a = x0 + pitch * k;
                     area.draw(&PathElement::new(
-                        vec![(a, mid), (a + 6, mid)],
-                        en.color.stroke_width(1),
-                    ))?;
-                }
-            }
-            Style::Dotted => {
-                for k in 0..5 {
-                    let a = x0 + 6 * k;
-                    area.draw(&PathElement::new(
-                        vec![(a, mid), (a + 2, mid)],
-                        en.color.stroke_width(2),
+                        vec![(a, mid), (a + len, mid)],
+                        en.color.stroke_width(width),
                     ))?;
                 }
             }

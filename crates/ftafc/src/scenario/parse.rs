@@ -6,8 +6,8 @@ use super::*;
 struct Ctx<'a> {
     file: &'a str,
     text: &'a str,
-    /// The plant the caller gives instead of `plant.builtin` / `plant.f`.
-    external: Option<&'a crate::model::plant::ExternalPlant>,
+    /// The rates of the plant the caller gives instead of `plant.builtin` / `plant.f`.
+    external: Option<&'a std::sync::Arc<dyn crate::model::plant::PlantRates>>,
 }
 
 impl Ctx<'_> {
@@ -167,12 +167,13 @@ pub fn parse(text: &str, file: &str) -> Result<Parsed, ScenarioError> {
 }
 
 /// [`parse`] of a scenario whose plant the caller gives (`plant`, rates computed outside the
-/// library): its `[plant]` table then holds `initial_state` (and names, units) but neither
-/// `builtin` nor `f`, and the scenario's checks and runs use `plant`.
+/// library): its `[plant]` table then holds `initial_state` (whose length is the order) and
+/// the names, units, but neither `builtin` nor `f`, and the scenario's checks and runs use
+/// `plant`.
 pub fn parse_with_plant(
     text: &str,
     file: &str,
-    plant: &crate::model::plant::ExternalPlant,
+    plant: &std::sync::Arc<dyn crate::model::plant::PlantRates>,
 ) -> Result<Parsed, ScenarioError> {
     parse_in(Ctx {
         file,
@@ -346,10 +347,21 @@ fn plant(
                 "the plant is given as a function: its rates include the disturbance",
             ));
         }
-        let n = p.order();
+        let state = &plant_raw.initial_state;
+        let n = state.get_ref().len();
+        if !(2..=crate::scalar::MAX_ORDER).contains(&n) {
+            return Err(cx.err(
+                "plant.initial_state",
+                &state.span(),
+                format!(
+                    "has {n} entries; with the plant given as a function its length is the order, and the controller handles orders 2..={}",
+                    crate::scalar::MAX_ORDER
+                ),
+            ));
+        }
         return Ok((
             constants,
-            PlantModel::External(p.clone()),
+            PlantModel::External(crate::model::plant::ExternalPlant::new(n, p.clone())),
             PlantSource::External,
             n,
             "plant.initial_state".to_string(),
