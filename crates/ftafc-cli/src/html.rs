@@ -308,12 +308,18 @@ fn check_table(text: &str, file: &str) -> String {
 
 /// The SVG of a figure, ready to inline: no XML prolog, and no namespace declaration (HTML
 /// gives inline SVG its namespace), so the page names no address at all.
+/// The figures' font is given once by the page, not by each figure.
 fn inline_svg(svg: &str) -> String {
     let s = match svg.find("<svg") {
         Some(i) => &svg[i..],
         None => svg,
     };
     s.replacen(" xmlns=\"http://www.w3.org/2000/svg\"", "", 1)
+        .replacen(
+            &format!("\n<defs><style>{}</style></defs>", figures::font_face_css()),
+            "",
+            1,
+        )
 }
 
 fn run_section(r: &Run, with_claims: bool) -> Result<String> {
@@ -356,7 +362,7 @@ fn run_section(r: &Run, with_claims: bool) -> Result<String> {
         ),
     }
     h.push_str("<h3>Figures</h3>");
-    for (kind, fig) in figures::figures(&r.data) {
+    for (kind, fig) in figures::figures(&r.data, figures::Look::Screen) {
         let svg = figures::svg(&fig)?;
         let _ = write!(
             h,
@@ -364,7 +370,7 @@ fn run_section(r: &Run, with_claims: bool) -> Result<String> {
             esc(name),
             kind.stem(),
             inline_svg(&svg).trim_end(),
-            esc(&fig.title)
+            figures::html(&fig.caption_text())
         );
     }
     h.push_str("</section>");
@@ -381,8 +387,9 @@ pub fn report(runs: &[Run], title: Option<&str>) -> Result<String> {
     let mut h = String::from("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
     let _ = write!(
         h,
-        "<title>{}</title><style>{STYLE}</style></head><body><h1>{}</h1>",
+        "<title>{}</title><style>{STYLE}{}</style></head><body><h1>{}</h1>",
         esc(&heading),
+        figures::font_face_css(),
         esc(&heading)
     );
     let _ = write!(

@@ -79,6 +79,8 @@ enum Command {
         /// Also write DIR/report.html (as `ftafc report DIR`).
         #[arg(long)]
         report: bool,
+        #[command(flatten)]
+        figures: figures::FigureArgs,
     },
     /// Redraw every figure of a past run from DIR/trajectory.csv and DIR/summary.json (no
     /// simulation).
@@ -88,6 +90,8 @@ enum Command {
         /// Where the figures go (default: DIR/figures).
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        figures: figures::FigureArgs,
     },
     /// Overlay the figures of several runs, each in its own colour, and tabulate their
     /// summary metrics side by side: writes OUT/figures/ and OUT/compare.csv.
@@ -98,6 +102,8 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        #[command(flatten)]
+        figures: figures::FigureArgs,
     },
     /// Write DIR/report.html: one self-contained page with the scenario, the check lines, the
     /// paper's claims against the measured values, the metrics and every figure.
@@ -110,6 +116,8 @@ enum Command {
         /// Output folder (default: out).
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        #[command(flatten)]
+        figures: figures::FigureArgs,
     },
     /// Evaluate the controller at one point and print JSON.
     Eval {
@@ -264,10 +272,11 @@ fn dispatch(cmd: Command) -> Result<u8> {
             out,
             force,
             report,
-        } => run::run(&file, out, force, report),
-        Command::Reproduce { out } => reproduce::reproduce(&out),
-        Command::Plot { dir, out } => plot::plot(&dir, out.as_deref()),
-        Command::Compare { dirs, out } => plot::compare(&dirs, &out),
+            figures,
+        } => run::run(&file, out, force, report, &figures),
+        Command::Reproduce { out, figures } => reproduce::reproduce(&out, &figures),
+        Command::Plot { dir, out, figures } => plot::plot(&dir, out.as_deref(), &figures),
+        Command::Compare { dirs, out, figures } => plot::compare(&dirs, &out, &figures),
         Command::Report { dir } => html::write_report(&dir),
         Command::Eval {
             file,

@@ -16,7 +16,10 @@ fn stems(figdir: &Path) -> impl Fn(figures::Kind) -> Option<String> {
             d.filter_map(|e| e.ok())
                 .filter_map(|e| {
                     let p = e.path();
-                    if p.extension()? != "svg" {
+                    if !["svg", "png", "pdf"]
+                        .iter()
+                        .any(|x| p.extension() == Some(x.as_ref()))
+                    {
                         return None;
                     }
                     Some(p.file_stem()?.to_string_lossy().into_owned())
@@ -25,6 +28,7 @@ fn stems(figdir: &Path) -> impl Fn(figures::Kind) -> Option<String> {
         })
         .unwrap_or_default();
     found.sort();
+    found.dedup();
     move |k: figures::Kind| {
         let stem = k.stem();
         let named = found
@@ -36,15 +40,21 @@ fn stems(figdir: &Path) -> impl Fn(figures::Kind) -> Option<String> {
 }
 
 /// `ftafc plot DIR [--out DIR/figures]`.
-pub fn plot(dir: &Path, out: Option<&Path>) -> Result<u8> {
+pub fn plot(dir: &Path, out: Option<&Path>, figs: &figures::FigureArgs) -> Result<u8> {
     let data = RunData::load(dir)?;
+    // As the run drew them: the [figures] table of its scenario, under the flags.
+    let cfg = crate::read(&dir.join("scenario.toml"))
+        .ok()
+        .and_then(|t| ftafc::scenario::figures_config(&t))
+        .unwrap_or_default();
+    let (look, formats) = figs.resolve(&cfg);
     let out = match out {
         Some(o) => o.to_path_buf(),
         None => report::subdir(dir, "figures")?,
     };
     let _lock = report::prepare_out(&out, None, &[])?;
-    let figs = figures::figures(&data);
-    figures::write_all(&figs, &out, stems(&dir.join("figures")))?;
+    let figs = figures::figures(&data, look);
+    figures::write_all(&figs, &out, formats, stems(&dir.join("figures")))?;
     say!(
         "{}: {} figures redrawn into {}",
         data.name,
@@ -112,7 +122,12 @@ fn field(s: &Value, key: &str, i: Option<usize>) -> String {
 }
 
 /// `ftafc compare DIR1 DIR2 ... --out DIR`.
-pub fn compare(dirs: &[std::path::PathBuf], out: &Path) -> Result<u8> {
+pub fn compare(
+    dirs: &[std::path::PathBuf],
+    out: &Path,
+    figs_args: &figures::FigureArgs,
+) -> Result<u8> {
+    let (look, formats) = figs_args.resolve(&Default::default());
     if dirs.is_empty() {
         bail!("compare: name at least one run folder");
     }
@@ -127,8 +142,8 @@ pub fn compare(dirs: &[std::path::PathBuf], out: &Path) -> Result<u8> {
     let paths: Vec<&Path> = dirs.iter().map(|d| d.as_path()).collect();
     figures::label_runs(&mut runs, &paths);
     let _lock = report::prepare_out(out, None, &["compare.csv"])?;
-    let figs = figures::compare(&runs);
-    figures::write_all(&figs, &report::subdir(out, "figures")?, |k| {
+    let figs = figures::compare(&runs, look);
+    figures::write_all(&figs, &report::subdir(out, "figures")?, formats, |k| {
         Some(k.stem().to_string())
     })?;
     let n = runs.iter().map(|r| r.n).max().unwrap_or(2);

@@ -12,7 +12,7 @@ const EXAMPLE_1: &str = include_str!("../../../examples/paper-example-1.toml");
 const EXAMPLE_2: &str = include_str!("../../../examples/paper-example-2.toml");
 
 /// `ftafc reproduce [--out DIR]`: both examples, the claims table and `DIR/report.html`.
-pub fn reproduce(out: &Path) -> Result<u8> {
+pub fn reproduce(out: &Path, fig_args: &figures::FigureArgs) -> Result<u8> {
     use figures::Kind::*;
     let cases = [
         (
@@ -61,7 +61,8 @@ pub fn reproduce(out: &Path) -> Result<u8> {
                 .find(|(kind, _)| *kind == k)
                 .map(|(_, f)| f.to_string())
         };
-        let (traj, summary, data, verdict) = run_to(&scn, text, dir, &stem)?;
+        let look = fig_args.resolve(&scn.figures);
+        let (traj, summary, data, verdict) = run_to(&scn, text, dir, &stem, look)?;
         print_run(&scn, &traj, verdict.as_ref(), dir);
         if !traj.completed() {
             code = EXIT_STOPPED;

@@ -20,9 +20,16 @@ pub(crate) const RUN_OUTPUTS: &[&str] = &[
 ];
 
 /// `ftafc run FILE [--out DIR] [--force] [--report]`.
-pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) -> Result<u8> {
+pub fn run(
+    file: &Path,
+    out: Option<PathBuf>,
+    force: bool,
+    with_report: bool,
+    figs: &figures::FigureArgs,
+) -> Result<u8> {
     let text = read(file)?;
     let scn = checked_text(file, &text, force)?;
+    let look = figs.resolve(&scn.figures);
     let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
     let beyond = scn.options.implementation.as_ref().and_then(|imp| {
@@ -34,7 +41,8 @@ pub fn run(file: &Path, out: Option<PathBuf>, force: bool, with_report: bool) ->
             "WARNING: implementation.sample_time = {ts} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); the funnel or the constraints may be lost"
         );
     }
-    let (traj, _, data, verdict) = run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()))?;
+    let (traj, _, data, verdict) =
+        run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()), look)?;
     print_run(&scn, &traj, verdict.as_ref(), &out);
     if let Some((ts, bound)) = beyond
         && traj.completed()
@@ -141,6 +149,7 @@ pub(crate) fn run_to(
     text: &str,
     out: &Path,
     stem: &dyn Fn(Kind) -> Option<String>,
+    (look, formats): (figures::Look, figures::Formats),
 ) -> Result<(
     Trajectory,
     serde_json::Value,
@@ -188,8 +197,9 @@ pub(crate) fn run_to(
     report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
     figures::write_all(
-        &figures::figures(&data),
+        &figures::figures(&data, look),
         &report::subdir(out, "figures")?,
+        formats,
         stem,
     )?;
     Ok((traj, summary, data, verdict))

@@ -351,7 +351,7 @@ pub fn write_figures(dir: &Path, csv: &str, metric: &str) -> Result<Vec<PathBuf>
                 })
                 .collect();
             let stem = figdir.join(format!("map_{safe}"));
-            write(&map, &stem)?;
+            write(&map, &stem, Default::default())?;
             written.push(stem);
             return Ok(written);
         }
@@ -380,7 +380,7 @@ pub fn write_figures(dir: &Path, csv: &str, metric: &str) -> Result<Vec<PathBuf>
         panels,
     };
     let stem = figdir.join("histograms");
-    write(&h, &stem)?;
+    write(&h, &stem, Default::default())?;
     written.push(stem);
     Ok(written)
 }

@@ -315,7 +315,13 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
         {
             let dir = crate::report::subdir(&a.out, "best")?;
             let scn = ftafc::scenario::load(&t, &a.out.join("tuned.toml").display().to_string())?;
-            crate::run::run_to(&scn, &t, &dir, &|k| Some(k.stem().to_string()))?;
+            crate::run::run_to(
+                &scn,
+                &t,
+                &dir,
+                &|k| Some(k.stem().to_string()),
+                Default::default(),
+            )?;
         }
     }
     let keys: Vec<&str> = tune.vary.iter().map(|p| p.key.as_str()).collect();

@@ -258,6 +258,7 @@ pub fn write(
             objective,
         },
         &figdir.join("tune_convergence"),
+        Default::default(),
     )?;
     if let Some(b) = o.best.map(|b| &o.candidates[b]) {
         let rows = tune
@@ -277,7 +278,11 @@ pub fn write(
                 )
             })
             .collect();
-        write_figure(&BestValues { rows }, &figdir.join("tune_best_values"))?;
+        write_figure(
+            &BestValues { rows },
+            &figdir.join("tune_best_values"),
+            Default::default(),
+        )?;
     }
     if let (Some(points), Some(i)) = (frontier, key) {
         let p = &tune.vary[i];
@@ -288,6 +293,7 @@ pub fn write(
                 points: points.to_vec(),
             },
             &figdir.join("tune_frontier"),
+            Default::default(),
         )?;
     }
     Ok(())

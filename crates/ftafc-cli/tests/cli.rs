@@ -43,13 +43,18 @@ fn summary(dir: &Path) -> Value {
 /// points (the curves, swatches and markers).
 fn assert_svg_finite(path: &Path) -> usize {
     let svg = std::fs::read_to_string(path).unwrap();
+    // The canvas in the drawing's own units (its viewBox).
     let (w, h) = {
         let head = svg.lines().next().unwrap();
-        let attr = |name: &str| -> f64 {
-            let at = head.find(&format!("{name}=\"")).unwrap() + name.len() + 2;
-            head[at..].split('"').next().unwrap().parse().unwrap()
-        };
-        (attr("width"), attr("height"))
+        let at = head.find("viewBox=\"").unwrap() + 9;
+        let vb: Vec<f64> = head[at..]
+            .split('"')
+            .next()
+            .unwrap()
+            .split(' ')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        (vb[2], vb[3])
     };
     let mut curves = 0;
     let mut rest = svg.as_str();
@@ -88,9 +93,13 @@ fn assert_svg_finite(path: &Path) -> usize {
             }
             curves += usize::from(xy.len() >= 4);
         }
-        // Text content up to the next element: a label.
+        // Text content up to the next element: a label (not the embedded font's CSS).
         let after = &rest[end..];
-        let text = after[..after.find('<').unwrap_or(after.len())].trim();
+        let text = if tag.starts_with("<style") {
+            ""
+        } else {
+            after[..after.find('<').unwrap_or(after.len())].trim()
+        };
         let lower = text.to_ascii_lowercase();
         assert!(
             !lower.contains("nan")
@@ -115,6 +124,7 @@ fn reproduce_backs_the_papers_claims() {
         .arg("reproduce")
         .arg("--out")
         .arg(&out)
+        .args(["--format", "svg,png"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -141,6 +151,7 @@ fn reproduce_backs_the_papers_claims() {
         .arg(out.join("paper-example-1"))
         .arg("--out")
         .arg(&replot)
+        .args(["--format", "svg,png"])
         .output()
         .unwrap();
     assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
@@ -266,7 +277,11 @@ fn identical_input_gives_identical_bytes() {
     for e in std::fs::read_dir(a.join("figures")).unwrap() {
         names.push(Path::new("figures").join(e.unwrap().file_name()));
     }
-    assert_eq!(names.len(), 1 + 14);
+    assert_eq!(
+        names.len(),
+        1 + 8,
+        "conditioning.csv, 7 SVG (the default format), captions.md"
+    );
     for f in names {
         assert!(
             std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(),
@@ -759,7 +774,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
     let out = dir.join("abs");
     let o = run_cli(&abs, &out);
     assert_eq!(o.status.code(), Some(3));
-    assert!(out.join("figures/stiffness.png").exists());
+    assert!(out.join("figures/stiffness.svg").exists());
     assert_svg_finite(&out.join("figures/stiffness.svg"));
     // Constraints near f64's limit: the figures' axes stay finite.
     let big = variant_edits(
@@ -778,7 +793,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    assert!(out.join("figures/states.png").exists());
+    assert!(out.join("figures/states.svg").exists());
     // Each state's curve and its constraint lines, with finite ticks up to 1e150.
     assert!(assert_svg_finite(&out.join("figures/states.svg")) >= 4);
     assert!(
@@ -1185,8 +1200,103 @@ fn sweep_bad_inputs_exit_2_before_any_run() {
 
 // ---- Figures, `plot`, `compare` and the report ----
 
-/// The text elements of a plotters SVG: `(x, y, text-anchor, text)`.
+/// Drawing units per written unit of a figure (its `viewBox` width over its `width`, which
+/// may be in points).
+fn svg_scale(svg: &str) -> f64 {
+    let head = &svg[svg.find("<svg ").unwrap()..];
+    let head = &head[..head.find('>').unwrap()];
+    let attr = |name: &str| -> String {
+        let key = format!(" {name}=\"");
+        let p = head.find(&key).unwrap() + key.len();
+        head[p..p + head[p..].find('"').unwrap()].to_string()
+    };
+    let w: f64 = attr("width").trim_end_matches("pt").parse().unwrap();
+    let vb: Vec<f64> = attr("viewBox")
+        .split(' ')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    vb[2] / w
+}
+
+/// The text of a `<text>` element's content: its sub- and superscript `tspan`s written back
+/// as `_{..}` and `^{..}`, the hat's circumflex as the combining U+0302 (`θ̂`), other tags
+/// dropped, entities decoded.
+fn text_content(raw: &str) -> String {
+    let mut out = String::new();
+    let mut stack: Vec<&str> = Vec::new();
+    let mut rest = raw;
+    while let Some(i) = rest.find('<') {
+        out.push_str(&rest[..i]);
+        let end = i + rest[i..].find('>').unwrap();
+        let tag = &rest[i..=end];
+        if tag.starts_with("</") {
+            out.push_str(stack.pop().unwrap_or(""));
+        } else if tag.contains("baseline-shift=\"sub\"") {
+            out.push_str("_{");
+            stack.push("}");
+        } else if tag.contains("baseline-shift=\"super\"") {
+            out.push_str("^{");
+            stack.push("}");
+        } else {
+            stack.push("");
+        }
+        rest = &rest[end + 1..];
+    }
+    out.push_str(rest);
+    out.trim()
+        .replace('\u{2c6}', "\u{302}")
+        .replace("&lt;", "<")
+        .replace("&gt;", ">")
+        .replace("&quot;", "\"")
+        .replace("&amp;", "&")
+}
+
+/// A tick label as a number: `−0.5`, `2.5`, `10⁻³`, `−1.5×10⁵`.
+fn tick_number(s: &str) -> Option<f64> {
+    let s = s.replace('\u{2212}', "-");
+    let sup = |p: &str| -> Option<i32> {
+        p.chars()
+            .map(|c| match c {
+                '\u{207b}' => Some('-'),
+                '\u{b9}' => Some('1'),
+                '\u{b2}' => Some('2'),
+                '\u{b3}' => Some('3'),
+                c if ('\u{2070}'..='\u{2079}').contains(&c) => {
+                    char::from_digit(c as u32 - 0x2070, 10)
+                }
+                _ => None,
+            })
+            .collect::<Option<String>>()?
+            .parse()
+            .ok()
+    };
+    if let Some((m, p)) = s.split_once("\u{d7}10") {
+        return Some(m.parse::<f64>().ok()? * 10f64.powi(sup(p)?));
+    }
+    for (prefix, sign) in [("-10", -1.0), ("10", 1.0)] {
+        if let Some(p) = s.strip_prefix(prefix)
+            && let Some(e) = sup(p).filter(|_| !p.is_empty())
+        {
+            return Some(sign * 10f64.powi(e));
+        }
+    }
+    s.parse().ok()
+}
+
+/// Whether a label is a power of ten typeset (`10⁻³`, `2×10⁻⁴`).
+fn is_power_label(s: &str) -> bool {
+    tick_number(s).is_some()
+        && s.contains("10")
+        && s.chars().any(|c| {
+            "\u{207b}\u{b9}\u{b2}\u{b3}\u{2070}\u{2074}\u{2075}\u{2076}\u{2077}\u{2078}\u{2079}"
+                .contains(c)
+        })
+}
+
+/// The text elements of a plotters SVG: `(x, y, text-anchor, text)`, positions in the
+/// figure's written units (pixels or points).
 fn svg_texts(svg: &str) -> Vec<(f64, f64, String, String)> {
+    let k = svg_scale(svg);
     let mut out = Vec::new();
     let mut rest = svg;
     while let Some(i) = rest.find("<text ") {
@@ -1202,15 +1312,10 @@ fn svg_texts(svg: &str) -> Vec<(f64, f64, String, String)> {
                 })
                 .unwrap_or_default()
         };
-        let body = el[el.find('>').unwrap() + 1..].trim().to_string();
-        let body = body
-            .replace("&lt;", "<")
-            .replace("&gt;", ">")
-            .replace("&quot;", "\"")
-            .replace("&amp;", "&");
+        let body = text_content(&el[el.find('>').unwrap() + 1..]);
         out.push((
-            attr("x").parse().unwrap_or(f64::NAN),
-            attr("y").parse().unwrap_or(f64::NAN),
+            attr("x").parse::<f64>().unwrap_or(f64::NAN) / k,
+            attr("y").parse::<f64>().unwrap_or(f64::NAN) / k,
             attr("text-anchor"),
             body,
         ));
@@ -1219,8 +1324,9 @@ fn svg_texts(svg: &str) -> Vec<(f64, f64, String, String)> {
     out
 }
 
-/// The polylines of a plotters SVG: their points.
+/// The polylines of a plotters SVG: their points, in the figure's written units.
 fn svg_polylines(svg: &str) -> Vec<Vec<(f64, f64)>> {
+    let k = svg_scale(svg);
     svg.match_indices("<polyline ")
         .map(|(i, _)| {
             let r = &svg[i..];
@@ -1229,7 +1335,7 @@ fn svg_polylines(svg: &str) -> Vec<Vec<(f64, f64)>> {
             pts.split_whitespace()
                 .map(|xy| {
                     let (x, y) = xy.split_once(',').unwrap();
-                    (x.parse().unwrap(), y.parse().unwrap())
+                    (x.parse::<f64>().unwrap() / k, y.parse::<f64>().unwrap() / k)
                 })
                 .collect()
         })
@@ -1241,7 +1347,7 @@ const FIG_WIDTH: f64 = 1100.0;
 const LEGEND_X: f64 = 1100.0 - 270.0;
 
 fn is_number(s: &str) -> bool {
-    s.parse::<f64>().is_ok()
+    tick_number(s).is_some()
 }
 
 fn png_size(path: &Path) -> (u32, u32) {
@@ -1251,11 +1357,16 @@ fn png_size(path: &Path) -> (u32, u32) {
     (be(16), be(20))
 }
 
+/// The written size of a figure (pixels, or points for a `paper` figure).
 fn svg_size(svg: &str) -> (u32, u32) {
     let attr = |name: &str| -> u32 {
         let key = format!(" {name}=\"");
         let p = svg.find(&key).unwrap() + key.len();
-        svg[p..p + svg[p..].find('"').unwrap()].parse().unwrap()
+        svg[p..p + svg[p..].find('"').unwrap()]
+            .trim_end_matches("pt")
+            .parse::<f64>()
+            .unwrap()
+            .round() as u32
     };
     (attr("width"), attr("height"))
 }
@@ -1279,7 +1390,14 @@ fn figures_fix_what_a_reviewer_sent_back() {
     let out = tmp("figs");
     let (e1, e2) = (out.join("ex1"), out.join("ex2"));
     for (ex, dir) in [("paper-example-1", &e1), ("paper-example-2", &e2)] {
-        let o = run_cli(root().join(format!("examples/{ex}.toml")), dir);
+        let o = bin()
+            .arg("run")
+            .arg(root().join(format!("examples/{ex}.toml")))
+            .arg("--out")
+            .arg(dir)
+            .args(["--format", "svg,png"])
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     for dir in [&e1, &e2] {
@@ -1299,15 +1417,20 @@ fn figures_fix_what_a_reviewer_sent_back() {
             assert!(!numbers.is_empty(), "{name}: no tick labels");
             for (x, _, anchor, t) in &numbers {
                 // No "-0.0", no "20.0", no "100000.0": the digits a tick needs.
+                let digits = t.trim_start_matches(['-', '\u{2212}']);
                 assert!(
-                    !(t.starts_with('-') && t[1..].chars().all(|c| c == '0' || c == '.')),
+                    !(digits.len() < t.len() && digits.chars().all(|c| c == '0' || c == '.')),
                     "{name}: tick label {t}"
                 );
+                assert!(
+                    !t.starts_with('-'),
+                    "{name}: {t} has a hyphen, not a minus sign"
+                );
                 assert!(!t.ends_with(".0"), "{name}: tick label {t}");
-                assert!(t.len() <= 7, "{name}: tick label {t} is too long");
+                assert!(t.chars().count() <= 8, "{name}: tick label {t} is too long");
                 // Every tick label inside the figure, left of the legend column.
                 let half = if anchor == "middle" {
-                    4.5 * t.len() as f64
+                    4.5 * t.chars().count() as f64
                 } else {
                     0.0
                 };
@@ -1338,21 +1461,11 @@ fn figures_fix_what_a_reviewer_sent_back() {
                             })
                     })
                     .collect();
-                let dashed = t.starts_with("±") || t == "y_d" || t == "mu(t)";
+                let dashed = t.starts_with("±") || t == "y_{d}" || t == "μ(t)";
                 // T0 is a time, not a bound: dotted, so its swatch is none of theirs.
-                let dotted = t.starts_with("T0");
-                let solid = [
-                    "z1",
-                    "|z1|",
-                    "e",
-                    "x1",
-                    "x2",
-                    "u",
-                    "alpha1",
-                    "zeta",
-                    "thetahat1",
-                ]
-                .contains(&t.as_str());
+                let dotted = t.starts_with("T₀");
+                let solid = ["z₁", "|z₁|", "e", "x₁", "x₂", "u", "α₁", "ζ", "θ\u{302}₁"]
+                    .contains(&t.as_str());
                 if dashed {
                     assert_eq!(swatch.len(), 3, "{name}: legend '{t}' should be dashed");
                 } else if dotted {
@@ -1361,7 +1474,7 @@ fn figures_fix_what_a_reviewer_sent_back() {
                     assert_eq!(swatch.len(), 1, "{name}: legend '{t}' should be solid");
                 }
             }
-            for label in ["z1", "±mu(t)", "x1", "u"] {
+            for label in ["z₁", "±μ(t)", "x₁", "u"] {
                 for t in texts.iter().filter(|t| t.3 == label && t.2 == "start") {
                     assert!(t.0 > LEGEND_X, "{name}: legend '{label}' over the data");
                 }
@@ -1372,8 +1485,8 @@ fn figures_fix_what_a_reviewer_sent_back() {
     // The tracking error after T0 is visible: a second panel with |z1| on a log axis.
     let te = std::fs::read_to_string(e1.join("figures/tracking_error.svg")).unwrap();
     let t = svg_texts(&te);
-    assert!(t.iter().any(|t| t.3 == "|z1|"), "no |z1| panel");
-    assert!(t.iter().any(|t| t.3 == "1e-3"), "no log ticks");
+    assert!(t.iter().any(|t| t.3 == "|z₁|"), "no |z1| panel");
+    assert!(t.iter().any(|t| t.3 == "10⁻³"), "no log ticks");
     // The transient of zeta (0.8 -> 1.15, no spike) is on the axis: not fitted away.
     let zeta = std::fs::read_to_string(e2.join("figures/nussbaum_argument.svg")).unwrap();
     let zt = svg_texts(&zeta);
@@ -1388,7 +1501,7 @@ fn figures_fix_what_a_reviewer_sent_back() {
     let lowest_tick = zt
         .iter()
         .filter(|t| t.0 < LEGEND_X && t.2 == "end" && is_number(&t.3))
-        .map(|t| t.3.parse::<f64>().unwrap())
+        .map(|t| tick_number(&t.3).unwrap())
         .fold(f64::INFINITY, f64::min);
     assert!(
         lowest_tick <= zmin,
@@ -1397,8 +1510,8 @@ fn figures_fix_what_a_reviewer_sent_back() {
     // The funnel is whole in the tracking-error panel: a tick at or below -mu(0) = -1.05.
     let lowest = t
         .iter()
-        .filter(|t| t.0 < LEGEND_X && is_number(&t.3) && !t.3.starts_with("1e"))
-        .map(|t| t.3.parse::<f64>().unwrap())
+        .filter(|t| t.0 < LEGEND_X && is_number(&t.3) && !is_power_label(&t.3))
+        .map(|t| tick_number(&t.3).unwrap())
         .fold(f64::INFINITY, f64::min);
     assert!(
         lowest <= -1.0,
@@ -1450,13 +1563,13 @@ fn state_names_and_units_label_every_figure() {
     let st = texts("states.svg");
     assert!(st.contains(&"position (m)".to_string()), "{st:?}");
     assert!(st.contains(&"velocity (m/s)".to_string()));
-    assert!(st.contains(&"position = x1".to_string()));
+    assert!(st.contains(&"position = x₁".to_string()));
     let vc = texts("virtual_control_and_input.svg");
     assert!(vc.contains(&"F (N)".to_string()), "{vc:?}");
-    assert!(vc.contains(&"alpha1 (m/s)".to_string()));
+    assert!(vc.contains(&"α₁ (m/s)".to_string()));
     let te = texts("tracking_error.svg");
     assert!(
-        te.contains(&"z1 = position - y_d (m)".to_string()),
+        te.contains(&"z₁ = position − y_{d} (m)".to_string()),
         "{te:?}"
     );
     assert!(te.contains(&"t (s)".to_string()));
@@ -1516,6 +1629,7 @@ fn plot_compare_and_report() {
         .arg("--out")
         .arg(&run)
         .arg("--report")
+        .args(["--format", "svg,png"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -1526,6 +1640,7 @@ fn plot_compare_and_report() {
         .arg(&run)
         .arg("--out")
         .arg(&redrawn)
+        .args(["--format", "svg,png"])
         .output()
         .unwrap();
     assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
@@ -1541,7 +1656,7 @@ fn plot_compare_and_report() {
         );
         n += 1;
     }
-    assert_eq!(n, 14, "7 figures, SVG and PNG");
+    assert_eq!(n, 15, "7 figures, SVG and PNG, and captions.md");
     // `compare` of a run with itself: one legend entry per run in every panel.
     let cmp = out.join("cmp");
     let c = bin()
@@ -1591,60 +1706,68 @@ fn plot_compare_and_report() {
     chromium_check(&run.join("report.html"), 7, 7);
 }
 
-/// Opens a report in headless Chromium: a screenshot, no console message, every figure with a
-/// non-zero size, `claims` rows in the claims table. Without Chromium the check is skipped
-/// with a message, unless `FTAFC_REQUIRE_CHROMIUM` is set (as `.ci/run` sets it).
-fn chromium_check(report: &Path, figures: usize, claims: usize) {
+/// The Chromium on this machine, or `None` (then the caller skips its check with a message,
+/// unless `FTAFC_REQUIRE_CHROMIUM` is set, as `.ci/run` sets it).
+fn chromium() -> Option<&'static str> {
     let exe = ["chromium", "chromium-browser", "google-chrome"]
-        .iter()
+        .into_iter()
         .find(|c| {
             Command::new(c)
                 .arg("--version")
                 .output()
                 .is_ok_and(|o| o.status.success())
         });
-    let Some(exe) = exe else {
+    if exe.is_none() {
         assert!(
             std::env::var_os("FTAFC_REQUIRE_CHROMIUM").is_none(),
             "FTAFC_REQUIRE_CHROMIUM is set but no chromium is installed"
         );
-        eprintln!(
-            "SKIPPED: the Chromium check of report.html (no chromium; apt-get install chromium)"
-        );
-        return;
-    };
-    let dir = report.parent().unwrap();
+        eprintln!("SKIPPED: a check in headless Chromium (no chromium; apt-get install chromium)");
+    }
+    exe
+}
+
+const CHROMIUM_FLAGS: [&str; 12] = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--hide-scrollbars",
+    "--enable-logging=stderr",
+    "--v=0",
+    "--window-size=1280,4000",
+];
+
+/// Opens `page` (HTML) in headless Chromium with `script` run once the page and its fonts
+/// have loaded; the script writes its result as JSON into `<pre id="ftafc-probe">`. Returns
+/// that JSON, after asserting that the page logged no console message.
+fn chromium_probe(exe: &str, dir: &Path, page: &str, script: &str) -> Value {
     let probe = dir.join("probe.html");
-    let html = std::fs::read_to_string(report).unwrap();
-    let script = "<script>window.addEventListener('load',function(){var s=[];\
-        document.querySelectorAll('figure.fig svg').forEach(function(f){var r=f.getBoundingClientRect();s.push([r.width,r.height]);});\
-        var p=document.createElement('pre');p.id='ftafc-probe';\
-        p.textContent=JSON.stringify({figures:s,claims:document.querySelectorAll('#claims tbody tr').length});\
-        document.body.appendChild(p);});</script>";
-    std::fs::write(&probe, html.replace("</body>", &format!("{script}</body>"))).unwrap();
-    let flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--hide-scrollbars",
-        "--enable-logging=stderr",
-        "--v=0",
-        "--window-size=1280,4000",
-    ];
+    let wrapped = format!(
+        "<script>window.addEventListener('load',function(){{document.fonts.ready.then(function(){{var out=(function(){{{script}}})();\
+         var p=document.createElement('pre');p.id='ftafc-probe';p.textContent=JSON.stringify(out);document.body.appendChild(p);}});}});</script>"
+    );
+    let html = if page.contains("</body>") {
+        page.replace("</body>", &format!("{wrapped}</body>"))
+    } else {
+        format!(
+            "<!DOCTYPE html><html><head><meta charset=\"utf-8\"></head><body>{page}{wrapped}</body></html>"
+        )
+    };
+    std::fs::write(&probe, html).unwrap();
     let url = format!(
         "file://{}",
         std::fs::canonicalize(&probe).unwrap().display()
     );
     let profile = dir.join("chromium-profile");
     let o = Command::new(exe)
-        .args(flags)
+        .args(CHROMIUM_FLAGS)
         .arg(format!("--user-data-dir={}", profile.display()))
-        .arg("--virtual-time-budget=5000")
+        .arg("--virtual-time-budget=10000")
         .arg("--dump-dom")
         .arg(&url)
         .output()
@@ -1654,10 +1777,31 @@ fn chromium_check(report: &Path, figures: usize, claims: usize) {
     let console: Vec<&str> = err.lines().filter(|l| l.contains(":CONSOLE")).collect();
     assert!(console.is_empty(), "console messages: {console:?}");
     let start = dom.find("<pre id=\"ftafc-probe\">").expect("the probe ran") + 22;
-    let json: Value = serde_json::from_str(
-        &dom[start..start + dom[start..].find('<').unwrap()].replace("&quot;", "\""),
+    serde_json::from_str(
+        &dom[start..start + dom[start..].find('<').unwrap()]
+            .replace("&quot;", "\"")
+            .replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&amp;", "&"),
     )
-    .unwrap();
+    .unwrap()
+}
+
+/// Opens a report in headless Chromium: a screenshot, no console message, every figure with a
+/// non-zero size, `claims` rows in the claims table.
+fn chromium_check(report: &Path, figures: usize, claims: usize) {
+    let Some(exe) = chromium() else {
+        return;
+    };
+    let dir = report.parent().unwrap();
+    let html = std::fs::read_to_string(report).unwrap();
+    let json = chromium_probe(
+        exe,
+        dir,
+        &html,
+        "var s=[];document.querySelectorAll('figure.fig svg').forEach(function(f){var r=f.getBoundingClientRect();s.push([r.width,r.height]);});\
+         return {figures:s,claims:document.querySelectorAll('#claims tbody tr').length};",
+    );
     let figs = json["figures"].as_array().unwrap();
     assert_eq!(figs.len(), figures);
     for f in figs {
@@ -1669,8 +1813,9 @@ fn chromium_check(report: &Path, figures: usize, claims: usize) {
     assert_eq!(json["claims"].as_u64().unwrap() as usize, claims);
     // A screenshot of the page itself.
     let shot = dir.join("report.png");
+    let profile = dir.join("chromium-profile");
     let s = Command::new(exe)
-        .args(flags)
+        .args(CHROMIUM_FLAGS)
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg(format!("--screenshot={}", shot.display()))
         .arg(format!(
@@ -1685,6 +1830,372 @@ fn chromium_check(report: &Path, figures: usize, claims: usize) {
         std::fs::metadata(&shot).unwrap().len() > 50_000,
         "a blank screenshot"
     );
+}
+
+/// Every SVG figure in the `figures/` folders under `dir`.
+fn figure_svgs(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "svg") {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The figures journals get (`--style paper`, one and two columns) and the report's
+/// (`screen`), of `reproduce`, of the third-order example and of a sampled run with saturated
+/// input, opened in headless Chromium in the embedded font: no two text elements overlap
+/// (each one's box as Chromium lays it out, subscripts and the hat of θ̂ included), and each
+/// lies inside its figure. On the SVG: the symbols are typeset (z₁, μ, θ̂ with a hat, α₁,
+/// subscripts as tspans), log axes have powers of ten (10⁻³), no tick label has an ASCII
+/// exponent or a hyphen for a minus, and a paper figure has the journal's width and no title.
+#[test]
+fn figures_have_no_text_on_text_and_typeset_symbols() {
+    let dir = tmp("typeset");
+    let sampled = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 2.0");
+    std::fs::write(dir.join("relay.toml"), sampled).unwrap();
+    let third = std::fs::read_to_string(root().join("examples/third-order.toml")).unwrap();
+    std::fs::write(dir.join("third.toml"), third).unwrap();
+    for (style, cols) in [("screen", "1"), ("paper", "1"), ("paper", "2")] {
+        let base = dir.join(format!("{style}{cols}"));
+        let flags = ["--style", style, "--columns", cols];
+        let r = bin()
+            .arg("reproduce")
+            .arg("--out")
+            .arg(base.join("reproduce"))
+            .args(flags)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        for name in ["relay", "third"] {
+            let o = bin()
+                .arg("run")
+                .arg(dir.join(format!("{name}.toml")))
+                .arg("--out")
+                .arg(base.join(name))
+                .args(flags)
+                .output()
+                .unwrap();
+            assert!(
+                o.status.code() == Some(0),
+                "{name}: {}",
+                String::from_utf8_lossy(&o.stdout)
+            );
+        }
+        let svgs = figure_svgs(&base);
+        assert!(svgs.len() >= 18, "{} figures", svgs.len());
+        let mut page = String::new();
+        for p in &svgs {
+            let svg = std::fs::read_to_string(p).unwrap();
+            let name = p.display().to_string();
+            let texts = svg_texts(&svg);
+            let all: Vec<&str> = texts.iter().map(|t| t.3.as_str()).collect();
+            for t in &all {
+                let ascii_exponent = t.char_indices().any(|(i, c)| {
+                    (c == 'e' || c == 'E')
+                        && i > 0
+                        && t[..i].ends_with(|d: char| d.is_ascii_digit())
+                        && t[i + 1..].starts_with(|d: char| d.is_ascii_digit() || d == '-')
+                });
+                if is_number(t) {
+                    assert!(!ascii_exponent, "{name}: tick label {t}");
+                    assert!(!t.starts_with('-'), "{name}: tick label {t} with a hyphen");
+                }
+            }
+            let (w, _) = svg_size(&svg);
+            if style == "paper" {
+                assert!(
+                    svg.contains("width=\"") && svg[..200].contains("pt\" height="),
+                    "{name}"
+                );
+                assert_eq!(
+                    w,
+                    if cols == "1" { 252 } else { 516 },
+                    "{name}: width {w} pt"
+                );
+                assert!(
+                    !all.iter()
+                        .any(|t| t.contains(": ") && t.contains(" at t = ")),
+                    "{name}: a note in the figure"
+                );
+            } else {
+                assert_eq!(w, 1100, "{name}");
+            }
+            if name.ends_with("tracking_error.svg") {
+                assert!(
+                    all.contains(&"z₁") && all.iter().any(|t| t.starts_with("±μ(t)")),
+                    "{name}: {all:?}"
+                );
+                assert!(
+                    all.iter().filter(|t| is_power_label(t)).count() >= 3,
+                    "{name}: the log axis has no typeset powers of ten: {all:?}"
+                );
+                assert!(
+                    svg.contains("y<tspan baseline-shift=\"sub\""),
+                    "{name}: y_d"
+                );
+            }
+            if name.ends_with("adaptive_parameters.svg") {
+                assert!(all.contains(&"θ\u{302}₁"), "{name}: {all:?}");
+            }
+            if name.ends_with("virtual_control_and_input.svg") {
+                assert!(all.iter().any(|t| t.starts_with("α₁")), "{name}: {all:?}");
+            }
+            page.push_str(&format!(
+                "<div class=\"f\" data-name=\"{}\">{}</div>",
+                name,
+                &svg[svg.find("<svg").unwrap()..]
+            ));
+        }
+        let Some(exe) = chromium() else {
+            continue;
+        };
+        let json = chromium_probe(
+            exe,
+            &base,
+            &page,
+            "var out=[];document.querySelectorAll('div.f').forEach(function(d){var s=d.querySelector('svg');var r=s.getBoundingClientRect();\
+             var t=[];s.querySelectorAll('text').forEach(function(e){var b=e.getBoundingClientRect();if(e.textContent.trim().length>0)t.push([b.left,b.top,b.right,b.bottom,e.textContent]);});\
+             out.push({name:d.dataset.name,box:[r.left,r.top,r.right,r.bottom],texts:t,font:document.fonts.check('12px \"Libertinus Serif\"')});});return out;",
+        );
+        for f in json.as_array().unwrap() {
+            let name = f["name"].as_str().unwrap();
+            assert!(
+                f["font"].as_bool().unwrap(),
+                "{name}: the embedded font did not load"
+            );
+            let b: Vec<f64> = f["box"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            let texts: Vec<([f64; 4], String)> = f["texts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|t| {
+                    let v: Vec<f64> = (0..4).map(|i| t[i].as_f64().unwrap()).collect();
+                    ([v[0], v[1], v[2], v[3]], t[4].as_str().unwrap().to_string())
+                })
+                .collect();
+            assert!(texts.len() >= 5, "{name}: {} texts", texts.len());
+            // Chromium's boxes are line boxes (ascent to descent): half a pixel of slack.
+            let e = 0.5;
+            for (i, (r, t)) in texts.iter().enumerate() {
+                assert!(
+                    r[0] >= b[0] - e && r[2] <= b[2] + e && r[1] >= b[1] - e && r[3] <= b[3] + e,
+                    "{name}: {t:?} {r:?} outside the figure {b:?}"
+                );
+                for (q, u) in &texts[..i] {
+                    let overlap =
+                        r[0] + e < q[2] && q[0] + e < r[2] && r[1] + e < q[3] && q[1] + e < r[3];
+                    assert!(!overlap, "{name}: {t:?} {r:?} over {u:?} {q:?}");
+                }
+            }
+        }
+    }
+}
+
+/// `--format svg,pdf,png`: a PDF of one page of the figure's size in points (checked by
+/// poppler's `pdfinfo`) that renders (`pdftoppm`) to an image with ink, and every format
+/// byte-identical when the figures are drawn again; a format not asked for is removed, not
+/// left from an earlier drawing. The `[figures]` table chooses the same, and its bad values are
+/// located errors.
+#[test]
+fn pdf_figures_and_the_figures_table() {
+    let dir = tmp("pdf");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml"))
+        .unwrap()
+        .replace("t_end = 20.0", "t_end = 4.0")
+        + "\n[figures]\nstyle = \"paper\"\ncolumns = 2\nformat = [\"svg\", \"pdf\"]\n";
+    std::fs::write(dir.join("ex1.toml"), &text).unwrap();
+    let o = run_cli(dir.join("ex1.toml"), dir.join("run"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let figs = dir.join("run/figures");
+    let mut names: Vec<String> = std::fs::read_dir(&figs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert!(
+        names.contains(&"tracking_error.pdf".to_string()),
+        "{names:?}"
+    );
+    assert!(!names.iter().any(|n| n.ends_with(".png")), "{names:?}");
+    let svg = std::fs::read_to_string(figs.join("tracking_error.svg")).unwrap();
+    assert_eq!(svg_size(&svg).0, 516, "two columns: 7.16 in");
+    // `plot` redraws as the run drew (its [figures]), and the bytes again.
+    let before: Vec<(String, Vec<u8>)> = names
+        .iter()
+        .map(|n| (n.clone(), std::fs::read(figs.join(n)).unwrap()))
+        .collect();
+    let p = bin().arg("plot").arg(dir.join("run")).output().unwrap();
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    for (n, b) in &before {
+        assert!(
+            std::fs::read(figs.join(n)).unwrap() == *b,
+            "{n} differs when redrawn"
+        );
+    }
+    // All three formats, twice: byte for byte the same.
+    let plot = |out: &Path| {
+        let p = bin()
+            .arg("plot")
+            .arg(dir.join("run"))
+            .arg("--out")
+            .arg(out)
+            .args([
+                "--style",
+                "paper",
+                "--columns",
+                "1",
+                "--format",
+                "svg,pdf,png",
+            ])
+            .output()
+            .unwrap();
+        assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    };
+    plot(&dir.join("a"));
+    plot(&dir.join("b"));
+    let mut count = 0;
+    for e in std::fs::read_dir(dir.join("a")).unwrap() {
+        let n = e.unwrap().file_name();
+        if n.to_string_lossy().starts_with('.') {
+            continue;
+        }
+        assert!(
+            std::fs::read(dir.join("a").join(&n)).unwrap()
+                == std::fs::read(dir.join("b").join(&n)).unwrap(),
+            "{} differs between two drawings",
+            n.to_string_lossy()
+        );
+        count += 1;
+    }
+    assert_eq!(
+        count,
+        3 * 6 + 1,
+        "six figures in three formats, and captions.md"
+    );
+    let caps = std::fs::read_to_string(dir.join("a/captions.md")).unwrap();
+    assert!(
+        caps.contains("## tracking_error") && caps.contains("θ̂"),
+        "{caps}"
+    );
+    assert!(caps.contains("Off scale: θ̂₁ up to"), "{caps}");
+    // The PDF: one page of the SVG's size in points, with ink.
+    let poppler = Command::new("pdfinfo").arg("-v").output().is_ok();
+    if !poppler {
+        assert!(
+            std::env::var_os("FTAFC_REQUIRE_POPPLER").is_none(),
+            "FTAFC_REQUIRE_POPPLER is set but pdfinfo is not installed"
+        );
+        eprintln!("SKIPPED: the PDF checks (no pdfinfo; apt-get install poppler-utils)");
+    } else {
+        for stem in ["tracking_error", "states", "virtual_control_and_input"] {
+            let pdf = dir.join("a").join(format!("{stem}.pdf"));
+            let svg = std::fs::read_to_string(pdf.with_extension("svg")).unwrap();
+            let head = &svg[..svg.find('>').unwrap()];
+            let pt = |name: &str| -> f64 {
+                let k = format!(" {name}=\"");
+                let p = head.find(&k).unwrap() + k.len();
+                head[p..p + head[p..].find("pt\"").unwrap()]
+                    .parse()
+                    .unwrap()
+            };
+            let info = Command::new("pdfinfo").arg(&pdf).output().unwrap();
+            let info = String::from_utf8_lossy(&info.stdout);
+            assert!(info.contains("Pages:           1"), "{info}");
+            let size = info.lines().find(|l| l.starts_with("Page size:")).unwrap();
+            let v: Vec<f64> = size
+                .split_whitespace()
+                .filter_map(|w| w.parse().ok())
+                .collect();
+            assert!(
+                (v[0] - pt("width")).abs() < 0.5 && (v[1] - pt("height")).abs() < 0.5,
+                "{stem}: {size} for {} x {} pt",
+                pt("width"),
+                pt("height")
+            );
+            let ppm = dir.join(format!("{stem}-page"));
+            let r = Command::new("pdftoppm")
+                .args(["-r", "72", "-gray", "-singlefile"])
+                .arg(&pdf)
+                .arg(&ppm)
+                .output()
+                .unwrap();
+            assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+            let img = std::fs::read(ppm.with_extension("pgm")).unwrap();
+            // Past the PGM header (`P5 w h 255`, a few bytes).
+            let dark = img[20..].iter().filter(|&&b| b < 128).count();
+            assert!(
+                dark > 500,
+                "{stem}: the PDF renders blank ({dark} dark pixels)"
+            );
+        }
+    }
+    // Drawn again in fewer formats, the folder holds only those: the others' files of the
+    // earlier drawing are removed.
+    let p = bin()
+        .arg("plot")
+        .arg(dir.join("run"))
+        .arg("--out")
+        .arg(dir.join("a"))
+        .args(["--format", "svg"])
+        .output()
+        .unwrap();
+    assert!(p.status.success());
+    assert!(!dir.join("a/states.pdf").exists() && !dir.join("a/states.png").exists());
+    // Bad [figures] values and flags: located, exit 2, nothing written.
+    for (good, bad, key) in [
+        ("columns = 2", "columns = 3", "columns = 3: expected 1"),
+        (
+            "format = [\"svg\", \"pdf\"]",
+            "format = [\"gif\"]",
+            "unknown variant `gif`",
+        ),
+        (
+            "style = \"paper\"",
+            "style = \"poster\"",
+            "unknown variant `poster`",
+        ),
+        ("columns = 2", "colour = \"red\"", "unknown field `colour`"),
+    ] {
+        let t = text.replace(good, bad);
+        std::fs::write(dir.join("bad.toml"), &t).unwrap();
+        let o = run_cli(dir.join("bad.toml"), dir.join("bad"));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {err}");
+        let line = t
+            .lines()
+            .position(|l| l.starts_with(bad.split(' ').next().unwrap()))
+            .unwrap()
+            + 1;
+        assert!(
+            err.contains(key) && err.contains(&format!("bad.toml:{line}:")),
+            "{bad}: {err}"
+        );
+        assert!(!dir.join("bad/summary.json").exists(), "{bad}: wrote a run");
+    }
+    let o = bin()
+        .arg("plot")
+        .arg(dir.join("run"))
+        .args(["--format", "svg,gif"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown figure format \"gif\""));
 }
 
 /// A tune file in `dir` (its base is the repository's `examples/<base>`).
@@ -1903,7 +2414,7 @@ fn run_calls_a_saturated_relay_a_relay() {
     let widest = texts
         .iter()
         .filter(|t| t.0 < LEGEND_X && is_number(&t.3))
-        .map(|t| t.3.parse::<f64>().unwrap().abs())
+        .map(|t| tick_number(&t.3).unwrap().abs())
         .fold(0.0, f64::max);
     assert!(widest <= 4.0 * 20.0 * 1.2, "a tick at {widest}");
     let notes: String = texts
@@ -3166,7 +3677,7 @@ fn the_t0_swatch_is_not_a_bound_s() {
     let mut compared = 0;
     for fig in ["tracking_error", "states", "virtual_control_and_input"] {
         let svg = std::fs::read_to_string(dir.join(format!("o/figures/{fig}.svg"))).unwrap();
-        let t0 = swatch(&svg, "T0");
+        let t0 = swatch(&svg, "T₀");
         assert!(
             !t0.is_empty() && t0.iter().all(|s| s.0 > 0),
             "{fig}: {t0:?}"
@@ -3207,13 +3718,14 @@ fn off_scale_annotations_do_not_overlap() {
                 continue;
             }
             let svg = std::fs::read_to_string(&p).unwrap();
-            // Annotations on the plot: "<value> at t = <t> s", 9.7 px text (0.6 em a char).
+            // Annotations on the plot: "<value> at t = <t> s", 11.3 px text (under 0.55 em a
+            // character in Libertinus Serif).
             let boxes: Vec<[f64; 4]> = svg_texts(&svg)
                 .into_iter()
                 .filter(|t| t.0 < LEGEND_X && t.3.contains(" at t = "))
                 .map(|t| {
-                    let w = t.3.chars().count() as f64 * 0.6 * 9.68;
-                    [t.0, t.1, t.0 + w, t.1 + 11.0]
+                    let w = t.3.chars().count() as f64 * 0.55 * 11.29;
+                    [t.0, t.1, t.0 + w, t.1 + 12.0]
                 })
                 .collect();
             for (i, a) in boxes.iter().enumerate() {

@@ -5,8 +5,9 @@
 pub const AXIS_LIMIT: f64 = 1e300;
 
 /// A tick label: `0` for zero (never `-0`), the fewest decimals that show the tick exactly,
-/// and a compact exponent form (`1.5e5`, `2e-4`) on an axis whose magnitude `mag` is beyond
-/// `1e5` or below `1e-3` (and always on a log axis).
+/// and a typeset power of ten (`1.5×10⁵`, `2×10⁻⁴`, `10⁻³`) on an axis whose magnitude `mag` is
+/// beyond `1e5` or below `1e-3` (and always on a log axis). A negative tick has a minus sign
+/// (U+2212), as typeset mathematics has.
 pub fn tick(v: f64, span: f64, mag: f64, log: bool) -> String {
     let span = span.abs().max(f64::MIN_POSITIVE);
     if !v.is_finite() {
@@ -16,7 +17,11 @@ pub fn tick(v: f64, span: f64, mag: f64, log: bool) -> String {
         return "0".into();
     }
     if log || !(1e-3..1e5).contains(&mag) {
-        let e = v.abs().log10().floor() as i32;
+        let mut e = v.abs().log10().floor() as i32;
+        // A value a rounding below a power of ten (0.99999999) is that power, not 10×10⁻¹.
+        if (v.abs() / 10f64.powi(e + 1) - 1.0).abs() < 1e-9 {
+            e += 1;
+        }
         let m = v / 10f64.powi(e);
         // The fewest mantissa digits that keep the tick within 1e-6 of the axis span.
         let tol = if log { 1e-6 * v.abs() } else { 1e-6 * span };
@@ -24,19 +29,87 @@ pub fn tick(v: f64, span: f64, mag: f64, log: bool) -> String {
             let s = format!("{m:.d$}");
             let back: f64 = s.parse::<f64>().unwrap_or(m) * 10f64.powi(e);
             if (back - v).abs() <= tol {
-                return format!("{s}e{e}");
+                return power_of_ten(&s, e);
             }
         }
-        return format!("{m:.6}e{e}");
+        return power_of_ten(&format!("{m:.6}"), e);
     }
     for d in 0..=9usize {
         let s = format!("{v:.d$}");
         let back: f64 = s.parse().unwrap_or(v);
         if (back - v).abs() <= 1e-9 * span {
-            return strip_negative_zero(s);
+            return minus_sign(strip_negative_zero(s));
         }
     }
-    strip_negative_zero(format!("{v:.9}"))
+    minus_sign(strip_negative_zero(format!("{v:.9}")))
+}
+
+/// `m×10^e` typeset: `10⁻³` for a mantissa of one, `−2.5×10⁴` otherwise.
+fn power_of_ten(m: &str, e: i32) -> String {
+    let power = format!("10{}", superscript(e));
+    match m.strip_prefix('-') {
+        Some("1") => format!("\u{2212}{power}"),
+        Some(rest) => format!("\u{2212}{rest}\u{d7}{power}"),
+        None if m == "1" => power,
+        None => format!("{m}\u{d7}{power}"),
+    }
+}
+
+/// An integer in superscript digits (`⁻¹²`).
+pub fn superscript(e: i32) -> String {
+    e.to_string()
+        .chars()
+        .map(|c| match c {
+            '-' => '\u{207b}',
+            '1' => '\u{b9}',
+            '2' => '\u{b2}',
+            '3' => '\u{b3}',
+            d => char::from_u32(0x2070 + d.to_digit(10).unwrap_or(0)).unwrap_or(d),
+        })
+        .collect()
+}
+
+/// A number's leading hyphen as the minus sign U+2212.
+fn minus_sign(s: String) -> String {
+    match s.strip_prefix('-') {
+        Some(rest) => format!("\u{2212}{rest}"),
+        None => s,
+    }
+}
+
+/// A typeset tick label read back as a number (`−2.5×10⁴` is -25000), for the tests.
+#[cfg(test)]
+pub fn tick_value(s: &str) -> Option<f64> {
+    let s = s.replace('\u{2212}', "-");
+    let from_sup = |p: &str| -> Option<i32> {
+        p.chars()
+            .map(|c| match c {
+                '\u{207b}' => Some('-'),
+                '\u{b9}' => Some('1'),
+                '\u{b2}' => Some('2'),
+                '\u{b3}' => Some('3'),
+                c if ('\u{2070}'..='\u{2079}').contains(&c) => {
+                    char::from_digit(c as u32 - 0x2070, 10)
+                }
+                _ => None,
+            })
+            .collect::<Option<String>>()?
+            .parse()
+            .ok()
+    };
+    if let Some((m, p)) = s.split_once("\u{d7}10") {
+        return Some(m.parse::<f64>().ok()? * 10f64.powi(from_sup(p)?));
+    }
+    if let Some(p) = s.strip_prefix("-10").filter(|p| !p.is_empty()) {
+        return Some(-(10f64.powi(from_sup(p)?)));
+    }
+    if let Some(p) = s
+        .strip_prefix("10")
+        .filter(|p| !p.is_empty() && !p.starts_with(|c: char| c.is_ascii_digit() || c == '.'))
+    {
+        return Some(10f64.powi(from_sup(p)?));
+    }
+    s.parse().ok()
 }
 
 /// Round tick values in `[lo, hi]`: multiples of 1, 2 or 5 times a power of ten, about
@@ -314,15 +387,28 @@ mod tests {
         assert_eq!(tick(0.25, 1.0, 1.0, false), "0.25");
         assert_eq!(tick(-1e-17, 1.0, 1.0, false), "0");
         assert_eq!(tick(-0.0, 1.0, 1.0, false), "0");
-        assert_eq!(tick(100000.0, 4e5, 4e5, false), "1e5");
-        assert_eq!(tick(-150000.0, 4e5, 4e5, false), "-1.5e5");
-        assert_eq!(tick(2e-4, 1e-3, 5e-4, false), "2e-4");
-        assert_eq!(tick(0.001, 1.0, 1.0, true), "1e-3");
-        assert_eq!(tick(5e-7, 1.0, 1.0, true), "5e-7");
+        assert_eq!(tick(100000.0, 4e5, 4e5, false), "10\u{2075}");
+        assert_eq!(
+            tick(-150000.0, 4e5, 4e5, false),
+            "\u{2212}1.5\u{d7}10\u{2075}"
+        );
+        assert_eq!(tick(2e-4, 1e-3, 5e-4, false), "2\u{d7}10\u{207b}\u{2074}");
+        assert_eq!(tick(0.001, 1.0, 1.0, true), "10\u{207b}\u{b3}");
+        assert_eq!(tick(5e-7, 1.0, 1.0, true), "5\u{d7}10\u{207b}\u{2077}");
+        assert_eq!(tick(1e12, 1.0, 1.0, true), "10\u{b9}\u{b2}");
+        assert_eq!(tick(0.999_999_999_99, 1.0, 1.0, true), "10\u{2070}");
+        assert_eq!(tick(-3.0, 6.0, 3.0, false), "\u{2212}3");
         for v in [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2] {
             let s = tick(v, 0.5, 0.3, false);
-            assert!(!s.starts_with("-0") || s.len() > 2 && s != "-0.0", "{s}");
-            assert!(s.parse::<f64>().is_ok_and(|x| (x - v).abs() < 1e-12), "{s}");
+            assert!(!s.starts_with("\u{2212}0") || s != "\u{2212}0.0", "{s}");
+            assert!(tick_value(&s).is_some_and(|x| (x - v).abs() < 1e-12), "{s}");
+        }
+        for v in [1e-3, 2e-4, -1.5e5, 1e5, 7.25e-12, 1e300, -1e-300] {
+            let s = tick(v, v.abs(), v.abs(), true);
+            assert!(
+                tick_value(&s).is_some_and(|x| (x - v).abs() <= 1e-12 * v.abs()),
+                "{v}: {s}"
+            );
         }
     }
 

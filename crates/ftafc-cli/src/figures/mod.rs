@@ -5,12 +5,72 @@
 pub mod axis;
 mod draw;
 
-pub use draw::{COLORS, Drawable, FONT, Figure, Panel, Series, Style, svg, write};
+pub use draw::{
+    COLORS, Drawable, FONT, Figure, Formats, Look, Panel, Series, Style, font_face_css, html, svg,
+    write,
+};
 
 use anyhow::{Context, Result, anyhow, bail};
 use draw::{BOUND, Marker, STOP};
 use serde_json::Value;
 use std::path::Path;
+
+/// How the figures are drawn and written: the command line's `--style`, `--columns` and
+/// `--format`, each over the scenario's `[figures]` table.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct FigureArgs {
+    /// Look of the figures: `screen` (the report's: 1100 px wide, titled, legend and notes
+    /// beside each panel) or `paper` (a journal's: 3.5 in or 7.16 in wide, 8-9 pt text, no
+    /// title, notes in figures/captions.md). Default: the scenario's [figures] style, else
+    /// screen.
+    #[arg(long, value_enum)]
+    pub style: Option<StyleArg>,
+    /// Width of `paper` figures in journal columns: 1 (3.5 in) or 2 (7.16 in). Default: the
+    /// scenario's [figures] columns, else 1.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub columns: Option<u8>,
+    /// Formats written, comma-separated: svg, png, pdf. Default: the scenario's [figures]
+    /// format, else svg.
+    #[arg(long, value_parser = Formats::parse)]
+    pub format: Option<Formats>,
+}
+
+/// `--style`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StyleArg {
+    Screen,
+    Paper,
+}
+
+impl FigureArgs {
+    /// The look and formats: each flag given, else the `[figures]` table's key, else the
+    /// default (screen, svg).
+    pub fn resolve(&self, cfg: &ftafc::scenario::FiguresConfig) -> (Look, Formats) {
+        use ftafc::scenario::{FigureColumns, FigureFormat, FigureStyle};
+        let paper = match self.style {
+            Some(s) => s == StyleArg::Paper,
+            None => cfg.style == Some(FigureStyle::Paper),
+        };
+        let two = match self.columns {
+            Some(c) => c == 2,
+            None => cfg.columns == Some(FigureColumns::Two),
+        };
+        let look = if paper {
+            Look::Paper { two_columns: two }
+        } else {
+            Look::Screen
+        };
+        let formats = self.format.unwrap_or_else(|| match &cfg.format {
+            Some(list) if !list.is_empty() => Formats {
+                svg: list.contains(&FigureFormat::Svg),
+                png: list.contains(&FigureFormat::Png),
+                pdf: list.contains(&FigureFormat::Pdf),
+            },
+            _ => Formats::default(),
+        });
+        (look, formats)
+    }
+}
 
 /// The figures a run has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -193,7 +253,18 @@ impl RunData {
             state_names: strings(
                 &plant["state_names"],
                 (1..=n).map(|i| format!("x{i}")).collect(),
-            ),
+            )
+            .into_iter()
+            .enumerate()
+            // The default names typeset: x₁, not x1.
+            .map(|(i, s)| {
+                if s == format!("x{}", i + 1) {
+                    indexed("x", i + 1)
+                } else {
+                    s
+                }
+            })
+            .collect(),
             units: strings(&plant["units"], vec![String::new(); n]),
             input_name: plant["input_name"].as_str().unwrap_or("u").to_string(),
             input_unit: plant["input_unit"].as_str().unwrap_or("").to_string(),
@@ -298,7 +369,7 @@ impl RunData {
         }
     }
 
-    /// The label of state `i` (0-based): `theta (rad)`, or `x1`.
+    /// The label of state `i` (0-based): `theta (rad)`, or `x₁`.
     pub fn state(&self, i: usize) -> String {
         RunData::with_unit(&self.state_names[i], &self.units[i])
     }
@@ -356,6 +427,19 @@ fn decimate(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     out
 }
 
+/// `name` with the index `i` in subscript digits: `α₁`, `x₂`.
+pub fn indexed(name: &str, i: usize) -> String {
+    let sub: String = i
+        .to_string()
+        .chars()
+        .filter_map(|c| c.to_digit(10).and_then(|d| char::from_u32(0x2080 + d)))
+        .collect();
+    format!("{name}{sub}")
+}
+
+/// `θ̂` (theta with a combining circumflex): the adaptive parameters' symbol.
+pub const THETA_HAT: &str = "\u{3b8}\u{302}";
+
 fn series(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Series {
     let points = decimate(points);
     Series {
@@ -399,13 +483,13 @@ fn input_series(r: &RunData) -> Vec<Series> {
         return vec![series(u, r.points("u"), 1)];
     };
     let mut out = vec![series(
-        format!("{u} applied (held, Ts = {ts} s)"),
+        format!("{u} applied (held, T_{{s}} = {ts} s)"),
         r.steps("u"),
         1,
     )];
     if limits && r.has("u_cmd") {
         let share = r.saturated_fraction.unwrap_or(0.0);
-        let mut c = series(format!("{u}_cmd (controller)"), r.steps("u_cmd"), 0);
+        let mut c = series(format!("{u}_{{cmd}} (controller)"), r.steps("u_cmd"), 0);
         c.style = Style::Dashed;
         // The applied input sets the axis; a command far beyond the actuator's limits is
         // clipped at it and reported off scale.
@@ -416,7 +500,7 @@ fn input_series(r: &RunData) -> Vec<Series> {
             out.push(bound(
                 if first {
                     format!(
-                        "{u}_min/{u}_max: saturated in {:.1} % of samples",
+                        "{u}_{{min}}/{u}_{{max}}: saturated in {:.1} % of samples",
                         100.0 * share
                     )
                 } else {
@@ -430,32 +514,38 @@ fn input_series(r: &RunData) -> Vec<Series> {
     out
 }
 
-/// The panels of one figure of one run (`None` where the run has no such figure).
+/// `±k_{ci} = ±v`: the legend of the constraint on state `i` (1-based).
+fn constraint_label(i: usize, k: f64) -> String {
+    format!("±k_{{c{i}}} = ±{}", axis::value(k))
+}
+
+/// The panels of one figure of one run (`None` where the run has no such figure), with what
+/// the figure shows (its title and caption).
 fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
     let n = r.n;
     let x1 = &r.state_names[0];
     let u1 = &r.units[0];
-    let z1 = RunData::with_unit(&format!("z1 = {x1} - y_d"), u1);
+    let z1 = RunData::with_unit(&format!("z₁ = {x1} − y_{{d}}"), u1);
     Some(match kind {
         Kind::TrackingError => {
             let mut log = panel(
-                RunData::with_unit("|z1|", u1),
+                RunData::with_unit("|z₁|", u1),
                 vec![
-                    series("|z1|", r.map("z1", f64::abs), 0),
-                    bound("mu(t)", r.points("mu")),
+                    series("|z₁|", r.map("z1", f64::abs), 0),
+                    bound("μ(t)", r.points("mu")),
                 ],
             );
             log.log_y = true;
             (
-                format!("tracking error {z1} in the funnel ±mu(t); below, |z1| on a log axis"),
+                format!("tracking error {z1} in the funnel ±μ(t); below, |z₁| on a log axis"),
                 vec![
                     Panel {
                         robust: false,
                         ..panel(
                             z1.clone(),
                             vec![
-                                series("z1", r.points("z1"), 0),
-                                bound("±mu(t)", r.points("mu")),
+                                series("z₁", r.points("z1"), 0),
+                                bound("±μ(t)", r.points("mu")),
                                 bound("", r.map("mu", |v| -v)),
                             ],
                         )
@@ -465,30 +555,27 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
             )
         }
         Kind::TransformedError => (
-            "transformed error e = tan(pi z1 / (2 mu))".into(),
+            "transformed error e = tan(πz₁ / (2μ))".into(),
             vec![panel("e", vec![series("e", r.points("e"), 0)])],
         ),
         Kind::States => (
-            "states and constraints ±k_ci".into(),
+            "states and constraints ±k_{ci}".into(),
             (0..n)
                 .map(|i| {
                     let k = r.k_c[i];
-                    let x = format!("x{}", i + 1);
+                    let x = indexed("x", i + 1);
                     let name = if r.state_names[i] == x {
                         x.clone()
                     } else {
                         format!("{} = {x}", r.state_names[i])
                     };
-                    let mut s = vec![series(name, r.points(&x), i)];
+                    let mut s = vec![series(name, r.points(&format!("x{}", i + 1)), i)];
                     if i == 0 {
-                        let mut yd = series("y_d", r.points("yd"), 3);
+                        let mut yd = series("y_{d}", r.points("yd"), 3);
                         yd.style = Style::Dashed;
                         s.push(yd);
                     }
-                    s.push(bound(
-                        format!("±k_c{} = ±{}", i + 1, axis::value(k)),
-                        r.constant(k),
-                    ));
+                    s.push(bound(constraint_label(i + 1, k), r.constant(k)));
                     s.push(bound("", r.constant(-k)));
                     Panel {
                         robust: false,
@@ -498,13 +585,13 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                 .collect(),
         ),
         Kind::AdaptiveParameters => (
-            "adaptive parameters thetahat_i".into(),
+            format!("adaptive parameters {THETA_HAT}_{{i}}"),
             vec![panel(
-                "thetahat",
+                THETA_HAT,
                 (0..n)
                     .map(|i| {
                         let c = format!("theta{}", i + 1);
-                        series(format!("thetahat{}", i + 1), r.points(&c), i)
+                        series(indexed(THETA_HAT, i + 1), r.points(&c), i)
                     })
                     .collect(),
             )],
@@ -514,16 +601,12 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                 return None;
             }
             (
-                "Nussbaum argument zeta and gain N(zeta)".into(),
+                "Nussbaum argument ζ and gain N(ζ)".into(),
                 vec![
-                    panel("zeta", vec![series("zeta", r.points("zeta"), 4)]),
+                    panel("ζ", vec![series("ζ", r.points("zeta"), 4)]),
                     panel(
-                        "N(zeta)",
-                        vec![series(
-                            "N(zeta) = exp(zeta^2) cos(pi zeta / 2)",
-                            r.points("N"),
-                            5,
-                        )],
+                        "N(ζ)",
+                        vec![series("N(ζ) = exp(ζ²) cos(πζ / 2)", r.points("N"), 5)],
                     ),
                 ],
             )
@@ -531,17 +614,14 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
         Kind::VirtualControlAndInput => {
             let mut v: Vec<Panel> = (0..n - 1)
                 .map(|i| {
-                    let a = format!("alpha{}", i + 1);
+                    let a = indexed("α", i + 1);
                     let k = r.k_c[i + 1];
                     let unit = &r.units[i + 1];
                     panel(
                         RunData::with_unit(&a, unit),
                         vec![
-                            series(a.clone(), r.points(&a), i),
-                            bound(
-                                format!("±k_c{} = ±{}", i + 2, axis::value(k)),
-                                r.constant(k),
-                            ),
+                            series(a.clone(), r.points(&format!("alpha{}", i + 1)), i),
+                            bound(constraint_label(i + 2, k), r.constant(k)),
                             bound("", r.constant(-k)),
                         ],
                     )
@@ -568,16 +648,22 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
         Kind::Stiffness => {
             let st = r.stiffness.as_ref()?;
             let mut p = panel(
-                "max |eig(J)| (1/s)",
-                vec![series("max |eig(J)|", st.clone(), 0)],
+                "max |λ(J)| (1/s)",
+                vec![series("max |λ(J)|", st.clone(), 0)],
             );
             p.log_y = true;
             (
-                "largest closed-loop Jacobian eigenvalue magnitude (1/s)".into(),
+                "largest magnitude |λ(J)| of an eigenvalue of the closed loop's Jacobian J (1/s)"
+                    .into(),
                 vec![p],
             )
         }
     })
+}
+
+/// The label of the `T0` marker.
+fn t0_label(t0: f64) -> String {
+    format!("T₀ = {} s", axis::value(t0))
 }
 
 /// The markers of a run: `T0` (dotted, unlike every bound) and, for a stopped run, where it
@@ -585,7 +671,7 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
 fn markers(r: &RunData, label_prefix: &str) -> Vec<Marker> {
     let mut m = vec![Marker {
         t: r.t0,
-        label: format!("{label_prefix}T0 = {} s", axis::value(r.t0)),
+        label: format!("{label_prefix}{}", t0_label(r.t0)),
         color: BOUND,
         style: Style::Dotted,
     }];
@@ -600,8 +686,8 @@ fn markers(r: &RunData, label_prefix: &str) -> Vec<Marker> {
     m
 }
 
-/// The figures of one run, by kind.
-pub fn figures(r: &RunData) -> Vec<(Kind, Figure)> {
+/// The figures of one run, by kind, in the look `look`.
+pub fn figures(r: &RunData, look: Look) -> Vec<(Kind, Figure)> {
     Kind::ALL
         .iter()
         .filter_map(|&k| {
@@ -610,9 +696,11 @@ pub fn figures(r: &RunData) -> Vec<(Kind, Figure)> {
                 k,
                 Figure {
                     title: format!("{}: {title}", r.name),
+                    caption: title,
                     panels,
                     t_end: r.t_end,
                     markers: markers(r, ""),
+                    look,
                 },
             ))
         })
@@ -621,7 +709,7 @@ pub fn figures(r: &RunData) -> Vec<(Kind, Figure)> {
 
 /// The figures of several runs overlaid: each run in its own colour, named in the legend by
 /// its label; bounds drawn dashed in the run's colour and named once as a style key.
-pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
+pub fn compare(runs: &[RunData], look: Look) -> Vec<(Kind, Figure)> {
     let names: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
     let t_end = runs.iter().map(|r| r.t_end).fold(0.0, f64::max);
     let mut out = Vec::new();
@@ -652,7 +740,21 @@ pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
                 let mut named = false;
                 for s in &p.series {
                     let mut s = s.clone();
-                    if s.style == Style::Dashed {
+                    if s.style == Style::Dashed && !s.bound {
+                        // A dashed curve that is not a bound (the reference y_d, the command
+                        // u_cmd): its own entry in the run's colour, so that its swatch is
+                        // not the bounds' key; drawn once where runs share it exactly.
+                        // (Named then for no run.)
+                        if let Some(o) = m
+                            .series
+                            .iter_mut()
+                            .find(|o| o.style == Style::Dashed && !o.bound && o.points == s.points)
+                        {
+                            o.label = s.label.clone();
+                            continue;
+                        }
+                        s.label = format!("{} ({})", s.label, runs[*i].label);
+                    } else if s.style == Style::Dashed {
                         if !s.label.is_empty() {
                             let key = format!("dashed: {}", s.label);
                             if !m.keys.iter().any(|(l, _)| *l == key) {
@@ -680,8 +782,8 @@ pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
                         .find(|p| p.t == m.t && p.style == Style::Dotted)
                 {
                     // One T0 line for every run that shares it.
-                    if !prev.label.starts_with("T0") {
-                        prev.label = format!("T0 = {} s", axis::value(m.t));
+                    if !prev.label.starts_with("T₀") {
+                        prev.label = t0_label(m.t);
                     }
                     continue;
                 }
@@ -695,9 +797,15 @@ pub fn compare(runs: &[RunData]) -> Vec<(Kind, Figure)> {
             kind,
             Figure {
                 title: format!("{} runs compared: {title}", names.len()),
+                caption: format!(
+                    "{} runs compared ({}): {title}",
+                    names.len(),
+                    names.join(", ")
+                ),
                 panels: merged,
                 t_end,
                 markers: marks,
+                look,
             },
         ));
     }
@@ -730,10 +838,13 @@ pub fn label_runs(runs: &mut [RunData], dirs: &[&Path]) {
     }
 }
 
-/// Writes every figure into `dir` as `<stem>.svg` and `<stem>.png`, the stem from `name`.
+/// Writes every figure into `dir` as `<stem>.svg` (and `.png`, `.pdf` as `formats` asks),
+/// the stem from `name`, and `captions.md`: one caption per figure written, in the order of
+/// `figs`.
 pub fn write_all(
     figs: &[(Kind, Figure)],
     dir: &Path,
+    formats: Formats,
     name: impl Fn(Kind) -> Option<String>,
 ) -> Result<()> {
     use rayon::prelude::*;
@@ -746,14 +857,118 @@ pub fn write_all(
         .collect();
     let results: Vec<Result<()>> = jobs
         .par_iter()
-        .map(|(f, stem)| write(*f, &dir.join(stem)))
+        .map(|(f, stem)| write(*f, &dir.join(stem), formats))
         .collect();
-    results.into_iter().collect()
+    results.into_iter().collect::<Result<()>>()?;
+    let captions: Vec<(String, String)> = jobs
+        .iter()
+        .map(|(f, stem)| (stem.clone(), f.caption_text()))
+        .collect();
+    crate::report::write_atomic(&dir.join("captions.md"), captions_md(&captions).as_bytes())
+}
+
+/// `captions.md`: a heading per figure (its file stem) and its caption, sub- and
+/// superscripts as HTML.
+pub fn captions_md(captions: &[(String, String)]) -> String {
+    let mut md = String::from(
+        "# Figure captions\n\nOne caption per figure: what is drawn, what lies off its axes (the \
+         extreme each curve reaches), and what the output rows do not show.\n",
+    );
+    for (stem, c) in captions {
+        md.push_str(&format!("\n## {stem}\n\n{}\n", html(c)));
+    }
+    md
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The figures of Example 1 (4 s) and of a sampled run with limits, from the files a run
+    /// writes.
+    fn runs() -> Vec<RunData> {
+        let ex1 = include_str!("../../../../examples/paper-example-1.toml")
+            .replace("t_end = 20.0", "t_end = 4.0");
+        let board = include_str!("../../../../examples/board-1khz.toml")
+            .replace("t_end = 20.0", "t_end = 1.0");
+        [ex1, board]
+            .iter()
+            .map(|text| {
+                let scn = ftafc::scenario::load(text, "test.toml").unwrap();
+                let traj = scn.simulate().unwrap();
+                let csv = ftafc::output::csv(&traj);
+                let summary = ftafc::output::summary(&scn, &traj, 0.0, serde_json::Map::new());
+                RunData::new(&csv, &summary, None, "test").unwrap()
+            })
+            .collect()
+    }
+
+    /// In every panel of every figure (of one run and of runs compared, in both looks), the
+    /// legend swatches of distinct entries differ in colour or in line style (solid, dashed,
+    /// dotted), and every label names a distinct thing.
+    #[test]
+    fn legend_swatches_of_distinct_series_differ() {
+        let mut rs = runs();
+        let mut checked = 0;
+        let mut figs: Vec<Figure> = Vec::new();
+        for look in [Look::Screen, Look::Paper { two_columns: false }] {
+            for r in &rs {
+                figs.extend(figures(r, look).into_iter().map(|(_, f)| f));
+            }
+        }
+        rs[1].label = "board".into();
+        figs.extend(compare(&rs, Look::Screen).into_iter().map(|(_, f)| f));
+        for f in &figs {
+            let layout = f.layout();
+            for plan in &layout.plans {
+                let e = &plan.legend;
+                for (i, a) in e.iter().enumerate() {
+                    for b in &e[..i] {
+                        assert_ne!(a.label, b.label, "{}: two entries {:?}", f.title, a.label);
+                        assert!(
+                            a.color != b.color || a.style != b.style,
+                            "{}: {:?} and {:?} have the same swatch",
+                            f.title,
+                            a.label,
+                            b.label
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 40, "{checked} pairs");
+    }
+
+    /// Every excursion of a curve off its axis is in the figure's caption (the extreme it
+    /// reaches), and the caption says what is drawn first.
+    #[test]
+    fn captions_name_what_lies_off_the_axis() {
+        let rs = runs();
+        let figs = figures(&rs[0], Look::Paper { two_columns: false });
+        let (_, ap) = figs
+            .iter()
+            .find(|(k, _)| *k == Kind::AdaptiveParameters)
+            .unwrap();
+        let c = ap.caption_text();
+        assert!(c.starts_with("Adaptive parameters θ̂_{i}."), "{c}");
+        for (s, plan) in ap.panels[0]
+            .series
+            .iter()
+            .zip(std::iter::repeat(&ap.layout().plans[0]))
+        {
+            let (_, exc) = axis::clip(&s.points, plan.lo, plan.hi);
+            if !exc.is_empty() {
+                assert!(
+                    c.contains(&format!("{} up to", s.label)),
+                    "{}: {c}",
+                    s.label
+                );
+            }
+        }
+        let md = captions_md(&[("adaptive_parameters".into(), c)]);
+        assert!(md.contains("θ̂<sub>i</sub>"), "{md}");
+    }
 
     /// A million-point curve keeps its ends, its global extremes and its order in at most four
     /// points per bucket; a short curve is untouched.

@@ -26,8 +26,10 @@ pub use rules::{
     FAILED_CHECK_POINTS, Status, assumption_checks, check, check_parsed, conditioning_checks,
     failed_checks, rules,
 };
-pub use schema::FeasibilityConfig;
 use schema::*;
+pub use schema::{
+    FeasibilityConfig, FigureColumns, FigureFormat, FigureStyle, FiguresConfig, figures_config,
+};
 
 use crate::controller::ControllerState;
 use crate::controller::design::{Design, Direction};
@@ -157,6 +159,8 @@ pub struct Parsed {
     pub u_range: Option<[f64; 2]>,
     /// The `[feasibility]` table.
     pub feasibility: FeasibilityConfig,
+    /// The `[figures]` table.
+    pub figures: FiguresConfig,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -194,6 +198,8 @@ pub struct Scenario {
     pub u_range: Option<[f64; 2]>,
     /// The `[feasibility]` table.
     pub feasibility: FeasibilityConfig,
+    /// The `[figures]` table.
+    pub figures: FiguresConfig,
 }
 
 impl Scenario {
@@ -340,5 +346,6 @@ fn build(p: Parsed) -> Result<Scenario, ScenarioError> {
         options: p.options,
         u_range: p.u_range,
         feasibility: p.feasibility,
+        figures: p.figures,
     })
 }

@@ -282,6 +282,7 @@ fn parse_in(cx: Ctx<'_>) -> Result<Parsed, ScenarioError> {
         options,
         u_range,
         feasibility: raw.feasibility.clone().unwrap_or_default(),
+        figures: raw.figures.clone().unwrap_or_default(),
     })
 }
 

@@ -19,6 +19,58 @@ pub(super) struct Raw {
     pub(super) check: Option<RawCheck>,
     pub(super) feasibility: Option<FeasibilityConfig>,
     pub(super) implementation: Option<Spanned<RawImplementation>>,
+    pub(super) figures: Option<FiguresConfig>,
+}
+
+/// The `[figures]` table: how the command line draws the scenario's figures. Every key is
+/// optional, and the command line's `--style`, `--columns` and `--format` override it.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct FiguresConfig {
+    /// `"screen"` (the report's layout, the default) or `"paper"` (a journal's).
+    pub style: Option<FigureStyle>,
+    /// The `paper` width: 1 (one column, 3.5 in, the default) or 2 (two columns, 7.16 in).
+    pub columns: Option<FigureColumns>,
+    /// The formats written (default `["svg"]`).
+    pub format: Option<Vec<FigureFormat>>,
+}
+
+/// The look of the figures (`[figures] style`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum FigureStyle {
+    Screen,
+    Paper,
+}
+
+/// A figure format (`[figures] format`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum FigureFormat {
+    Svg,
+    Png,
+    Pdf,
+}
+
+/// The width of a `paper` figure in journal columns (`[figures] columns`: 1 or 2).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(try_from = "i64")]
+pub enum FigureColumns {
+    One,
+    Two,
+}
+
+impl TryFrom<i64> for FigureColumns {
+    type Error = String;
+    fn try_from(v: i64) -> Result<Self, String> {
+        match v {
+            1 => Ok(FigureColumns::One),
+            2 => Ok(FigureColumns::Two),
+            _ => Err(format!(
+                "columns = {v}: expected 1 (one column) or 2 (two columns)"
+            )),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -144,4 +196,14 @@ pub(super) struct RawSimulation {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawCheck {
     pub(super) u_range: Option<SVec>,
+}
+
+/// The `[figures]` table of a scenario's text, read alone (to redraw a past run's figures as
+/// its run drew them); `None` where the text has none or it does not parse (a run checked it).
+pub fn figures_config(text: &str) -> Option<FiguresConfig> {
+    #[derive(Deserialize)]
+    struct Only {
+        figures: Option<FiguresConfig>,
+    }
+    toml::from_str::<Only>(text).ok()?.figures
 }
