@@ -2423,7 +2423,7 @@ fn run_calls_a_saturated_relay_a_relay() {
         .collect::<Vec<_>>()
         .join(" ");
     assert!(
-        notes.contains("off scale") && notes.contains("u_cmd"),
+        notes.contains("off scale") && notes.contains("u_{cmd}"),
         "{notes}"
     );
 }

@@ -424,7 +424,7 @@ impl Figure {
             }
             let notes = plan.notes.join("; ");
             if several {
-                c.push_str(&format!(" Panel {}: {notes}.", plain(&p.y_label)));
+                c.push_str(&format!(" Panel {}: {notes}.", p.y_label));
             } else {
                 let mut ch = notes.chars();
                 let first: String = ch
@@ -656,32 +656,6 @@ fn tspans(text: &str, small: f64) -> String {
     for _ in 0..open {
         out.push_str("</tspan>");
     }
-    out
-}
-
-/// A label's markup as plain text: `k_{c2}` as `k_c2`.
-pub fn plain(label: &str) -> String {
-    let mut out = String::new();
-    let mut rest = label;
-    while let Some(i) = rest.find(['_', '^']) {
-        let (before, from) = rest.split_at(i);
-        out.push_str(before);
-        match from[1..]
-            .strip_prefix('{')
-            .and_then(|r| r.find('}').map(|j| (r, j)))
-        {
-            Some((r, j)) => {
-                out.push_str(&from[..1]);
-                out.push_str(&r[..j]);
-                rest = &r[j + 1..];
-            }
-            None => {
-                out.push_str(&from[..1]);
-                rest = &from[1..];
-            }
-        }
-    }
-    out.push_str(rest);
     out
 }
 
@@ -1251,7 +1225,7 @@ fn excursions(s: &Series, exc: &[Excursion]) -> Vec<OffScale> {
         };
         let what = format!(
             "{} {} {v} at t = {} s",
-            plain(name),
+            name,
             if above { "up to" } else { "down to" },
             axis::value(worst.extreme.0)
         );
@@ -1386,7 +1360,7 @@ fn draw_legend<DB: DrawingBackend>(
     // Notes in red below the entries (what is off the axis, what the rows do not show).
     for n in notes {
         y += g.d(8.0);
-        for l in wrap(&plain(n), 40) {
+        for l in wrap(n, 40) {
             area.draw(&Text::new(
                 l,
                 (x0, y),

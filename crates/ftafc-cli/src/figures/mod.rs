@@ -940,11 +940,47 @@ mod tests {
         assert!(checked > 40, "{checked} pairs");
     }
 
-    /// Every excursion of a curve off its axis is in the figure's caption (the extreme it
-    /// reaches), and the caption says what is drawn first.
+    /// No drawn piece of a curve lies outside its axis, and every curve that leaves the axis
+    /// (a point beyond it) is in the figure's caption with the extreme it reaches, in every
+    /// figure of both runs; the caption says what is drawn first.
     #[test]
     fn captions_name_what_lies_off_the_axis() {
         let rs = runs();
+        let mut off = 0;
+        for r in &rs {
+            for (_, f) in figures(r, Look::Paper { two_columns: false }) {
+                let c = f.caption_text();
+                let layout = f.layout();
+                for (p, plan) in f.panels.iter().zip(&layout.plans) {
+                    if p.log_y {
+                        continue;
+                    }
+                    for s in p.series.iter().filter(|s| !s.bound) {
+                        let (segs, exc) = axis::clip(&s.points, plan.lo, plan.hi);
+                        for q in segs.iter().flatten() {
+                            assert!(q.1 >= plan.lo && q.1 <= plan.hi, "{}: {q:?}", f.title);
+                        }
+                        let beyond = s.points.iter().any(|q| q.1 > plan.hi || q.1 < plan.lo);
+                        assert_eq!(beyond, !exc.is_empty(), "{}: {}", f.title, s.label);
+                        if beyond {
+                            let name = if s.label.is_empty() {
+                                "curve"
+                            } else {
+                                &s.label
+                            };
+                            assert!(
+                                c.contains(&format!("{name} up to"))
+                                    || c.contains(&format!("{name} down to")),
+                                "{}: {c}",
+                                s.label
+                            );
+                            off += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(off >= 3, "{off} curves off their axes");
         let figs = figures(&rs[0], Look::Paper { two_columns: false });
         let (_, ap) = figs
             .iter()
@@ -952,20 +988,6 @@ mod tests {
             .unwrap();
         let c = ap.caption_text();
         assert!(c.starts_with("Adaptive parameters θ̂_{i}."), "{c}");
-        for (s, plan) in ap.panels[0]
-            .series
-            .iter()
-            .zip(std::iter::repeat(&ap.layout().plans[0]))
-        {
-            let (_, exc) = axis::clip(&s.points, plan.lo, plan.hi);
-            if !exc.is_empty() {
-                assert!(
-                    c.contains(&format!("{} up to", s.label)),
-                    "{}: {c}",
-                    s.label
-                );
-            }
-        }
         let md = captions_md(&[("adaptive_parameters".into(), c)]);
         assert!(md.contains("θ̂<sub>i</sub>"), "{md}");
     }
