@@ -232,9 +232,8 @@ impl Drawable for Histograms {
                 counts[b] += 1;
             }
             let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.1;
-            // Enough digits that neighbouring ticks differ.
-            let rel = (hi - lo) / lo.abs().max(hi.abs()).max(1e-300);
-            let digits = ((-rel.log10()).ceil() as i64 + 2).clamp(3, 12) as usize;
+            // Typeset ticks (`2×10⁻²`, minus signs), with the digits that tell them apart.
+            let (span, mag) = (hi - lo, lo.abs().max(hi.abs()));
             let mut chart = ChartBuilder::on(&area)
                 .margin(10)
                 .x_label_area_size(35)
@@ -245,7 +244,8 @@ impl Drawable for Histograms {
                 .configure_mesh()
                 .x_desc(format!("{name} ({} completed runs)", v.len()))
                 .y_desc("runs")
-                .x_label_formatter(&|x| format!("{x:.digits$e}"))
+                .x_label_formatter(&|x| crate::figures::axis::tick(*x, span, mag, false))
+                .y_label_formatter(&|y| crate::figures::axis::tick(*y, top, top, false))
                 .label_style((FONT, 13))
                 .draw()
                 .map_err(e)?;

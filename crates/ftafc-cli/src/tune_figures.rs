@@ -57,7 +57,9 @@ impl Drawable for Convergence {
             .configure_mesh()
             .x_desc("scenario runs")
             .y_desc(format!("best feasible {}", self.objective))
-            .y_label_formatter(&|y| format!("{y:.4e}"))
+            .y_label_formatter(&|y| {
+                crate::figures::axis::tick(*y, hi - lo, lo.abs().max(hi.abs()), false)
+            })
             .label_style((FONT, 13))
             .draw()
             .map_err(e)?;
