@@ -1308,7 +1308,16 @@ where
     CT: plotters::coord::CoordTranslate<From = (f64, f64)>,
 {
     let (a, b) = (g.d(6.0), g.d(9.0));
+    // One triangle per excursion, but none over the one before it on the same edge: a curve
+    // that leaves the axis hundreds of times (a relay) gets a row of marks, not a solid band.
+    let mut last: [Option<i32>; 2] = [None, None];
     for x in exc {
+        let px = chart.as_coord_spec().translate(&x.exit).0;
+        let side = &mut last[usize::from(x.above)];
+        if side.is_some_and(|l| (px - l).abs() < 2 * a + g.d(2.0)) {
+            continue;
+        }
+        *side = Some(px);
         let tip: Vec<(i32, i32)> = if x.above {
             vec![(-a, b), (a, b), (0, -g.d(1.0))]
         } else {
