@@ -1,0 +1,373 @@
+//! The interpreter: one pass over the tape's instructions in `f64`, with `K` forward tangent
+//! directions carried beside the values where the scalar has them ([`Tangent`]), the
+//! admissibility checks replayed after the pass, and (in tests) the rounding bound of every
+//! output.
+
+use super::*;
+
+/// Where the states `x_2..x_n` come from in an evaluation.
+#[derive(Clone, Copy)]
+pub(crate) enum Leaves<'a, T> {
+    /// Plant coordinates: `x_1..x_n` given.
+    State(&'a [T]),
+    /// Error coordinates (docs/method.md §5a): `x_1` and `z_2..z_n` given (`z[i - 1]` is `z_i`, `z[0]`
+    /// unused).
+    Error(T, &'a [T; MAXN]),
+}
+
+/// The scalars the engine evaluates over: `f64`, and first-order dual numbers whose tangent is
+/// carried by the forward pass.
+pub trait Tangent: Scalar {
+    /// Number of tangent directions.
+    const K: usize;
+    /// The tangent of the number, written into `out` (`K` entries).
+    fn tangent(&self, out: &mut [f64]);
+    /// A number from its value and tangent.
+    fn build(re: f64, tangent: &[f64]) -> Self;
+}
+
+impl Tangent for f64 {
+    const K: usize = 0;
+    fn tangent(&self, _: &mut [f64]) {}
+    fn build(re: f64, _: &[f64]) -> Self {
+        re
+    }
+}
+
+impl Tangent for Dual64 {
+    const K: usize = 1;
+    fn tangent(&self, out: &mut [f64]) {
+        out[0] = self.eps;
+    }
+    fn build(re: f64, t: &[f64]) -> Self {
+        Dual64::new(re, t[0])
+    }
+}
+
+impl<const K: usize> Tangent for DualSVec<f64, K> {
+    const K: usize = K;
+    fn tangent(&self, out: &mut [f64]) {
+        match &self.eps.0 {
+            Some(g) => out[..K].copy_from_slice(g.as_slice()),
+            None => out[..K].fill(0.0),
+        }
+    }
+    fn build(re: f64, t: &[f64]) -> Self {
+        if t.iter().all(|&v| v == 0.0) {
+            return DualSVec::from_re(re);
+        }
+        let mut d = DualSVec::from_re(re);
+        d.eps = num_dual::Derivative::some(nalgebra::SVector::<f64, K>::from_column_slice(t));
+        d
+    }
+}
+
+thread_local! {
+    /// Scratch of the last tape evaluated on this thread: its id, the values and the tangents.
+    static SCRATCH: RefCell<(u64, Vec<f64>, Vec<f64>)> = const { RefCell::new((0, Vec::new(), Vec::new())) };
+}
+
+impl Tape {
+    /// Evaluates the recursion at the leaves, `y_d^(0..n)` and `mu^(0..n)`, with thetahat
+    /// `th`; in the scalar `T` (its tangents carried forward), writing the outputs into `o`,
+    /// the states (rebuilt ones in error coordinates) into `x` and the gradient of every
+    /// `alpha_m` into `grads` if given. Returns the first failed check in the order of the
+    /// recursion, as the reference path does.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn run<T: Tangent>(
+        &self,
+        leaves: Leaves<'_, T>,
+        yd: &[f64],
+        mu: &[f64],
+        th: &[T],
+        grads: Option<&mut [[T; MAXV]; MAXN]>,
+        o: &mut StepOut<T>,
+        x: &mut [T; MAXN],
+    ) -> Result<(), Fault> {
+        SCRATCH.with(|cell| {
+            let mut scratch = cell.borrow_mut();
+            let (owner, vals, tans) = &mut *scratch;
+            let k = T::K;
+            if *owner != self.id || vals.len() != self.slots || tans.len() != self.slots * k {
+                *owner = self.id;
+                vals.clear();
+                vals.resize(self.slots, 0.0);
+                tans.clear();
+                tans.resize(self.slots * k, 0.0);
+            }
+            // The number of directions as a constant of the pass, so its loops unroll.
+            macro_rules! directions {
+                ($($k:literal),+) => {
+                    match T::K {
+                        $($k => self.pass::<T, $k>(leaves, yd, mu, th, vals, tans),)+
+                        k => unreachable!("{k} tangent directions: at most 2 MAX_ORDER + 1"),
+                    }
+                };
+            }
+            directions!(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11);
+            for &(g, a, b) in &self.guards {
+                g.check(vals[a as usize], vals[b as usize])?;
+            }
+            let get = |s: u32| {
+                T::build(
+                    vals[s as usize],
+                    &tans[s as usize * k..(s as usize + 1) * k],
+                )
+            };
+            let n = self.n;
+            *o = StepOut::zero();
+            o.kz = get(self.out.kz);
+            o.e = get(self.out.e);
+            for i in 0..n {
+                o.alpha[i] = get(self.out.alpha[i]);
+                o.z[i] = get(self.out.z[i]);
+                o.theta_dot[i] = get(self.out.theta_dot[i]);
+                x[i] = get(self.out.x[i]);
+            }
+            if let Some(grads) = grads {
+                for (m, g) in self.out.grads.iter().enumerate() {
+                    for (c, &s) in g.iter().enumerate() {
+                        grads[m][c] = get(s);
+                    }
+                }
+            }
+            Ok(())
+        })
+    }
+
+    /// A first-order bound of the rounding error of the outputs in `f64`: for each output,
+    /// `eps sum_k |v_k| |d out / d v_k|` over every value `v_k` the tape computes (each
+    /// operation's rounding, carried to the output by its adjoint). Returned in the order
+    /// `alpha_1..alpha_{n-1}, -B_n, z_1..z_n, thetahat_1'..thetahat_n', e`, then the gradients
+    /// of `alpha_1..alpha_{n-1}` one after the other.
+    #[cfg(test)]
+    pub(crate) fn rounding(
+        &self,
+        leaves: Leaves<'_, f64>,
+        yd: &[f64],
+        mu: &[f64],
+        th: &[f64],
+    ) -> Vec<f64> {
+        let mut v = vec![0.0; self.slots];
+        self.values(leaves, yd, mu, th, &mut v);
+        let o = &self.out;
+        let n = self.n;
+        let outs: Vec<u32> = o.alpha[..n]
+            .iter()
+            .chain(&o.z[..n])
+            .chain(&o.theta_dot[..n])
+            .chain([&o.e])
+            .chain(o.grads.iter().flatten())
+            .copied()
+            .collect();
+        let first = self.first as usize;
+        outs.iter()
+            .map(|&out| {
+                let mut adj = vec![0.0; self.slots];
+                adj[out as usize] = 1.0;
+                for (k, ins) in self.code.iter().enumerate().rev() {
+                    let me = first + k;
+                    let a = adj[me];
+                    if a == 0.0 {
+                        continue;
+                    }
+                    let (p, q) = (ins.a as usize, ins.b as usize);
+                    match ins.op {
+                        Op::Add => {
+                            adj[p] += a;
+                            adj[q] += a;
+                        }
+                        Op::Sub => {
+                            adj[p] += a;
+                            adj[q] -= a;
+                        }
+                        Op::Mul => {
+                            adj[p] += a * v[q];
+                            adj[q] += a * v[p];
+                        }
+                        Op::Div => {
+                            adj[p] += a / v[q];
+                            adj[q] -= a * v[me] / v[q];
+                        }
+                        Op::X => {
+                            if let Leaves::Error(..) = leaves {
+                                adj[p] += a;
+                            }
+                        }
+                        Op::Dz => {}
+                        op => adj[p] += a * unary_derivative(op, ins.k, v[p], v[me]),
+                    }
+                }
+                f64::EPSILON * v.iter().zip(&adj).map(|(v, a)| (v * a).abs()).sum::<f64>()
+            })
+            .collect()
+    }
+
+    /// The values of every slot into `v`.
+    #[cfg(test)]
+    pub(super) fn values<T: Tangent>(
+        &self,
+        leaves: Leaves<'_, T>,
+        yd: &[f64],
+        mu: &[f64],
+        th: &[T],
+        v: &mut [f64],
+    ) {
+        self.pass::<T, 0>(leaves, yd, mu, th, v, &mut []);
+    }
+
+    /// One pass over the instructions: the value of every slot into `v` and, for `K > 0`, the
+    /// `K` tangent directions of every active slot into the rows of `t`, forward mode (the
+    /// values and tangents of one instruction together, so each instruction is decoded once).
+    pub(super) fn pass<T: Tangent, const K: usize>(
+        &self,
+        leaves: Leaves<'_, T>,
+        yd: &[f64],
+        mu: &[f64],
+        th: &[T],
+        v: &mut [f64],
+        t: &mut [f64],
+    ) {
+        let rows: &mut [[f64; K]] = if K == 0 {
+            &mut []
+        } else {
+            t.as_chunks_mut::<K>().0
+        };
+        assert!(v.len() == self.slots && (K == 0 || rows.len() == self.slots));
+        for &(s, c) in &self.consts {
+            v[s as usize] = c;
+        }
+        for &(s, inp) in &self.inputs {
+            let s = s as usize;
+            let leaf = match inp {
+                Input::X1 => match leaves {
+                    Leaves::State(x) => x[0],
+                    Leaves::Error(x1, _) => x1,
+                },
+                Input::Th(j) => th[j as usize - 1],
+                Input::Yd(j) => {
+                    v[s] = yd[j as usize];
+                    continue;
+                }
+                Input::Mu(j) => {
+                    v[s] = mu[j as usize];
+                    continue;
+                }
+            };
+            v[s] = leaf.re();
+            if K > 0 {
+                leaf.tangent(&mut rows[s]);
+            }
+        }
+        let first = self.first as usize;
+        assert_eq!(v.len(), first + self.code.len());
+        let mut seed = [0.0; K];
+        for (k, ins) in self.code.iter().enumerate() {
+            let me = first + k;
+            let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
+            if K == 0 || !self.active[me] {
+                v[me] = self.value(ins, a, b, leaves);
+                continue;
+            }
+            // Value and tangent in one dispatch.
+            let (lo, hi) = rows.split_at_mut(me);
+            let dst = &mut hi[0];
+            let (da, db) = (&lo[ins.a as usize], &lo[ins.b as usize]);
+            v[me] = match ins.op {
+                Op::Add => {
+                    for c in 0..K {
+                        dst[c] = da[c] + db[c];
+                    }
+                    a + b
+                }
+                Op::Sub => {
+                    for c in 0..K {
+                        dst[c] = da[c] - db[c];
+                    }
+                    a - b
+                }
+                Op::Mul => {
+                    for c in 0..K {
+                        dst[c] = da[c] * b + a * db[c];
+                    }
+                    a * b
+                }
+                Op::Div => {
+                    let val = a / b;
+                    let inv = 1.0 / b;
+                    for c in 0..K {
+                        dst[c] = (da[c] - val * db[c]) * inv;
+                    }
+                    val
+                }
+                Op::X => match leaves {
+                    Leaves::State(x) => {
+                        x[ins.k as usize - 1].tangent(dst);
+                        x[ins.k as usize - 1].re()
+                    }
+                    Leaves::Error(_, z) => {
+                        z[ins.k as usize - 1].tangent(&mut seed);
+                        for c in 0..K {
+                            dst[c] = da[c] + seed[c];
+                        }
+                        a + z[ins.k as usize - 1].re()
+                    }
+                },
+                op => {
+                    let val = self.value(ins, a, b, leaves);
+                    let f = unary_derivative(op, ins.k, a, val);
+                    for c in 0..K {
+                        dst[c] = f * da[c];
+                    }
+                    val
+                }
+            };
+        }
+    }
+
+    /// The value of instruction `ins` from its operands' values `a`, `b`.
+    #[inline(always)]
+    pub(super) fn value<T: Tangent>(
+        &self,
+        ins: &Instr,
+        a: f64,
+        b: f64,
+        leaves: Leaves<'_, T>,
+    ) -> f64 {
+        match ins.op {
+            Op::Add => a + b,
+            Op::Sub => a - b,
+            Op::Mul => a * b,
+            Op::Div => a / b,
+            Op::Neg => -a,
+            Op::Exp => a.exp(),
+            Op::Tan => a.tan(),
+            Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, ins.k as usize),
+            Op::Shift => self.fuzzy.shift(ins.k as usize, a),
+            Op::X => match leaves {
+                Leaves::State(x) => x[ins.k as usize - 1].re(),
+                Leaves::Error(_, z) => a + z[ins.k as usize - 1].re(),
+            },
+            Op::Dz => match leaves {
+                Leaves::State(_) => 0.0,
+                Leaves::Error(_, z) => {
+                    let z = z[ins.k as usize - 1].re();
+                    let x = a + z;
+                    let bz = x - a;
+                    (a - (x - bz)) + (z - bz)
+                }
+            },
+        }
+    }
+}
+
+/// The derivative of a unary op at operand `a` with result `r`.
+pub(super) fn unary_derivative(op: Op, k: u8, a: f64, r: f64) -> f64 {
+    match op {
+        Op::Neg => -1.0,
+        Op::Exp => r,
+        Op::Tan => 1.0 + r * r,
+        Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, k as usize + 1),
+        _ => 0.0,
+    }
+}
