@@ -10,6 +10,7 @@ pub mod feasibility;
 pub mod implementable;
 mod locate;
 pub mod metrics;
+mod numeric_checks;
 pub mod output;
 mod parse;
 mod rules;
@@ -20,12 +21,12 @@ pub mod tune;
 pub use feasibility::feasibility_setup;
 use locate::key_at;
 pub use locate::{KeyError, line_col, locate_key, place};
-pub use parse::{parse, parse_with_plant};
-pub use rules::{
-    ASSUMPTION_SAMPLES, CheckLine, DEFAULT_FEASIBILITY_MARGIN, DEFAULT_U_RANGE,
-    FAILED_CHECK_POINTS, Status, assumption_checks, check, check_parsed, conditioning_checks,
-    failed_checks, rules,
+pub use numeric_checks::{
+    ASSUMPTION_SAMPLES, DEFAULT_FEASIBILITY_MARGIN, DEFAULT_U_RANGE, FAILED_CHECK_POINTS,
+    assumption_checks, conditioning_checks,
 };
+pub use parse::{parse, parse_with_plant};
+pub use rules::{CheckLine, Status, check, check_parsed, failed_checks, rules};
 use schema::*;
 pub use schema::{
     FeasibilityConfig, FigureColumns, FigureFormat, FigureStyle, FiguresConfig, figures_config,

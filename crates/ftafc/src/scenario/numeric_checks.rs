@@ -1,0 +1,435 @@
+//! The checks that evaluate the design along its reference: the precision of `u` where it is
+//! computed from rounded states ([`precision_lines`]), Assumption 1 and the reference bounds
+//! ([`assumption_checks`]) and the conditioning of the closed loop ([`conditioning_checks`]).
+
+use super::rules::*;
+use super::*;
+
+/// The two verdicts on the precision of `u` (docs/method.md §5a, §5b), from [`Precision`]:
+/// - `conditioning`: whether the run can resolve `u` after `T0` (to 1 % of its range, the run's
+///   own test). In error coordinates (the default) that is the floor the loop's `z_i` cannot go
+///   below; in plant coordinates, and in a sampled run, whose board computes `u` from the
+///   measured `x`, it is what one ulp of `x` does to `u`. A fail here is a run whose `u` would
+///   not be resolved, so `run` refuses it unless forced.
+/// - `board_precision`: whether a board that computes `u` from measured `x` can, in `f64` and
+///   in `f32`, and what measurement noise of the file's `noise_std` does to `u`. For a
+///   continuous design it is information (a warning at most): the simulation does not compute
+///   `u` that way.
+///
+/// `fix` is appended to a failing `conditioning` message.
+///
+/// [`Precision`]: crate::analysis::conditioning::Precision
+pub fn precision_lines(
+    s: &Scenario,
+    pr: &crate::analysis::conditioning::Precision,
+    fix: &str,
+) -> Vec<CheckLine> {
+    use crate::analysis::conditioning::Precision;
+    use crate::sim::closed_loop::Coordinates;
+    let line = |status, rule, key: &str, message: String| CheckLine {
+        status,
+        rule,
+        key: key.into(),
+        location: None,
+        message,
+    };
+    let share = |v: f64| v / pr.u_range;
+    let span = if pr.after_t0 {
+        "on the ideal manifold after T0"
+    } else {
+        "on the ideal manifold (the horizon ends before T0)"
+    };
+    let range = format!("the range {:.3e} of the feed-forward u {span}", pr.u_range);
+    let board = |ulp: f64, kind: &str| {
+        format!(
+            "in {kind} one ulp of the measured x moves u by {ulp:.1e} ({:.1e} of {range})",
+            share(ulp)
+        )
+    };
+    let sampled = s.options.implementation.as_ref();
+    let mut out = Vec::new();
+    // What the run itself computes u from, and how finely.
+    let from_x = sampled.is_some() || s.options.coordinates == Coordinates::State;
+    let (what, value) = if from_x {
+        let how = if sampled.is_some() {
+            "the sampled run computes u from the measured x"
+        } else {
+            "simulation.coordinates = \"state\" computes u from x"
+        };
+        (
+            format!("{how}: {}", board(pr.ulp_f64, "f64")),
+            share(pr.ulp_f64),
+        )
+    } else {
+        (
+            format!(
+                "in error coordinates the rounding floor of the z_i moves u by {:.1e} ({:.1e} of {range})",
+                pr.error_floor,
+                pr.simulation_share()
+            ),
+            pr.simulation_share(),
+        )
+    };
+    let tenth = 0.1 * Precision::RESOLVED;
+    out.push(match Precision::resolves(value) {
+        Some(true) => line(Status::Pass, "conditioning", "performance.mu_t0", format!("{what}: the run can resolve u")),
+        None => line(Status::Warn, "conditioning", "performance.mu_t0", format!(
+            "{what}: between {tenth} and {} of the range, close to the limit; the run's own estimate of u's error says whether it is resolved{fix}",
+            Precision::RESOLVED
+        )),
+        Some(false) => line(Status::Fail, "conditioning", "performance.mu_t0", format!(
+            "{what}: more than {} of the range, so the run cannot resolve u{fix}",
+            Precision::RESOLVED
+        )),
+    });
+    // The board's view, in f64 and f32, and the noise.
+    let kind = |ulp: f64, name: &str| match Precision::resolves(share(ulp)) {
+        Some(true) => format!("{name} resolves u"),
+        None => format!("{name} is close to the limit"),
+        Some(false) => format!("{name} cannot resolve u"),
+    };
+    let mut verdict = format!(
+        "a board computing u from measured x: {}, {}",
+        kind(pr.ulp_f64, "f64"),
+        kind(pr.ulp_f32, "f32")
+    );
+    let mut msg = format!("{}; {}", board(pr.ulp_f64, "f64"), board(pr.ulp_f32, "f32"));
+    let mut noisy = false;
+    if let Some(sigma) = sampled.and_then(|i| i.noise_std.as_ref()) {
+        let worst = sigma.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let du = pr.max_du_dx * worst;
+        msg.push_str(&format!(
+            "; measurement noise of noise_std up to {worst:e} moves u by up to |du/dx| sigma = {du:.1e} ({:.1e} of the range)",
+            share(du)
+        ));
+        if share(du) > 1.0 {
+            noisy = true;
+            verdict.push_str(
+                "; the noise alone moves u by more than its range: expect a saturated or chattering command",
+            );
+        }
+    }
+    let f64_ok = Precision::resolves(share(pr.ulp_f64)) == Some(true);
+    out.push(line(
+        if f64_ok && !noisy {
+            Status::Pass
+        } else {
+            Status::Warn
+        },
+        "board_precision",
+        "performance.mu_t0",
+        format!("{msg}: {verdict}"),
+    ));
+    out
+}
+
+/// Points of the ideal manifold at which [`failed_checks`] tests the gains.
+pub const FAILED_CHECK_POINTS: usize = 40;
+
+/// Default relative margin of `ftafc feasibility`: the gains keep `sup |alpha_{i-1}|` at or
+/// below `0.95 k_ci`.
+pub const DEFAULT_FEASIBILITY_MARGIN: f64 = 0.05;
+
+/// Default box for `u` in the assumption check when `check.u_range` is not given.
+pub const DEFAULT_U_RANGE: [f64; 2] = [-100.0, 100.0];
+
+/// Points sampled in the box by the assumption check (plus every corner).
+pub const ASSUMPTION_SAMPLES: usize = 4096;
+
+/// The assumption check of `ftafc check`: the range of every control gain `g_i` on the
+/// constraint box (docs/method.md §1, Assumption 1), what it says about the control direction, and the
+/// reference bounds `A_j`.
+pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
+    use crate::analysis::assumptions::{Sign, control_gains, reference_bounds};
+    use Status::*;
+    let n = p.n;
+    let kc: Vec<f64> = p.k_c.iter().map(|l| l.value).collect();
+    let mut out = Vec::new();
+    if !kc.iter().all(|k| crate::value::is_positive(*k)) {
+        return out;
+    }
+    let u_range = p.u_range.unwrap_or(DEFAULT_U_RANGE);
+    let gains = control_gains(&p.plant, &kc, u_range, p.options.t_end, ASSUMPTION_SAMPLES);
+    let rel = 1e-6;
+    for g in &gains {
+        let i = g.index;
+        let what = if i < n {
+            format!("g{i} = df{i}/dx{}", i + 1)
+        } else {
+            format!("g{i} = df{i}/du")
+        };
+        let box_u = if i == n {
+            format!(", u in [{}, {}]", u_range[0], u_range[1])
+        } else {
+            String::new()
+        };
+        let range = if g.samples == 0 {
+            format!(
+                "{what} could not be evaluated at any of the points of |x_i| < k_ci{box_u} (not finite at all {} of them)",
+                g.non_finite
+            )
+        } else {
+            format!(
+                "{what} in [{:.6e}, {:.6e}] over {} points of |x_i| < k_ci{box_u}",
+                g.min, g.max, g.samples,
+            )
+        };
+        let nf = if g.non_finite > 0 {
+            format!("; not finite at {} points", g.non_finite)
+        } else {
+            String::new()
+        };
+        let sign = if g.samples == 0 {
+            Sign::Either
+        } else {
+            g.sign(rel)
+        };
+        let rule = if i < n {
+            "assumption_g"
+        } else {
+            "assumption_gn"
+        };
+        // A gain that is zero at every point: the plant does not depend on x_{i+1} (on u for
+        // i = n) at all, so no controller acts through it.
+        let vanishes = g.samples > 0 && g.non_finite == 0 && g.min == 0.0 && g.max == 0.0;
+        let line = if vanishes {
+            let var = if i < n {
+                format!("x{}", i + 1)
+            } else {
+                "u".to_string()
+            };
+            p.line(
+                Fail,
+                rule,
+                None,
+                "plant",
+                format!(
+                    "g{i} = df{i}/d{var} is zero at every one of the {} points of the box: f{i} does not depend on {var}, so Assumption 1 (0 < g{i}0 < |g{i}|) fails and no control acts through it",
+                    g.samples
+                ),
+            )
+        } else if i < n {
+            match sign {
+                Sign::Positive => p.line(
+                    if nf.is_empty() { Pass } else { Warn },
+                    rule,
+                    None,
+                    "plant",
+                    format!("{range}: positive{nf}"),
+                ),
+                Sign::NearZero => p.line(
+                    Warn,
+                    rule,
+                    None,
+                    "plant",
+                    format!(
+                        "{range}: comes within {rel:e} (relative) of zero at t = {}, x = {:?}{nf}",
+                        g.min_abs_at.0, g.min_abs_at.1
+                    ),
+                ),
+                Sign::Negative | Sign::Either => p.line(
+                    Fail,
+                    rule,
+                    None,
+                    "plant",
+                    format!("{range}: Assumption 1 needs g{i} > 0 on the box{nf}"),
+                ),
+            }
+        } else {
+            let dir = p.direction;
+            let observed = match sign {
+                Sign::Positive => "positive (direction \"positive\")",
+                Sign::Negative => "negative (direction \"negative\")",
+                Sign::NearZero => "approaches 0 (or vanishes): control authority is lost there",
+                Sign::Either => {
+                    "of either sign (use direction \"unknown\", the Nussbaum controller)"
+                }
+            };
+            let contradicts = match (sign, dir) {
+                (_, Direction::Unknown) => false,
+                (Sign::Positive, Direction::Positive) | (Sign::Negative, Direction::Negative) => {
+                    false
+                }
+                (Sign::NearZero, Direction::Positive) => g.min < -g.tolerance(rel),
+                (Sign::NearZero, Direction::Negative) => g.max > g.tolerance(rel),
+                _ => true,
+            };
+            let near = if sign == Sign::NearZero {
+                format!(
+                    " (min |g{i}| = {:.3e} at t = {}, x = {:?}, u = {})",
+                    g.min_abs, g.min_abs_at.0, g.min_abs_at.1, g.min_abs_at.2
+                )
+            } else {
+                String::new()
+            };
+            let msg = format!(
+                "{range}: {observed}{near}; the file says direction = \"{}\"{nf}",
+                dir.name()
+            );
+            if contradicts {
+                p.line(
+                    Fail,
+                    rule,
+                    None,
+                    "controller.direction",
+                    format!("{msg}, which contradicts it"),
+                )
+            } else if sign == Sign::NearZero || !nf.is_empty() {
+                p.line(Warn, rule, None, "controller.direction", msg)
+            } else {
+                p.line(Pass, rule, None, "controller.direction", msg)
+            }
+        };
+        out.push(line);
+    }
+    let a = reference_bounds(&p.reference, p.options.t_end, n);
+    let list: Vec<String> = a
+        .iter()
+        .enumerate()
+        .map(|(j, v)| format!("A{j} = {}", fmt_short(*v)))
+        .collect();
+    out.push(p.line(
+        Pass,
+        "reference_bounds",
+        None,
+        "reference.y",
+        format!("sup |y_d^(j)| over [0, t_end]: {}", list.join(", ")),
+    ));
+    out
+}
+
+/// The conditioning lines of `ftafc check`: stiffness and `du/dx` along the
+/// reference on the ideal manifold, their growth with `1/mu`, and a suggested `mu_t0`.
+pub fn conditioning_checks(
+    s: &Scenario,
+) -> (Vec<CheckLine>, Vec<crate::analysis::conditioning::Point>) {
+    use crate::analysis::conditioning::{
+        F64_LIMIT, SAMPLED_LIMIT, along_reference, growth_exponent, suggest_mu_t0, worst,
+    };
+    use Status::*;
+    let line = |status, rule, message: String| CheckLine {
+        status,
+        rule,
+        key: "performance.mu_t0".into(),
+        location: None,
+        message,
+    };
+    let mut out = Vec::new();
+    let pts = match along_reference(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+    ) {
+        Ok(p) => p,
+        Err(crate::controller::FaultAt { t, fault: f }) => {
+            out.push(line(
+                Warn,
+                "conditioning",
+                format!("cannot evaluate the loop on the ideal manifold at t = {t}: {f}"),
+            ));
+            return (out, Vec::new());
+        }
+    };
+    let (stiff, gain, rounding) = worst(&pts);
+    let exp = growth_exponent(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+    )
+    .map_or("n/a".to_string(), |e| format!("{e:.2}"));
+    let summary = format!(
+        "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|x|*|du/dx| = {rounding:.2e}; stiffness ~ mu^{exp} after T0"
+    );
+    let suggestion = || {
+        suggest_mu_t0(
+            &s.design,
+            &s.plant,
+            &s.reference,
+            &s.state0,
+            s.options.t_end,
+            F64_LIMIT,
+        )
+        .map_or("no mu_t0 up to 1e3*mu0 brings it back".to_string(), |m| {
+            format!(
+                "smallest mu_t0 under the limit (bisection): {}",
+                fmt_short(m)
+            )
+        })
+    };
+    let suggestion = suggestion();
+    // The stiffness along the manifold: information, with the suggested mu_t0.
+    out.push(if stiff > F64_LIMIT {
+        line(
+            Warn,
+            "stiffness",
+            format!(
+                "{summary}: above {F64_LIMIT:e} /s an f64 integrator cannot follow; {suggestion}"
+            ),
+        )
+    } else {
+        line(
+            Pass,
+            "stiffness",
+            format!("{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {suggestion}"),
+        )
+    });
+    // Whether the run resolves u, and whether a board could compute it (the same verdicts as
+    // `run`'s gate, at every point of the walk).
+    match crate::analysis::conditioning::precision(
+        &s.design,
+        &s.plant,
+        &s.reference,
+        &s.state0,
+        s.options.t_end,
+        usize::MAX,
+    ) {
+        Some(pr) => {
+            let fix = format!("; {suggestion}");
+            out.extend(precision_lines(s, &pr, &fix));
+        }
+        None => out.push(line(
+            Warn,
+            "conditioning",
+            "cannot evaluate u's precision on the ideal manifold".into(),
+        )),
+    }
+    let bound = crate::analysis::conditioning::sample_period_bound(stiff);
+    let at = pts
+        .iter()
+        .max_by(|a, b| a.stiffness.total_cmp(&b.stiffness))
+        .map_or(0.0, |p| p.t);
+    let estimate = format!(
+        "largest sample period Ts < 2 / max|eig(J)| = {bound:.3e} s ({:.3e} Hz) on the ideal manifold (fastest mode {stiff:.3e} /s at t = {at:.3} s; a first bound: `ftafc implementable` finds it with sampled runs)",
+        1.0 / bound
+    );
+    match &s.options.implementation {
+        Some(imp) if imp.sample_time > bound => out.push(CheckLine {
+            status: Warn,
+            rule: "sample_period",
+            key: "implementation.sample_time".into(),
+            location: None,
+            message: format!(
+                "{estimate}: implementation.sample_time = {} s is beyond it, so the funnel or the constraints may be lost; the bound is taken on the ideal manifold without the actuator's limits and is often orders of magnitude below what holds (`ftafc implementable` measures the largest period)",
+                imp.sample_time
+            ),
+        }),
+        Some(imp) => out.push(CheckLine {
+            status: Pass,
+            rule: "sample_period",
+            key: "implementation.sample_time".into(),
+            location: None,
+            message: format!("{estimate}: implementation.sample_time = {} s is within it", imp.sample_time),
+        }),
+        None if stiff > SAMPLED_LIMIT => out.push(line(
+            Warn,
+            "sample_period",
+            format!("{estimate}: a controller sampled at 1 kHz cannot follow"),
+        )),
+        None => out.push(line(Pass, "sample_period", format!("{estimate}: a 1 kHz sampled controller can follow"))),
+    }
+    (out, pts)
+}
