@@ -141,7 +141,10 @@ enum Command {
         #[arg(long, allow_hyphen_values = true)]
         zeta: Option<f64>,
     },
-    /// The checks of docs/method.md §7, one line each: pass / warn / fail.
+    /// Checks a design before it runs, one line each (pass / warn / fail): the rules of
+    /// docs/method.md §7, Assumption 1 on the constraint box, the reference bounds and the
+    /// conditioning of the closed loop (whether `u` can be resolved, the sample-period
+    /// estimate). Exit code 2 when a line fails; `run` refuses such a design unless --force.
     Check {
         /// Scenario file (TOML).
         file: PathBuf,

@@ -16,10 +16,11 @@ impl<T: num_dual::DualNum<Primitive = f64> + Copy> Scalar for T {}
 
 /// What the backstepping steps of docs/method.md §4 are written over: every [`Scalar`], and the
 /// recording symbol of the evaluation [`engine`](crate::controller::engine), which runs the same steps once per design to
-/// record them as an expression graph. It has the arithmetic the steps use plus three hooks
+/// record them as an expression graph. It has the arithmetic the steps use plus four hooks
 /// where a value decides something: the removable singularity of `atanh(w)/w`, the shift of the
-/// fuzzy exponents, and the admissibility checks (a number checks them at once, the symbol
-/// records them for every later evaluation).
+/// fuzzy exponents, the fuzzy factor (a number by the nearest centre, the symbol by one
+/// exponential per centre) and the admissibility checks (a number checks them at once, the
+/// symbol records them for every later evaluation).
 pub trait Real:
     Copy
     + std::ops::Add<Output = Self>

@@ -10,8 +10,12 @@ impl Design {
     /// adaptive state. Returns `u`, every `alpha_i`, `z_i`, `e`, `mu^(0..n)`, `thetahat'` and
     /// `zeta'`, or the [`Fault`] that makes the point inadmissible.
     ///
-    /// No heap allocation for `n <= 3`; for `n >= 4` the nested dual numbers may need a larger
-    /// stack, which is then allocated for the call.
+    /// Allocation: by the evaluation engine (from order [`ENGINE_FROM`], or at every order with
+    /// [`Evaluator::Engine`]) the tape is recorded at the design's first evaluation, and the
+    /// values go through a per-thread scratch buffer that grows when a thread first evaluates
+    /// a tape larger than any before it, and is reused after. By nested dual numbers nothing is
+    /// allocated for `n <= 3`; for `n >= 4` they may need a larger stack, which is then
+    /// allocated for the call.
     pub fn evaluate(
         &self,
         t: f64,

@@ -1,13 +1,18 @@
 //! Closed loop of plant and controller (docs/method.md §5), integrated by this crate's Radau IIA method
 //! (or, for comparison and with the `diffsol` feature, diffsol's BDF and SDIRK methods) with
-//! exact Jacobians from num-dual.
+//! exact Jacobians: the controller's by the evaluation engine's tangent pass over its tape
+//! (by nested num-dual numbers with `simulation.evaluator = "nested"`), the plant's by num-dual.
+//! A sampled run (docs/method.md §5b, module `sampled`) holds the board's command between samples
+//! and integrates the plant alone with an explicit Dormand–Prince method.
 //!
 //! Two formulations of the same loop:
 //! - [`ErrorLoop`] (default): backstepping error coordinates
 //!   `w = (x_1, z_2..z_n, thetahat, zeta)` (docs/method.md §5a). The fast errors `z_i` are states of
 //!   their own, so their tolerances can be set by what they do to `u`: the absolute tolerance of
 //!   `z_i` is `min(atol, U_TOLERANCE (atol + rtol |u|) / |du/dz_i|)`, which holds the local
-//!   error of `u` to [`U_TOLERANCE`] times the `atol + rtol |x|` rule of the states.
+//!   error of `u` to [`U_TOLERANCE`] times the `atol + rtol |x|` rule of the states, and no
+//!   lower than a multiple of what rounding of the other components lets a `z_i` resolve
+//!   (its rounding floor); module `tolerance` says how both figures were chosen.
 //! - [`ClosedLoop`]: the plant's coordinates `[x, thetahat, zeta]`, the paper's formulation.
 //!
 //! A run stops with a [`StopReason`] and keeps the trajectory computed so far when

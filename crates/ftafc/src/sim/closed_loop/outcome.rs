@@ -12,7 +12,9 @@ pub enum StopReason {
     /// at the crossing.
     #[error("t = {t}: {fault}")]
     Fault { t: f64, fault: Fault },
-    /// The solver failed (step size underflow, repeated Newton failures, ...).
+    /// The integrator could not give what the run needs: no dense output at an output row, or
+    /// (with the `diffsol` feature) an error of diffsol's solver, whose message is kept. A
+    /// step size that underflows is [`StopReason::StepSizeUnderflow`].
     #[error("t = {t}: solver failure: {message}")]
     SolverFailure { t: f64, message: String },
     /// The step size fell below what f64 time can resolve.
