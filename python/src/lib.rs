@@ -261,13 +261,12 @@ impl ScenarioPy {
         file: String,
         plant: Option<PyPlant>,
     ) -> PyResult<ScenarioPy> {
-        let mut scn = parse_text(&text, &file, plant.as_ref())
+        let scn = parse_text(&text, &file, plant.as_ref())
             .and_then(scenario::finish)
             .map_err(|e| scenario_error(py, &e))?;
         if let Some(e) = plant.as_ref().and_then(|p| p.raised()) {
             return Err(e);
         }
-        scn.name = output::printable(&scn.name);
         Ok(ScenarioPy {
             text,
             file,
@@ -422,7 +421,7 @@ impl ScenarioPy {
         if let Some(e) = self.plant.as_ref().and_then(|p| p.raised()) {
             return Err(e);
         }
-        let mut scn = loaded.map_err(|e| {
+        let scn = loaded.map_err(|e| {
             let key = if e.key.is_empty() {
                 first.as_str()
             } else {
@@ -430,7 +429,6 @@ impl ScenarioPy {
             };
             key_error(py, &self.file, key, e.message.clone())
         })?;
-        scn.name = output::printable(&scn.name);
         Ok(ScenarioPy {
             text,
             file: self.file.clone(),

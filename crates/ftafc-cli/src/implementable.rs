@@ -36,8 +36,7 @@ pub fn implementable(
             text = t;
         }
     }
-    let mut scn = ftafc::scenario::load(&text, &file.display().to_string())?;
-    scn.name = output::printable(&scn.name);
+    let scn = ftafc::scenario::load(&text, &file.display().to_string())?;
     check_range(lo, hi, scn.options.t_end, &limits)?;
     let out = default_out(file, out);
     let _lock = report::prepare_out(&out, Some(file), &["implementable.json"])?;

@@ -6,7 +6,6 @@ mod report;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use ftafc::output;
 use ftafc::scenario::{self, Scenario};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -414,8 +413,7 @@ pub(crate) fn read(file: &Path) -> Result<String> {
 /// error.
 pub(crate) fn load_for_diagnosis(file: &Path) -> Result<(Scenario, String)> {
     let text = read(file)?;
-    let (mut scn, initial) = scenario::load_for_diagnosis(&text, &file.display().to_string())?;
-    scn.name = output::printable(&scn.name);
+    let (scn, initial) = scenario::load_for_diagnosis(&text, &file.display().to_string())?;
     for l in &initial {
         let at = l
             .location

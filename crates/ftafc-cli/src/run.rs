@@ -66,8 +66,7 @@ pub fn run(
 fn checked_text(file: &Path, text: &str, force: bool) -> Result<Scenario> {
     let parsed = scenario::parse(text, &file.display().to_string())?;
     let failed_assumptions = parsed.clone();
-    let mut scn = scenario::finish(parsed)?;
-    scn.name = output::printable(&scn.name);
+    let scn = scenario::finish(parsed)?;
     let failed = scenario::failed_checks(&failed_assumptions, &scn);
     if !failed.is_empty() {
         for c in &failed {

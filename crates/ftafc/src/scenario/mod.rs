@@ -173,7 +173,8 @@ enum FuzzyChoice {
 /// A scenario ready to run.
 #[derive(Clone, Debug)]
 pub struct Scenario {
-    /// Scenario name.
+    /// Scenario name, as it may be shown on a terminal or in a figure (control characters
+    /// escaped, [`output::printable`]): every front end prints it as it is.
     pub name: String,
     /// The plant.
     pub plant: PlantModel,
@@ -334,7 +335,7 @@ fn build(p: Parsed) -> Result<Scenario, ScenarioError> {
     let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
     let state0 = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
     Ok(Scenario {
-        name: p.name,
+        name: output::printable(&p.name),
         plant: p.plant,
         plant_source: p.plant_source,
         constants: p.constants,
