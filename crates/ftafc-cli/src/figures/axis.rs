@@ -44,6 +44,19 @@ pub fn tick(v: f64, span: f64, mag: f64, log: bool) -> String {
     minus_sign(strip_negative_zero(format!("{v:.9}")))
 }
 
+/// [`value`] as a figure draws it: the minus sign U+2212 and `−2.421×10¹⁰` for `-2.421e10`,
+/// the typesetting of the ticks.
+pub fn typeset(v: f64) -> String {
+    let s = value(v);
+    match s.split_once('e') {
+        Some((m, e)) if v.is_finite() => match e.parse::<i32>() {
+            Ok(e) => power_of_ten(m, e),
+            Err(_) => minus_sign(s),
+        },
+        _ => minus_sign(s),
+    }
+}
+
 /// `m×10^e` typeset: `10⁻³` for a mantissa of one, `−2.5×10⁴` otherwise.
 fn power_of_ten(m: &str, e: i32) -> String {
     let power = format!("10{}", superscript(e));
@@ -420,6 +433,20 @@ mod tests {
         assert_eq!(value(-10.04), "-10.04");
         assert_eq!(value(1.5e6), "1.5e6");
         assert_eq!(value(2.81e-5), "2.81e-5");
+    }
+
+    #[test]
+    fn values_drawn_in_a_figure_are_typeset_as_the_ticks() {
+        assert_eq!(typeset(-393.3), "\u{2212}393.3");
+        assert_eq!(typeset(8.367), "8.367");
+        assert_eq!(typeset(-2.421e10), "\u{2212}2.421\u{d7}10\u{b9}\u{2070}");
+        assert_eq!(typeset(1e-7), "10\u{207b}\u{2077}");
+        assert_eq!(typeset(0.0), "0");
+        for v in [-393.3, 8.367, -2.421e10, 1e-7, 2.81e-5, 1.5e6, -1e300] {
+            let s = typeset(v);
+            let back = tick_value(&s).unwrap_or(f64::NAN);
+            assert!((back - v).abs() <= 1e-3 * v.abs(), "{v}: {s} reads {back}");
+        }
     }
 
     #[test]

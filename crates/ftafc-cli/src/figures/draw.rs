@@ -1230,10 +1230,15 @@ fn excursions(s: &Series, exc: &[Excursion]) -> Vec<OffScale> {
             axis::value(worst.extreme.0)
         );
         let more = side.len() - 1;
+        let drawn = if worst.extreme.1.is_finite() {
+            axis::typeset(worst.extreme.1)
+        } else {
+            v.clone()
+        };
         out.push(OffScale {
             above,
             exit: worst.exit,
-            label: format!("{v} at t = {} s", axis::value(worst.extreme.0)),
+            label: format!("{drawn} at t = {} s", axis::typeset(worst.extreme.0)),
             note: if more > 0 {
                 format!("{what} (and {more} more excursions)")
             } else {
