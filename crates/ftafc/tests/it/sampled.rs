@@ -229,3 +229,42 @@ fn largest_sample_time_of_the_papers_example_1_is_far_below_one_millisecond() {
     assert!(!first.completed());
     assert!(first.stop.as_ref().unwrap().t() < 1e-3, "{:?}", first.stop);
 }
+
+/// `implementable`'s search in one thread and in two (where the period tried next if one fails
+/// runs beside it): the same periods reported in the same order, the same answers, the same
+/// document, wall time aside; and its hints make it try exactly what the sequential search does.
+#[test]
+fn implementable_is_the_same_on_one_core_and_on_two() {
+    use ftafc::actuation::ActuationLimits;
+    use ftafc::scenario::implementable::search;
+    use std::sync::atomic::AtomicBool;
+    let mut s = mild(4.0);
+    s.options.implementation = Some(Implementation::new(1e-3));
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let stop = AtomicBool::new(false);
+        let mut seen = Vec::new();
+        let mut doc = pool.install(|| {
+            search(
+                &s,
+                "mild.toml",
+                1e-5,
+                0.1,
+                &ActuationLimits::default(),
+                &stop,
+                &mut |ts, t| seen.push((ts, t.what.clone())),
+            )
+        });
+        doc.as_object_mut().unwrap().remove("wall_time_s");
+        (doc, seen)
+    };
+    let (one, seen_one) = on(1);
+    let (two, seen_two) = on(2);
+    assert!(one["largest_sample_time"].as_f64().is_some(), "{one}");
+    assert!(seen_one.len() >= 6, "{seen_one:?}");
+    assert_eq!(seen_one, seen_two);
+    assert_eq!(one, two);
+}
