@@ -5,10 +5,9 @@
 use crate::analysis::actuation::{self, Actuation, ActuationLimits};
 use crate::scenario::{Scenario, output};
 use crate::sim::closed_loop::Observer;
-use crate::sim::implementation::{Search, Trial, largest_sample_time_hinted};
+use crate::sim::implementation::{Search, Trial, largest_sample_time};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What the search keeps of one sampled run.
 #[derive(Clone, Debug)]
@@ -91,12 +90,17 @@ pub fn search(
         .clone()
         .unwrap_or_else(|| crate::sim::implementation::Implementation::new(hi));
     let reference = scn.continuous_variation(Some(stop));
-    let simulate = |ts: f64, ob: &dyn Observer| -> Tried {
+    let mut tried: BTreeMap<u64, Tried> = BTreeMap::new();
+    let mut order: Vec<f64> = Vec::new();
+    let mut run = |ts: f64| -> Tried {
+        if let Some(t) = tried.get(&ts.to_bits()) {
+            return t.clone();
+        }
         let mut o = scn.options.clone();
         let mut imp = base.clone();
         imp.sample_time = ts;
         o.implementation = Some(imp);
-        let t = match scn.simulate_observed(o, ob) {
+        let t = match scn.simulate_observed(o, stop) {
             Ok(t) => {
                 let v = actuation::assess(&t, reference, limits);
                 let holds = t.held();
@@ -131,68 +135,18 @@ pub fn search(
                 json: json!({ "status": "error", "message": e.to_string() }),
             },
         };
-        t
-    };
-    // With a spare core, the period the search tries next if this one fails runs beside it
-    // (cancelled as soon as this one shows it is not needed); only the periods the sequential
-    // search consults are reported and kept, so the answer and implementable.json do not depend
-    // on the number of cores.
-    let spare = rayon::current_num_threads() > 1;
-    let mut tried: BTreeMap<u64, Tried> = BTreeMap::new();
-    let mut ahead: BTreeMap<u64, Tried> = BTreeMap::new();
-    let mut order: Vec<f64> = Vec::new();
-    let mut run = |ts: f64, hint: Option<f64>, needs_hint: fn(&Tried) -> bool| -> Tried {
-        if let Some(t) = tried.get(&ts.to_bits()) {
-            return t.clone();
-        }
-        let t = match ahead.remove(&ts.to_bits()) {
-            Some(t) => t,
-            None => match hint.filter(|h| {
-                spare
-                    && *h != ts
-                    && !tried.contains_key(&h.to_bits())
-                    && !ahead.contains_key(&h.to_bits())
-            }) {
-                None => simulate(ts, stop),
-                Some(h) => {
-                    let cancel = AtomicBool::new(false);
-                    let beside = Beside {
-                        stop,
-                        cancel: &cancel,
-                    };
-                    let (t, next) = rayon::join(
-                        || {
-                            let t = simulate(ts, stop);
-                            if !needs_hint(&t) {
-                                cancel.store(true, Ordering::Relaxed);
-                            }
-                            t
-                        },
-                        || simulate(h, &beside),
-                    );
-                    if !cancel.load(Ordering::Relaxed) && !stop.should_stop() {
-                        ahead.insert(h.to_bits(), next);
-                    }
-                    t
-                }
-            },
-        };
         on_trial(ts, &t);
         tried.insert(ts.to_bits(), t.clone());
         order.push(ts);
         t
     };
-    let fails = |t: &Tried| !t.holds;
-    let not_ok = |t: &Tried| !t.ok;
     let ratio = crate::sim::implementation::SEARCH_RATIO;
     let trial = |ts: f64, holds: bool| Trial {
         sample_time: ts,
         holds,
         run: (),
     };
-    let held: Search<()> = largest_sample_time_hinted(lo, hi, ratio, |ts, hint| {
-        trial(ts, run(ts, hint, fails).holds)
-    });
+    let held: Search<()> = largest_sample_time(lo, hi, ratio, |ts| trial(ts, run(ts).holds));
     // Actuation `ok` implies holding: search below the first answer only, down by decades to
     // the first period that is ok, then bisection. Where the runs chatter more as the period
     // shrinks (measurement noise: each sample adds |du/dx| sigma of variation, so the variation
@@ -200,7 +154,7 @@ pub fn search(
     let mut worsening: Option<(f64, f64)> = None;
     let actuated: Option<Search<()>> = match held.largest {
         Some(top) if !stop.should_stop() => {
-            let first = run(top, None, not_ok);
+            let first = run(top);
             if first.ok {
                 Some(Search {
                     largest: Some(top),
@@ -212,14 +166,13 @@ pub fn search(
                 let mut good = None;
                 let mut decade = 0;
                 let mut ts = top;
-                let below = |decade: i32| {
-                    let ts = top / 10f64.powi(decade);
-                    if ts <= lo * (1.0 + 1e-9) { lo } else { ts }
-                };
                 while ts > lo && !stop.should_stop() {
                     decade += 1;
-                    ts = below(decade);
-                    let t = run(ts, (ts > lo).then(|| below(decade + 1)), not_ok);
+                    ts = top / 10f64.powi(decade);
+                    if ts <= lo * (1.0 + 1e-9) {
+                        ts = lo;
+                    }
+                    let t = run(ts);
                     if t.ok {
                         good = Some(ts);
                         break;
@@ -243,8 +196,7 @@ pub fn search(
                     Some(mut g) => {
                         while fail / g > ratio && !stop.should_stop() {
                             let mid = (g * fail).sqrt();
-                            let hint = (mid / g > ratio).then(|| (g * mid).sqrt());
-                            if run(mid, hint, not_ok).ok {
+                            if run(mid).ok {
                                 g = mid;
                             } else {
                                 fail = mid;
@@ -308,18 +260,4 @@ pub fn search(
         "wall_time_s": start.elapsed().as_secs_f64(),
         "ftafc_version": env!("CARGO_PKG_VERSION"),
     })
-}
-
-/// The observer of a run beside the one the search waits for: stopped by the search's own
-/// observer or as soon as it is known not to be needed; it reports no progress (the run the
-/// search waits for does).
-struct Beside<'a> {
-    stop: &'a dyn Observer,
-    cancel: &'a AtomicBool,
-}
-
-impl Observer for Beside<'_> {
-    fn should_stop(&self) -> bool {
-        self.cancel.load(Ordering::Relaxed) || self.stop.should_stop()
-    }
 }

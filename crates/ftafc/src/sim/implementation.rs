@@ -249,36 +249,14 @@ pub fn largest_sample_time<T>(
     ratio: f64,
     mut run: impl FnMut(f64) -> Trial<T>,
 ) -> Search<T> {
-    largest_sample_time_hinted(lo, hi, ratio, |ts, _| run(ts))
-}
-
-/// The next period [`largest_sample_time`] tries after `ts` if `ts` fails, with the decade
-/// descent's snap to the lower bound.
-fn next_decade(hi: f64, lo: f64, decade: i32) -> f64 {
-    let ts = hi / 10f64.powi(decade);
-    // Snap to the lower bound where a decade lands on it within rounding (1e-7 is not run twice
-    // as 1.0000000000000001e-07 and 1e-07).
-    if ts <= lo * (1.0 + 1e-9) { lo } else { ts }
-}
-
-/// [`largest_sample_time`], telling `run` with each period the one the search tries next if
-/// this one fails (`None` when it would stop or bisect no further): a caller with a spare core
-/// runs that one beside it, and the search, its trials and its answer are those of the
-/// sequential search.
-pub fn largest_sample_time_hinted<T>(
-    lo: f64,
-    hi: f64,
-    ratio: f64,
-    mut run: impl FnMut(f64, Option<f64>) -> Trial<T>,
-) -> Search<T> {
     let mut trials = Vec::new();
-    let mut tr = |ts: f64, hint: Option<f64>, trials: &mut Vec<Trial<T>>| {
-        let t = run(ts, hint);
+    let mut tr = |ts: f64, trials: &mut Vec<Trial<T>>| {
+        let t = run(ts);
         let h = t.holds;
         trials.push(t);
         h
     };
-    if tr(hi, (hi > lo).then(|| next_decade(hi, lo, 1)), &mut trials) {
+    if tr(hi, &mut trials) {
         return Search {
             largest: Some(hi),
             smallest_failing: None,
@@ -291,9 +269,13 @@ pub fn largest_sample_time_hinted<T>(
     let mut decade = 0;
     while ts > lo {
         decade += 1;
-        ts = next_decade(hi, lo, decade);
-        let hint = (ts > lo).then(|| next_decade(hi, lo, decade + 1));
-        if tr(ts, hint, &mut trials) {
+        ts = hi / 10f64.powi(decade);
+        // Snap to the lower bound where a decade lands on it within rounding (1e-7 is not
+        // run twice as 1.0000000000000001e-07 and 1e-07).
+        if ts <= lo * (1.0 + 1e-9) {
+            ts = lo;
+        }
+        if tr(ts, &mut trials) {
             ok = Some(ts);
             break;
         }
@@ -308,9 +290,7 @@ pub fn largest_sample_time_hinted<T>(
     };
     while fail / good > ratio {
         let mid = (good * fail).sqrt();
-        // If `mid` fails the bracket becomes [good, mid] and its middle is tried next.
-        let hint = (mid / good > ratio).then(|| (good * mid).sqrt());
-        if tr(mid, hint, &mut trials) {
+        if tr(mid, &mut trials) {
             good = mid;
         } else {
             fail = mid;
