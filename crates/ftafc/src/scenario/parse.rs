@@ -134,10 +134,6 @@ impl Ctx<'_> {
         }
     }
 
-    pub(super) fn finite_positive(&self, key: &str, v: &SNum) -> Result<f64, ScenarioError> {
-        crate::value::positive(*v.get_ref()).map_err(|e| self.err(key, &v.span(), e.to_string()))
-    }
-
     /// A name from a fixed set: `parse` maps it, `what` and `expected` word the error.
     pub(super) fn named<T>(
         &self,
@@ -589,21 +585,17 @@ fn simulation(
     let mut options = SimulationOptions::default();
     let mut evaluator = crate::controller::design::Evaluator::Auto;
     if let Some(s) = s {
-        if let Some(v) = &s.t_end {
-            options.t_end = cx.finite_positive("simulation.t_end", v)?;
-        }
-        if let Some(v) = &s.output_step {
-            options.output_step = cx.finite_positive("simulation.output_step", v)?;
-        }
-        if let Some(v) = &s.rtol {
-            options.rtol = cx.finite_positive("simulation.rtol", v)?;
-        }
-        if let Some(v) = &s.atol {
-            options.atol = cx.finite_positive("simulation.atol", v)?;
-        }
-        if let Some(v) = &s.newton_tolerance {
-            options.newton_tolerance = cx.finite_positive("simulation.newton_tolerance", v)?;
-        }
+        // The values as given; their rules are the options' own (below).
+        let set = |v: &Option<SNum>, to: &mut f64| {
+            if let Some(v) = v {
+                *to = *v.get_ref();
+            }
+        };
+        set(&s.t_end, &mut options.t_end);
+        set(&s.output_step, &mut options.output_step);
+        set(&s.rtol, &mut options.rtol);
+        set(&s.atol, &mut options.atol);
+        set(&s.newton_tolerance, &mut options.newton_tolerance);
         if let Some(v) = &s.max_steps {
             if *v.get_ref() < 1 {
                 return Err(cx.err(
@@ -613,6 +605,23 @@ fn simulation(
                 ));
             }
             options.max_steps = *v.get_ref() as usize;
+        }
+        if let Err(e) = options.validate() {
+            // At the key of the file that sets the value in force; too many rows with the
+            // default output_step are blamed on t_end.
+            let given = match e.field {
+                "t_end" => &s.t_end,
+                "output_step" => &s.output_step,
+                "rtol" => &s.rtol,
+                "atol" => &s.atol,
+                _ => &s.newton_tolerance,
+            };
+            let (name, span) = match (given, &s.t_end) {
+                (Some(v), _) => (e.field, v.span()),
+                (None, Some(t)) => ("t_end", t.span()),
+                (None, None) => unreachable!("the default options pass their rules"),
+            };
+            return Err(cx.err(&format!("simulation.{name}"), &span, e.message));
         }
         if let Some(m) = &s.method {
             options.method = cx.named(
@@ -650,41 +659,6 @@ fn simulation(
                 "evaluator",
                 "\"auto\", \"engine\" or \"nested\"",
             )?;
-        }
-        if let Some(v) = &s.rtol
-            && options.rtol < crate::sim::closed_loop::MIN_RTOL
-        {
-            return Err(cx.err(
-                "simulation.rtol",
-                &v.span(),
-                format!(
-                    "rtol = {:e} is below machine precision (at least {:e})",
-                    options.rtol,
-                    crate::sim::closed_loop::MIN_RTOL
-                ),
-            ));
-        }
-        // The same limit as the simulation, on the values in force (defaults included),
-        // blamed on the key of the file that sets it.
-        if options.output_rows() > crate::sim::closed_loop::MAX_ROWS {
-            let (key, span) = match (&s.output_step, &s.t_end) {
-                (Some(os), _) => ("simulation.output_step", os.span()),
-                (None, Some(te)) => ("simulation.t_end", te.span()),
-                (None, None) => unreachable!("the defaults give 4000 rows"),
-            };
-            return Err(cx.err(
-                key,
-                &span,
-                format!(
-                    "gives {:.3e} rows (t_end = {} s, output_step = {} s), about {:.1} GB in memory at {} bytes a row; at most {:e} rows are written (make output_step larger)",
-                    options.output_rows(),
-                    options.t_end,
-                    options.output_step,
-                    options.output_rows() * crate::sim::closed_loop::BYTES_PER_ROW / 1e9,
-                    crate::sim::closed_loop::BYTES_PER_ROW,
-                    crate::sim::closed_loop::MAX_ROWS,
-                ),
-            ));
         }
     }
     Ok((options, evaluator))

@@ -481,3 +481,30 @@ fn an_unknown_variable_in_an_early_row_lists_what_that_row_may_use() {
         "{e}"
     );
 }
+
+/// A simulation option breaks the same rule, in the same words, whether the scenario file sets
+/// it (located at its key) or a library caller passes it to the simulation.
+#[test]
+fn an_option_rule_has_the_same_words_in_the_file_and_in_the_library() {
+    let base = scenario::load(BASE, "base.toml").unwrap();
+    let cases: [(&str, &str, fn(&mut ftafc::SimulationOptions)); 4] = [
+        ("t_end = 20.0", "t_end = -1.0", |o| o.t_end = -1.0),
+        ("rtol = 1e-6", "rtol = 1e-300", |o| o.rtol = 1e-300),
+        ("atol = 1e-8", "atol = nan", |o| o.atol = f64::NAN),
+        (
+            "t_end = 20.0\noutput_step = 0.005",
+            "t_end = 20.0\noutput_step = 1e-6",
+            |o| o.output_step = 1e-6,
+        ),
+    ];
+    for (from, to, set) in cases {
+        let file = scenario::load(&BASE.replacen(from, to, 1), "bad.toml").unwrap_err();
+        let mut options = base.options.clone();
+        set(&mut options);
+        let lib = base.simulate_with(options).unwrap_err().to_string();
+        assert!(
+            lib.ends_with(&format!("{}: {}", file.key, file.message)),
+            "{to}: the library says '{lib}', the file '{file}'"
+        );
+    }
+}

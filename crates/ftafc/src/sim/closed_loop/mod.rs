@@ -194,32 +194,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             });
         }
         let o = &self.options;
-        let positive = |name: &'static str, v: f64| {
-            crate::value::positive(v).map_err(|_| SimulationError::Option {
-                name,
-                value: v,
-                expected: "must be a positive finite number",
-            })
-        };
-        positive("t_end", o.t_end)?;
-        positive("output_step", o.output_step)?;
-        positive("rtol", o.rtol)?;
-        positive("atol", o.atol)?;
-        positive("newton_tolerance", o.newton_tolerance)?;
-        if o.rtol < MIN_RTOL {
-            return Err(SimulationError::Option {
-                name: "rtol",
-                value: o.rtol,
-                expected: "is below machine precision (at least 1e-14)",
-            });
-        }
-        if o.output_rows() > MAX_ROWS {
-            return Err(SimulationError::Option {
-                name: "output_step",
-                value: o.output_step,
-                expected: "gives more than 5e6 output rows (about 4.4 GB in memory)",
-            });
-        }
+        o.validate()?;
         if let Some(imp) = &o.implementation {
             imp.validate(n, o.t_end)
                 .and_then(|()| imp.validate_quantization(self.design.k_c()))

@@ -132,10 +132,71 @@ pub struct SimulationOptions {
 
 impl SimulationOptions {
     /// The number of output rows the settings ask for, `t_end / output_step` (checked against
-    /// [`MAX_ROWS`] by the simulation and, at the key that sets it, by the scenario file).
+    /// [`MAX_ROWS`] by [`SimulationOptions::validate`]).
     pub fn output_rows(&self) -> f64 {
         self.t_end / self.output_step
     }
+
+    /// The rules of the options, once for every front end: `t_end`, `output_step`, `rtol`,
+    /// `atol` and `newton_tolerance` positive and finite, `rtol` at least [`MIN_RTOL`],
+    /// `max_steps` at least 1, and at most [`MAX_ROWS`] output rows. The simulation refuses
+    /// options that break one; the scenario file locates the error at the key of `[simulation]`
+    /// the [`OptionError`] names (the sampled implementation has its own rules,
+    /// [`Implementation::validate`]).
+    pub fn validate(&self) -> Result<(), OptionError> {
+        let positive = |field: &'static str, v: f64| {
+            crate::value::positive(v)
+                .map(|_| ())
+                .map_err(|e| OptionError {
+                    field,
+                    message: e.to_string(),
+                })
+        };
+        positive("t_end", self.t_end)?;
+        positive("output_step", self.output_step)?;
+        positive("rtol", self.rtol)?;
+        positive("atol", self.atol)?;
+        positive("newton_tolerance", self.newton_tolerance)?;
+        if self.max_steps < 1 {
+            return Err(OptionError {
+                field: "max_steps",
+                message: "must be a positive integer, got 0".into(),
+            });
+        }
+        if self.rtol < MIN_RTOL {
+            return Err(OptionError {
+                field: "rtol",
+                message: format!(
+                    "rtol = {:e} is below machine precision (at least {MIN_RTOL:e})",
+                    self.rtol
+                ),
+            });
+        }
+        let rows = self.output_rows();
+        if rows > MAX_ROWS {
+            return Err(OptionError {
+                field: "output_step",
+                message: format!(
+                    "gives {rows:.3e} rows (t_end = {} s, output_step = {} s), about {:.1} GB in memory at {BYTES_PER_ROW} bytes a row; at most {MAX_ROWS:e} rows are written (make output_step larger)",
+                    self.t_end,
+                    self.output_step,
+                    rows * BYTES_PER_ROW / 1e9,
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A simulation option that breaks a rule of [`SimulationOptions::validate`]: the option's
+/// name (its key in `[simulation]`) and what is wrong, with the numbers.
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("simulation.{field}: {message}")]
+pub struct OptionError {
+    /// The option (`"rtol"`).
+    pub field: &'static str,
+    /// What is wrong.
+    pub message: String,
 }
 
 impl Default for SimulationOptions {

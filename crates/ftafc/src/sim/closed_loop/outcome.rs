@@ -100,12 +100,8 @@ pub enum SimulationError {
     #[error("plant order {plant} differs from design order {design}")]
     Order { plant: usize, design: usize },
     /// An option is out of range.
-    #[error("simulation option {name} = {value}: {expected}")]
-    Option {
-        name: &'static str,
-        value: f64,
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    Option(#[from] OptionError),
     /// The method is one of diffsol's and this build does not have the `diffsol` feature.
     #[error("simulation.method = \"{0}\" needs ftafc built with the `diffsol` cargo feature")]
     MethodUnavailable(&'static str),
