@@ -6,6 +6,7 @@
 //! expressions), then [`rules`] applies the checks of docs/method.md §7, each as one [`CheckLine`];
 //! [`load`] does both and fails on the first failed rule.
 
+mod checked;
 pub mod feasibility;
 pub mod implementable;
 mod locate;
@@ -18,6 +19,7 @@ mod schema;
 pub mod sweep;
 pub mod tune;
 
+pub use checked::{Checked, Refused};
 pub use feasibility::feasibility_setup;
 use locate::key_at;
 pub use locate::{KeyError, line_col, locate_key, place};
@@ -26,7 +28,7 @@ pub use numeric_checks::{
     assumption_checks, conditioning_checks,
 };
 pub use parse::{parse, parse_with_plant};
-pub use rules::{CheckLine, Status, check, check_parsed, failed_checks, rules};
+pub use rules::{CheckLine, Status, check, check_parsed, rules};
 use schema::*;
 pub use schema::{
     FeasibilityConfig, FigureColumns, FigureFormat, FigureStyle, FiguresConfig, figures_config,
@@ -324,12 +326,14 @@ pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
 
 /// Builds a parsed scenario whose [`rules`] have passed.
 fn build(p: Parsed) -> Result<Scenario, ScenarioError> {
-    let design = p.design().ok_or_else(|| ScenarioError {
+    // The rules have built this design already and passed it: an error here is theirs to
+    // report, so it is given in the builder's words.
+    let design = p.design().map_err(|e| ScenarioError {
         file: p.file.clone(),
         key: "controller".into(),
         line: 1,
         column: 1,
-        message: "design rejected".into(),
+        message: e.to_string(),
         expr_column: None,
     })?;
     let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();

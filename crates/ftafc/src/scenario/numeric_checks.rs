@@ -123,7 +123,7 @@ pub fn precision_lines(
     out
 }
 
-/// Points of the ideal manifold at which [`failed_checks`] tests the gains.
+/// Points of the ideal manifold at which the gate of [`super::Checked`] tests the gains.
 pub const FAILED_CHECK_POINTS: usize = 40;
 
 /// Default relative margin of `ftafc feasibility`: the gains keep `sup |alpha_{i-1}|` at or

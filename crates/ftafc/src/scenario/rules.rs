@@ -73,7 +73,9 @@ impl Parsed {
         }
     }
 
-    pub(super) fn design(&self) -> Option<Design> {
+    /// The design of the file's constants, or the builder's error (a rule the checks above
+    /// it did not cover).
+    pub(super) fn design(&self) -> Result<Design, crate::controller::design::DesignError> {
         let v = |x: &[Located<f64>]| x.iter().map(|l| l.value).collect::<Vec<f64>>();
         let mut b = Design::builder(self.n)
             .performance(
@@ -92,7 +94,7 @@ impl Parsed {
             FuzzyChoice::Uniform(p) => b.centers_per_state(*p),
             FuzzyChoice::Explicit(c, w) => b.fuzzy_explicit(c.clone(), w.clone()),
         };
-        b.build().ok().map(|d| d.with_evaluator(self.evaluator))
+        b.build().map(|d| d.with_evaluator(self.evaluator))
     }
 }
 
@@ -270,7 +272,18 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
     });
     // Virtual controls at t = 0 (needs a valid design).
     let any_fail = out.iter().any(|c| c.status == Fail);
-    if let (false, Some(d)) = (any_fail, p.design()) {
+    let design = if any_fail {
+        None
+    } else {
+        match p.design() {
+            Ok(d) => Some(d),
+            Err(e) => {
+                out.push(p.line(Fail, "design", None, "controller", e.to_string()));
+                None
+            }
+        }
+    };
+    if let Some(d) = design {
         {
             let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
             let x0: Vec<f64> = p.initial_state.iter().map(|l| l.value).collect();
@@ -387,37 +400,6 @@ pub(super) fn fmt_short(v: f64) -> String {
     let s = format!("{v:.6}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     s.to_string()
-}
-
-/// The checks of `ftafc check` that can fail beyond the rules of [`load`]: Assumption 1 on the
-/// constraint box, and whether the run can resolve `u` on the ideal manifold ([`precision_lines`],
-/// the same criterion as [`conditioning_checks`], without its bisection for a better `mu_t0`,
-/// at [`FAILED_CHECK_POINTS`] points). Empty when
-/// nothing fails; `ftafc run` refuses a design with a failed line unless forced.
-pub fn failed_checks(p: &Parsed, s: &Scenario) -> Vec<CheckLine> {
-    let mut out: Vec<CheckLine> = assumption_checks(p)
-        .into_iter()
-        .filter(|c| c.status == Status::Fail)
-        .collect();
-    if let Some(pr) = crate::analysis::conditioning::precision(
-        &s.design,
-        &s.plant,
-        &s.reference,
-        &s.state0,
-        s.options.t_end,
-        FAILED_CHECK_POINTS,
-    ) {
-        out.extend(
-            precision_lines(
-                s,
-                &pr,
-                "; `ftafc check` bisects for the smallest mu_t0 that brings it back",
-            )
-            .into_iter()
-            .filter(|l| l.status == Status::Fail),
-        );
-    }
-    out
 }
 
 /// Every line of `ftafc check` for a scenario text, in order: the rules of docs/method.md §7, the

@@ -149,13 +149,26 @@ fn a_plant_without_its_input_fails_assumption_1() {
         "{}",
         gn.message
     );
-    // `run` refuses it unless forced.
-    let s = scenario::load(&t, "no-u.toml").unwrap();
+    // `run` refuses it unless forced: the gate names the rule, placed in the text.
+    let c = scenario::Checked::load(&t, "no-u.toml").unwrap();
+    let refused = c.runnable(false).unwrap_err();
+    let gn = refused
+        .lines
+        .iter()
+        .find(|l| l.rule == "assumption_gn")
+        .unwrap();
+    assert!(gn.location.is_some(), "{gn:?}");
     assert!(
-        scenario::failed_checks(&p, &s)
-            .iter()
-            .any(|l| l.rule == "assumption_gn")
+        refused
+            .to_string()
+            .starts_with("no-u.toml: `ftafc check` fails: ")
     );
+    assert!(c.runnable(true).is_ok());
+    // The bundled example runs unforced, and its lines are those of `ftafc check`.
+    let bundled = text("paper-example-1-expr.toml");
+    let c = scenario::Checked::load(&bundled, "e.toml").unwrap();
+    assert!(c.runnable(false).is_ok() && c.failed().is_empty());
+    assert_eq!(c.lines(), scenario::check(&bundled, "e.toml").unwrap());
 }
 
 #[test]
