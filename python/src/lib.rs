@@ -245,9 +245,9 @@ pub struct ScenarioPy {
     text: String,
     file: String,
     scn: Scenario,
-    /// The lines of `ftafc check` that fail beyond the rules of loading (`ftafc run` refuses
-    /// to run them unless forced), found at the first `simulate`.
-    failed: OnceLock<Result<Vec<CheckLine>, ScenarioError>>,
+    /// The scenario with the gate's checks (`ftafc run` refuses it unless forced when a line
+    /// fails), built at the first `simulate`.
+    checked: OnceLock<Result<scenario::Checked, ScenarioError>>,
     /// The design as the board evaluates it (its tape recorded once, on the first sample).
     board_design: OnceLock<ftafc::design::Design>,
     /// A plant written in Python (`plant=` of `from_toml` / `load`), or `None`.
@@ -271,7 +271,7 @@ impl ScenarioPy {
             text,
             file,
             scn,
-            failed: OnceLock::new(),
+            checked: OnceLock::new(),
             board_design: OnceLock::new(),
             plant,
         })
@@ -433,7 +433,7 @@ impl ScenarioPy {
             text,
             file: self.file.clone(),
             scn,
-            failed: OnceLock::new(),
+            checked: OnceLock::new(),
             board_design: OnceLock::new(),
             plant: self.plant.clone(),
         })
@@ -461,23 +461,18 @@ impl ScenarioPy {
         let py = slf.py();
         let this = slf.get();
         if !force {
-            let failed = this
-                .failed
+            let checked = this
+                .checked
                 .get_or_init(|| {
                     parse_text(&this.text, &this.file, this.plant.as_ref())
-                        .map(|p| scenario::failed_checks(&p, &this.scn))
+                        .and_then(scenario::Checked::new)
                 })
                 .as_ref()
                 .map_err(|e| scenario_error(py, e))?;
-            if let Some(l) = failed.first() {
-                let mut l = l.clone();
-                scenario::place(&this.text, &mut l);
+            if let Err(refused) = checked.runnable(false) {
                 return Err(simulation_error(
                     py,
-                    format!(
-                        "{}: `ftafc check` fails: {} {}: {} (pass force=True to run anyway)",
-                        this.file, l.rule, l.key, l.message
-                    ),
+                    format!("{refused} (pass force=True to run anyway)"),
                 ));
             }
         }

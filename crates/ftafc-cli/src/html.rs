@@ -4,9 +4,10 @@
 //! and every figure as inline SVG. No script, no network, no external file: the page is
 //! complete on its own and renders the same everywhere.
 
+use crate::commands::check::{CheckRow, read_check_json, rows};
 use crate::figures::{self, RunData};
 use anyhow::{Context, Result};
-use ftafc::scenario::{self, Status};
+use ftafc::scenario;
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -103,6 +104,9 @@ pub struct Run {
     pub dir: PathBuf,
     pub summary: Value,
     pub scenario: Option<String>,
+    /// Every line of `ftafc check` on `scenario`, from the folder's `check.json` when the run
+    /// wrote them all for this text, or else checked here.
+    pub checks: Option<std::result::Result<Vec<CheckRow>, String>>,
     pub data: RunData,
 }
 
@@ -112,10 +116,21 @@ impl Run {
         let s = dir.join("summary.json");
         let summary: Value = serde_json::from_str(&crate::read(&s)?)
             .with_context(|| format!("{}: not JSON", s.display()))?;
+        let scenario = crate::read(&dir.join("scenario.toml")).ok();
+        let checks = scenario.as_ref().map(|text| {
+            let written = crate::read(&dir.join("check.json")).ok();
+            match written.and_then(|j| read_check_json(&j, text)) {
+                Some(rows) => Ok(rows),
+                None => scenario::check(text, &format!("{}/scenario.toml", dir.display()))
+                    .map(|l| rows(&l))
+                    .map_err(|e| e.to_string()),
+            }
+        });
         Ok(Run {
             dir: dir.to_path_buf(),
             summary,
-            scenario: crate::read(&dir.join("scenario.toml")).ok(),
+            scenario,
+            checks,
             data,
         })
     }
@@ -273,32 +288,32 @@ fn metrics_table(s: &Value) -> String {
     h
 }
 
-fn check_table(text: &str, file: &str) -> String {
-    let lines = match scenario::check(text, file) {
+fn check_table(lines: &std::result::Result<Vec<CheckRow>, String>) -> String {
+    let lines = match lines {
         Ok(l) => l,
         Err(e) => {
             return format!(
                 "<p class=\"no\">the scenario does not parse: {}</p>",
-                esc(&e.to_string())
+                esc(e)
             );
         }
     };
     let mut h = String::from(
         "<table class=\"check\"><thead><tr><th>verdict</th><th>rule</th><th>key</th><th>line</th><th>message</th></tr></thead><tbody>",
     );
-    for l in &lines {
-        let class = match l.status {
-            Status::Pass => "yes",
-            Status::Warn => "warn",
-            Status::Fail => "no",
+    for l in lines {
+        let class = match l.status.as_str() {
+            "pass" => "yes",
+            "warn" => "warn",
+            _ => "no",
         };
         let _ = write!(
             h,
             "<tr><td class=\"{class}\">{}</td>{}{}{}{}</tr>",
-            l.status.name(),
-            td(l.rule),
+            esc(&l.status),
+            td(&l.rule),
             td(&l.key),
-            td(&l.location.map_or(String::new(), |p| p.0.to_string())),
+            td(&l.line.map_or(String::new(), |p| p.to_string())),
             td(&l.message)
         );
     }
@@ -350,14 +365,14 @@ fn run_section(r: &Run, with_claims: bool) -> Result<String> {
     }
     h.push_str("<h3>Metrics</h3>");
     h.push_str(&metrics_table(s));
-    match &r.scenario {
-        Some(text) => {
+    match (&r.scenario, &r.checks) {
+        (Some(text), Some(checks)) => {
             h.push_str("<h3>Checks (<code>ftafc check</code>)</h3>");
-            h.push_str(&check_table(text, &format!("{}/scenario.toml", r.dir.display())));
+            h.push_str(&check_table(checks));
             h.push_str("<h3>Scenario</h3>");
             let _ = write!(h, "<pre class=\"scenario\">{}</pre>", esc(text));
         }
-        None => h.push_str(
+        _ => h.push_str(
             "<p class=\"warn\">No scenario.toml in the folder (a run of an older ftafc): no checks and no scenario text.</p>",
         ),
     }
@@ -407,15 +422,4 @@ pub fn report(runs: &[Run], title: Option<&str>) -> Result<String> {
     }
     h.push_str("</body></html>\n");
     Ok(h)
-}
-
-/// `ftafc report DIR`: writes `DIR/report.html`.
-pub fn write_report(dir: &Path) -> Result<u8> {
-    let data = RunData::load(dir)?;
-    let run = Run::read(dir, data)?;
-    let page = report(&[run], None)?;
-    let path = dir.join("report.html");
-    crate::report::write_atomic(&path, page.as_bytes())?;
-    say!("wrote {} ({} bytes)", path.display(), page.len());
-    Ok(0)
 }

@@ -2,7 +2,7 @@
 //! loop, prints, writes files and draws; the mathematics lives in the library.
 
 mod figures;
-mod report;
+mod files;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -23,18 +23,11 @@ macro_rules! say {
     }};
 }
 
-mod check;
-mod export;
-mod feasibility;
+mod commands;
+mod csv;
 mod html;
-mod implementable;
-mod plot;
-mod reproduce;
-mod run;
-mod sweep;
-mod sweep_figures;
-mod tune;
-mod tune_figures;
+
+use commands::*;
 
 fn stdout_failed(e: std::io::Error) -> ! {
     eprintln!("error: cannot write to standard output: {e}");
@@ -231,7 +224,7 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     #[cfg(unix)]
-    report::capture_umask();
+    files::capture_umask();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -278,15 +271,15 @@ fn dispatch(cmd: Command) -> Result<u8> {
         } => run::run(&file, out, force, report, &figures),
         Command::Reproduce { out, figures } => reproduce::reproduce(&out, &figures),
         Command::Plot { dir, out, figures } => plot::plot(&dir, out.as_deref(), &figures),
-        Command::Compare { dirs, out, figures } => plot::compare(&dirs, &out, &figures),
-        Command::Report { dir } => html::write_report(&dir),
+        Command::Compare { dirs, out, figures } => compare::compare(&dirs, &out, &figures),
+        Command::Report { dir } => report::write_report(&dir),
         Command::Eval {
             file,
             t,
             x,
             theta,
             zeta,
-        } => check::eval(&file, t, &x, theta, zeta),
+        } => eval::eval(&file, t, &x, theta, zeta),
         Command::Check { file } => check::check(&file),
         Command::Feasibility {
             file,
@@ -407,6 +400,16 @@ pub(crate) fn read(file: &Path) -> Result<String> {
     Ok(text)
 }
 
+/// Lower-case hexadecimal SHA-256 of a text (the hashes of `sweep.json`, `tune.json` and
+/// `check.json`).
+pub(crate) fn sha256_hex(text: &str) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 /// The scenario of `file` for `eval` and `feasibility`, the tools that diagnose a design: a
 /// file whose only failures are rules about the initial point is loaded (they decide where a
 /// run starts, not what the controller is), and those failures are shown as notes on standard
@@ -447,7 +450,7 @@ pub(crate) fn interrupt_flag() -> Arc<AtomicBool> {
             if WATCHED.load(Ordering::SeqCst) && !g.load(Ordering::SeqCst) {
                 g.store(true, Ordering::SeqCst);
             } else {
-                report::remove_pending();
+                files::remove_pending();
                 eprintln!("interrupted");
                 std::process::exit(EXIT_SIGNAL);
             }

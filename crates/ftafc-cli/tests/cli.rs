@@ -868,6 +868,21 @@ fn run_and_check_agree_and_small_inputs_are_validated() {
     let s = summary(&dir.join("wrong"));
     assert_eq!(s["stop_reason"]["kind"], "step_size_underflow");
     assert!(s["t_stop"].as_f64().unwrap() < 1e-3, "{s}");
+    // Its check.json holds the gate's failed line, placed as `check` places it.
+    let check: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("wrong/check.json")).unwrap())
+            .unwrap();
+    assert_eq!(check["complete"], false);
+    let gn = &check["lines"][0];
+    assert_eq!(
+        (gn["status"].as_str(), gn["rule"].as_str()),
+        (Some("fail"), Some("assumption_gn"))
+    );
+    assert!(
+        String::from_utf8_lossy(&c.stdout)
+            .contains(&format!("wrong.toml:{}:{}: ", gn["line"], gn["column"])),
+        "{gn}"
+    );
 
     // eval --theta is validated like theta0.
     let e = bin()
@@ -1704,6 +1719,44 @@ fn plot_compare_and_report() {
     let after = std::fs::read_to_string(run.join("report.html")).unwrap();
     assert!(before == after, "report.html differs from run --report's");
     chromium_check(&run.join("report.html"), 7, 7);
+    // The report read its checks from check.json (every line of `ftafc check`, for this very
+    // scenario text); without the file it checks the scenario itself, to the same page.
+    let check: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("check.json")).unwrap()).unwrap();
+    assert_eq!(check["complete"], true);
+    let lines = check["lines"].as_array().unwrap();
+    let printed = bin()
+        .arg("check")
+        .arg(root().join("examples/paper-example-2.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        lines.len(),
+        String::from_utf8_lossy(&printed.stdout).lines().count()
+    );
+    std::fs::remove_file(run.join("check.json")).unwrap();
+    assert!(bin().arg("report").arg(&run).status().unwrap().success());
+    let rechecked = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert!(before == rechecked, "the report differs without check.json");
+    // A check.json found on another text (a scenario.toml edited after the run) is not shown:
+    // the report checks the folder's text.
+    std::fs::write(
+        run.join("check.json"),
+        serde_json::to_string(&serde_json::json!({
+            "scenario_sha256": "0".repeat(64),
+            "complete": true,
+            "lines": [{"status": "fail", "rule": "planted", "key": "", "line": null,
+                       "column": null, "message": "planted"}],
+        }))
+        .unwrap(),
+    )
+    .unwrap();
+    assert!(bin().arg("report").arg(&run).status().unwrap().success());
+    let html = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert!(
+        !html.contains("planted") && html == before,
+        "a stale check.json was shown"
+    );
 }
 
 /// The Chromium on this machine, or `None` (then the caller skips its check with a message,

@@ -5,7 +5,7 @@
 //! Everything is generated and compiled in a temporary folder inside DIR first; the results
 //! are then written atomically, so a failure leaves DIR as it was.
 
-use crate::report;
+use crate::files;
 use anyhow::{Context, Result, bail};
 use ftafc::export::{self as ex, CFiles, FmuKind, Options, Precision, ReferenceMode};
 use ftafc::scenario::Scenario;
@@ -142,7 +142,7 @@ pub fn export(a: Args) -> Result<u8> {
         .clone()
         .unwrap_or_else(|| crate::default_out(&a.file, None).join("export"));
     ex::check_prefix(&a.prefix)?;
-    let scn = crate::run::checked(&a.file, a.force)?;
+    let scn = crate::commands::run::checked(&a.file, a.force)?;
     let options = Options {
         prefix: a.prefix.clone(),
         precision: match a.precision {
@@ -176,7 +176,7 @@ pub fn export(a: Args) -> Result<u8> {
     }
     let names = outputs(&a.prefix);
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    let _lock = report::prepare_out(&out, Some(&a.file), &names)?;
+    let _lock = files::prepare_out(&out, Some(&a.file), &names)?;
     let work = tempfile::Builder::new()
         .prefix(".ftafc-export-")
         .tempdir_in(&out)
@@ -240,7 +240,7 @@ pub fn export(a: Args) -> Result<u8> {
     let json = export_json(&scn, &options, &a, &written, m.as_ref(), cc.as_deref());
     written.push(("export.json".into(), json.into_bytes()));
     for (name, bytes) in &written {
-        report::write_atomic(&out.join(name), bytes)?;
+        files::write_atomic(&out.join(name), bytes)?;
     }
     drop(work);
     print_summary(&scn, &options, &out, &written, m.as_ref());

@@ -1,6 +1,6 @@
 //! `ftafc feasibility`: the largest feasible gains (paper Section IV, docs/method.md §8).
 
-use crate::{EXIT_BAD, default_out, interrupt_flag, report, watched};
+use crate::{EXIT_BAD, default_out, files, interrupt_flag, watched};
 use anyhow::{Context, Result, bail};
 use ftafc::output;
 use ftafc::scenario::{self};
@@ -29,7 +29,7 @@ pub fn feasibility(
     })?;
     let n = scn.design.order();
     let out = default_out(file, out);
-    let _lock = report::prepare_out(&out, Some(file), &["feasibility.json"])?;
+    let _lock = files::prepare_out(&out, Some(file), &["feasibility.json"])?;
     say!("Omega ([feasibility] table; defaults where not given):");
     say!(
         "  e_max      = {}   (|z1| <= {:.4} mu(t))",
@@ -188,7 +188,7 @@ pub fn feasibility(
                 .map_or("a margin is not positive".to_string(), |r| r.to_string());
             json["verified_by_simulation"] = json!(false);
             let path = out.join("feasibility.json");
-            report::write_atomic(
+            files::write_atomic(
                 &path,
                 (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
             )?;
@@ -202,13 +202,13 @@ pub fn feasibility(
         applied = Some((dest.to_path_buf(), new_text));
     }
     let path = out.join("feasibility.json");
-    report::write_atomic(
+    files::write_atomic(
         &path,
         (serde_json::to_string_pretty(&json)? + "\n").as_bytes(),
     )?;
     say!("wrote {}", path.display());
     if let Some((dest, new_text)) = applied {
-        report::write_atomic(&dest, new_text.as_bytes())?;
+        files::write_atomic(&dest, new_text.as_bytes())?;
         say!(
             "wrote {} with controller.k replaced; verified by a simulation of that file over {} s (completed, funnel and constraints held)",
             dest.display(),

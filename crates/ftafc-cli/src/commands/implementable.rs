@@ -2,8 +2,8 @@
 //! the largest at which it holds with actuation `ok` (not saturated, not a relay, not
 //! chattering); the search is the library's `scenario::implementable`.
 
-use crate::run::sample_period_estimate;
-use crate::{EXIT_STOPPED, default_out, interrupt_flag, read, report, watched};
+use crate::commands::run::sample_period_estimate;
+use crate::{EXIT_STOPPED, default_out, files, interrupt_flag, read, watched};
 use anyhow::Result;
 use ftafc::actuation::ActuationLimits;
 use ftafc::output;
@@ -39,7 +39,7 @@ pub fn implementable(
     let scn = ftafc::scenario::load(&text, &file.display().to_string())?;
     check_range(lo, hi, scn.options.t_end, &limits)?;
     let out = default_out(file, out);
-    let _lock = report::prepare_out(&out, Some(file), &["implementable.json"])?;
+    let _lock = files::prepare_out(&out, Some(file), &["implementable.json"])?;
     let flag = interrupt_flag();
     let estimate = sample_period_estimate(&scn);
     say!(
@@ -65,7 +65,7 @@ pub fn implementable(
         );
     }
     let text = serde_json::to_string_pretty(&doc)? + "\n";
-    report::write_atomic(&out.join("implementable.json"), text.as_bytes())?;
+    files::write_atomic(&out.join("implementable.json"), text.as_bytes())?;
     match doc["reference_u_total_variation"].as_f64() {
         Some(v) => say!("  continuous design: total variation of u after T0 {v:.4e} per s"),
         None => say!(

@@ -1,15 +1,15 @@
 //! `ftafc reproduce`: both of the paper's examples, their figures, the claims table and one
 //! report.
 
+use crate::commands::run::{print_run, run_to};
 use crate::figures::{self};
-use crate::run::{print_run, run_to};
-use crate::{EXIT_STOPPED, html, report};
+use crate::{EXIT_STOPPED, files, html};
 use anyhow::Result;
 use ftafc::scenario::{self};
 use std::path::Path;
 
-const EXAMPLE_1: &str = include_str!("../../../examples/paper-example-1.toml");
-const EXAMPLE_2: &str = include_str!("../../../examples/paper-example-2.toml");
+const EXAMPLE_1: &str = include_str!("../../../../examples/paper-example-1.toml");
+const EXAMPLE_2: &str = include_str!("../../../../examples/paper-example-2.toml");
 
 /// `ftafc reproduce [--out DIR]`: both examples, the claims table and `DIR/report.html`.
 pub fn reproduce(out: &Path, fig_args: &figures::FigureArgs) -> Result<u8> {
@@ -43,27 +43,28 @@ pub fn reproduce(out: &Path, fig_args: &figures::FigureArgs) -> Result<u8> {
             .to_vec(),
         ),
     ];
-    let _lock = report::prepare_out(out, None, &["report.html"])?;
+    let _lock = files::prepare_out(out, None, &["report.html"])?;
     // Each example's folder is refused up front when planted as a symlink, so nothing is
     // computed (or written through it) first.
     let dirs = cases
         .iter()
-        .map(|(_, name, _)| report::subdir(out, name))
+        .map(|(_, name, _)| files::subdir(out, name))
         .collect::<Result<Vec<_>>>()?;
     let mut rows: Vec<(String, Vec<String>)> = Vec::new();
     let mut runs = Vec::new();
     let mut code = 0;
     for (col, ((text, name, figs), dir)) in cases.iter().zip(&dirs).enumerate() {
-        let scn = scenario::load(text, &format!("<built-in {name}.toml>"))?;
-        let _lock = report::prepare_out(dir, None, &[])?;
+        let checked = scenario::Checked::load(text, &format!("<built-in {name}.toml>"))?;
+        let scn = checked.scenario();
+        let _lock = files::prepare_out(dir, None, &[])?;
         let stem = |k: figures::Kind| {
             figs.iter()
                 .find(|(kind, _)| *kind == k)
                 .map(|(_, f)| f.to_string())
         };
         let look = fig_args.resolve(&scn.figures);
-        let (traj, summary, data, verdict) = run_to(&scn, text, dir, &stem, look)?;
-        print_run(&scn, &traj, verdict.as_ref(), dir);
+        let (traj, summary, data, verdict) = run_to(&checked, true, dir, &stem, look)?;
+        print_run(scn, &traj, verdict.as_ref(), dir);
         if !traj.completed() {
             code = EXIT_STOPPED;
         }
@@ -94,7 +95,7 @@ pub fn reproduce(out: &Path, fig_args: &figures::FigureArgs) -> Result<u8> {
         );
     }
     let page = html::report(&runs, Some("The paper's two examples"))?;
-    report::write_atomic(&out.join("report.html"), page.as_bytes())?;
+    files::write_atomic(&out.join("report.html"), page.as_bytes())?;
     say!("wrote {}", out.join("report.html").display());
     Ok(code)
 }

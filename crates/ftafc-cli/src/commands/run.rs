@@ -1,8 +1,8 @@
 //! `ftafc run`: one scenario, its outputs, figures and (with `--report`) its report.
 
-use crate::check::check_line;
+use crate::commands::check::check_line;
 use crate::figures::{self, Kind, RunData};
-use crate::{EXIT_STOPPED, default_out, html, interrupt_flag, read, report, watched};
+use crate::{EXIT_STOPPED, default_out, files, html, interrupt_flag, read, watched};
 use anyhow::{Result, bail};
 use ftafc::Trajectory;
 use ftafc::actuation::{Actuation, ActuationLimits, ActuationVerdict};
@@ -16,6 +16,7 @@ pub(crate) const RUN_OUTPUTS: &[&str] = &[
     "summary.json",
     "conditioning.csv",
     "scenario.toml",
+    "check.json",
     "report.html",
 ];
 
@@ -28,12 +29,13 @@ pub fn run(
     figs: &figures::FigureArgs,
 ) -> Result<u8> {
     let text = read(file)?;
-    let scn = checked_text(file, &text, force)?;
+    let checked = checked_text(file, &text, force)?;
+    let scn = checked.scenario();
     let look = figs.resolve(&scn.figures);
     let out = default_out(file, out);
-    let _lock = report::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
+    let _lock = files::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
     let beyond = scn.options.implementation.as_ref().and_then(|imp| {
-        let bound = sample_period_estimate(&scn)?;
+        let bound = sample_period_estimate(scn)?;
         (imp.sample_time > bound).then_some((imp.sample_time, bound))
     });
     if let Some((ts, bound)) = beyond {
@@ -41,9 +43,14 @@ pub fn run(
             "WARNING: implementation.sample_time = {ts} s is beyond the estimated largest period 2 / max|eig(J)| = {bound:.3e} s (ftafc check); the funnel or the constraints may be lost"
         );
     }
-    let (traj, _, data, verdict) =
-        run_to(&scn, &text, &out, &|k| Some(k.stem().to_string()), look)?;
-    print_run(&scn, &traj, verdict.as_ref(), &out);
+    let (traj, _, data, verdict) = run_to(
+        &checked,
+        with_report,
+        &out,
+        &|k| Some(k.stem().to_string()),
+        look,
+    )?;
+    print_run(scn, &traj, verdict.as_ref(), &out);
     if let Some((ts, bound)) = beyond
         && traj.completed()
     {
@@ -55,38 +62,32 @@ pub fn run(
     }
     if with_report {
         let page = html::report(&[html::Run::read(&out, data)?], None)?;
-        report::write_atomic(&out.join("report.html"), page.as_bytes())?;
+        files::write_atomic(&out.join("report.html"), page.as_bytes())?;
         say!("  wrote {}", out.join("report.html").display());
     }
     Ok(if traj.completed() { 0 } else { EXIT_STOPPED })
 }
 
-/// The scenario of `file` (text `text`) if `ftafc check` passes on it, or with `force` (the
-/// failed checks printed either way).
-fn checked_text(file: &Path, text: &str, force: bool) -> Result<Scenario> {
-    let parsed = scenario::parse(text, &file.display().to_string())?;
-    let failed_assumptions = parsed.clone();
-    let scn = scenario::finish(parsed)?;
-    let failed = scenario::failed_checks(&failed_assumptions, &scn);
-    if !failed.is_empty() {
-        for c in &failed {
-            eprintln!("{}", check_line(&file.display().to_string(), text, c));
-        }
-        if force {
-            eprintln!("--force: going on although `ftafc check` fails");
-        } else {
-            bail!(
-                "{}: `ftafc check` fails (above); pass --force to go on anyway",
-                file.display()
-            );
-        }
+/// The checked scenario of `file` (text `text`), refused unless `ftafc check` passes on it or
+/// `force` is set (the failed checks printed either way).
+fn checked_text(file: &Path, text: &str, force: bool) -> Result<scenario::Checked> {
+    let name = file.display().to_string();
+    let checked = scenario::Checked::new(scenario::parse(text, &name)?)?;
+    for c in checked.failed() {
+        eprintln!("{}", check_line(&name, text, c));
     }
-    Ok(scn)
+    if checked.runnable(force).is_err() {
+        bail!("{name}: `ftafc check` fails (above); pass --force to go on anyway");
+    }
+    if !checked.failed().is_empty() {
+        eprintln!("--force: going on although `ftafc check` fails");
+    }
+    Ok(checked)
 }
 
-/// [`checked_text`] of a file.
+/// The scenario of [`checked_text`] of a file.
 pub(crate) fn checked(file: &Path, force: bool) -> Result<Scenario> {
-    checked_text(file, &read(file)?, force)
+    Ok(checked_text(file, &read(file)?, force)?.into_scenario())
 }
 
 /// Samples beyond which a sampled run says up front that it is long (about a minute here).
@@ -139,13 +140,15 @@ pub(crate) fn sample_period_estimate(scn: &Scenario) -> Option<f64> {
     Some(ftafc::conditioning::sample_period_bound(stiff))
 }
 
-/// Runs a scenario and writes its outputs into `out`: `trajectory.csv`, `summary.json`,
-/// `conditioning.csv`, `scenario.toml` (the scenario's text, for `ftafc report`) and the
-/// figures, each under the file stem `stem` gives its kind (none for `None`). The figures are
-/// drawn from the written texts, exactly as `ftafc plot` redraws them.
+/// Runs a checked scenario and writes its outputs into `out`: `trajectory.csv`,
+/// `summary.json`, `conditioning.csv`, `scenario.toml` (the scenario's text, for `ftafc
+/// report`), `check.json` (every line of `ftafc check` with `all_checks`, for the report; the
+/// gate's failed lines only otherwise) and the figures, each under the file stem `stem` gives
+/// its kind (none for `None`). The figures are drawn from the written texts, exactly as `ftafc
+/// plot` redraws them.
 pub(crate) fn run_to(
-    scn: &Scenario,
-    text: &str,
+    checked: &scenario::Checked,
+    all_checks: bool,
     out: &Path,
     stem: &dyn Fn(Kind) -> Option<String>,
     (look, formats): (figures::Look, figures::Formats),
@@ -155,6 +158,7 @@ pub(crate) fn run_to(
     RunData,
     Option<ActuationVerdict>,
 )> {
+    let (scn, text) = (checked.scenario(), checked.text());
     let flag = interrupt_flag();
     if let Some(imp) = &scn.options.implementation {
         let samples = scn.options.t_end / imp.sample_time;
@@ -178,11 +182,17 @@ pub(crate) fn run_to(
     // continuous reference, the conditioning pass, the figures) never loses it: the summary
     // is then completed with what those phases add.
     let csv = output::csv(&traj);
-    report::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
-    report::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
+    files::write_atomic(&out.join("trajectory.csv"), csv.as_bytes())?;
+    files::write_atomic(&out.join("scenario.toml"), text.as_bytes())?;
+    let checks = if all_checks {
+        crate::commands::check::check_json(text, &checked.lines(), true)?
+    } else {
+        crate::commands::check::check_json(text, checked.failed(), false)?
+    };
+    files::write_atomic(&out.join("check.json"), checks.as_bytes())?;
     let first = output::summary(scn, &traj, wall, serde_json::Map::new());
     let json = serde_json::to_string_pretty(&first)? + "\n";
-    report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    files::write_atomic(&out.join("summary.json"), json.as_bytes())?;
     // A sampled run's actuation is judged against the same design in continuous time.
     let limits = ActuationLimits::default();
     let verdict = watched(|| scn.actuation(&traj, &limits, Some(&*flag)));
@@ -192,12 +202,12 @@ pub(crate) fn run_to(
     let cond = output::conditioning_csv(&points);
     let summary = output::summary(scn, &traj, wall, extra);
     let json = serde_json::to_string_pretty(&summary)? + "\n";
-    report::write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    report::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
+    files::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    files::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
     figures::write_all(
         &figures::figures(&data, look),
-        &report::subdir(out, "figures")?,
+        &files::subdir(out, "figures")?,
         formats,
         stem,
     )?;

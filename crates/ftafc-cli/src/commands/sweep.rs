@@ -3,13 +3,13 @@
 //! one line in a single write (the line is the run's row of `runs.csv`); `runs.csv` is written
 //! from the journal at the end, in index order.
 
-use crate::report;
+use crate::files;
+use crate::sha256_hex as hash;
 use anyhow::{Context, Result, bail};
 use ftafc::scenario;
 use ftafc::sweep::{MAX_RUNS, RunStatus, Sweep, header};
 use rayon::prelude::*;
 use serde_json::json;
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -65,10 +65,11 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 /// Field `i` of a line of `runs.csv`, unquoted: a field may hold a comma inside its quotes (a
 /// reference `max(t, 0)`), so the line is split as CSV, not at every comma.
 fn field(line: &str, i: usize) -> String {
-    crate::sweep_figures::split_csv(line)
+    crate::csv::fields(line)
         .into_iter()
         .nth(i)
         .unwrap_or_default()
+        .into_owned()
 }
 
 /// `DIR/runs/<index>/trajectory.csv` and `summary.json` of one run: the files `ftafc run` writes
@@ -82,10 +83,10 @@ fn keep_run(
     verdict: Option<&ftafc::actuation::ActuationVerdict>,
     wall: f64,
 ) -> Result<()> {
-    let d = report::subdir(&report::subdir(dir, "runs")?, &index.to_string())?;
-    report::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
+    let d = files::subdir(&files::subdir(dir, "runs")?, &index.to_string())?;
+    files::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
     let s = ftafc::output::run_summary(scn, t, wall, verdict);
-    report::write_atomic(
+    files::write_atomic(
         &d.join("summary.json"),
         (serde_json::to_string_pretty(&s)? + "\n").as_bytes(),
     )
@@ -109,11 +110,6 @@ fn run_one(
         _ => None,
     };
     (r.fields.join(","), r.status, kept)
-}
-
-fn hash(text: &str) -> String {
-    let d = Sha256::digest(text.as_bytes());
-    d.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Reads the journal: index -> row. A line cut short by a kill (no newline) is ignored.
@@ -188,7 +184,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     }
     let (k, nshards) = a.shard.unwrap_or((1, 1));
     let mine: Vec<usize> = (0..total).filter(|i| i % nshards == k - 1).collect();
-    let _lock = report::prepare_out(
+    let _lock = files::prepare_out(
         &a.out,
         Some(&file),
         &["runs.csv", "sweep.json", "journal.csv"],
@@ -216,8 +212,8 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         .filter(|i| !done.contains_key(i))
         .collect();
     // A line cut short by a kill is dropped before new lines are appended after it.
-    report::drop_partial_line(&journal)?;
-    let mut jf = report::open_append(&journal)?;
+    files::drop_partial_line(&journal)?;
+    let mut jf = files::open_append(&journal)?;
     if old_id.is_none() {
         jf.write_all(format!("# sweep {id}\n").as_bytes())?;
     }
@@ -334,7 +330,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         *counts.entry(status).or_default() += 1;
         csv.push_str(&format!("{i},{row}\n"));
     }
-    report::write_atomic(&a.out.join("runs.csv"), csv.as_bytes())?;
+    files::write_atomic(&a.out.join("runs.csv"), csv.as_bytes())?;
     let space: Vec<serde_json::Value> = sweep
         .grid
         .iter()
@@ -358,8 +354,8 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         "ftafc_version": env!("CARGO_PKG_VERSION"),
     });
     let text = serde_json::to_string_pretty(&doc)? + "\n";
-    report::write_atomic(&a.out.join("sweep.json"), text.as_bytes())?;
-    crate::sweep_figures::write_figures(&a.out, &csv, &a.metric)?;
+    files::write_atomic(&a.out.join("sweep.json"), text.as_bytes())?;
+    crate::figures::sweep::write_figures(&a.out, &csv, &a.metric)?;
     say!(
         "{} runs in {:.2} s ({:.1} runs/s on {jobs} jobs): {}; wrote {}",
         mine.len(),
@@ -485,10 +481,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
             rows.len()
         );
     }
-    let _lock = report::prepare_out(out, None, &[])?;
+    let _lock = files::prepare_out(out, None, &[])?;
     let header = header.unwrap_or_default();
     let mut csv = header.clone() + "\n";
-    let status_col = crate::sweep_figures::split_csv(&header)
+    let status_col = crate::csv::fields(&header)
         .iter()
         .position(|c| c == "status");
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
@@ -510,10 +506,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
             .map(|d| d.display().to_string())
             .collect::<Vec<_>>()
     );
-    report::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
+    files::write_atomic(&out.join("runs.csv"), csv.as_bytes())?;
     let text = serde_json::to_string_pretty(&doc)? + "\n";
-    report::write_atomic(&out.join("sweep.json"), text.as_bytes())?;
-    crate::sweep_figures::write_figures(out, &csv, metric)?;
+    files::write_atomic(&out.join("sweep.json"), text.as_bytes())?;
+    crate::figures::sweep::write_figures(out, &csv, metric)?;
     say!(
         "merged {} runs from {} folders into {}",
         rows.len(),

@@ -3,13 +3,13 @@
 //! figures, the best design's run) and its verification on fresh holdout cases; with
 //! `--frontier KEY`, the best value of one key for which a design meeting `[require]` exists.
 
-use crate::report as files;
+use crate::files;
+use crate::sha256_hex as hash;
 use crate::{EXIT_STOPPED, read, watched};
 use anyhow::{Context, Result, bail};
 use ftafc::tune::Tune;
 use ftafc::tune::report::{self, Report, Settings};
 use ftafc::tune::search::{Candidate, Generation, Problem, TuneObserver};
-use sha2::{Digest, Sha256};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -33,13 +33,6 @@ pub struct Args {
     pub holdout: usize,
     pub frontier: Option<String>,
     pub largest: bool,
-}
-
-fn hash(text: &str) -> String {
-    Sha256::digest(text.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
 }
 
 /// The journal's first line: which tune file and base it belongs to.
@@ -304,7 +297,7 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
         .frontier
         .as_ref()
         .map(|p| p.iter().map(|q| (q.value, q.feasible)).collect());
-    crate::tune_figures::write(&a.out, tune, o, points.as_deref(), r.frontier_key)?;
+    crate::figures::tune::write(&a.out, tune, o, points.as_deref(), r.frontier_key)?;
     if let Some(text) = report::tuned_text(tune, r, base_text) {
         let text = text.map_err(|m| anyhow::anyhow!(m))?;
         files::write_atomic(&a.out.join("tuned.toml"), text.as_bytes())?;
@@ -313,11 +306,14 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
             .worst_case()
             .and_then(|j| report::best_case_text(tune, r, base_text, j))
         {
-            let dir = crate::report::subdir(&a.out, "best")?;
-            let scn = ftafc::scenario::load(&t, &a.out.join("tuned.toml").display().to_string())?;
-            crate::run::run_to(
-                &scn,
+            let dir = crate::files::subdir(&a.out, "best")?;
+            let checked = ftafc::scenario::Checked::load(
                 &t,
+                &a.out.join("tuned.toml").display().to_string(),
+            )?;
+            crate::commands::run::run_to(
+                &checked,
+                false,
                 &dir,
                 &|k| Some(k.stem().to_string()),
                 Default::default(),

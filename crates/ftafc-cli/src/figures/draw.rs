@@ -775,14 +775,14 @@ pub fn write<T: Drawable>(fig: &T, stem: &Path, formats: Formats) -> Result<()> 
     let text = svg(fig)?;
     if formats.png {
         let bytes = png(&text)?;
-        crate::report::write_atomic(&stem.with_extension("png"), &bytes)?;
+        crate::files::write_atomic(&stem.with_extension("png"), &bytes)?;
     }
     if formats.pdf {
         let bytes = pdf(&text)?;
-        crate::report::write_atomic(&stem.with_extension("pdf"), &bytes)?;
+        crate::files::write_atomic(&stem.with_extension("pdf"), &bytes)?;
     }
     if formats.svg {
-        crate::report::write_atomic(&stem.with_extension("svg"), text.as_bytes())?;
+        crate::files::write_atomic(&stem.with_extension("svg"), text.as_bytes())?;
     }
     Ok(())
 }

@@ -4,6 +4,8 @@
 
 pub mod axis;
 mod draw;
+pub mod sweep;
+pub mod tune;
 
 pub use draw::{
     COLORS, Drawable, FONT, Figure, Formats, Look, Panel, Series, Style, font_face_css, html, svg,
@@ -142,15 +144,10 @@ pub struct RunData {
 
 fn parse_csv(text: &str, what: &str) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
     let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .ok_or_else(|| anyhow!("{what}: empty"))?
-        .split(',')
-        .map(str::to_string)
-        .collect();
+    let header = crate::csv::owned_fields(lines.next().ok_or_else(|| anyhow!("{what}: empty"))?);
     let mut cols = vec![Vec::new(); header.len()];
     for (i, l) in lines.enumerate() {
-        let f: Vec<&str> = l.split(',').collect();
+        let f = crate::csv::fields(l);
         if f.len() != header.len() {
             bail!(
                 "{what}:{}: {} fields, expected {}",
@@ -864,7 +861,7 @@ pub fn write_all(
         .iter()
         .map(|(f, stem)| (stem.clone(), f.caption_text()))
         .collect();
-    crate::report::write_atomic(&dir.join("captions.md"), captions_md(&captions).as_bytes())
+    crate::files::write_atomic(&dir.join("captions.md"), captions_md(&captions).as_bytes())
 }
 
 /// `captions.md`: a heading per figure (its file stem) and its caption, sub- and

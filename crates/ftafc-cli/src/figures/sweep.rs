@@ -14,34 +14,16 @@ pub struct Table {
     pub rows: Vec<Vec<String>>,
 }
 
-/// Splits one CSV line, with `"..."` fields and `""` inside them.
-pub fn split_csv(line: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => out.push(std::mem::take(&mut cur)),
-            (c, _) => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
 impl Table {
     pub fn parse(text: &str) -> Table {
         let mut lines = text.lines();
-        let header = lines.next().map(split_csv).unwrap_or_default();
+        let header = lines
+            .next()
+            .map(crate::csv::owned_fields)
+            .unwrap_or_default();
         Table {
             header,
-            rows: lines.map(split_csv).collect(),
+            rows: lines.map(crate::csv::owned_fields).collect(),
         }
     }
     fn col(&self, name: &str) -> Option<usize> {
@@ -271,7 +253,7 @@ pub fn write_figures(dir: &Path, csv: &str, metric: &str) -> Result<Vec<PathBuf>
     let mcol = t
         .col(metric)
         .ok_or_else(|| anyhow!("--metric {metric}: runs.csv has no such column"))?;
-    let figdir = crate::report::subdir(dir, "figures")?;
+    let figdir = crate::files::subdir(dir, "figures")?;
     let mut written = Vec::new();
     let keys = t.keys();
     let done = |r: &Vec<String>| r.get(status).is_some_and(|s| s == "completed");
@@ -390,7 +372,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn wilson_interval_and_csv_fields() {
+    fn wilson_interval() {
         let (lo, hi) = wilson(50, 100);
         assert!(
             (lo - 0.404).abs() < 2e-3 && (hi - 0.596).abs() < 2e-3,
@@ -398,6 +380,5 @@ mod tests {
         );
         assert_eq!(wilson(0, 10).0, 0.0);
         assert!(wilson(10, 10).1 == 1.0 && wilson(10, 10).0 > 0.69);
-        assert_eq!(split_csv("1,\"a, \"\"b\"\"\",c"), ["1", "a, \"b\"", "c"]);
     }
 }

@@ -233,7 +233,7 @@ pub fn write(
     frontier: Option<&[(f64, bool)]>,
     key: Option<usize>,
 ) -> Result<()> {
-    let figdir = crate::report::subdir(dir, "figures")?;
+    let figdir = crate::files::subdir(dir, "figures")?;
     let per = tune.case_count() as f64;
     let mut points = Vec::new();
     let mut best: Option<f64> = None;
