@@ -41,17 +41,18 @@ pub enum DesignError {
     #[error("plant order n = {n} is not supported: the controller handles 2 <= n <= {max}")]
     UnsupportedOrder { n: usize, max: usize },
     /// `lambda` is not in `(0, 1/n)`.
-    #[error("lambda = {lambda} must lie in (0, 1/n) = (0, {bound}) for n = {n}")]
+    #[error("lambda = {lambda} must lie in (0, 1/n) = (0, {}) for n = {n}", short(*bound))]
     LambdaOutOfRange { lambda: f64, n: usize, bound: f64 },
-    /// A scalar constant that must be positive is not.
-    #[error("{name} = {value} must be positive")]
+    /// A scalar constant that must be a positive finite number is not (NaN and infinity are
+    /// not).
+    #[error("{name} = {value} must be a positive finite number")]
     NonPositive { name: &'static str, value: f64 },
-    /// A per-state constant that must be positive is not.
-    #[error("{name}[{index}] = {value} must be positive")]
+    /// A per-state constant that must be a positive finite number is not.
+    #[error("{name}[{index}]: {problem}")]
     NonPositiveEntry {
         name: &'static str,
         index: usize,
-        value: f64,
+        problem: crate::value::NotPositive,
     },
     /// A number is NaN or infinite.
     #[error("{name} is not a finite number ({value})")]
@@ -69,11 +70,14 @@ pub enum DesignError {
     /// Fuzzy layout with no centres for a state.
     #[error("fuzzy centres of state {index} are empty")]
     EmptyCenters { index: usize },
+    /// `zeta0` is not finite, or `exp(zeta0^2)` overflows f64 (the Nussbaum gain, eq. (4)).
+    #[error("zeta0 = {value} must be finite with exp(zeta0^2) in f64")]
+    ZetaOutOfRange { value: f64 },
     /// `zeta0` given for a known control direction.
     #[error("zeta0 is only used with direction = \"unknown\" (the Nussbaum controller)")]
     ZetaWithoutNussbaum,
-    /// `thetahat_i(0) < 0`.
-    #[error("theta0[{index}] = {value} must be >= 0")]
+    /// `thetahat_i(0)` is negative or not finite.
+    #[error("theta0[{index}]: {}", theta_message(*value))]
     NegativeTheta { index: usize, value: f64 },
     /// `|x_i(0)| >= k_ci`.
     #[error("|x{index}(0)| = {value} must be below k_c{index} = {bound}")]
@@ -83,7 +87,7 @@ pub enum DesignError {
         bound: f64,
     },
     /// `|z1(0)| >= mu(0)`.
-    #[error("|z1(0)| = |x1(0) - y_d(0)| = {z1} must be below mu(0) = {mu}")]
+    #[error("|z1(0)| = |x1(0) - y_d(0)| = {z1} must be below mu(0) = mu0 + mu_t0 = {mu}")]
     InitialFunnel { z1: f64, mu: f64 },
     /// `|alpha_{i-1}(0)| >= k_ci`.
     #[error("|alpha{index}(0)| = {value} must be below k_c{next} = {bound}")]
@@ -95,7 +99,119 @@ pub enum DesignError {
     },
     /// The controller could not be evaluated at the initial point.
     #[error("the controller cannot be evaluated at t = 0: {0}")]
-    InitialEvaluation(String),
+    InitialEvaluation(crate::controller::Fault),
+}
+
+impl DesignError {
+    /// The message as a scenario file prints it at the key that holds the value: without the
+    /// name of an entry that the key already names (`controller.k[2]: must be a positive
+    /// finite number, got 0`), otherwise the whole message.
+    pub fn at_key(&self) -> String {
+        match self {
+            DesignError::NonPositiveEntry { problem, .. } => problem.to_string(),
+            DesignError::NegativeTheta { value, .. } => theta_message(*value),
+            e => e.to_string(),
+        }
+    }
+}
+
+/// A bound as the messages show it: at most six decimals, trailing zeros dropped (`0.5`,
+/// `0.333333`).
+pub(crate) fn short(v: f64) -> String {
+    let s = format!("{v:.6}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+fn theta_message(value: f64) -> String {
+    format!("thetahat(0) must be a finite number >= 0, got {value}")
+}
+
+/// The rules of the design constants (docs/method.md §7), each written once: the builder
+/// applies them, and `ftafc check` applies the same functions to the values of a scenario file
+/// and prints their errors at its keys ([`DesignError::at_key`]).
+pub mod rule {
+    use super::DesignError;
+
+    /// `lambda` in `(0, 1/n)`, which makes `rho = lambda^{-1}` exceed `n` (docs/method.md §7).
+    pub fn lambda(lambda: f64, n: usize) -> Result<(), DesignError> {
+        let bound = 1.0 / n as f64;
+        if lambda.is_finite() && lambda > 0.0 && lambda < bound {
+            Ok(())
+        } else {
+            Err(DesignError::LambdaOutOfRange { lambda, n, bound })
+        }
+    }
+
+    /// A scalar constant positive and finite (`mu0`, `mu_t0`, `tau`).
+    pub fn positive(name: &'static str, value: f64) -> Result<(), DesignError> {
+        if crate::value::is_positive(value) {
+            Ok(())
+        } else {
+            Err(DesignError::NonPositive { name, value })
+        }
+    }
+
+    /// Every entry positive and finite (`k_c`, `K`, `a`, `beta`, `sigma`, the fuzzy widths):
+    /// the error names the first that is not.
+    pub fn positive_entries(name: &'static str, v: &[f64]) -> Result<(), DesignError> {
+        for (i, &x) in v.iter().enumerate() {
+            if let Err(problem) = crate::value::positive(x) {
+                return Err(DesignError::NonPositiveEntry {
+                    name,
+                    index: i + 1,
+                    problem,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Every `|x_i(0)| < k_ci`: the initial state inside the constraint set (Assumption 2).
+    pub fn initial_state(x0: &[f64], k_c: &[f64]) -> Result<(), DesignError> {
+        match x0
+            .iter()
+            .zip(k_c)
+            .position(|(x, k)| !(x.is_finite() && x.abs() < *k))
+        {
+            Some(i) => Err(DesignError::InitialStateOutside {
+                index: i + 1,
+                value: x0[i].abs(),
+                bound: k_c[i],
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// `|z1(0)| < mu(0) = mu0 + mu_t0`: the tracking error starts inside the funnel.
+    pub fn initial_funnel(z1: f64, mu0: f64, mu_t0: f64) -> Result<(), DesignError> {
+        let mu = mu_t0 + mu0;
+        if z1.is_finite() && z1.abs() < mu {
+            Ok(())
+        } else {
+            Err(DesignError::InitialFunnel { z1: z1.abs(), mu })
+        }
+    }
+
+    /// `zeta0` finite, with `exp(zeta0^2)` finite in f64
+    /// ([`crate::law::nussbaum::max_abs_zeta`]).
+    pub fn zeta0(value: f64) -> Result<(), DesignError> {
+        if value.is_finite() && value.abs() <= crate::law::nussbaum::max_abs_zeta() {
+            Ok(())
+        } else {
+            Err(DesignError::ZetaOutOfRange { value })
+        }
+    }
+
+    /// Every `thetahat_i(0)` finite and `>= 0` (Theorem 1 starts the adaptive laws there).
+    pub fn theta0(theta: &[f64]) -> Result<(), DesignError> {
+        match theta.iter().position(|&v| !(v.is_finite() && v >= 0.0)) {
+            Some(i) => Err(DesignError::NegativeTheta {
+                index: i + 1,
+                value: theta[i],
+            }),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The design constants of the controller (docs/method.md §4, §7). Built and checked by
@@ -380,33 +496,10 @@ impl DesignBuilder {
 }
 
 fn check_performance(p: &PerformanceFunction, n: usize) -> Result<(), DesignError> {
-    for (name, v) in [
-        ("lambda", p.lambda),
-        ("mu0", p.mu0),
-        ("mu_t0", p.mu_t0),
-        ("tau", p.tau),
-    ] {
-        if !v.is_finite() {
-            return Err(DesignError::NonFinite {
-                name: name.into(),
-                value: v,
-            });
-        }
-    }
-    let bound = 1.0 / n as f64;
-    if !(p.lambda > 0.0 && p.lambda < bound) {
-        return Err(DesignError::LambdaOutOfRange {
-            lambda: p.lambda,
-            n,
-            bound,
-        });
-    }
-    for (name, v) in [("mu0", p.mu0), ("mu_t0", p.mu_t0), ("tau", p.tau)] {
-        if v <= 0.0 {
-            return Err(DesignError::NonPositive { name, value: v });
-        }
-    }
-    Ok(())
+    rule::lambda(p.lambda, n)?;
+    rule::positive("mu0", p.mu0)?;
+    rule::positive("mu_t0", p.mu_t0)?;
+    rule::positive("tau", p.tau)
 }
 
 pub(crate) fn check_vec(
@@ -422,22 +515,16 @@ pub(crate) fn check_vec(
             got: v.len(),
         });
     }
-    for (i, &x) in v.iter().enumerate() {
-        if !x.is_finite() {
-            return Err(DesignError::NonFinite {
-                name: format!("{name}[{}]", i + 1),
-                value: x,
-            });
-        }
-        if positive && x <= 0.0 {
-            return Err(DesignError::NonPositiveEntry {
-                name,
-                index: i + 1,
-                value: x,
-            });
-        }
+    if positive {
+        return rule::positive_entries(name, v);
     }
-    Ok(())
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(DesignError::NonFinite {
+            name: format!("{name}[{}]", i + 1),
+            value: v[i],
+        }),
+        None => Ok(()),
+    }
 }
 
 #[cfg(test)]
@@ -532,13 +619,42 @@ mod tests {
 
     #[test]
     fn non_finite_and_length_rules() {
+        // NaN and infinity are not positive finite numbers: the same rule, the same words.
         let e = base().gains(&[f64::NAN, 1.0]).build().unwrap_err();
-        assert!(matches!(e, DesignError::NonFinite { .. }));
+        assert!(
+            matches!(
+                e,
+                DesignError::NonPositiveEntry {
+                    name: "K",
+                    index: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "K[1]: must be a positive finite number, got NaN"
+        );
+        assert_eq!(e.at_key(), "must be a positive finite number, got NaN");
         let e = base()
             .performance(0.3, f64::INFINITY, 0.05, 1.0)
             .build()
             .unwrap_err();
-        assert!(matches!(e, DesignError::NonFinite { .. }));
+        assert_eq!(e.to_string(), "mu0 = inf must be a positive finite number");
+        let e = base()
+            .performance(0.34, 1.0, 0.05, 1.0)
+            .build()
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "lambda = 0.34 must lie in (0, 1/n) = (0, 0.5) for n = 2"
+        );
+        let e = Design::builder(3)
+            .performance(0.34, 1.0, 0.05, 1.0)
+            .build()
+            .unwrap_err();
+        assert!(e.to_string().contains("(0, 0.333333) for n = 3"), "{e}");
         let e = base().gains(&[1.0]).build().unwrap_err();
         assert!(matches!(
             e,

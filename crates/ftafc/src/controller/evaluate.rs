@@ -361,15 +361,10 @@ impl Design {
                 got: state.theta().len(),
             });
         }
-        for (i, &x) in x0.iter().enumerate() {
-            if x.abs() >= self.k_c[i] {
-                return Err(DesignError::InitialStateOutside {
-                    index: i + 1,
-                    value: x.abs(),
-                    bound: self.k_c[i],
-                });
-            }
-        }
+        use crate::controller::design::rule;
+        rule::initial_state(x0, &self.k_c)?;
+        let p = &self.performance;
+        rule::initial_funnel(x0[0] - yd0[0], p.mu0, p.mu_t0)?;
         match self.evaluate(0.0, x0, yd0, state) {
             Ok(o) => Ok(o),
             Err(Fault::FunnelExit { z1, mu }) => {
@@ -385,7 +380,7 @@ impl Design {
                 value: value.abs(),
                 bound,
             }),
-            Err(f) => Err(DesignError::InitialEvaluation(f.to_string())),
+            Err(f) => Err(DesignError::InitialEvaluation(f)),
         }
     }
 }

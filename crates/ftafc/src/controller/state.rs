@@ -16,8 +16,8 @@ pub struct ControllerState {
 }
 
 impl ControllerState {
-    /// State with `thetahat = theta` and the given `zeta`; checks `thetahat_i >= 0` and
-    /// finiteness (docs/method.md §7).
+    /// State with `thetahat = theta` and the given `zeta`, by the rules of docs/method.md §7
+    /// ([`crate::controller::design::rule::theta0`] and [`crate::controller::design::rule::zeta0`]).
     pub fn new(theta: &[f64], zeta: f64) -> Result<Self, DesignError> {
         if theta.is_empty() || theta.len() > MAXN {
             return Err(DesignError::UnsupportedOrder {
@@ -25,28 +25,10 @@ impl ControllerState {
                 max: MAXN,
             });
         }
+        crate::controller::design::rule::theta0(theta)?;
         let mut t = [0.0; MAXN];
-        for (i, &v) in theta.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(DesignError::NonFinite {
-                    name: format!("theta0[{}]", i + 1),
-                    value: v,
-                });
-            }
-            if v < 0.0 {
-                return Err(DesignError::NegativeTheta {
-                    index: i + 1,
-                    value: v,
-                });
-            }
-            t[i] = v;
-        }
-        if !zeta.is_finite() {
-            return Err(DesignError::NonFinite {
-                name: "zeta0".into(),
-                value: zeta,
-            });
-        }
+        t[..theta.len()].copy_from_slice(theta);
+        crate::controller::design::rule::zeta0(zeta)?;
         Ok(ControllerState {
             theta: t,
             n: theta.len(),

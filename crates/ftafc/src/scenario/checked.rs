@@ -6,7 +6,7 @@
 use super::numeric_checks::{
     FAILED_CHECK_POINTS, assumption_checks, conditioning_checks, precision_lines,
 };
-use super::rules::{CheckLine, Status, rules};
+use super::rules::{CheckLine, Status, rules_and_design};
 use super::{Parsed, Scenario, ScenarioError, build, place};
 use thiserror::Error;
 
@@ -48,13 +48,13 @@ impl Checked {
     /// Applies the rules to a parsed scenario, builds it, and runs the gate's checks once.
     /// `Err` is the first failed rule, located.
     pub fn new(p: Parsed) -> Result<Checked, ScenarioError> {
-        let rule_lines = rules(&p);
+        let (rule_lines, design) = rules_and_design(&p);
         if let Some(bad) = rule_lines.iter().find(|c| c.status == Status::Fail) {
             return Err(p.error_of(bad));
         }
         let assumptions = assumption_checks(&p);
         let (file, text) = (p.file.clone(), p.text.clone());
-        let scenario = build(p)?;
+        let scenario = build(p, design)?;
         let mut failed: Vec<CheckLine> = assumptions
             .iter()
             .filter(|c| c.status == Status::Fail)

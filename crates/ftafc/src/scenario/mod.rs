@@ -312,30 +312,33 @@ pub fn load_for_diagnosis(
         .into_iter()
         .filter(|c| c.status == Status::Fail)
         .collect();
-    Ok((build(p)?, initial))
+    Ok((build(p, None)?, initial))
 }
 
 /// Applies [`rules`] to a parsed scenario and builds it.
 pub fn finish(p: Parsed) -> Result<Scenario, ScenarioError> {
-    let checks = rules(&p);
+    let (checks, design) = rules::rules_and_design(&p);
     if let Some(bad) = checks.iter().find(|c| c.status == Status::Fail) {
         return Err(p.error_of(bad));
     }
-    build(p)
+    build(p, design)
 }
 
-/// Builds a parsed scenario whose [`rules`] have passed.
-fn build(p: Parsed) -> Result<Scenario, ScenarioError> {
-    // The rules have built this design already and passed it: an error here is theirs to
-    // report, so it is given in the builder's words.
-    let design = p.design().map_err(|e| ScenarioError {
-        file: p.file.clone(),
-        key: "controller".into(),
-        line: 1,
-        column: 1,
-        message: e.to_string(),
-        expr_column: None,
-    })?;
+/// Builds a parsed scenario whose [`rules`] have passed, with the design they built (`None`:
+/// built here).
+fn build(p: Parsed, design: Option<Design>) -> Result<Scenario, ScenarioError> {
+    // The rules pass only a design that builds: an error here is theirs to report, so it is
+    // given in the builder's words.
+    let design = design
+        .map_or_else(|| p.design(), Ok)
+        .map_err(|e| ScenarioError {
+            file: p.file.clone(),
+            key: "controller".into(),
+            line: 1,
+            column: 1,
+            message: e.to_string(),
+            expr_column: None,
+        })?;
     let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
     let state0 = ControllerState::from_raw(&theta, p.zeta0.as_ref().map_or(0.0, |z| z.value));
     Ok(Scenario {

@@ -100,14 +100,20 @@ impl Parsed {
 
 /// Phase two: the checks of docs/method.md §7, one line each, in a fixed order.
 pub fn rules(p: &Parsed) -> Vec<CheckLine> {
+    rules_and_design(p).0
+}
+
+/// [`rules`], and the design they built on the way (`None` when a rule failed before it).
+pub(super) fn rules_and_design(p: &Parsed) -> (Vec<CheckLine>, Option<Design>) {
     use Status::*;
     let mut out = Vec::new();
     let n = p.n;
-    // lambda in (0, 1/n)
+    // The design constants, by the design's own rules (`controller::design::rule`): a failed
+    // rule prints the builder's words at the key of the value.
+    use crate::controller::design::{DesignError, rule};
     let l = &p.lambda;
-    let bound = 1.0 / n as f64;
-    out.push(if l.value.is_finite() && l.value > 0.0 && l.value < bound {
-        p.line(
+    out.push(match rule::lambda(l.value, n) {
+        Ok(()) => p.line(
             Pass,
             "lambda",
             Some(l),
@@ -115,160 +121,107 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
             format!(
                 "lambda = {} lies in (0, 1/n) = (0, {})",
                 l.value,
-                fmt_short(bound)
+                fmt_short(1.0 / n as f64)
             ),
-        )
-    } else {
-        p.line(
-            Fail,
-            "lambda",
-            Some(l),
-            "",
-            format!(
-                "lambda = {} must lie in (0, 1/n) = (0, {}) for n = {n}",
-                l.value,
-                fmt_short(bound)
-            ),
-        )
+        ),
+        Err(e) => p.line(Fail, "lambda", Some(l), "", e.at_key()),
     });
-    for (rule, v) in [("mu0", &p.mu0), ("mu_t0", &p.mu_t0), ("tau", &p.tau)] {
-        out.push(if crate::value::is_positive(v.value) {
-            p.line(Pass, rule, Some(v), "", format!("{rule} = {} > 0", v.value))
-        } else {
-            p.line(
-                Fail,
-                rule,
-                Some(v),
-                "",
-                format!("{rule} = {} must be a positive finite number", v.value),
-            )
+    for (name, v) in [("mu0", &p.mu0), ("mu_t0", &p.mu_t0), ("tau", &p.tau)] {
+        out.push(match rule::positive(name, v.value) {
+            Ok(()) => p.line(Pass, name, Some(v), "", format!("{name} = {} > 0", v.value)),
+            Err(e) => p.line(Fail, name, Some(v), "", e.at_key()),
         });
     }
-    let positive_all = |rule: &'static str,
-                        name: &str,
-                        vals: &[Located<f64>],
-                        out: &mut Vec<CheckLine>| {
-        match vals
-            .iter()
-            .find_map(|l| crate::value::positive(l.value).err().map(|e| (l, e)))
-        {
-            Some((bad, e)) => out.push(p.line(Fail, rule, Some(bad), "", e.to_string())),
-            None => out.push(p.line(
+    // The entry an error of a list names (1-based), located.
+    let entry = |vals: &'_ [Located<f64>], e: &DesignError| {
+        let i = match e {
+            DesignError::NonPositiveEntry { index, .. }
+            | DesignError::NegativeTheta { index, .. } => *index,
+            _ => 1,
+        };
+        vals.get(i - 1).cloned()
+    };
+    let values = |vals: &[Located<f64>]| vals.iter().map(|l| l.value).collect::<Vec<f64>>();
+    for (name, what, vals) in [
+        ("k_c", "k_ci", &p.k_c),
+        ("K", "K_i", &p.gains[0]),
+        ("a", "a_i", &p.gains[1]),
+        ("beta", "beta_i", &p.gains[2]),
+        ("sigma", "sigma_i", &p.gains[3]),
+    ] {
+        out.push(match rule::positive_entries(name, &values(vals)) {
+            Ok(()) => p.line(
                 Pass,
-                rule,
+                name,
                 None,
                 &vals[0].key.replace("[1]", ""),
-                format!("every {name} > 0"),
-            )),
-        }
-    };
-    positive_all("k_c", "k_ci", &p.k_c, &mut out);
-    positive_all("K", "K_i", &p.gains[0], &mut out);
-    positive_all("a", "a_i", &p.gains[1], &mut out);
-    positive_all("beta", "beta_i", &p.gains[2], &mut out);
-    positive_all("sigma", "sigma_i", &p.gains[3], &mut out);
-    match p
-        .theta0
-        .iter()
-        .find(|l| !(l.value.is_finite() && l.value >= 0.0))
-    {
-        Some(bad) => out.push(p.line(
-            Fail,
-            "theta0",
-            Some(bad),
-            "",
-            format!(
-                "thetahat(0) must be a finite number >= 0, got {}",
-                bad.value
+                format!("every {what} > 0"),
             ),
-        )),
-        None => out.push(p.line(
+            Err(e) => p.line(Fail, name, entry(vals, &e).as_ref(), "", e.at_key()),
+        });
+    }
+    out.push(match rule::theta0(&values(&p.theta0)) {
+        Ok(()) => p.line(
             Pass,
             "theta0",
             None,
             "controller.theta0",
             "every thetahat_i(0) >= 0".into(),
-        )),
-    }
+        ),
+        Err(e) => p.line(
+            Fail,
+            "theta0",
+            entry(&p.theta0, &e).as_ref(),
+            "",
+            e.at_key(),
+        ),
+    });
     if let Some(z) = &p.zeta0 {
-        out.push(
-            if z.value.is_finite() && z.value.abs() <= crate::law::nussbaum::max_abs_zeta() {
-                p.line(
-                    Pass,
-                    "zeta0",
-                    Some(z),
-                    "",
-                    format!("zeta0 = {} is finite", z.value),
-                )
-            } else {
-                p.line(
-                    Fail,
-                    "zeta0",
-                    Some(z),
-                    "",
-                    format!(
-                        "zeta0 = {} must be finite with exp(zeta0^2) in f64",
-                        z.value
-                    ),
-                )
-            },
-        );
-    }
-    // Initial state inside the constraints.
-    let mut x_ok = true;
-    for (i, (x, k)) in p.initial_state.iter().zip(&p.k_c).enumerate() {
-        if !(x.value.is_finite() && x.value.abs() < k.value) {
-            x_ok = false;
-            out.push(p.line(
-                Fail,
-                "initial_state",
-                Some(x),
+        out.push(match rule::zeta0(z.value) {
+            Ok(()) => p.line(
+                Pass,
+                "zeta0",
+                Some(z),
                 "",
-                format!(
-                    "|x{}(0)| = {} must be below k_c{} = {}",
-                    i + 1,
-                    x.value.abs(),
-                    i + 1,
-                    k.value
-                ),
-            ));
-            break;
-        }
+                format!("zeta0 = {} is finite", z.value),
+            ),
+            Err(e) => p.line(Fail, "zeta0", Some(z), "", e.at_key()),
+        });
     }
-    if x_ok {
-        out.push(p.line(
-            Pass,
-            "initial_state",
-            None,
-            "plant.initial_state",
-            "every |x_i(0)| < k_ci".into(),
-        ));
-    }
-    // Funnel at t = 0.
+    // The initial point, by the design's rules: inside the constraints, and inside the funnel.
+    out.push(
+        match rule::initial_state(&values(&p.initial_state), &values(&p.k_c)) {
+            Ok(()) => p.line(
+                Pass,
+                "initial_state",
+                None,
+                "plant.initial_state",
+                "every |x_i(0)| < k_ci".into(),
+            ),
+            Err(e) => {
+                let at = match &e {
+                    DesignError::InitialStateOutside { index, .. } => {
+                        p.initial_state.get(index - 1)
+                    }
+                    _ => p.initial_state.first(),
+                };
+                p.line(Fail, "initial_state", at, "", e.at_key())
+            }
+        },
+    );
     let mut yd = [0.0; crate::scalar::MAX_ORDER + 1];
     p.reference.derivatives(0.0, &mut yd[..n + 1]);
     let mu_at0 = p.mu_t0.value + p.mu0.value;
     let z1 = p.initial_state[0].value - yd[0];
-    let funnel_ok = z1.is_finite() && z1.abs() < mu_at0;
-    out.push(if funnel_ok {
-        p.line(
+    out.push(match rule::initial_funnel(z1, p.mu0.value, p.mu_t0.value) {
+        Ok(()) => p.line(
             Pass,
             "funnel",
             None,
             "plant.initial_state[1]",
             format!("|z1(0)| = {:.6} < mu(0) = {mu_at0}", z1.abs()),
-        )
-    } else {
-        p.line(
-            Fail,
-            "funnel",
-            Some(&p.initial_state[0]),
-            "",
-            format!(
-                "|z1(0)| = |x1(0) - y_d(0)| = {} must be below mu(0) = mu0 + mu_t0 = {mu_at0}",
-                z1.abs()
-            ),
-        )
+        ),
+        Err(e) => p.line(Fail, "funnel", Some(&p.initial_state[0]), "", e.at_key()),
     });
     // Virtual controls at t = 0 (needs a valid design).
     let any_fail = out.iter().any(|c| c.status == Fail);
@@ -283,7 +236,7 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
             }
         }
     };
-    if let Some(d) = design {
+    if let Some(d) = &design {
         {
             let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
             let x0: Vec<f64> = p.initial_state.iter().map(|l| l.value).collect();
@@ -350,7 +303,8 @@ pub fn rules(p: &Parsed) -> Vec<CheckLine> {
             ),
         )
     });
-    out
+    let design = design.filter(|_| !out.iter().any(|c| c.status == Fail));
+    (out, design)
 }
 
 /// What starting on the reference (`x1(0) = y_d(0)`, so `z1(0) = 0`) does to `alpha_index(0)`,
@@ -396,11 +350,7 @@ pub(super) fn on_the_reference(
     }
 }
 
-pub(super) fn fmt_short(v: f64) -> String {
-    let s = format!("{v:.6}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    s.to_string()
-}
+pub(super) use crate::controller::design::short as fmt_short;
 
 /// Every line of `ftafc check` for a scenario text, in order: the rules of docs/method.md §7, the
 /// assumption checks, then (when no rule fails) the conditioning checks. A line without a
@@ -412,11 +362,11 @@ pub fn check(text: &str, file: &str) -> Result<Vec<CheckLine>, ScenarioError> {
 /// [`check`] of the scenario `parsed` read from `text` (a scenario with a plant of the caller's,
 /// [`super::parse_with_plant`]).
 pub fn check_parsed(text: &str, parsed: Parsed) -> Vec<CheckLine> {
-    let mut lines = rules(&parsed);
+    let (mut lines, design) = rules_and_design(&parsed);
     lines.extend(assumption_checks(&parsed));
     // The rules have run: build the scenario without running them again.
     if !lines.iter().any(|l| l.status == Status::Fail)
-        && let Ok(scn) = build(parsed)
+        && let Ok(scn) = build(parsed, design)
     {
         lines.extend(conditioning_checks(&scn).0);
     }

@@ -75,7 +75,7 @@ fn initial_point_rules_of_spec_7() {
     ));
     assert!(matches!(
         ControllerState::new(&[0.2, 0.2], f64::NAN),
-        Err(DesignError::NonFinite { .. })
+        Err(DesignError::ZetaOutOfRange { .. })
     ));
     assert!(matches!(
         d.check_initial(&[2.5, f64::INFINITY], &yd, &st),

@@ -238,9 +238,9 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             (None, Coordinates::State) => self.run_form(&state_form, &y0)?,
             (None, Coordinates::Error) => {
                 let ef = ErrorLoop::new(self.design, self.plant, self.reference);
-                let w0 = ef.from_state(0.0, &y0).map_err(|f| {
-                    SimulationError::Design(DesignError::InitialEvaluation(f.to_string()))
-                })?;
+                let w0 = ef
+                    .from_state(0.0, &y0)
+                    .map_err(|f| SimulationError::Design(DesignError::InitialEvaluation(f)))?;
                 self.run_form(&ef, &w0)?
             }
         };
