@@ -662,8 +662,8 @@ impl ScenarioPy {
     ) -> PyResult<Bound<'py, PyAny>> {
         match output::evaluation(&self.scn, t, &x, theta.as_deref(), zeta) {
             Ok(v) => to_python(py, &v),
-            Err(output::EvaluationError::Input(m)) => {
-                Err(PyValueError::new_err(m.replace("--", "")))
+            Err(e @ output::EvaluationError::Input { .. }) => {
+                Err(PyValueError::new_err(e.to_string()))
             }
             Err(e) => Err(simulation_error(py, e.to_string())),
         }
@@ -1463,7 +1463,7 @@ fn implementable(
         ..Default::default()
     };
     ftafc::scenario::implementable::check_range(min, max, this.scn.options.t_end, &limits)
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        .map_err(|e| PyValueError::new_err(format!("{}={}: {}", e.argument, e.value, e.problem)))?;
     let flag = Arc::new(AtomicBool::new(false));
     let watch = flag.clone();
     let (scn, file) = (&this.scn, &this.file);

@@ -13,7 +13,12 @@ pub fn eval(
     zeta: Option<f64>,
 ) -> Result<u8> {
     let (scn, _) = crate::load_for_diagnosis(file)?;
-    let v = output::evaluation(&scn, t, x, theta.as_deref(), zeta)?;
+    let v = output::evaluation(&scn, t, x, theta.as_deref(), zeta).map_err(|e| match e {
+        output::EvaluationError::Input { argument, problem } => {
+            anyhow::anyhow!("--{argument}: {problem}")
+        }
+        e => e.into(),
+    })?;
     say!("{}", serde_json::to_string_pretty(&v)?);
     Ok(0)
 }

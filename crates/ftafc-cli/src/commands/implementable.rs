@@ -37,7 +37,14 @@ pub fn implementable(
         }
     }
     let scn = ftafc::scenario::load(&text, &file.display().to_string())?;
-    check_range(lo, hi, scn.options.t_end, &limits)?;
+    check_range(lo, hi, scn.options.t_end, &limits).map_err(|e| {
+        anyhow::anyhow!(
+            "--{} {}: {}",
+            e.argument.replace('_', "-"),
+            e.value,
+            e.problem
+        )
+    })?;
     let out = default_out(file, out);
     let _lock = files::prepare_out(&out, Some(file), &["implementable.json"])?;
     let flag = interrupt_flag();

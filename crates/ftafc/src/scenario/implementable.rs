@@ -24,10 +24,19 @@ pub struct Tried {
     pub json: Value,
 }
 
-/// Why the search cannot start.
+/// Why the search cannot start: which argument (`min`, `max`, `max_saturation`,
+/// `max_chattering`), its value, and what is wrong. Each front end names the argument its own
+/// way (`--max-saturation`, `max_saturation=`).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct RangeError(pub String);
+#[error("{argument} = {value}: {problem}")]
+pub struct RangeError {
+    /// The argument, as the library names it.
+    pub argument: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What is wrong.
+    pub problem: String,
+}
 
 /// Checks the search range and the thresholds for a run of `t_end` seconds.
 pub fn check_range(
@@ -36,34 +45,50 @@ pub fn check_range(
     t_end: f64,
     limits: &ActuationLimits,
 ) -> Result<(), RangeError> {
-    let bad = |m: String| Err(RangeError(m));
+    let bad = |argument, value, problem: String| {
+        Err(RangeError {
+            argument,
+            value,
+            problem,
+        })
+    };
     if !(lo.is_finite() && lo > 0.0 && hi.is_finite() && lo < hi) {
-        return bad(format!(
-            "--min {lo} and --max {hi}: need finite 0 < min < max"
-        ));
+        return bad(
+            "min",
+            lo,
+            format!("needs finite 0 < min < max, with max = {hi}"),
+        );
     }
     if hi > t_end {
-        return bad(format!(
-            "--max {hi}: longer than the run (simulation.t_end = {t_end} s)"
-        ));
+        return bad(
+            "max",
+            hi,
+            format!("longer than the run (simulation.t_end = {t_end} s)"),
+        );
     }
     if t_end / lo > crate::sim::implementation::MAX_SAMPLES {
-        return bad(format!(
-            "--min {lo}: more than {:e} samples over t_end = {t_end} s; no run of the range could be tested",
-            crate::sim::implementation::MAX_SAMPLES
-        ));
+        return bad(
+            "min",
+            lo,
+            format!(
+                "more than {:e} samples over t_end = {t_end} s; no run of the range could be tested",
+                crate::sim::implementation::MAX_SAMPLES
+            ),
+        );
     }
     if !(limits.max_saturation.is_finite() && (0.0..=1.0).contains(&limits.max_saturation)) {
-        return bad(format!(
-            "--max-saturation {}: needs a share in [0, 1]",
-            limits.max_saturation
-        ));
+        return bad(
+            "max_saturation",
+            limits.max_saturation,
+            "needs a share in [0, 1]".into(),
+        );
     }
     if !(limits.max_chattering.is_finite() && limits.max_chattering >= 1.0) {
-        return bad(format!(
-            "--max-chattering {}: needs a finite ratio >= 1",
-            limits.max_chattering
-        ));
+        return bad(
+            "max_chattering",
+            limits.max_chattering,
+            "needs a finite ratio >= 1".into(),
+        );
     }
     Ok(())
 }

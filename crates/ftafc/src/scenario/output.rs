@@ -373,9 +373,15 @@ pub fn actuation(
 /// Why [`evaluation`] gave no answer.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum EvaluationError {
-    /// An argument has the wrong length or value; the message names it.
-    #[error("{0}")]
-    Input(String),
+    /// An argument (`t`, `x`, `theta`, `zeta`) has the wrong length or value. Each front end
+    /// names the argument its own way (`--theta`, `theta=`).
+    #[error("{argument}: {problem}")]
+    Input {
+        /// The argument, as the library names it.
+        argument: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
     /// The controller is not defined at the point (docs/method.md §5 admissibility).
     #[error("the controller cannot be evaluated at t = {t}: {fault}")]
     Fault {
@@ -397,25 +403,36 @@ pub fn evaluation(
     theta: Option<&[f64]>,
     zeta: Option<f64>,
 ) -> Result<Value, EvaluationError> {
-    let bad = |m: String| Err(EvaluationError::Input(m));
+    let bad = |argument, problem: String| Err(EvaluationError::Input { argument, problem });
     let n = s.design.order();
     if x.len() != n {
-        return bad(format!("--x has {} values, expected n = {n}", x.len()));
+        return bad("x", format!("has {} values, expected n = {n}", x.len()));
     }
     let theta = theta.unwrap_or(s.state0.theta());
     if theta.len() != n {
-        return bad(format!(
-            "--theta has {} values, expected n = {n}",
-            theta.len()
-        ));
+        return bad(
+            "theta",
+            format!("has {} values, expected n = {n}", theta.len()),
+        );
     }
-    if !t.is_finite() || x.iter().chain(theta).any(|v| !v.is_finite()) {
-        return bad("--t, --x and --theta must be finite numbers".into());
+    if !t.is_finite() {
+        return bad("t", format!("must be a finite number, got {t}"));
+    }
+    if let Some(v) = x.iter().find(|v| !v.is_finite()) {
+        return bad("x", format!("must be finite numbers, got {v}"));
     }
     let zeta = zeta.unwrap_or(s.state0.zeta);
     // Validated like controller.theta0 and zeta0 (docs/method.md §7: thetahat >= 0, finite).
-    let st = ControllerState::new(theta, zeta)
-        .map_err(|e| EvaluationError::Input(format!("--theta/--zeta: {e}")))?;
+    let st = ControllerState::new(theta, zeta).map_err(|e| {
+        let argument = match e {
+            crate::controller::design::DesignError::ZetaOutOfRange { .. } => "zeta",
+            _ => "theta",
+        };
+        EvaluationError::Input {
+            argument,
+            problem: e.to_string(),
+        }
+    })?;
     let mut yd = vec![0.0; n + 1];
     crate::model::reference::Reference::derivatives(&s.reference, t, &mut yd);
     let o = s
