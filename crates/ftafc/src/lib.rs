@@ -78,10 +78,11 @@ pub use controller::{
 pub use design::{Design, DesignBuilder, DesignError, Direction, Evaluator};
 pub use fuzzy::FuzzyBasis;
 pub use implementation::{Delay, Implementation};
+pub use law::Real;
 pub use performance::PerformanceFunction;
 pub use plant::Plant;
 pub use reference::Reference;
-pub use scalar::{MAX_ORDER, Real, Scalar};
+pub use scalar::{MAX_ORDER, Scalar};
 pub use sim::closed_loop::{
     ClosedLoop, Coordinates, ErrorLoop, Extremes, Method, Metrics, Observer, Sample, SampledStats,
     Simulation, SimulationError, SimulationOptions, SolverStats, StopReason, Trajectory,

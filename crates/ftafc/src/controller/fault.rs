@@ -85,3 +85,17 @@ impl Guard {
         })
     }
 }
+
+/// A [`Real`] that makes the admissibility checks `|v| < bound` of docs/method.md §5 (the
+/// [`Guard`]s of the recursion): a number checks them at once, the engine's symbol records them
+/// for every later evaluation of its tape.
+pub trait Guarded: Real {
+    /// The check `g` of `|v| < bound`.
+    fn guard(g: Guard, v: Self, bound: Self) -> Result<(), Fault>;
+}
+
+impl<T: Scalar> Guarded for T {
+    fn guard(g: Guard, v: Self, bound: Self) -> Result<(), Fault> {
+        g.check(v.re(), bound.re())
+    }
+}

@@ -13,6 +13,7 @@ pub mod design;
 pub mod engine;
 mod evaluate;
 mod fault;
+mod grad;
 mod recursion;
 mod signals;
 mod state;
@@ -25,12 +26,13 @@ pub use state::*;
 
 use crate::controller::design::{Design, DesignError, Direction, Evaluator};
 use crate::controller::engine::{Leaves, Tangent, Tape};
+use crate::law::Real;
 use crate::law::barrier;
 use crate::law::nussbaum;
 use crate::law::performance::{phi_term, transformed_error, varphi};
 use crate::scalar::MAX_ORDER;
 use crate::scalar::Scalar;
-use crate::scalar::{Grad, Real};
+use grad::Grad;
 use num_dual::DualSVec;
 use thiserror::Error;
 

@@ -14,7 +14,7 @@ pub(super) type Level<D> = fn(&Design, &Signals<D>, &mut StepOut<D>) -> Result<(
 /// step `i` are lifted into to give the gradient of `alpha_{i-1}` ([`lift`]). Over any `D`
 /// that is num-dual's `DualSVec<D, M>`; an `f64` evaluation's innermost level may use the dense
 /// [`Grad`] instead.
-pub(crate) trait Lifted<D>: Real {
+pub(crate) trait Lifted<D>: Guarded {
     /// Directions.
     const M: usize;
     /// `x` as a constant.
@@ -104,7 +104,7 @@ pub(super) fn lift<D: Scalar, U: Lifted<D>>(
 }
 
 /// Step 1 (docs/method.md §4): `alpha_1` and `thetahat_1'`.
-pub(crate) fn level1<D: Real>(
+pub(crate) fn level1<D: Guarded>(
     d: &Design,
     v: &Signals<D>,
     out: &mut StepOut<D>,
@@ -137,7 +137,7 @@ pub(crate) fn level1<D: Real>(
 }
 
 /// Step `i >= 2` (docs/method.md §4): `-B_i` (which is `alpha_i` for `i < n`) and `thetahat_i'`.
-pub(crate) fn step<D: Real>(
+pub(crate) fn step<D: Guarded>(
     d: &Design,
     i: usize,
     v: &Signals<D>,

@@ -2,7 +2,7 @@
 //! `c_i = (k_ci^2 - x_i^2) / k_ci^2`, `k_zi = k_ci^2 z_i / (k_ci^2 - x_i^2) = z_i / c_i`, and
 //! `rho_{i-1} = (k_ci / z_i) (atanh(x_i/k_ci) - atanh(alpha_{i-1}/k_ci))`.
 
-use crate::scalar::Real;
+use crate::law::Real;
 use crate::scalar::Scalar;
 
 /// `c_i = (k^2 - x^2) / k^2`, evaluated as `1 - (x/k)^2` (no overflow for large `k`).

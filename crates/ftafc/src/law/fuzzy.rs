@@ -5,7 +5,8 @@
 //! Only `S_i^T S_i` enters the controller; for a tensor grid it factorises exactly as
 //! `S_i^T S_i = prod_{k<=i} r_k(x_k)`, `r_k = (sum_m g_km^2) / (sum_m g_km)^2`.
 
-use crate::scalar::{Real, Scalar};
+use crate::law::Real;
+use crate::scalar::Scalar;
 
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]

@@ -5,7 +5,7 @@
 //! transformed error `e = tan(pi z1 / (2 mu))`, the inverse of `z1 = mu Psi(e)`,
 //! `Psi(e) = (2/pi) atan(e)`.
 
-use crate::scalar::Real;
+use crate::law::Real;
 use crate::scalar::Scalar;
 use std::f64::consts::PI;
 

@@ -3,6 +3,7 @@
 //! nodes and builds gradients by reverse accumulation, and the recording scalar [`Sym`].
 
 use super::*;
+use crate::controller::Guarded;
 
 /// Unary operations of the graph.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -313,6 +314,9 @@ impl Real for Sym<'_> {
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
         basis.factor_direct(k, x)
     }
+}
+
+impl Guarded for Sym<'_> {
     fn guard(g: Guard, v: Self, bound: Self) -> Result<(), Fault> {
         if let (Sym::C(a), Sym::C(b)) = (v, bound) {
             return g.check(a, b);
