@@ -20,7 +20,7 @@ fn main() {
             }
         })
         .unwrap_or(Method::Radau5);
-    let design = ftafc::plant::PaperExample1::paper_design();
+    let design = ftafc::scenario::paper::example_1().design;
     let state = ControllerState::new(&[0.2, 0.2], 0.0).expect("valid state");
     let newton_tolerance = std::env::args()
         .nth(2)

@@ -192,12 +192,11 @@ impl<'a, R: Reference> Board<'a, R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::PaperExample1;
     use crate::reference::Sinusoid;
 
     #[test]
     fn a_board_limits_delays_and_integrates_as_documented() {
-        let d = PaperExample1::paper_design();
+        let d = crate::scenario::paper::example_1().design;
         let r = Sinusoid::cos(2.0, 1.0);
         let mut imp = Implementation::new(1e-3);
         imp.u_max = Some(5.0);

@@ -34,7 +34,7 @@
 //! use ftafc::{ControllerState, Simulation, SimulationOptions};
 //!
 //! // The controller of the paper's Example 1 at t = 0 (docs/method.md §9 conformance values).
-//! let design = PaperExample1::paper_design();
+//! let design = ftafc::scenario::paper::example_1().design;
 //! let state = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
 //! let out = design.evaluate(0.0, &[2.5, 0.1], &[2.0, 0.0, -2.0], &state).unwrap();
 //! assert!((out.u + 3158.099311571694).abs() < 1e-6);

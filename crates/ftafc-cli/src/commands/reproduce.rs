@@ -8,8 +8,7 @@ use anyhow::Result;
 use ftafc::scenario::{self};
 use std::path::Path;
 
-const EXAMPLE_1: &str = include_str!("../../../../examples/paper-example-1.toml");
-const EXAMPLE_2: &str = include_str!("../../../../examples/paper-example-2.toml");
+use ftafc::scenario::paper::{EXAMPLE_1, EXAMPLE_2};
 
 /// `ftafc reproduce [--out DIR]`: both examples, the claims table and `DIR/report.html`.
 pub fn reproduce(out: &Path, fig_args: &figures::FigureArgs) -> Result<u8> {

@@ -36,23 +36,6 @@ pub trait Plant {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PaperExample1;
 
-impl PaperExample1 {
-    /// The design constants of the paper's Example 1 with the values docs/method.md §9 fills in:
-    /// `lambda = 0.3, mu0 = 1, muT0 = 0.05, tau = 1, k_c = (3.2, 8), K = (6.4, 3.2), a = (1, 1),
-    /// beta = (5, 5), sigma = (5, 5)`, five fuzzy centres per state.
-    pub fn paper_design() -> crate::controller::design::Design {
-        crate::controller::design::Design::builder(2)
-            .performance(0.3, 1.0, 0.05, 1.0)
-            .constraints(&[3.2, 8.0])
-            .gains(&[6.4, 3.2])
-            .a(&[1.0, 1.0])
-            .beta(&[5.0, 5.0])
-            .sigma(&[5.0, 5.0])
-            .build()
-            .expect("the paper's constants pass the design checks")
-    }
-}
-
 impl Plant for PaperExample1 {
     fn order(&self) -> usize {
         2
@@ -94,23 +77,6 @@ impl Default for InvertedPendulum {
             m_c: 1.0,
             l: 0.5,
         }
-    }
-}
-
-impl InvertedPendulum {
-    /// The design constants of the paper's Example 2 (docs/method.md §9): `muT0 = 0.01`,
-    /// `k_c = (1.2, 3.5)`, `K = (5.8, 10)`, the Nussbaum controller, otherwise as Example 1.
-    pub fn paper_design() -> crate::controller::design::Design {
-        crate::controller::design::Design::builder(2)
-            .performance(0.3, 1.0, 0.01, 1.0)
-            .constraints(&[1.2, 3.5])
-            .gains(&[5.8, 10.0])
-            .a(&[1.0, 1.0])
-            .beta(&[5.0, 5.0])
-            .sigma(&[5.0, 5.0])
-            .direction(crate::controller::design::Direction::Unknown)
-            .build()
-            .expect("the paper's constants pass the design checks")
     }
 }
 

@@ -13,6 +13,7 @@ mod locate;
 pub mod metrics;
 mod numeric_checks;
 pub mod output;
+pub mod paper;
 mod parse;
 mod rules;
 mod schema;

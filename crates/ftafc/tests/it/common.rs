@@ -38,7 +38,7 @@ pub fn run(s: &Scenario) -> Trajectory {
 
 /// The design of the paper's Example 1 (docs/method.md §9).
 pub fn example1() -> Design {
-    ftafc::plant::PaperExample1::paper_design()
+    ftafc::scenario::paper::example_1().design
 }
 
 /// How a completed run tracked, beyond what completing already guarantees: every evaluation

@@ -61,7 +61,7 @@ fn along_run<P: ftafc::Plant, R: ftafc::Reference>(
 
 #[test]
 fn example1_jacobian() {
-    let d = ftafc::plant::PaperExample1::paper_design();
+    let d = ftafc::scenario::paper::example_1().design;
     let r = Sinusoid::cos(2.0, 1.0);
     let lp = ClosedLoop::new(&d, &PaperExample1, &r);
     along_run(&d, &PaperExample1, &r, &lp, &[2.5, 0.1], 0.0);
@@ -69,7 +69,7 @@ fn example1_jacobian() {
 
 #[test]
 fn example2_jacobian() {
-    let d = ftafc::plant::InvertedPendulum::paper_design();
+    let d = ftafc::scenario::paper::example_2().design;
     let r = Sinusoid::sin(1.0, 1.0);
     let p = InvertedPendulum::default();
     let lp = ClosedLoop::new(&d, &p, &r);

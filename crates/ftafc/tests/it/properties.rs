@@ -164,7 +164,8 @@ fn controller_on_admissible_inputs_is_finite_or_faults() {
     use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
     const CASES: u32 = 256;
     let evaluated = AtomicUsize::new(0);
-    let d = ftafc::plant::PaperExample1::paper_design()
+    let d = ftafc::scenario::paper::example_1()
+        .design
         .to_builder()
         .direction(ftafc::Direction::Unknown)
         .build()
@@ -208,7 +209,7 @@ proptest! {
         th in prop::array::uniform2(prop::num::f64::ANY),
         zeta in prop::num::f64::ANY,
     ) {
-        let d = ftafc::plant::PaperExample1::paper_design()
+        let d = ftafc::scenario::paper::example_1().design
             .to_builder()
             .direction(ftafc::Direction::Unknown)
             .build()
