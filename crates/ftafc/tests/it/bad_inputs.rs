@@ -235,14 +235,14 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "unknown method",
             r("atol = 1e-8", "atol = 1e-8\nmethod = \"rk4\""),
             "simulation.method",
-            "method",
+            "method =",
         ),
         #[cfg(not(feature = "diffsol"))]
         (
             "a diffsol method in a build without diffsol",
             r("atol = 1e-8", "atol = 1e-8\nmethod = \"bdf\""),
             "simulation.method",
-            "method",
+            "method =",
         ),
         (
             "unknown coordinates",
