@@ -621,7 +621,7 @@ fn simulation(
                 (None, Some(t)) => ("t_end", t.span()),
                 (None, None) => unreachable!("the default options pass their rules"),
             };
-            return Err(cx.err(&format!("simulation.{name}"), &span, e.message));
+            return Err(cx.err(format!("simulation.{name}"), &span, e.message));
         }
         if let Some(m) = &s.method {
             options.method = cx.named(

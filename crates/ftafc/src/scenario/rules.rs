@@ -273,7 +273,7 @@ pub(super) fn rules_and_design(p: &Parsed) -> (Vec<CheckLine>, Option<Design>) {
                             next,
                             ..
                         } => {
-                            message.push_str(&on_the_reference(&d, &x0, &yd[..n + 1], &st, *index));
+                            message.push_str(&on_the_reference(d, &x0, &yd[..n + 1], &st, *index));
                             Some(&p.k_c[next - 1])
                         }
                         // The controller fails at the initial point: name that point.

@@ -487,7 +487,8 @@ fn an_unknown_variable_in_an_early_row_lists_what_that_row_may_use() {
 #[test]
 fn an_option_rule_has_the_same_words_in_the_file_and_in_the_library() {
     let base = scenario::load(BASE, "base.toml").unwrap();
-    let cases: [(&str, &str, fn(&mut ftafc::SimulationOptions)); 4] = [
+    type Set = fn(&mut ftafc::SimulationOptions);
+    let cases: [(&str, &str, Set); 4] = [
         ("t_end = 20.0", "t_end = -1.0", |o| o.t_end = -1.0),
         ("rtol = 1e-6", "rtol = 1e-300", |o| o.rtol = 1e-300),
         ("atol = 1e-8", "atol = nan", |o| o.atol = f64::NAN),
