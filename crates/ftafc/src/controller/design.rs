@@ -643,12 +643,12 @@ mod tests {
             .unwrap_err();
         assert_eq!(e.to_string(), "mu0 = inf must be a positive finite number");
         let e = base()
-            .performance(0.34, 1.0, 0.05, 1.0)
+            .performance(0.6, 1.0, 0.05, 1.0)
             .build()
             .unwrap_err();
         assert_eq!(
             e.to_string(),
-            "lambda = 0.34 must lie in (0, 1/n) = (0, 0.5) for n = 2"
+            "lambda = 0.6 must lie in (0, 1/n) = (0, 0.5) for n = 2"
         );
         let e = Design::builder(3)
             .performance(0.34, 1.0, 0.05, 1.0)
