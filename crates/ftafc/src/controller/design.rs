@@ -642,10 +642,7 @@ mod tests {
             .build()
             .unwrap_err();
         assert_eq!(e.to_string(), "mu0 = inf must be a positive finite number");
-        let e = base()
-            .performance(0.6, 1.0, 0.05, 1.0)
-            .build()
-            .unwrap_err();
+        let e = base().performance(0.6, 1.0, 0.05, 1.0).build().unwrap_err();
         assert_eq!(
             e.to_string(),
             "lambda = 0.6 must lie in (0, 1/n) = (0, 0.5) for n = 2"
