@@ -616,10 +616,12 @@ fn simulation(
                 "atol" => &s.atol,
                 _ => &s.newton_tolerance,
             };
+            // (The default options pass every rule, so a value of the file is to blame; were
+            // none given, the error is placed at the start of the file rather than panic.)
             let (name, span) = match (given, &s.t_end) {
                 (Some(v), _) => (e.field, v.span()),
                 (None, Some(t)) => ("t_end", t.span()),
-                (None, None) => unreachable!("the default options pass their rules"),
+                (None, None) => (e.field, 0..0),
             };
             return Err(cx.err(format!("simulation.{name}"), &span, e.message));
         }
