@@ -8,6 +8,7 @@ use crate::sim::closed_loop::Observer;
 use crate::sim::implementation::{Search, Trial, largest_sample_time};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What the search keeps of one sampled run.
 #[derive(Clone, Debug)]
@@ -97,8 +98,8 @@ pub fn check_range(
 /// in `log Ts` to [`crate::sim::implementation::SEARCH_RATIO`]; once for the funnel and the
 /// constraints, then below that answer (reusing its runs) for actuation `ok`. The same design
 /// in continuous time is run once as the reference of the chattering verdict. `on_trial` is
-/// told of each run as it ends; the result is `implementable.json` (`file` names the scenario
-/// there).
+/// told of each run of the search, in the search's order; the result is `implementable.json`
+/// (`file` names the scenario there). The runs go on every core ([`search_on`]).
 pub fn search(
     scn: &Scenario,
     file: &str,
@@ -108,141 +109,127 @@ pub fn search(
     stop: &dyn Observer,
     on_trial: &mut dyn FnMut(f64, &Tried),
 ) -> Value {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    search_on(cores, scn, file, lo, hi, limits, stop, on_trial)
+}
+
+/// One sampled run's cancel flag, over the caller's stop.
+struct Cancellable<'a> {
+    user: &'a dyn Observer,
+    cancelled: AtomicBool,
+}
+
+impl Observer for Cancellable<'_> {
+    fn should_stop(&self) -> bool {
+        self.cancelled.load(Ordering::Relaxed) || self.user.should_stop()
+    }
+}
+
+/// [`search`] with at most `jobs` sampled runs at once. The searches are replayed over the
+/// runs known so far ([`plan`]); the first period they need is run, and beside it, on the other
+/// cores, the periods they would need next if each pending run failed. A run the replay no
+/// longer needs (a larger period held, or one that was assumed to fail held) is stopped and
+/// forgotten. So the periods run, their order in `runs`, and both answers are those of one run
+/// at a time (`jobs = 1`); only `wall_time_s` differs.
+#[allow(clippy::too_many_arguments)]
+pub fn search_on(
+    jobs: usize,
+    scn: &Scenario,
+    file: &str,
+    lo: f64,
+    hi: f64,
+    limits: &ActuationLimits,
+    stop: &dyn Observer,
+    on_trial: &mut dyn FnMut(f64, &Tried),
+) -> Value {
     let start = std::time::Instant::now();
+    let jobs = jobs.max(1);
     let base = scn
         .options
         .implementation
         .clone()
         .unwrap_or_else(|| crate::sim::implementation::Implementation::new(hi));
     let reference = scn.continuous_variation(Some(stop));
-    let mut tried: BTreeMap<u64, Tried> = BTreeMap::new();
-    let mut order: Vec<f64> = Vec::new();
-    let mut run = |ts: f64| -> Tried {
-        if let Some(t) = tried.get(&ts.to_bits()) {
-            return t.clone();
-        }
+    let ratio = crate::sim::implementation::SEARCH_RATIO;
+    let simulate = |ts: f64, observer: &dyn Observer| {
         let mut o = scn.options.clone();
         let mut imp = base.clone();
         imp.sample_time = ts;
         o.implementation = Some(imp);
-        let t = match scn.simulate_observed(o, stop) {
-            Ok(t) => {
-                let v = actuation::assess(&t, reference, limits);
-                let holds = t.held();
-                let mut json = output::trial(&t);
-                if let Value::Object(m) = &mut json {
-                    m.extend(output::actuation(v.as_ref(), limits));
-                }
-                let what = match (&t.stop, holds) {
-                    (None, true) => {
-                        format!("holds; actuation {}", v.map_or("n/a", |v| v.verdict.name()))
-                    }
-                    (None, false) => "completed, but a margin is not positive".into(),
-                    (Some(r), _) => format!("stopped: {r}"),
+        tried(scn.simulate_observed(o, observer), reference, limits)
+    };
+    let mut known: BTreeMap<u64, Tried> = BTreeMap::new();
+    let mut reported = 0;
+    let mut plan_now = plan(lo, hi, ratio, &known);
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::channel::<(u64, Tried)>();
+        let mut running: BTreeMap<u64, std::sync::Arc<Cancellable<'_>>> = BTreeMap::new();
+        loop {
+            for &ts in &plan_now.order[reported..] {
+                let Some(t) = known.get(&ts.to_bits()) else {
+                    break;
                 };
-                let ok = holds && v.is_some_and(|v| v.verdict == Actuation::Ok);
-                let chattering = v
-                    .filter(|v| holds && v.verdict == Actuation::Chattering)
-                    .and_then(|v| v.chattering_ratio);
-                Tried {
-                    holds,
-                    ok,
-                    chattering,
-                    what,
-                    json,
-                }
+                on_trial(ts, t);
+                reported += 1;
             }
-            Err(e) => Tried {
-                holds: false,
-                ok: false,
-                chattering: None,
-                what: format!("error: {e}"),
-                json: json!({ "status": "error", "message": e.to_string() }),
-            },
-        };
-        on_trial(ts, &t);
-        tried.insert(ts.to_bits(), t.clone());
-        order.push(ts);
-        t
-    };
-    let ratio = crate::sim::implementation::SEARCH_RATIO;
-    let trial = |ts: f64, holds: bool| Trial {
-        sample_time: ts,
-        holds,
-        run: (),
-    };
-    let held: Search<()> = largest_sample_time(lo, hi, ratio, |ts| trial(ts, run(ts).holds));
-    // Actuation `ok` implies holding: search below the first answer only, down by decades to
-    // the first period that is ok, then bisection. Where the runs chatter more as the period
-    // shrinks (measurement noise: each sample adds |du/dx| sigma of variation, so the variation
-    // per second grows like 1/Ts), no smaller period can be ok and the descent stops there.
-    let mut worsening: Option<(f64, f64)> = None;
-    let actuated: Option<Search<()>> = match held.largest {
-        Some(top) if !stop.should_stop() => {
-            let first = run(top);
-            if first.ok {
-                Some(Search {
-                    largest: Some(top),
-                    smallest_failing: held.smallest_failing,
-                    trials: Vec::new(),
-                })
-            } else {
-                let (mut fail, mut prev) = (top, first.chattering);
-                let mut good = None;
-                let mut decade = 0;
-                let mut ts = top;
-                while ts > lo && !stop.should_stop() {
-                    decade += 1;
-                    ts = top / 10f64.powi(decade);
-                    if ts <= lo * (1.0 + 1e-9) {
-                        ts = lo;
-                    }
-                    let t = run(ts);
-                    if t.ok {
-                        good = Some(ts);
-                        break;
-                    }
-                    if let (Some(a), Some(b)) = (prev, t.chattering)
-                        && b >= a
-                    {
-                        worsening = Some((fail, ts));
-                        fail = ts;
-                        break;
-                    }
-                    prev = t.chattering;
-                    fail = ts;
+            let wanted: Vec<u64> = plan_now
+                .needed
+                .iter()
+                .take(jobs)
+                .map(|ts| ts.to_bits())
+                .collect();
+            let finished = wanted.is_empty() || stop.should_stop();
+            running.retain(|ts, run| {
+                let keep = !finished && wanted.contains(ts);
+                if !keep {
+                    run.cancelled.store(true, Ordering::Relaxed);
                 }
-                match good {
-                    None => Some(Search {
-                        largest: None,
-                        smallest_failing: Some(fail),
-                        trials: Vec::new(),
-                    }),
-                    Some(mut g) => {
-                        while fail / g > ratio && !stop.should_stop() {
-                            let mid = (g * fail).sqrt();
-                            if run(mid).ok {
-                                g = mid;
-                            } else {
-                                fail = mid;
-                            }
-                        }
-                        Some(Search {
-                            largest: Some(g),
-                            smallest_failing: Some(fail),
-                            trials: Vec::new(),
-                        })
-                    }
-                }
+                keep
+            });
+            if finished {
+                break;
             }
+            for &bits in &wanted {
+                if running.contains_key(&bits) {
+                    continue;
+                }
+                let run = std::sync::Arc::new(Cancellable {
+                    user: stop,
+                    cancelled: AtomicBool::new(false),
+                });
+                running.insert(bits, run.clone());
+                let tx = tx.clone();
+                let simulate = &simulate;
+                s.spawn(move || {
+                    let t = simulate(f64::from_bits(bits), &*run);
+                    if !run.cancelled.load(Ordering::Relaxed) {
+                        let _ = tx.send((bits, t));
+                    }
+                });
+            }
+            // Every run that reports completed, or was stopped by the caller (then it is the
+            // last of the search, as it would be one at a time); a cancelled run does not
+            // report. A duplicate of the same period still running is stopped.
+            let Ok((bits, t)) = rx.recv() else { break };
+            if let Some(run) = running.remove(&bits) {
+                run.cancelled.store(true, Ordering::Relaxed);
+            }
+            known.insert(bits, t);
+            plan_now = plan(lo, hi, ratio, &known);
         }
-        _ => None,
-    };
+    });
+    let Plan {
+        held,
+        actuated,
+        worsening,
+        order,
+        ..
+    } = plan_now;
     let interrupted = stop.should_stop();
-    let runs: Vec<Value> = order
+    let runs: Vec<Value> = order[..reported]
         .iter()
         .map(|ts| {
-            let t = &tried[&ts.to_bits()];
+            let t = &known[&ts.to_bits()];
             let mut v = json!({ "sample_time": ts, "holds": t.holds, "actuation_ok": t.ok });
             if let (Value::Object(m), Value::Object(r)) = (&mut v, &t.json) {
                 m.extend(r.clone());
@@ -285,4 +272,159 @@ pub fn search(
         "wall_time_s": start.elapsed().as_secs_f64(),
         "ftafc_version": env!("CARGO_PKG_VERSION"),
     })
+}
+
+/// What the search keeps of one sampled run, judged against the continuous design's total
+/// variation of `u` (`reference`).
+fn tried(
+    result: Result<crate::sim::closed_loop::Trajectory, crate::sim::closed_loop::SimulationError>,
+    reference: Option<f64>,
+    limits: &ActuationLimits,
+) -> Tried {
+    match result {
+        Ok(t) => {
+            let v = actuation::assess(&t, reference, limits);
+            let holds = t.held();
+            let mut json = output::trial(&t);
+            if let Value::Object(m) = &mut json {
+                m.extend(output::actuation(v.as_ref(), limits));
+            }
+            let what = match (&t.stop, holds) {
+                (None, true) => {
+                    format!("holds; actuation {}", v.map_or("n/a", |v| v.verdict.name()))
+                }
+                (None, false) => "completed, but a margin is not positive".into(),
+                (Some(r), _) => format!("stopped: {r}"),
+            };
+            let ok = holds && v.is_some_and(|v| v.verdict == Actuation::Ok);
+            let chattering = v
+                .filter(|v| holds && v.verdict == Actuation::Chattering)
+                .and_then(|v| v.chattering_ratio);
+            Tried {
+                holds,
+                ok,
+                chattering,
+                what,
+                json,
+            }
+        }
+        Err(e) => Tried {
+            holds: false,
+            ok: false,
+            chattering: None,
+            what: format!("error: {e}"),
+            json: json!({ "status": "error", "message": e.to_string() }),
+        },
+    }
+}
+
+/// The two searches replayed over the runs known so far.
+struct Plan {
+    /// The search for the funnel and the constraints.
+    held: Search<()>,
+    /// The search for actuation `ok` below its answer (none if nothing holds).
+    actuated: Option<Search<()>>,
+    /// Where the descent for actuation `ok` stopped because the runs chatter more as the
+    /// period shrinks: `(the last failing period above, the period where it worsened)`.
+    worsening: Option<(f64, f64)>,
+    /// Every period the searches consulted, in their order.
+    order: Vec<f64>,
+    /// The periods not known yet, in the order the searches would need them if each of them
+    /// failed: the first is what the searches need now, the rest what they would need next.
+    needed: Vec<f64>,
+}
+
+/// Replays both searches over `known`, taking every period not known yet as failing (and
+/// listing it in [`Plan::needed`]). With nothing needed, the plan is the searches' answer.
+fn plan(lo: f64, hi: f64, ratio: f64, known: &BTreeMap<u64, Tried>) -> Plan {
+    let mut order: Vec<f64> = Vec::new();
+    let mut needed: Vec<f64> = Vec::new();
+    // (holds, ok, chattering ratio) of a period.
+    let mut run = |ts: f64| -> (bool, bool, Option<f64>) {
+        if !order.iter().any(|o| o.to_bits() == ts.to_bits()) {
+            order.push(ts);
+        }
+        match known.get(&ts.to_bits()) {
+            Some(t) => (t.holds, t.ok, t.chattering),
+            None => {
+                if !needed.iter().any(|o| o.to_bits() == ts.to_bits()) {
+                    needed.push(ts);
+                }
+                (false, false, None)
+            }
+        }
+    };
+    let trial = |ts: f64, holds: bool| Trial {
+        sample_time: ts,
+        holds,
+        run: (),
+    };
+    let held: Search<()> = largest_sample_time(lo, hi, ratio, |ts| trial(ts, run(ts).0));
+    // Actuation `ok` implies holding: search below the first answer only, down by decades to
+    // the first period that is ok, then bisection. Where the runs chatter more as the period
+    // shrinks (measurement noise: each sample adds |du/dx| sigma of variation, so the variation
+    // per second grows like 1/Ts), no smaller period can be ok and the descent stops there.
+    let mut worsening: Option<(f64, f64)> = None;
+    let actuated: Option<Search<()>> = held.largest.map(|top| {
+        let (_, first_ok, first_chattering) = run(top);
+        if first_ok {
+            return Search {
+                largest: Some(top),
+                smallest_failing: held.smallest_failing,
+                trials: Vec::new(),
+            };
+        }
+        let (mut fail, mut prev) = (top, first_chattering);
+        let mut good = None;
+        let mut decade = 0;
+        let mut ts = top;
+        while ts > lo {
+            decade += 1;
+            ts = top / 10f64.powi(decade);
+            if ts <= lo * (1.0 + 1e-9) {
+                ts = lo;
+            }
+            let (_, ok, chattering) = run(ts);
+            if ok {
+                good = Some(ts);
+                break;
+            }
+            if let (Some(a), Some(b)) = (prev, chattering)
+                && b >= a
+            {
+                worsening = Some((fail, ts));
+                fail = ts;
+                break;
+            }
+            prev = chattering;
+            fail = ts;
+        }
+        let Some(mut g) = good else {
+            return Search {
+                largest: None,
+                smallest_failing: Some(fail),
+                trials: Vec::new(),
+            };
+        };
+        while fail / g > ratio {
+            let mid = (g * fail).sqrt();
+            if run(mid).1 {
+                g = mid;
+            } else {
+                fail = mid;
+            }
+        }
+        Search {
+            largest: Some(g),
+            smallest_failing: Some(fail),
+            trials: Vec::new(),
+        }
+    });
+    Plan {
+        held,
+        actuated,
+        worsening,
+        order,
+        needed,
+    }
 }

@@ -229,3 +229,38 @@ fn largest_sample_time_of_the_papers_example_1_is_far_below_one_millisecond() {
     assert!(!first.completed());
     assert!(first.stop.as_ref().unwrap().t() < 1e-3, "{:?}", first.stop);
 }
+
+/// `implementable` on several cores runs ahead of the search (the periods it would need next if
+/// the pending runs failed) and drops what it no longer needs: the periods run, their order and
+/// both answers are those of one run at a time, on a design that holds (bisection, then the
+/// search for actuation ok) and on one that holds nowhere (every decade down to the bound).
+#[test]
+fn implementable_on_several_cores_answers_as_one_run_at_a_time() {
+    use ftafc::actuation::ActuationLimits;
+    use ftafc::scenario::implementable::search_on;
+    use std::sync::atomic::AtomicBool;
+    let mild = MILD.replacen("t_end = 20.0", "t_end = 4.0", 1);
+    let ex1 = EXAMPLE_1.replacen("t_end = 20.0", "t_end = 0.5", 1);
+    for (text, lo) in [(mild.as_str(), 1e-5), (ex1.as_str(), 1e-4)] {
+        let s = scenario::load(text, "t.toml").unwrap();
+        let limits = ActuationLimits::default();
+        let stop = AtomicBool::new(false);
+        let doc = |jobs: usize| {
+            let mut told = Vec::new();
+            let mut d = search_on(jobs, &s, "t.toml", lo, 0.1, &limits, &stop, &mut |ts, t| {
+                told.push((ts, t.what.clone()))
+            });
+            d.as_object_mut().unwrap().remove("wall_time_s");
+            (d, told)
+        };
+        let (one, told_one) = doc(1);
+        let runs = one["runs"].as_array().unwrap().len();
+        assert!(runs >= 4, "{one}");
+        assert_eq!(told_one.len(), runs);
+        for jobs in [2, 3] {
+            let (many, told) = doc(jobs);
+            assert_eq!(many, one, "{jobs} jobs");
+            assert_eq!(told, told_one, "{jobs} jobs");
+        }
+    }
+}
