@@ -174,9 +174,6 @@ impl<const N: usize> Real for Grad<N> {
             barrier::atanh_over_derivative(self.re, 1),
         )
     }
-    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
-        Self::from(basis.shift(k, x.re))
-    }
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
         let r = basis.factor_by_ratios(k, num_dual::Dual64::new(x.re, 1.0));
         x.chain(r.re, r.eps)

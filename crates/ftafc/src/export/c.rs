@@ -3,7 +3,7 @@
 use super::{CFiles, ExportError, Options, ReferenceMode, status, used_helpers};
 use crate::controller::Guard;
 use crate::controller::design::{Design, Direction};
-use crate::controller::engine::{Input, Op, Tape};
+use crate::controller::engine::{Input, Op, Tape, fuzzy_dj};
 use crate::model::expr::c::literal;
 use crate::model::reference::ReferenceModel;
 use crate::scenario::Scenario;
@@ -34,6 +34,7 @@ pub(crate) fn math_defines(single: bool) -> String {
     for name in [
         "exp", "log", "log1p", "log10", "sqrt", "pow", "sin", "cos", "tan", "asin", "acos", "atan",
         "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "fabs", "fmin", "fmax",
+        "round",
     ] {
         let _ = writeln!(s, "#define FT_{} {name}{f}", name.to_ascii_uppercase());
     }
@@ -194,7 +195,7 @@ int {p}_step({p}_state *s, {p}_real t, const {p}_real x[{up}_N], {p}_real *u);"
     c.push_str(&math_defines(single));
     c.push('\n');
     c.push_str(&helpers);
-    c.push_str(&shift_c(d, tape, single));
+    c.push_str(&fuzzy_c(d, tape, single));
     c.push_str(&body);
     Ok(CFiles {
         header_name: format!("{p}.h"),
@@ -284,35 +285,99 @@ fn reference_c(r: &ReferenceModel, p: &str, up: &str, n: usize, single: bool) ->
     s
 }
 
-/// The shift of the fuzzy exponents of every dimension the tape uses.
-fn shift_c(d: &Design, tape: &Tape, single: bool) -> String {
-    let mut dims: Vec<u8> = tape
-        .code
-        .iter()
-        .filter(|i| i.op == Op::Shift)
-        .map(|i| i.k)
-        .collect();
-    dims.sort_unstable();
-    dims.dedup();
+/// How many terms of each `r_k` the tape's values take (its highest derivative, plus one).
+fn fuzzy_terms(tape: &Tape) -> [usize; crate::scalar::MAX_ORDER] {
+    let mut terms = [0usize; crate::scalar::MAX_ORDER];
+    for ins in tape.code.iter().filter(|i| i.op == Op::Fuzzy) {
+        let (k, j) = fuzzy_dj(ins.k);
+        terms[k] = terms[k].max(j + 1);
+    }
+    terms
+}
+
+/// `ft_fuzzy<k>(x, out)`: the fuzzy factor `r_k` of every dimension the tape uses and its
+/// derivatives, as many as the tape's instructions take, in the operations and order of
+/// `FuzzyBasis::factor_series` (so the same values, bit for bit, in double precision).
+fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
+    let l = |v: f64| literal(v, single);
+    let terms = fuzzy_terms(tape);
     let basis = d.fuzzy();
     let mut s = String::new();
-    for k in dims {
-        let k = k as usize;
+    for (k, &t) in terms.iter().enumerate().filter(|(_, t)| **t > 0) {
         let c = basis.centers(k);
+        let p = c.len();
         let w2 = basis.width(k) * basis.width(k);
-        let list: Vec<String> = c.iter().map(|&v| literal(v, single)).collect();
+        let list: Vec<String> = c.iter().map(|&v| l(v)).collect();
         let _ = writeln!(
             s,
-            "/* The largest exponent -(x - c_m)^2 / sigma^2 of fuzzy dimension {}. */\n\
-             static FT_REAL ft_shift{k}(FT_REAL x)\n{{\n    \
-             static const FT_REAL c[{}] = {{{}}};\n    FT_REAL m = -(FT_REAL)HUGE_VAL;\n    int i;\n    \
-             for (i = 0; i < {}; ++i) {{\n        const FT_REAL dx = x - c[i];\n        \
-             m = FT_FMAX(m, -dx * dx / {});\n    }}\n    return m;\n}}\n",
-            k + 1,
-            c.len(),
-            list.join(", "),
-            c.len(),
-            literal(w2, single)
+            "/* r_{dim}(x) = sum g^2 / (sum g)^2 of fuzzy dimension {dim} and its derivatives\n   \
+             out[i] = r^(i)(x), i < {t}: truncated Taylor series of S1 = sum g, S2 = sum g^2. */\n\
+             static void ft_fuzzy{k}(FT_REAL x, FT_REAL out[{t}])\n{{\n    \
+             static const FT_REAL c[{p}] = {{{list}}};\n    \
+             FT_REAL s1[{t}], s2[{t}], q[{t}], r[{t}], factorial = 1;\n    int i, l;\n    \
+             for (i = 0; i < {t}; ++i) {{\n        s1[i] = 0;\n        s2[i] = 0;\n        q[i] = 0;\n    }}",
+            dim = k + 1,
+            list = list.join(", "),
+        );
+        match basis.grid(k) {
+            Some((h, step)) => {
+                let _ = writeln!(
+                    s,
+                    "    {{\n        /* Uniform grid: g = 1 at the nearest centre, ratios to its neighbours. */\n        \
+                     const FT_REAL nearest = FT_ROUND((x - c[0]) / {h});\n        \
+                     const int m0 = nearest >= {last} ? {pm1} : (nearest > 0 ? (int)nearest : 0);\n        \
+                     const FT_REAL d = x - c[m0];\n        int side;\n        s1[0] = 1;\n        s2[0] = 1;\n        \
+                     for (side = 0; side < 2; ++side) {{\n            \
+                     const FT_REAL dir = side == 0 ? 1 : -1;\n            \
+                     const int count = side == 0 ? {pm1} - m0 : m0;\n            \
+                     FT_REAL ratio, slope, g = 1;\n            int m;\n            \
+                     if (count == 0) {{\n                continue;\n            }}\n            \
+                     ratio = FT_EXP((d * (2 * dir * {h}) - {h} * {h}) / {w2});\n            \
+                     slope = 2 * dir * {h} / {w2};\n            \
+                     for (m = 1; m <= count; ++m) {{\n                \
+                     FT_REAL a1, a2, t1, t2;\n                g *= ratio;\n                \
+                     s1[0] += g;\n                s2[0] += g * g;\n                \
+                     a1 = (FT_REAL)m * slope;\n                a2 = 2 * a1;\n                \
+                     t1 = g;\n                t2 = g * g;\n                \
+                     for (i = 1; i < {t}; ++i) {{\n                    \
+                     t1 = t1 * a1 / (FT_REAL)i;\n                    t2 = t2 * a2 / (FT_REAL)i;\n                    \
+                     s1[i] += t1;\n                    s2[i] += t2;\n                }}\n                \
+                     ratio *= {step};\n            }}\n        }}\n    }}",
+                    h = l(h),
+                    last = l((p - 1) as f64),
+                    pm1 = p - 1,
+                    w2 = l(w2),
+                    step = l(step),
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "    {{\n        /* One exponential per centre, shifted by the largest exponent. */\n        \
+                     FT_REAL shift = -(FT_REAL)HUGE_VAL, e1[{t}], e2[{t}];\n        int m;\n        \
+                     for (m = 0; m < {p}; ++m) {{\n            const FT_REAL dx = x - c[m];\n            \
+                     shift = FT_FMAX(shift, -dx * dx / {w2});\n        }}\n        \
+                     for (m = 0; m < {p}; ++m) {{\n            const FT_REAL d = x - c[m];\n            \
+                     const FT_REAL g = FT_EXP(-(d * d) / {w2} - shift);\n            \
+                     const FT_REAL b1 = -2 * d / {w2}, b2 = -1 / {w2};\n            \
+                     s1[0] += g;\n            s2[0] += g * g;\n            e1[0] = 1;\n            e2[0] = 1;\n            \
+                     for (i = 1; i < {t}; ++i) {{\n                \
+                     const FT_REAL before = i >= 2 ? e1[i - 2] : 0, before2 = i >= 2 ? e2[i - 2] : 0;\n                \
+                     e1[i] = (b1 * e1[i - 1] + 2 * b2 * before) / (FT_REAL)i;\n                \
+                     e2[i] = (2 * b1 * e2[i - 1] + 4 * b2 * before2) / (FT_REAL)i;\n                \
+                     s1[i] += g * e1[i];\n                s2[i] += g * g * e2[i];\n            }}\n        }}\n    }}",
+                    w2 = l(w2),
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            "    /* r = S2 / S1^2 by series division (S1 >= 1). */\n    \
+             for (i = 0; i < {t}; ++i) {{\n        FT_REAL num = s2[i];\n        \
+             for (l = 0; l <= i; ++l) {{\n            q[i] += s1[l] * s1[i - l];\n        }}\n        \
+             for (l = 1; l <= i; ++l) {{\n            num -= q[l] * r[i - l];\n        }}\n        \
+             r[i] = num / q[0];\n        if (i > 0) {{\n            factorial *= (FT_REAL)i;\n        }}\n        \
+             out[i] = r[i] * factorial;\n    }}\n}}\n"
         );
     }
     s
@@ -356,6 +421,8 @@ fn evaluate_c(d: &Design, tape: &Tape, p: &str, up: &str, single: bool) -> Strin
         }
     }
     let mut code = String::new();
+    let mut fuzzy_done: Vec<String> = Vec::new();
+    let fuzzy_len = fuzzy_terms(tape);
     for (k, ins) in tape.code.iter().enumerate() {
         let me = first + k;
         if !live[me] {
@@ -372,7 +439,20 @@ fn evaluate_c(d: &Design, tape: &Tape, p: &str, up: &str, single: bool) -> Strin
             Op::Tan => format!("FT_TAN({a})"),
             Op::AtanhOver if ins.k == 0 => format!("ft_atanh_over0({a})"),
             Op::AtanhOver => format!("ft_atanh_over({a}, {})", ins.k),
-            Op::Shift => format!("ft_shift{}({a})", ins.k),
+            Op::Fuzzy => {
+                // One call per dimension and operand serves every derivative.
+                let (dim, j) = fuzzy_dj(ins.k);
+                let terms = format!("r{dim}_{}", ins.a);
+                if !fuzzy_done.contains(&terms) {
+                    let _ = writeln!(
+                        code,
+                        "        FT_REAL {terms}[{}];\n        ft_fuzzy{dim}({a}, {terms});",
+                        fuzzy_len[dim]
+                    );
+                    fuzzy_done.push(terms.clone());
+                }
+                format!("{terms}[{j}]")
+            }
             Op::X => {
                 name[me] = format!("x[{}]", ins.k - 1);
                 continue;

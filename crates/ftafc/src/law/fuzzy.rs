@@ -8,6 +8,9 @@
 use crate::law::Real;
 use crate::scalar::Scalar;
 
+/// Most terms [`FuzzyBasis::factor_series`] computes: `r_k` and its first 11 derivatives.
+pub const MAX_SERIES: usize = 12;
+
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FuzzyBasis {
@@ -90,6 +93,12 @@ impl FuzzyBasis {
         self.widths[k]
     }
 
+    /// The spacing `h` of dimension `k`'s centres and `exp(-2 h^2 / w^2)` if they lie on a
+    /// uniform grid ([`FuzzyBasis::factor_by_ratios`]), else `None`.
+    pub fn grid(&self, k: usize) -> Option<(f64, f64)> {
+        self.spacing[k]
+    }
+
     /// Number of state dimensions described.
     pub fn dims(&self) -> usize {
         self.centers.len()
@@ -105,9 +114,9 @@ impl FuzzyBasis {
     /// [`FuzzyBasis::factor`] from one exponential per centre. The exponents are shifted by the
     /// largest one ([`FuzzyBasis::shift`], a constant, so derivatives stay exact), which keeps
     /// the ratio finite however far `x_k` lies from the centres.
-    pub fn factor_direct<D: Real>(&self, k: usize, x: D) -> D {
+    pub fn factor_direct<D: Scalar>(&self, k: usize, x: D) -> D {
         let w2 = self.widths[k] * self.widths[k];
-        let shift = D::fuzzy_shift(self, k, x);
+        let shift = D::from(self.shift(k, x.re()));
         let mut s1 = D::from(0.0);
         let mut s2 = D::from(0.0);
         for &cm in &self.centers[k] {
@@ -159,6 +168,161 @@ impl FuzzyBasis {
             }
         }
         s2 / (s1 * s1)
+    }
+
+    /// `r_k^(i)(x)` for `i = 0..out.len()` (at most [`MAX_SERIES`] entries) in `f64`, all at
+    /// once: the value and derivatives of [`FuzzyBasis::factor`], one instruction of the
+    /// controller's tape. The same `g_km` as [`FuzzyBasis::factor_by_ratios`] on a uniform grid
+    /// (else [`FuzzyBasis::factor_direct`]), so `out[0]` is that function's value bit for bit;
+    /// each `g_km` is then the exponential of a polynomial in `x` of degree 1 (on a grid:
+    /// `g_m(x + t) = g_m e^(m s t)`, `s = 2 h / w^2` upwards, `-s` downwards) or 2 (off a grid),
+    /// whose Taylor coefficients follow by the recurrence of `exp`; `S1 = sum g`,
+    /// `S2 = sum g^2` and `r = S2 / S1^2` are then truncated Taylor series (coefficients
+    /// `f^(i) / i!`), the last by series division (`S1 >= 1`: the largest `g` is 1).
+    ///
+    /// Written as plain loops over `f64` in a fixed order, so that the C of `ftafc export`
+    /// (`crate::export`) can repeat it operation for operation.
+    pub fn factor_series(&self, k: usize, x: f64, out: &mut [f64]) {
+        let len = out.len();
+        assert!(
+            len <= MAX_SERIES,
+            "{len} terms of r_k: at most {MAX_SERIES}"
+        );
+        let c = &self.centers[k];
+        let p = c.len();
+        let w2 = self.widths[k] * self.widths[k];
+        let mut s1 = [0.0; MAX_SERIES];
+        let mut s2 = [0.0; MAX_SERIES];
+        match self.spacing[k] {
+            Some((h, step)) => {
+                let nearest = ((x - c[0]) / h).round();
+                let m0 = if nearest >= (p - 1) as f64 {
+                    p - 1
+                } else if nearest > 0.0 {
+                    nearest as usize
+                } else {
+                    0
+                };
+                let d = x - c[m0];
+                s1[0] = 1.0;
+                s2[0] = 1.0;
+                for (dir, count) in [(1.0, p - 1 - m0), (-1.0, m0)] {
+                    if count == 0 {
+                        continue;
+                    }
+                    let mut ratio = ((d * (2.0 * dir * h) - h * h) / w2).exp();
+                    let slope = 2.0 * dir * h / w2;
+                    let mut g = 1.0;
+                    for m in 1..=count {
+                        g *= ratio;
+                        s1[0] += g;
+                        s2[0] += g * g;
+                        let a1 = m as f64 * slope;
+                        let a2 = 2.0 * a1;
+                        let (mut t1, mut t2) = (g, g * g);
+                        for i in 1..len {
+                            t1 = t1 * a1 / i as f64;
+                            t2 = t2 * a2 / i as f64;
+                            s1[i] += t1;
+                            s2[i] += t2;
+                        }
+                        ratio *= step;
+                    }
+                }
+            }
+            None => {
+                let shift = self.shift(k, x);
+                for &cm in c {
+                    let d = x - cm;
+                    let g = (-(d * d) / w2 - shift).exp();
+                    s1[0] += g;
+                    s2[0] += g * g;
+                    // g(x + t) = g E(t), E = exp(b1 t + b2 t^2): E_i = (b1 E_(i-1) + 2 b2 E_(i-2)) / i;
+                    // g^2 the same with 2 b1, 2 b2.
+                    let (b1, b2) = (-2.0 * d / w2, -1.0 / w2);
+                    let mut e1 = [0.0; MAX_SERIES];
+                    let mut e2 = [0.0; MAX_SERIES];
+                    e1[0] = 1.0;
+                    e2[0] = 1.0;
+                    for i in 1..len {
+                        let before = if i >= 2 { e1[i - 2] } else { 0.0 };
+                        let before2 = if i >= 2 { e2[i - 2] } else { 0.0 };
+                        e1[i] = (b1 * e1[i - 1] + 2.0 * b2 * before) / i as f64;
+                        e2[i] = (2.0 * b1 * e2[i - 1] + 4.0 * b2 * before2) / i as f64;
+                        s1[i] += g * e1[i];
+                        s2[i] += g * g * e2[i];
+                    }
+                }
+            }
+        }
+        // r = S2 / q, q = S1^2: r_i = (S2_i - sum_(l=1..i) q_l r_(i-l)) / q_0.
+        let mut q = [0.0; MAX_SERIES];
+        let mut r = [0.0; MAX_SERIES];
+        let mut factorial = 1.0;
+        for i in 0..len {
+            for l in 0..=i {
+                q[i] += s1[l] * s1[i - l];
+            }
+            let mut num = s2[i];
+            for l in 1..=i {
+                num -= q[l] * r[i - l];
+            }
+            r[i] = num / q[0];
+            if i > 0 {
+                factorial *= i as f64;
+            }
+            out[i] = r[i] * factorial;
+        }
+    }
+
+    /// A bound of the rounding error of each `out[i]` of [`FuzzyBasis::factor_series`] at `x`
+    /// (taken as exact): the same series with every term's absolute value, times `N eps` with
+    /// `N = 3 p + 4 i + 16` a generous count of the roundings on any path to the term (`p`
+    /// centres: each `g` takes at most `2 p + 3`, the series `2 i`, the division `2 i + 2`).
+    #[cfg(test)]
+    pub(crate) fn factor_series_rounding(&self, k: usize, x: f64, out: &mut [f64]) {
+        let len = out.len();
+        let p = self.centers[k].len();
+        let mut s1 = [0.0; MAX_SERIES];
+        let mut s2 = [0.0; MAX_SERIES];
+        let w2 = self.widths[k] * self.widths[k];
+        for &cm in &self.centers[k] {
+            let d = x - cm;
+            let g = (-(d * d) / w2 - self.shift(k, x)).exp();
+            // |g (x + t)| <= g e^(|b1| t + |b2| t^2) term by term.
+            let (b1, b2) = ((2.0 * d / w2).abs(), 1.0 / w2);
+            let mut e1 = [0.0; MAX_SERIES];
+            let mut e2 = [0.0; MAX_SERIES];
+            e1[0] = 1.0;
+            e2[0] = 1.0;
+            s1[0] += g;
+            s2[0] += g * g;
+            for i in 1..len {
+                let before = if i >= 2 { e1[i - 2] } else { 0.0 };
+                let before2 = if i >= 2 { e2[i - 2] } else { 0.0 };
+                e1[i] = (b1 * e1[i - 1] + 2.0 * b2 * before) / i as f64;
+                e2[i] = (2.0 * b1 * e2[i - 1] + 4.0 * b2 * before2) / i as f64;
+                s1[i] += g * e1[i];
+                s2[i] += g * g * e2[i];
+            }
+        }
+        let mut q = [0.0; MAX_SERIES];
+        let mut r = [0.0; MAX_SERIES];
+        let mut factorial = 1.0;
+        for i in 0..len {
+            for l in 0..=i {
+                q[i] += s1[l] * s1[i - l];
+            }
+            let mut num = s2[i];
+            for l in 1..=i {
+                num += q[l] * r[i - l];
+            }
+            r[i] = num / q[0];
+            if i > 0 {
+                factorial *= i as f64;
+            }
+            out[i] = (3 * p + 4 * i + 16) as f64 * f64::EPSILON * r[i] * factorial;
+        }
     }
 
     /// The largest exponent `max_m -(x - c_km)^2 / sigma_k^2` of dimension `k` at `x`: the
@@ -273,6 +437,61 @@ mod tests {
         }
         let nan: f64 = basis.factor_by_ratios(0, f64::NAN);
         assert!(nan.is_nan());
+    }
+
+    /// The fused factor's value is the number path's, bit for bit; its derivatives are those of
+    /// dual numbers through the same function (orders 1 to 3) and, above, central differences
+    /// of the order below (Richardson-extrapolated); on a grid and off one, near the centres
+    /// and far outside them.
+    #[test]
+    fn factor_series_is_the_factor_and_its_derivatives() {
+        use num_dual::Dual3_64;
+        let grid = FuzzyBasis::uniform(&[3.2, 1.5], 5);
+        let off = FuzzyBasis::explicit(vec![vec![-1.0, 0.5, 2.0, 2.2]], vec![0.7]);
+        let single = FuzzyBasis::uniform(&[2.0], 1);
+        for (basis, k) in [(&grid, 0), (&grid, 1), (&off, 0), (&single, 0)] {
+            for i in -40..=40 {
+                let x = f64::from(i) * 0.0917 * basis.width(k).max(0.5);
+                let mut out = [0.0; 7];
+                basis.factor_series(k, x, &mut out);
+                let number: f64 = basis.factor(k, x);
+                assert_eq!(out[0].to_bits(), number.to_bits(), "x = {x}");
+                let d = basis.factor(k, Dual3_64::new(x, 1.0, 0.0, 0.0));
+                for (j, want) in [d.v1, d.v2, d.v3].into_iter().enumerate() {
+                    let got = out[j + 1];
+                    assert!(
+                        (got - want).abs() <= 1e-10 * (1.0 + want.abs()),
+                        "k = {k}, x = {x}, order {}: {got} vs {want}",
+                        j + 1
+                    );
+                }
+                for j in 4..7 {
+                    let at = |x: f64| {
+                        let mut o = [0.0; 7];
+                        basis.factor_series(k, x, &mut o);
+                        o[j - 1]
+                    };
+                    let h = 1e-3 * basis.width(k);
+                    let c = |h: f64| (at(x + h) - at(x - h)) / (2.0 * h);
+                    let fd = (4.0 * c(h / 2.0) - c(h)) / 3.0;
+                    let scale =
+                        (1..=j).map(|i| i as f64).product::<f64>() / basis.width(k).powi(j as i32);
+                    assert!(
+                        (out[j] - fd).abs() <= 1e-5 * (scale + fd.abs()),
+                        "k = {k}, x = {x}, order {j}: {} vs {fd}",
+                        out[j]
+                    );
+                }
+            }
+        }
+        // Fewer terms give the same leading terms, bit for bit (the C asks for fewer).
+        let (mut a, mut b) = ([0.0; 3], [0.0; 7]);
+        grid.factor_series(1, 0.37, &mut a);
+        grid.factor_series(1, 0.37, &mut b);
+        assert_eq!(a.map(f64::to_bits), [b[0], b[1], b[2]].map(f64::to_bits));
+        let mut nan = [0.0; 3];
+        grid.factor_series(0, f64::NAN, &mut nan);
+        assert!(nan.iter().all(|v| v.is_nan()));
     }
 
     #[test]

@@ -6,11 +6,10 @@ use crate::scalar::Scalar;
 
 /// What the backstepping steps of docs/method.md §4 are written over: every [`Scalar`], and the
 /// recording symbol of the evaluation engine (`crate::controller::engine`), which runs the same steps once per design to
-/// record them as an expression graph. It has the arithmetic the steps use plus three hooks
-/// where a value decides something: the removable singularity of `atanh(w)/w`, the shift of the
-/// fuzzy exponents and the fuzzy factor (a number by the nearest centre, the symbol by one
-/// exponential per centre). The fourth, the admissibility checks, belongs to the controller
-/// ([`crate::controller::Guarded`]).
+/// record them as an expression graph. It has the arithmetic the steps use plus two hooks
+/// where a value decides something: the removable singularity of `atanh(w)/w` and the fuzzy
+/// factor (a number by the nearest centre, the symbol as one operation of its own). The
+/// third, the admissibility checks, belongs to the controller ([`crate::controller::Guarded`]).
 pub trait Real:
     Copy
     + std::ops::Add<Output = Self>
@@ -32,12 +31,10 @@ pub trait Real:
     fn tan(self) -> Self;
     /// `A(w) = atanh(w)/w` with `A(0) = 1` ([`barrier::atanh_over`]).
     fn atanh_over(self) -> Self;
-    /// The constant shift of the exponents of fuzzy dimension `k` at `x`
-    /// ([`FuzzyBasis::shift`]): a value, not differentiated.
-    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
     /// The factor `r_k(x)` of `S^T S` ([`FuzzyBasis::factor`]): a number takes the two
     /// exponentials of [`FuzzyBasis::factor_by_ratios`] (whose nearest centre is a value's
-    /// choice), the symbol records one per centre.
+    /// choice), the symbol records `r_k` as one operation whose derivatives are operations too
+    /// ([`FuzzyBasis::factor_series`]).
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self;
 }
 
@@ -50,9 +47,6 @@ impl<T: Scalar> Real for T {
     }
     fn atanh_over(self) -> Self {
         barrier::atanh_over(self)
-    }
-    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
-        T::from(basis.shift(k, x.re()))
     }
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
         basis.factor_by_ratios(k, x)

@@ -16,8 +16,9 @@ pub(crate) enum Op {
     Tan,
     /// `A^(k)(a)`.
     AtanhOver,
-    /// The fuzzy shift of dimension `k` at `a`.
-    Shift,
+    /// `r_d^(j)(a)`, the fuzzy factor of dimension `d` or a derivative, `k = d + 16 j`
+    /// ([`fuzzy_k`]).
+    Fuzzy,
     /// `x_k` from `alpha_{k-1}` (slot `a`) and the leaves.
     X,
     /// The rounding error of `alpha_{k-1} + z_k` (slot `a` holds `alpha_{k-1}`).
@@ -65,6 +66,9 @@ pub struct Tape {
     pub(crate) guards: Vec<(Guard, u32, u32)>,
     pub(crate) out: Outputs,
     pub(crate) fuzzy: FuzzyBasis,
+    /// How many terms of each `r_d` the tape's [`Op::Fuzzy`] instructions need: the highest
+    /// derivative, and one more for a tangent.
+    pub(crate) fuzzy_terms: [usize; MAXN],
     /// Nodes recorded (before dead-code removal).
     pub(crate) recorded: usize,
 }
@@ -93,6 +97,20 @@ impl std::fmt::Debug for EngineCell {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("EngineCell")
     }
+}
+
+/// The parameter of an [`Op::Fuzzy`] instruction for dimension `d` and derivative `j`.
+pub(crate) fn fuzzy_k(d: u8, j: u8) -> u8 {
+    assert!(
+        d < 16 && usize::from(j) + 1 < crate::law::fuzzy::MAX_SERIES,
+        "fuzzy factor of dimension {d}, derivative {j}"
+    );
+    d + 16 * j
+}
+
+/// The dimension and derivative of an [`Op::Fuzzy`] instruction's parameter.
+pub(crate) fn fuzzy_dj(k: u8) -> (usize, usize) {
+    (usize::from(k % 16), usize::from(k / 16))
 }
 
 pub(super) static TAPE_ID: AtomicU64 = AtomicU64::new(1);
@@ -228,9 +246,9 @@ impl Tape {
                         Un::Exp => (Op::Exp, 0),
                         Un::Tan => (Op::Tan, 0),
                         Un::AtanhOver(k) => (Op::AtanhOver, k),
-                        Un::Shift(k) => (Op::Shift, k),
+                        Un::Fuzzy(d, j) => (Op::Fuzzy, fuzzy_k(d, j)),
                     };
-                    (ins(op, k, sl(a), sl(a)), op != Op::Shift && act(a))
+                    (ins(op, k, sl(a), sl(a)), act(a))
                 }
                 Node::Bin(op, a, b) => {
                     let op = match op {
@@ -261,7 +279,13 @@ impl Tape {
             }
             a
         };
+        let mut fuzzy_terms = [1; MAXN];
+        for ins in code.iter().filter(|i| i.op == Op::Fuzzy) {
+            let (d, j) = fuzzy_dj(ins.k);
+            fuzzy_terms[d] = fuzzy_terms[d].max(j + 2);
+        }
         Tape {
+            fuzzy_terms,
             id: TAPE_ID.fetch_add(1, Ordering::Relaxed),
             n,
             slots: next as usize,

@@ -13,8 +13,9 @@ pub(crate) enum Un {
     Tan,
     /// `k`-th derivative of `A(w) = atanh(w)/w`.
     AtanhOver(u8),
-    /// Shift of the exponents of fuzzy dimension `k` (zero derivative).
-    Shift(u8),
+    /// `r_k^(j)`, the `j`-th derivative of the fuzzy factor of dimension `k` (0-based):
+    /// `Fuzzy(k, j)` ([`FuzzyBasis::factor_series`]).
+    Fuzzy(u8, u8),
 }
 
 /// Binary operations of the graph.
@@ -112,8 +113,8 @@ impl Recorder {
             return vec![zero; wrt.len()];
         };
         let len = yid as usize + 1;
-        // Which nodes depend on a leaf in `wrt` (leaves are X, Input; Dz and Shift are not
-        // differentiated through).
+        // Which nodes depend on a leaf in `wrt` (leaves are X, Input; Dz is not differentiated
+        // through).
         let mut dep = vec![false; len];
         for w in wrt {
             if let Sym::N(id, _) = *w
@@ -127,7 +128,6 @@ impl Recorder {
                 continue;
             }
             dep[id] = match self.node(id as u32) {
-                Node::Un(Un::Shift(_), _) => false,
                 Node::Un(_, a) => dep[a as usize],
                 Node::Bin(_, a, b) => dep[a as usize] || dep[b as usize],
                 _ => false,
@@ -180,7 +180,10 @@ impl Recorder {
                         let d = Sym::N(self.push(Node::Un(Un::AtanhOver(k + 1), p)), self);
                         acc(&mut adj, p, a * d)
                     }
-                    Un::Shift(_) => {}
+                    Un::Fuzzy(k, j) => {
+                        let d = Sym::N(self.push(Node::Un(Un::Fuzzy(k, j + 1), p)), self);
+                        acc(&mut adj, p, a * d)
+                    }
                 },
                 _ => {}
             }
@@ -305,14 +308,12 @@ impl Real for Sym<'_> {
     fn atanh_over(self) -> Self {
         self.un(Un::AtanhOver(0), crate::law::barrier::atanh_over::<f64>)
     }
-    fn fuzzy_shift(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
-        match x {
-            Sym::C(v) => Sym::C(basis.shift(k, v)),
-            Sym::N(..) => x.un(Un::Shift(k as u8), |_| unreachable!()),
-        }
-    }
     fn fuzzy_factor(basis: &FuzzyBasis, k: usize, x: Self) -> Self {
-        basis.factor_direct(k, x)
+        x.un(Un::Fuzzy(k as u8, 0), |v| {
+            let mut r = [0.0];
+            basis.factor_series(k, v, &mut r);
+            r[0]
+        })
     }
 }
 

@@ -29,7 +29,7 @@ use crate::controller::design::Design;
 use crate::controller::{Fault, Guard, Lower, MAXV, Signals, StepOut, level1, step};
 use crate::controller::{idx_mu, idx_th, idx_x, idx_yd};
 use crate::law::Real;
-use crate::law::fuzzy::FuzzyBasis;
+use crate::law::fuzzy::{FuzzyBasis, MAX_SERIES};
 use crate::scalar::MAX_ORDER;
 use crate::scalar::Scalar;
 use num_dual::{Dual64, DualSVec};

@@ -62,6 +62,36 @@ impl<const K: usize> Tangent for DualSVec<f64, K> {
     }
 }
 
+/// The terms of each fuzzy factor `r_d` last computed in a pass: at which operand (its bits)
+/// and `r_d^(0..)` there. Every [`Op::Fuzzy`] of a dimension has the same operand (the state
+/// `x_d`), so one call of [`FuzzyBasis::factor_series`] per dimension serves the value and every
+/// derivative, with the one more a tangent needs.
+pub(super) struct FuzzyMemo {
+    at: [Option<u64>; MAXN],
+    terms: [[f64; MAX_SERIES]; MAXN],
+}
+
+impl FuzzyMemo {
+    pub(super) fn new() -> Self {
+        FuzzyMemo {
+            at: [None; MAXN],
+            terms: [[0.0; MAX_SERIES]; MAXN],
+        }
+    }
+
+    /// `r_d^(j)(a)` for the instruction parameter `k` ([`fuzzy_dj`]).
+    #[inline]
+    pub(super) fn term(&mut self, tape: &Tape, k: u8, extra: usize, a: f64) -> f64 {
+        let (d, j) = fuzzy_dj(k);
+        if self.at[d] != Some(a.to_bits()) {
+            tape.fuzzy
+                .factor_series(d, a, &mut self.terms[d][..tape.fuzzy_terms[d]]);
+            self.at[d] = Some(a.to_bits());
+        }
+        self.terms[d][j + extra]
+    }
+}
+
 thread_local! {
     /// Scratch of the last tape evaluated on this thread: its id, the values and the tangents.
     static SCRATCH: RefCell<(u64, Vec<f64>, Vec<f64>)> = const { RefCell::new((0, Vec::new(), Vec::new())) };
@@ -164,6 +194,8 @@ impl Tape {
         outs.iter()
             .map(|&out| {
                 let mut adj = vec![0.0; self.slots];
+                let mut memo = FuzzyMemo::new();
+                let mut own = 0.0;
                 adj[out as usize] = 1.0;
                 for (k, ins) in self.code.iter().enumerate().rev() {
                     let me = first + k;
@@ -195,10 +227,18 @@ impl Tape {
                             }
                         }
                         Op::Dz => {}
+                        Op::Fuzzy => {
+                            adj[p] += a * memo.term(self, ins.k, 1, v[p]);
+                            // Its own rounding, beyond that of its result.
+                            let (d, j) = fuzzy_dj(ins.k);
+                            let mut r = [0.0; MAX_SERIES];
+                            self.fuzzy.factor_series_rounding(d, v[p], &mut r[..=j]);
+                            own += r[j] * a.abs();
+                        }
                         op => adj[p] += a * unary_derivative(op, ins.k, v[p], v[me]),
                     }
                 }
-                f64::EPSILON * v.iter().zip(&adj).map(|(v, a)| (v * a).abs()).sum::<f64>()
+                own + f64::EPSILON * v.iter().zip(&adj).map(|(v, a)| (v * a).abs()).sum::<f64>()
             })
             .collect()
     }
@@ -262,11 +302,12 @@ impl Tape {
         let first = self.first as usize;
         assert_eq!(v.len(), first + self.code.len());
         let mut seed = [0.0; K];
+        let mut memo = FuzzyMemo::new();
         for (k, ins) in self.code.iter().enumerate() {
             let me = first + k;
             let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
             if K == 0 || !self.active[me] {
-                v[me] = self.value(ins, a, b, leaves);
+                v[me] = self.value(ins, a, b, leaves, &mut memo);
                 continue;
             }
             // Value and tangent in one dispatch.
@@ -313,8 +354,15 @@ impl Tape {
                         a + z[ins.k as usize - 1].re()
                     }
                 },
+                Op::Fuzzy => {
+                    let f = memo.term(self, ins.k, 1, a);
+                    for c in 0..K {
+                        dst[c] = f * da[c];
+                    }
+                    memo.term(self, ins.k, 0, a)
+                }
                 op => {
-                    let val = self.value(ins, a, b, leaves);
+                    let val = self.value(ins, a, b, leaves, &mut memo);
                     let f = unary_derivative(op, ins.k, a, val);
                     for c in 0..K {
                         dst[c] = f * da[c];
@@ -333,6 +381,7 @@ impl Tape {
         a: f64,
         b: f64,
         leaves: Leaves<'_, T>,
+        memo: &mut FuzzyMemo,
     ) -> f64 {
         match ins.op {
             Op::Add => a + b,
@@ -343,7 +392,7 @@ impl Tape {
             Op::Exp => a.exp(),
             Op::Tan => a.tan(),
             Op::AtanhOver => crate::law::barrier::atanh_over_derivative(a, ins.k as usize),
-            Op::Shift => self.fuzzy.shift(ins.k as usize, a),
+            Op::Fuzzy => memo.term(self, ins.k, 0, a),
             Op::X => match leaves {
                 Leaves::State(x) => x[ins.k as usize - 1].re(),
                 Leaves::Error(_, z) => a + z[ins.k as usize - 1].re(),
