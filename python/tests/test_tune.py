@@ -80,7 +80,8 @@ def test_tune_refuses_bad_input(tune_file, tmp_path):
 
 
 def test_a_sampled_run_reports_its_actuation():
-    scn = ftafc.load(EXAMPLES / "board-1khz.toml").with_values({"simulation.t_end": 3.0})
+    # Its first 2 s, which it completes (the whole example stops at about 2.5 s).
+    scn = ftafc.load(EXAMPLES / "board-1khz.toml").with_values({"simulation.t_end": 2.0})
     s = scn.simulate().summary
     assert s["actuation"] == "relay"
     assert s["saturated_fraction"] > 0.5

@@ -2445,9 +2445,12 @@ fn bad_tune_files_are_located_errors_and_write_nothing() {
 #[test]
 fn run_calls_a_saturated_relay_a_relay() {
     let dir = tmp("relay");
+    // Its first 2 s, which it completes (the whole example stops at about 2.5 s, where the
+    // noisy measurement puts alpha1 outside k_c2; when exactly depends on the last bits of a
+    // command of up to 1e10 clipped to 20).
     let text = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
         .unwrap()
-        .replace("t_end = 20.0", "t_end = 3.0");
+        .replace("t_end = 20.0", "t_end = 2.0");
     let file = dir.join("relay.toml");
     std::fs::write(&file, text).unwrap();
     let o = run_cli(&file, dir.join("out"));
@@ -3755,7 +3758,7 @@ fn off_scale_annotations_do_not_overlap() {
     let dir = tmp("annotations");
     let relay = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
         .unwrap()
-        .replace("t_end = 20.0", "t_end = 3.0");
+        .replace("t_end = 20.0", "t_end = 2.0");
     std::fs::write(dir.join("relay.toml"), relay).unwrap();
     let mut seen = 0;
     for (name, file) in [

@@ -153,6 +153,12 @@ fn record(c: &mut Criterion) {
     let mut g = c.benchmark_group("engine_record");
     for n in 2..=5 {
         let (d, ..) = point(n);
+        let tape = ftafc::engine::Tape::record(&d).unwrap();
+        eprintln!(
+            "engine_record/n={n}: {} tape instructions ({} nodes recorded)",
+            tape.instructions(),
+            tape.recorded()
+        );
         g.bench_function(format!("n={n}"), |b| {
             b.iter(|| {
                 black_box(
