@@ -2,7 +2,9 @@
 //! grid (`controller_evaluate/n=..` as the design runs it, `controller_evaluate_nested/n=..` by
 //! the nested-dual reference path), one exact closed-loop Jacobian in error coordinates
 //! (`closed_loop_jacobian/n=..`, both paths), the cost of recording the evaluation engine's
-//! tape for a design (`engine_record/n=..`), and the closed loop of the bundled scenarios.
+//! tape for a design (`engine_record/n=..`), one fuzzy factor with its derivatives as the
+//! tape's op computes it (`fuzzy_factor/terms=..`, five centres), and the closed loop of the
+//! bundled scenarios.
 //!
 //! `cargo bench -p ftafc --bench controller`
 
@@ -172,6 +174,23 @@ fn record(c: &mut Criterion) {
     g.finish();
 }
 
+/// One fuzzy factor `r_k` and its first `terms - 1` derivatives at once (the tape's fused op,
+/// `FuzzyBasis::factor_series`), on the default grid of five centres, between two centres.
+fn fuzzy_factor(c: &mut Criterion) {
+    let basis = ftafc::fuzzy::FuzzyBasis::uniform(&[3.2], 5);
+    let mut g = c.benchmark_group("fuzzy_factor");
+    for terms in [1, 3, 6] {
+        g.bench_function(format!("terms={terms}"), |b| {
+            let mut out = [0.0; 6];
+            b.iter(|| {
+                basis.factor_series(0, black_box(0.37), &mut out[..terms]);
+                black_box(out[terms - 1])
+            })
+        });
+    }
+    g.finish();
+}
+
 /// The bundled scenario files, integration only (no conditioning, files or figures), at their
 /// own tolerances: `closed_loop/<file>` in error coordinates, `closed_loop/<file> (state)` in
 /// plant coordinates.
@@ -272,6 +291,7 @@ criterion_group!(
     evaluation,
     jacobian,
     record,
+    fuzzy_factor,
     closed_loop,
     sampled,
     sweep_overhead

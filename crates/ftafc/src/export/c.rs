@@ -303,6 +303,15 @@ fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
     let terms = fuzzy_terms(tape);
     let basis = d.fuzzy();
     let mut s = String::new();
+    if terms.iter().any(|&t| t > 0) {
+        let recip: Vec<String> = crate::law::fuzzy::RECIP.iter().map(|&v| l(v)).collect();
+        let _ = writeln!(
+            s,
+            "/* 1 / i for the series' i-th terms. */\nstatic const FT_REAL ft_recip[{}] = {{{}}};\n",
+            recip.len(),
+            recip.join(", ")
+        );
+    }
     for (k, &t) in terms.iter().enumerate().filter(|(_, t)| **t > 0) {
         let c = basis.centers(k);
         let p = c.len();
@@ -314,7 +323,7 @@ fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
              out[i] = r^(i)(x), i < {t}: truncated Taylor series of S1 = sum g, S2 = sum g^2. */\n\
              static void ft_fuzzy{k}(FT_REAL x, FT_REAL out[{t}])\n{{\n    \
              static const FT_REAL c[{p}] = {{{list}}};\n    \
-             FT_REAL s1[{t}], s2[{t}], q[{t}], r[{t}], factorial = 1;\n    int i, l;\n    \
+             FT_REAL s1[{t}], s2[{t}], q[{t}], r[{t}], inv, factorial = 1;\n    int i, l;\n    \
              for (i = 0; i < {t}; ++i) {{\n        s1[i] = 0;\n        s2[i] = 0;\n        q[i] = 0;\n    }}",
             dim = k + 1,
             list = list.join(", "),
@@ -330,18 +339,19 @@ fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
                      for (side = 0; side < 2; ++side) {{\n            \
                      const FT_REAL dir = side == 0 ? 1 : -1;\n            \
                      const int count = side == 0 ? {pm1} - m0 : m0;\n            \
-                     FT_REAL ratio, slope, g = 1;\n            int m;\n            \
+                     FT_REAL ratio, slope, g = 1, pw[{t}];\n            int m;\n            \
                      if (count == 0) {{\n                continue;\n            }}\n            \
                      ratio = FT_EXP((d * (2 * dir * {h}) - {h} * {h}) / {w2});\n            \
                      slope = 2 * dir * {h} / {w2};\n            \
+                     pw[0] = 1;\n            \
+                     for (i = 1; i < {t}; ++i) {{\n                pw[i] = pw[i - 1] * slope * ft_recip[i];\n            }}\n            \
                      for (m = 1; m <= count; ++m) {{\n                \
-                     FT_REAL a1, a2, t1, t2;\n                g *= ratio;\n                \
-                     s1[0] += g;\n                s2[0] += g * g;\n                \
-                     a1 = (FT_REAL)m * slope;\n                a2 = 2 * a1;\n                \
-                     t1 = g;\n                t2 = g * g;\n                \
-                     for (i = 1; i < {t}; ++i) {{\n                    \
-                     t1 = t1 * a1 / (FT_REAL)i;\n                    t2 = t2 * a2 / (FT_REAL)i;\n                    \
-                     s1[i] += t1;\n                    s2[i] += t2;\n                }}\n                \
+                     FT_REAL gg, mp = 1, two = 1;\n                g *= ratio;\n                \
+                     s1[0] += g;\n                s2[0] += g * g;\n                gg = g * g;\n                \
+                     for (i = 1; i < {t}; ++i) {{\n                    FT_REAL cf;\n                    \
+                     mp *= (FT_REAL)m;\n                    two *= 2;\n                    \
+                     cf = mp * pw[i];\n                    \
+                     s1[i] += g * cf;\n                    s2[i] += gg * (cf * two);\n                }}\n                \
                      ratio *= {step};\n            }}\n        }}\n    }}",
                     h = l(h),
                     last = l((p - 1) as f64),
@@ -363,8 +373,8 @@ fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
                      s1[0] += g;\n            s2[0] += g * g;\n            e1[0] = 1;\n            e2[0] = 1;\n            \
                      for (i = 1; i < {t}; ++i) {{\n                \
                      const FT_REAL before = i >= 2 ? e1[i - 2] : 0, before2 = i >= 2 ? e2[i - 2] : 0;\n                \
-                     e1[i] = (b1 * e1[i - 1] + 2 * b2 * before) / (FT_REAL)i;\n                \
-                     e2[i] = (2 * b1 * e2[i - 1] + 4 * b2 * before2) / (FT_REAL)i;\n                \
+                     e1[i] = (b1 * e1[i - 1] + 2 * b2 * before) * ft_recip[i];\n                \
+                     e2[i] = (2 * b1 * e2[i - 1] + 4 * b2 * before2) * ft_recip[i];\n                \
                      s1[i] += g * e1[i];\n                s2[i] += g * g * e2[i];\n            }}\n        }}\n    }}",
                     w2 = l(w2),
                 );
@@ -373,10 +383,11 @@ fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
         let _ = writeln!(
             s,
             "    /* r = S2 / S1^2 by series division (S1 >= 1). */\n    \
-             for (i = 0; i < {t}; ++i) {{\n        FT_REAL num = s2[i];\n        \
+             q[0] = s1[0] * s1[0];\n    r[0] = s2[0] / q[0];\n    out[0] = r[0];\n    inv = 1 / q[0];\n    \
+             for (i = 1; i < {t}; ++i) {{\n        FT_REAL num = s2[i];\n        \
              for (l = 0; l <= i; ++l) {{\n            q[i] += s1[l] * s1[i - l];\n        }}\n        \
              for (l = 1; l <= i; ++l) {{\n            num -= q[l] * r[i - l];\n        }}\n        \
-             r[i] = num / q[0];\n        if (i > 0) {{\n            factorial *= (FT_REAL)i;\n        }}\n        \
+             r[i] = num * inv;\n        factorial *= (FT_REAL)i;\n        \
              out[i] = r[i] * factorial;\n    }}\n}}\n"
         );
     }

@@ -11,6 +11,22 @@ use crate::scalar::Scalar;
 /// Most terms [`FuzzyBasis::factor_series`] computes: `r_k` and its first 11 derivatives.
 pub const MAX_SERIES: usize = 12;
 
+/// `1 / i` for the series' `i`-th terms (entry 0 unused), as the exported C has it.
+pub const RECIP: [f64; MAX_SERIES] = [
+    0.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 3.0,
+    1.0 / 4.0,
+    1.0 / 5.0,
+    1.0 / 6.0,
+    1.0 / 7.0,
+    1.0 / 8.0,
+    1.0 / 9.0,
+    1.0 / 10.0,
+    1.0 / 11.0,
+];
+
 /// Membership-function layout: per state dimension `k`, the centres `c_k` and width `w_k`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FuzzyBasis {
@@ -185,8 +201,8 @@ impl FuzzyBasis {
     pub fn factor_series(&self, k: usize, x: f64, out: &mut [f64]) {
         let len = out.len();
         assert!(
-            len <= MAX_SERIES,
-            "{len} terms of r_k: at most {MAX_SERIES}"
+            (1..=MAX_SERIES).contains(&len),
+            "{len} terms of r_k: 1 to {MAX_SERIES}"
         );
         let c = &self.centers[k];
         let p = c.len();
@@ -212,19 +228,26 @@ impl FuzzyBasis {
                     }
                     let mut ratio = ((d * (2.0 * dir * h) - h * h) / w2).exp();
                     let slope = 2.0 * dir * h / w2;
+                    // s^i / i!, then the m-th neighbour's terms g (m s)^i / i! and
+                    // g^2 (2 m s)^i / i! (m^i and 2^i exact), with no chain through m.
+                    let mut pw = [0.0; MAX_SERIES];
+                    pw[0] = 1.0;
+                    for i in 1..len {
+                        pw[i] = pw[i - 1] * slope * RECIP[i];
+                    }
                     let mut g = 1.0;
                     for m in 1..=count {
                         g *= ratio;
                         s1[0] += g;
                         s2[0] += g * g;
-                        let a1 = m as f64 * slope;
-                        let a2 = 2.0 * a1;
-                        let (mut t1, mut t2) = (g, g * g);
+                        let gg = g * g;
+                        let (mut mp, mut two) = (1.0, 1.0);
                         for i in 1..len {
-                            t1 = t1 * a1 / i as f64;
-                            t2 = t2 * a2 / i as f64;
-                            s1[i] += t1;
-                            s2[i] += t2;
+                            mp *= m as f64;
+                            two *= 2.0;
+                            let c = mp * pw[i];
+                            s1[i] += g * c;
+                            s2[i] += gg * (c * two);
                         }
                         ratio *= step;
                     }
@@ -247,19 +270,24 @@ impl FuzzyBasis {
                     for i in 1..len {
                         let before = if i >= 2 { e1[i - 2] } else { 0.0 };
                         let before2 = if i >= 2 { e2[i - 2] } else { 0.0 };
-                        e1[i] = (b1 * e1[i - 1] + 2.0 * b2 * before) / i as f64;
-                        e2[i] = (2.0 * b1 * e2[i - 1] + 4.0 * b2 * before2) / i as f64;
+                        e1[i] = (b1 * e1[i - 1] + 2.0 * b2 * before) * RECIP[i];
+                        e2[i] = (2.0 * b1 * e2[i - 1] + 4.0 * b2 * before2) * RECIP[i];
                         s1[i] += g * e1[i];
                         s2[i] += g * g * e2[i];
                     }
                 }
             }
         }
-        // r = S2 / q, q = S1^2: r_i = (S2_i - sum_(l=1..i) q_l r_(i-l)) / q_0.
+        // r = S2 / q, q = S1^2: r_0 = S2_0 / q_0 (the number path's value),
+        // r_i = (S2_i - sum_(l=1..i) q_l r_(i-l)) / q_0.
         let mut q = [0.0; MAX_SERIES];
         let mut r = [0.0; MAX_SERIES];
+        q[0] = s1[0] * s1[0];
+        r[0] = s2[0] / q[0];
+        out[0] = r[0];
+        let inv = 1.0 / q[0];
         let mut factorial = 1.0;
-        for i in 0..len {
+        for i in 1..len {
             for l in 0..=i {
                 q[i] += s1[l] * s1[i - l];
             }
@@ -267,10 +295,8 @@ impl FuzzyBasis {
             for l in 1..=i {
                 num -= q[l] * r[i - l];
             }
-            r[i] = num / q[0];
-            if i > 0 {
-                factorial *= i as f64;
-            }
+            r[i] = num * inv;
+            factorial *= i as f64;
             out[i] = r[i] * factorial;
         }
     }
