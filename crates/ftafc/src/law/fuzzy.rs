@@ -61,6 +61,20 @@ fn spacings(centers: &[Vec<f64>], widths: &[f64]) -> Vec<Option<(f64, f64)>> {
         .collect()
 }
 
+/// The index of the centre of the uniform grid `c` (spacing `h`) nearest `x`, clamped to the
+/// grid. A NaN `x` lands on 0 (and stays NaN through `x - c_m0`).
+fn nearest_centre(c: &[f64], h: f64, x: f64) -> usize {
+    let p = c.len();
+    let nearest = ((x - c[0]) / h).round();
+    if nearest >= (p - 1) as f64 {
+        p - 1
+    } else if nearest > 0.0 {
+        nearest as usize
+    } else {
+        0
+    }
+}
+
 impl FuzzyBasis {
     /// docs/method.md §3 defaults: `p` centres `linspace(-k_ck, k_ck, p)`, width `2 k_ck / (p - 1)`.
     /// With `p = 1` the single centre is 0 and the width `k_ck`.
@@ -158,15 +172,7 @@ impl FuzzyBasis {
         let c = &self.centers[k];
         let p = c.len();
         let w2 = self.widths[k] * self.widths[k];
-        let nearest = ((x.re() - c[0]) / h).round();
-        // A NaN `x` lands on 0 and stays NaN through `d`.
-        let m0 = if nearest >= (p - 1) as f64 {
-            p - 1
-        } else if nearest > 0.0 {
-            nearest as usize
-        } else {
-            0
-        };
+        let m0 = nearest_centre(c, h, x.re());
         let d = x - c[m0];
         let mut s1 = D::one();
         let mut s2 = D::one();
@@ -211,14 +217,7 @@ impl FuzzyBasis {
         let mut s2 = [0.0; MAX_SERIES];
         match self.spacing[k] {
             Some((h, step)) => {
-                let nearest = ((x - c[0]) / h).round();
-                let m0 = if nearest >= (p - 1) as f64 {
-                    p - 1
-                } else if nearest > 0.0 {
-                    nearest as usize
-                } else {
-                    0
-                };
+                let m0 = nearest_centre(c, h, x);
                 let d = x - c[m0];
                 s1[0] = 1.0;
                 s2[0] = 1.0;
