@@ -30,8 +30,19 @@ impl PerformanceFunction {
 
     /// `mu(t)`.
     pub fn value(&self, t: f64) -> f64 {
+        self.value_from(self.base(), t)
+    }
+
+    /// `mu0^lambda`, the constant of `b(t) = mu0^lambda - lambda tau t`.
+    pub fn base(&self) -> f64 {
+        self.mu0.powf(self.lambda)
+    }
+
+    /// [`PerformanceFunction::value`] given `base = self.base()` (a loop that checks the
+    /// funnel at every step computes that power once; the result is the same, bit for bit).
+    pub fn value_from(&self, base: f64, t: f64) -> f64 {
         let mut out = [0.0];
-        self.derivatives(t, &mut out);
+        self.derivatives_from(base, t, &mut out);
         out[0]
     }
 
@@ -39,7 +50,12 @@ impl PerformanceFunction {
     /// `mu^(k) = (-lambda tau)^k prod_{m<k} (1/lambda - m) b^(1/lambda - k)`,
     /// `b = mu0^lambda - lambda tau t`; all derivatives vanish for `t >= T0`.
     pub fn derivatives(&self, t: f64, out: &mut [f64]) {
-        let b = self.mu0.powf(self.lambda) - self.lambda * self.tau * t;
+        self.derivatives_from(self.base(), t, out)
+    }
+
+    /// [`PerformanceFunction::derivatives`] given `base = self.base()`.
+    pub fn derivatives_from(&self, base: f64, t: f64, out: &mut [f64]) {
+        let b = base - self.lambda * self.tau * t;
         let p = 1.0 / self.lambda;
         if b <= 0.0 {
             for (k, o) in out.iter_mut().enumerate() {
