@@ -17,8 +17,10 @@
 //! forward-mode pass of `K` tangent directions (instructions that do not depend on the state
 //! skip it). The three value-dependent decisions of the recursion are ops of their own: the
 //! series branch of `atanh(w)/w` ([`crate::law::barrier::atanh_over_derivative`], any derivative
-//! order), the shift of the fuzzy exponents (a value with zero derivative) and the
-//! admissibility checks ([`Guard`]), replayed in the recursion's order after the pass.
+//! order), the fuzzy factor `r_k` and its derivatives (whose nearest centre is a value's
+//! choice; one op per derivative, all computed by one call of
+//! [`crate::law::fuzzy::FuzzyBasis::factor_series`] per state and pass) and the admissibility
+//! checks ([`Guard`]), replayed in the recursion's order after the pass.
 //!
 //! The graph holds the states `x_2..x_n` as leaves with a rebuild rule, so one tape serves
 //! both coordinate forms: in plant coordinates they are inputs; in the error coordinates of
