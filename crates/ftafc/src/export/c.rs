@@ -285,22 +285,12 @@ fn reference_c(r: &ReferenceModel, p: &str, up: &str, n: usize, single: bool) ->
     s
 }
 
-/// How many terms of each `r_k` the tape's values take (its highest derivative, plus one).
-fn fuzzy_terms(tape: &Tape) -> [usize; crate::scalar::MAX_ORDER] {
-    let mut terms = [0usize; crate::scalar::MAX_ORDER];
-    for ins in tape.code.iter().filter(|i| i.op == Op::Fuzzy) {
-        let (k, j) = fuzzy_dj(ins.k);
-        terms[k] = terms[k].max(j + 1);
-    }
-    terms
-}
-
 /// `ft_fuzzy<k>(x, out)`: the fuzzy factor `r_k` of every dimension the tape uses and its
 /// derivatives, as many as the tape's instructions take, in the operations and order of
 /// `FuzzyBasis::factor_series` (so the same values, bit for bit, in double precision).
 fn fuzzy_c(d: &Design, tape: &Tape, single: bool) -> String {
     let l = |v: f64| literal(v, single);
-    let terms = fuzzy_terms(tape);
+    let terms = tape.fuzzy_terms;
     let basis = d.fuzzy();
     let mut s = String::new();
     if terms.iter().any(|&t| t > 0) {
@@ -433,7 +423,7 @@ fn evaluate_c(d: &Design, tape: &Tape, p: &str, up: &str, single: bool) -> Strin
     }
     let mut code = String::new();
     let mut fuzzy_done: Vec<String> = Vec::new();
-    let fuzzy_len = fuzzy_terms(tape);
+    let fuzzy_len = tape.fuzzy_terms;
     for (k, ins) in tape.code.iter().enumerate() {
         let me = first + k;
         if !live[me] {

@@ -66,8 +66,9 @@ pub struct Tape {
     pub(crate) guards: Vec<(Guard, u32, u32)>,
     pub(crate) out: Outputs,
     pub(crate) fuzzy: FuzzyBasis,
-    /// How many terms of each `r_d` the tape's [`Op::Fuzzy`] instructions need: the highest
-    /// derivative, and one more for a tangent.
+    /// How many terms of each `r_d` the values of the tape's [`Op::Fuzzy`] instructions take
+    /// (the highest derivative plus one; 0 for a dimension without one). A pass with tangents
+    /// takes one more.
     pub(crate) fuzzy_terms: [usize; MAXN],
     /// Nodes recorded (before dead-code removal).
     pub(crate) recorded: usize,
@@ -279,10 +280,10 @@ impl Tape {
             }
             a
         };
-        let mut fuzzy_terms = [1; MAXN];
+        let mut fuzzy_terms = [0; MAXN];
         for ins in code.iter().filter(|i| i.op == Op::Fuzzy) {
             let (d, j) = fuzzy_dj(ins.k);
-            fuzzy_terms[d] = fuzzy_terms[d].max(j + 2);
+            fuzzy_terms[d] = fuzzy_terms[d].max(j + 1);
         }
         Tape {
             fuzzy_terms,

@@ -65,17 +65,20 @@ impl<const K: usize> Tangent for DualSVec<f64, K> {
 /// The terms of each fuzzy factor `r_d` last computed in a pass: at which operand (its bits)
 /// and `r_d^(0..)` there. Every [`Op::Fuzzy`] of a dimension has the same operand (the state
 /// `x_d`), so one call of [`FuzzyBasis::factor_series`] per dimension serves the value and every
-/// derivative, with the one more a tangent needs.
+/// derivative, with the one more a tangent needs where the pass carries tangents.
 pub(super) struct FuzzyMemo {
     at: [Option<u64>; MAXN],
     terms: [[f64; MAX_SERIES]; MAXN],
+    /// 1 in a pass that differentiates the ops (tangents, adjoints), else 0.
+    extra: usize,
 }
 
 impl FuzzyMemo {
-    pub(super) fn new() -> Self {
+    pub(super) fn new(derivatives: bool) -> Self {
         FuzzyMemo {
             at: [None; MAXN],
             terms: [[0.0; MAX_SERIES]; MAXN],
+            extra: usize::from(derivatives),
         }
     }
 
@@ -85,7 +88,7 @@ impl FuzzyMemo {
         let (d, j) = fuzzy_dj(k);
         if self.at[d] != Some(a.to_bits()) {
             tape.fuzzy
-                .factor_series(d, a, &mut self.terms[d][..tape.fuzzy_terms[d]]);
+                .factor_series(d, a, &mut self.terms[d][..tape.fuzzy_terms[d] + self.extra]);
             self.at[d] = Some(a.to_bits());
         }
         self.terms[d][j + extra]
@@ -194,7 +197,7 @@ impl Tape {
         outs.iter()
             .map(|&out| {
                 let mut adj = vec![0.0; self.slots];
-                let mut memo = FuzzyMemo::new();
+                let mut memo = FuzzyMemo::new(true);
                 let mut own = 0.0;
                 adj[out as usize] = 1.0;
                 for (k, ins) in self.code.iter().enumerate().rev() {
@@ -302,7 +305,7 @@ impl Tape {
         let first = self.first as usize;
         assert_eq!(v.len(), first + self.code.len());
         let mut seed = [0.0; K];
-        let mut memo = FuzzyMemo::new();
+        let mut memo = FuzzyMemo::new(K > 0);
         for (k, ins) in self.code.iter().enumerate() {
             let me = first + k;
             let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
