@@ -800,7 +800,11 @@ impl SimulationResult {
         } else {
             "stopped"
         };
-        let stop_reason = to_python(py, &output::stop_reason(&traj))?.unbind();
+        let stop_reason = to_python(
+            py,
+            &serde_json::json!(ftafc::summary::StopSummary::of(&traj)),
+        )?
+        .unbind();
         Self::from_table(
             py,
             columns,
@@ -895,6 +899,7 @@ impl SimulationResult {
         self.summary.get_or_init(|| match &self.run {
             Some((traj, wall, verdict)) => {
                 output::run_summary(&self.scenario.get().scn, traj, *wall, verdict.as_ref())
+                    .to_value()
             }
             // A rebuilt result always carries its summary.
             None => serde_json::Value::Null,

@@ -6,9 +6,9 @@
 
 use crate::commands::check::{CheckRow, read_check_json, rows};
 use crate::figures::{self, RunData};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use ftafc::scenario;
-use serde_json::Value;
+use ftafc::summary::Summary;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -25,22 +25,17 @@ fn yes(b: bool) -> &'static str {
     if b { "yes" } else { "NO" }
 }
 
-fn f(v: &Value) -> f64 {
-    v.as_f64().unwrap_or(f64::NAN)
+fn f(v: Option<f64>) -> f64 {
+    v.unwrap_or(f64::NAN)
 }
 
 /// The paper's claims (Theorem 1: the run completes, `|z1| < mu(t)` always, `|z1| <= mu_t0`
 /// after `T0`, the state and virtual-control constraints hold, `u` stays bounded) against the
 /// values of a run's `summary.json`, as `ftafc reproduce` prints them.
-pub fn claims(s: &Value) -> Vec<Claim> {
-    let p = &s["parameters"];
-    let k_c: Vec<f64> = p["constraints"]["k"]
-        .as_array()
-        .map(|a| a.iter().map(f).collect())
-        .unwrap_or_default();
+pub fn claims(s: &Summary) -> Vec<Claim> {
+    let k_c = &s.parameters.constraints.k;
     let n = k_c.len();
-    let b = |v: &Value| v.as_bool().unwrap_or(false);
-    let completed = s["status"] == "completed";
+    let completed = s.completed();
     let mut out = vec![
         Claim {
             claim: "run completes to t_end".into(),
@@ -49,25 +44,25 @@ pub fn claims(s: &Value) -> Vec<Claim> {
         },
         Claim {
             claim: "|z1| < mu(t) for all t".into(),
-            measured: yes(b(&s["funnel_held"])).into(),
-            holds: Some(b(&s["funnel_held"])),
+            measured: yes(s.funnel_held).into(),
+            holds: Some(s.funnel_held),
         },
         Claim {
-            claim: format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", f(&s["T0"])),
-            measured: match s["max_abs_z1_after_T0"].as_f64() {
+            claim: format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", f(s.t0)),
+            measured: match s.max_abs_z1_after_t0 {
                 Some(v) => format!(
                     "{} (max {v:.2e} vs {})",
-                    yes(b(&s["settled"])),
-                    f(&s["mu_t0"])
+                    yes(s.settled.unwrap_or(false)),
+                    f(s.mu_t0)
                 ),
                 None => "not reached (the run ended before T0)".into(),
             },
-            holds: s["settled"].as_bool(),
+            holds: s.settled,
         },
     ];
-    let margin = |key: &str, i: usize| f(&s[key][i]);
+    let margin = |v: &[Option<f64>], i: usize| f(v.get(i).copied().flatten());
     for (i, &k) in k_c.iter().enumerate() {
-        let m = margin("constraint_margin", i);
+        let m = margin(&s.constraint_margin, i);
         out.push(Claim {
             claim: format!("|x{}| < k_c{}", i + 1, i + 1),
             measured: format!("{} (max {:.3} < {})", yes(m > 0.0), k - m, k),
@@ -75,7 +70,7 @@ pub fn claims(s: &Value) -> Vec<Claim> {
         });
     }
     for i in 0..n.saturating_sub(1) {
-        let m = margin("virtual_control_margin", i);
+        let m = margin(&s.virtual_control_margin, i);
         out.push(Claim {
             claim: format!("|alpha{}| < k_c{}", i + 1, i + 2),
             measured: format!(
@@ -89,11 +84,7 @@ pub fn claims(s: &Value) -> Vec<Claim> {
     }
     out.push(Claim {
         claim: "u bounded: max |u| (after T0)".into(),
-        measured: format!(
-            "{:.3e} ({:.3e})",
-            f(&s["max_abs_u"]),
-            f(&s["max_abs_u_after_T0"])
-        ),
+        measured: format!("{:.3e} ({:.3e})", f(s.max_abs_u), f(s.max_abs_u_after_t0)),
         holds: None,
     });
     out
@@ -102,7 +93,7 @@ pub fn claims(s: &Value) -> Vec<Claim> {
 /// What a report shows of one run folder.
 pub struct Run {
     pub dir: PathBuf,
-    pub summary: Value,
+    pub summary: Summary,
     pub scenario: Option<String>,
     /// Every line of `ftafc check` on `scenario`, from the folder's `check.json` when the run
     /// wrote them all for this text, or else checked here.
@@ -113,9 +104,7 @@ pub struct Run {
 impl Run {
     /// The run in `dir`, with its figure data already built.
     pub fn read(dir: &Path, data: RunData) -> Result<Run> {
-        let s = dir.join("summary.json");
-        let summary: Value = serde_json::from_str(&crate::read(&s)?)
-            .with_context(|| format!("{}: not JSON", s.display()))?;
+        let summary = figures::read_summary(dir)?;
         let scenario = crate::read(&dir.join("scenario.toml")).ok();
         let checks = scenario.as_ref().map(|text| {
             let written = crate::read(&dir.join("check.json")).ok();
@@ -206,76 +195,79 @@ fn claims_table(runs: &[&Run]) -> String {
 }
 
 /// The metrics of `summary.json` worth a reader's eye, in a fixed order.
-fn metrics_table(s: &Value) -> String {
+fn metrics_table(s: &Summary) -> String {
+    use crate::figures::axis::value;
     let mut h = String::from("<table class=\"metrics\"><tbody>");
-    let show = |v: &Value| -> String {
-        match v {
-            Value::Null => "n/a".into(),
-            Value::Number(x) => x
-                .as_f64()
-                .map_or(x.to_string(), crate::figures::axis::value),
-            Value::Array(a) => a
-                .iter()
-                .map(|x| x.as_f64().map_or("n/a".into(), crate::figures::axis::value))
-                .collect::<Vec<_>>()
-                .join(", "),
-            Value::String(t) => t.clone(),
-            other => other.to_string(),
-        }
+    let num = |v: Option<f64>| v.map_or("n/a".into(), value);
+    let count = |v: usize| value(v as f64);
+    let flag = |v: Option<bool>| v.map_or("n/a".into(), |b| b.to_string());
+    let list = |v: &[Option<f64>]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(", ");
+    let ue = s.u_error_estimate.as_ref();
+    let status = if s.completed() {
+        "completed"
+    } else {
+        "stopped"
     };
-    let ue = &s["u_error_estimate"];
+    let cond = s.conditioning.as_ref();
     let mut rows: Vec<(&str, String)> = vec![
-        ("status", show(&s["status"])),
-        ("T0 (s)", show(&s["T0"])),
-        ("mu_t0", show(&s["mu_t0"])),
-        ("max |z1| after T0", show(&s["max_abs_z1_after_T0"])),
-        ("funnel held", show(&s["funnel_held"])),
-        ("settled within mu_t0 after T0", show(&s["settled"])),
+        ("status", status.into()),
+        ("T0 (s)", num(s.t0)),
+        ("mu_t0", num(s.mu_t0)),
+        ("max |z1| after T0", num(s.max_abs_z1_after_t0)),
+        ("funnel held", flag(Some(s.funnel_held))),
+        ("settled within mu_t0 after T0", flag(s.settled)),
         (
             "constraint margins k_ci - max |x_i|",
-            show(&s["constraint_margin"]),
+            list(&s.constraint_margin),
         ),
         (
             "virtual-control margins k_c(i+1) - max |alpha_i|",
-            show(&s["virtual_control_margin"]),
+            list(&s.virtual_control_margin),
         ),
-        ("max |u|", show(&s["max_abs_u"])),
-        ("max |u| after T0", show(&s["max_abs_u_after_T0"])),
+        ("max |u|", num(s.max_abs_u)),
+        ("max |u| after T0", num(s.max_abs_u_after_t0)),
         (
             "estimated error of u after T0 (relative to its range)",
-            show(&ue["relative_after_T0"]),
+            num(ue.and_then(|e| e.relative_after_t0)),
         ),
-        ("u resolved", show(&ue["resolved"])),
+        ("u resolved", flag(ue.and_then(|e| e.resolved))),
         (
             "largest closed-loop eigenvalue (1/s)",
-            show(&s["max_stiffness"]),
+            num(cond.and_then(|c| c.max_stiffness)),
         ),
-        ("largest |du/dx|", show(&s["max_abs_du_dx"])),
-        ("integrator steps", show(&s["steps"])),
-        ("right-hand-side evaluations", show(&s["rhs_evaluations"])),
-        ("output rows", show(&s["samples"])),
-        ("wall time (s)", show(&s["wall_time_s"])),
+        ("largest |du/dx|", num(cond.and_then(|c| c.max_abs_du_dx))),
+        ("integrator steps", count(s.steps)),
+        ("right-hand-side evaluations", count(s.rhs_evaluations)),
+        ("output rows", count(s.samples)),
+        ("wall time (s)", value(s.wall_time_s)),
     ];
-    if !s["implementation"].is_null() {
-        rows.push(("sample time (s)", show(&s["implementation"]["sample_time"])));
-        rows.push(("controller samples", show(&s["controller_samples"])));
-        rows.push(("saturated fraction", show(&s["saturated_fraction"])));
-        rows.push(("slew-limited fraction", show(&s["rate_limited_fraction"])));
+    if let Some(imp) = &s.implementation {
+        let act = s.actuation.as_ref();
+        rows.push(("sample time (s)", value(imp.sample_time)));
         rows.push((
-            "max |u_cmd| (before the actuator)",
-            show(&s["max_abs_u_cmd"]),
+            "controller samples",
+            s.controller_samples.map_or("n/a".into(), count),
         ));
+        rows.push(("saturated fraction", num(s.saturated_fraction)));
+        rows.push(("slew-limited fraction", num(s.rate_limited_fraction)));
+        rows.push(("max |u_cmd| (before the actuator)", num(s.max_abs_u_cmd)));
         rows.push((
             "total variation of u per s after T0",
-            show(&s["u_total_variation"]),
+            num(s.u_total_variation),
         ));
         rows.push((
             "variation over the continuous design's",
-            show(&s["actuation_detail"]["chattering_ratio"]),
+            num(act
+                .and_then(|a| a.actuation_detail)
+                .and_then(|d| d.chattering_ratio)),
         ));
-        rows.push(("actuation verdict", show(&s["actuation"])));
+        rows.push((
+            "actuation verdict",
+            act.and_then(|a| a.actuation.clone())
+                .unwrap_or_else(|| "n/a".into()),
+        ));
     }
-    rows.push(("integral of |z1| after T0", show(&s["iae_after_T0"])));
+    rows.push(("integral of |z1| after T0", num(s.iae_after_t0)));
     for (k, v) in rows {
         let _ = write!(
             h,
@@ -342,7 +334,11 @@ fn run_section(r: &Run, with_claims: bool) -> Result<String> {
     let name = &r.data.name;
     let mut h = String::new();
     let _ = write!(h, "<section class=\"run\"><h2>{}</h2>", esc(name));
-    let status = s["status"].as_str().unwrap_or("?");
+    let status = if s.completed() {
+        "completed"
+    } else {
+        "stopped"
+    };
     let _ = write!(
         h,
         "<p>Folder <code>{}</code>: <b>{}</b>, t = 0 .. {} s.</p>",
@@ -350,13 +346,13 @@ fn run_section(r: &Run, with_claims: bool) -> Result<String> {
         esc(status),
         crate::figures::axis::value(r.data.t_end)
     );
-    if let Value::Object(stop) = &s["stop_reason"] {
+    if let Some(stop) = &s.stop_reason {
         let _ = write!(
             h,
             "<div class=\"stop\"><b>Stopped</b> at t = {} s ({}): {}</div>",
-            stop.get("t").map_or("?".into(), |v| v.to_string()),
-            esc(stop.get("kind").and_then(Value::as_str).unwrap_or("")),
-            esc(stop.get("message").and_then(Value::as_str).unwrap_or(""))
+            serde_json::json!(stop.t),
+            esc(&stop.kind),
+            esc(&stop.message)
         );
     }
     if with_claims {

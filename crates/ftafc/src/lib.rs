@@ -68,7 +68,7 @@ pub use analysis::{actuation, assumptions, conditioning, feasibility};
 pub use controller::{design, engine};
 pub use law::{barrier, fuzzy, nussbaum, performance};
 pub use model::{expr, plant, reference};
-pub use scenario::{metrics, output, sweep, tune};
+pub use scenario::{metrics, output, summary, sweep, tune};
 pub use sim::{closed_loop, implementation};
 
 pub use board::{Board, BoardState, BoardStep};

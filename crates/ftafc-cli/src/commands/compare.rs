@@ -3,64 +3,76 @@
 use crate::figures::{self, RunData};
 use crate::files;
 use anyhow::{Result, bail};
-use serde_json::Value;
+use ftafc::metrics::MetricValue;
+use ftafc::summary::Summary;
 use std::path::Path;
 
-/// The metrics of `compare.csv`: `(row name, summary key, index into an array)`.
-fn metric_rows(n: usize) -> Vec<(String, String, Option<usize>)> {
-    let mut v: Vec<(String, String, Option<usize>)> = [
-        "status",
-        "T0",
-        "mu_t0",
-        "funnel_held",
-        "settled",
-        "max_abs_z1_after_T0",
-        "max_abs_u",
-        "max_abs_u_after_T0",
-        "max_stiffness",
-        "max_abs_du_dx",
-        "steps",
-        "rhs_evaluations",
-        "t_stop",
-    ]
-    .iter()
-    .map(|k| (k.to_string(), k.to_string(), None))
-    .collect();
+/// One row of `compare.csv`: its name and its value in a run's summary.
+type MetricRow = (String, Box<dyn Fn(&Summary) -> MetricValue>);
+
+/// The metrics of `compare.csv`, for plants of order up to `n`.
+fn metric_rows(n: usize) -> Vec<MetricRow> {
+    use MetricValue::{Count, Flag, Name, Num};
+    let row = |name: &str, f: Box<dyn Fn(&Summary) -> MetricValue>| (name.to_string(), f);
+    let mut v: Vec<MetricRow> = vec![
+        row(
+            "status",
+            Box::new(|s| {
+                Name(Some(
+                    if s.completed() {
+                        "completed"
+                    } else {
+                        "stopped"
+                    }
+                    .into(),
+                ))
+            }),
+        ),
+        row("T0", Box::new(|s| Num(s.t0))),
+        row("mu_t0", Box::new(|s| Num(s.mu_t0))),
+        row("funnel_held", Box::new(|s| Flag(Some(s.funnel_held)))),
+        row("settled", Box::new(|s| Flag(s.settled))),
+        row(
+            "max_abs_z1_after_T0",
+            Box::new(|s| Num(s.max_abs_z1_after_t0)),
+        ),
+        row("max_abs_u", Box::new(|s| Num(s.max_abs_u))),
+        row(
+            "max_abs_u_after_T0",
+            Box::new(|s| Num(s.max_abs_u_after_t0)),
+        ),
+        row(
+            "max_stiffness",
+            Box::new(|s| Num(s.conditioning.and_then(|c| c.max_stiffness))),
+        ),
+        row(
+            "max_abs_du_dx",
+            Box::new(|s| Num(s.conditioning.and_then(|c| c.max_abs_du_dx))),
+        ),
+        row("steps", Box::new(|s| Count(Some(s.steps)))),
+        row(
+            "rhs_evaluations",
+            Box::new(|s| Count(Some(s.rhs_evaluations))),
+        ),
+        row("t_stop", Box::new(|s| Num(s.t_stop))),
+    ];
     for i in 0..n {
         v.push((
             format!("constraint_margin_x{}", i + 1),
-            "constraint_margin".into(),
-            Some(i),
+            Box::new(move |s| Num(s.constraint_margin.get(i).copied().flatten())),
         ));
     }
     for i in 0..n.saturating_sub(1) {
         v.push((
             format!("virtual_control_margin_alpha{}", i + 1),
-            "virtual_control_margin".into(),
-            Some(i),
+            Box::new(move |s| Num(s.virtual_control_margin.get(i).copied().flatten())),
         ));
     }
-    v.push((
-        "u_error_relative_after_T0".into(),
-        "u_error_estimate".into(),
-        None,
+    v.push(row(
+        "u_error_relative_after_T0",
+        Box::new(|s| Num(s.u_error_estimate.and_then(|e| e.relative_after_t0))),
     ));
     v
-}
-
-fn field(s: &Value, key: &str, i: Option<usize>) -> String {
-    let v = match (key, i) {
-        ("u_error_estimate", _) => &s[key]["relative_after_T0"],
-        (_, Some(i)) => &s[key][i],
-        _ => &s[key],
-    };
-    match v {
-        Value::Null => String::new(),
-        Value::String(t) => ftafc::sweep::csv_field(t),
-        Value::Number(x) if x.is_i64() || x.is_u64() => x.to_string(),
-        Value::Number(x) => x.as_f64().map_or(x.to_string(), |f| format!("{f:?}")),
-        other => other.to_string(),
-    }
 }
 
 /// `ftafc compare DIR1 DIR2 ... --out DIR`.
@@ -78,8 +90,7 @@ pub fn compare(
     let mut summaries = Vec::new();
     for d in dirs {
         runs.push(RunData::load(d)?);
-        let text = crate::read(&d.join("summary.json"))?;
-        summaries.push(serde_json::from_str::<Value>(&text)?);
+        summaries.push(figures::read_summary(d)?);
     }
     let paths: Vec<&Path> = dirs.iter().map(|d| d.as_path()).collect();
     figures::label_runs(&mut runs, &paths);
@@ -106,11 +117,11 @@ pub fn compare(
         table.push_str(&format!("{:<w$}  ", r.label));
     }
     say!("{}", table.trim_end());
-    for (name, key, i) in rows {
+    for (name, metric) in rows {
         csv.push_str(&name);
         let mut line = format!("{name:<width$}");
         for (s, w) in summaries.iter().zip(&colw) {
-            let v = field(s, &key, i);
+            let v = metric(s).to_field();
             csv.push(',');
             csv.push_str(&v);
             line.push_str(&format!("{:<w$}  ", if v.is_empty() { "n/a" } else { &v }));

@@ -8,6 +8,7 @@ use ftafc::Trajectory;
 use ftafc::actuation::{Actuation, ActuationLimits, ActuationVerdict};
 use ftafc::output;
 use ftafc::scenario::{self, Scenario};
+use ftafc::summary::Summary;
 use std::path::{Path, PathBuf};
 
 /// The files `ftafc run` writes into its folder (none may be the scenario file itself).
@@ -152,12 +153,7 @@ pub(crate) fn run_to(
     out: &Path,
     stem: &dyn Fn(Kind) -> Option<String>,
     (look, formats): (figures::Look, figures::Formats),
-) -> Result<(
-    Trajectory,
-    serde_json::Value,
-    RunData,
-    Option<ActuationVerdict>,
-)> {
+) -> Result<(Trajectory, Summary, RunData, Option<ActuationVerdict>)> {
     let (scn, text) = (checked.scenario(), checked.text());
     let flag = interrupt_flag();
     if let Some(imp) = &scn.options.implementation {
@@ -190,19 +186,17 @@ pub(crate) fn run_to(
         crate::commands::check::check_json(text, checked.failed(), false)?
     };
     files::write_atomic(&out.join("check.json"), checks.as_bytes())?;
-    let first = output::summary(scn, &traj, wall, serde_json::Map::new());
-    let json = serde_json::to_string_pretty(&first)? + "\n";
-    files::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    let first = Summary::of(scn, &traj, wall);
+    files::write_atomic(&out.join("summary.json"), first.to_json().as_bytes())?;
     // A sampled run's actuation is judged against the same design in continuous time.
     let limits = ActuationLimits::default();
     let verdict = watched(|| scn.actuation(&traj, &limits, Some(&*flag)));
     let points = output::conditioning_points(scn, &traj);
-    let mut extra = output::conditioning_summary(&points, scn.design.performance().t0());
-    extra.extend(output::actuation(verdict.as_ref(), &limits));
     let cond = output::conditioning_csv(&points);
-    let summary = output::summary(scn, &traj, wall, extra);
-    let json = serde_json::to_string_pretty(&summary)? + "\n";
-    files::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    let summary = first
+        .with_conditioning(&points, scn.design.performance().t0())
+        .with_actuation(verdict.as_ref(), &limits);
+    files::write_atomic(&out.join("summary.json"), summary.to_json().as_bytes())?;
     files::write_atomic(&out.join("conditioning.csv"), cond.as_bytes())?;
     let data = RunData::new(&csv, &summary, Some(&cond), &out.display().to_string())?;
     figures::write_all(

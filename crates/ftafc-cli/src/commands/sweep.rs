@@ -86,10 +86,7 @@ fn keep_run(
     let d = files::subdir(&files::subdir(dir, "runs")?, &index.to_string())?;
     files::write_atomic(&d.join("trajectory.csv"), ftafc::output::csv(t).as_bytes())?;
     let s = ftafc::output::run_summary(scn, t, wall, verdict);
-    files::write_atomic(
-        &d.join("summary.json"),
-        (serde_json::to_string_pretty(&s)? + "\n").as_bytes(),
-    )
+    files::write_atomic(&d.join("summary.json"), s.to_json().as_bytes())
 }
 
 /// One run of the sweep: its row of `runs.csv` (without the index), its status, and the error

@@ -14,7 +14,7 @@ pub use draw::{
 
 use anyhow::{Context, Result, anyhow, bail};
 use draw::{BOUND, Marker, STOP};
-use serde_json::Value;
+use ftafc::summary::Summary;
 use std::path::Path;
 
 /// How the figures are drawn and written: the command line's `--style`, `--columns` and
@@ -142,6 +142,13 @@ pub struct RunData {
     pub stiffness: Option<Vec<(f64, f64)>>,
 }
 
+/// `DIR/summary.json`, read as a [`Summary`]; an error names the file, line and column.
+pub fn read_summary(dir: &Path) -> Result<Summary> {
+    let f = dir.join("summary.json");
+    Summary::from_json(&crate::read(&f)?)
+        .map_err(|e| anyhow!("{}: not a summary of ftafc run: {e}", f.display()))
+}
+
 fn parse_csv(text: &str, what: &str) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
     let mut lines = text.lines();
     let header = crate::csv::owned_fields(lines.next().ok_or_else(|| anyhow!("{what}: empty"))?);
@@ -171,58 +178,33 @@ impl RunData {
     /// as a value; `what` names the run in errors.
     pub fn new(
         csv: &str,
-        summary: &Value,
+        summary: &Summary,
         conditioning: Option<&str>,
         what: &str,
     ) -> Result<RunData> {
         let (columns, values) = parse_csv(csv, &format!("{what}/trajectory.csv"))?;
-        let p = &summary["parameters"];
-        let num = |v: &Value, k: &str| -> Result<f64> {
-            v.as_f64()
-                .ok_or_else(|| anyhow!("{what}/summary.json: {k} is missing or not a number"))
-        };
-        let n = p["n"]
-            .as_u64()
-            .ok_or_else(|| anyhow!("{what}/summary.json: parameters.n is missing"))?
-            as usize;
+        let p = &summary.parameters;
+        let n = p.n;
         if !(2..=ftafc::MAX_ORDER).contains(&n) {
             bail!("{what}/summary.json: parameters.n = {n} is not an order ftafc supports");
         }
-        let strings = |v: &Value, default: Vec<String>| -> Vec<String> {
-            v.as_array()
-                .map(|a| {
-                    a.iter()
-                        .map(|x| x.as_str().unwrap_or("").to_string())
-                        .collect::<Vec<_>>()
-                })
-                .filter(|a| a.len() == n)
-                .unwrap_or(default)
+        let strings = |v: &[String], default: Vec<String>| -> Vec<String> {
+            if v.len() == n { v.to_vec() } else { default }
         };
-        let plant = &p["plant"];
-        let k_c: Vec<f64> = p["constraints"]["k"]
-            .as_array()
-            .map(|a| a.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_default();
+        let plant = &p.plant;
+        let k_c = p.constraints.k.clone();
         if k_c.len() != n {
             bail!("{what}/summary.json: parameters.constraints.k must have {n} numbers");
         }
-        let t_horizon = num(&p["simulation"]["t_end"], "parameters.simulation.t_end")?;
-        let stop = match &summary["stop_reason"] {
-            Value::Object(o) => Some((
-                o.get("t").and_then(Value::as_f64).unwrap_or(f64::NAN),
-                o.get("kind")
-                    .and_then(Value::as_str)
-                    .unwrap_or("stopped")
-                    .replace('_', " "),
-            )),
-            _ => None,
-        };
-        let imp = &p["implementation"];
-        let sampled = imp["sample_time"].as_f64().map(|ts| {
-            let lim =
-                !imp["u_min"].is_null() || !imp["u_max"].is_null() || !imp["u_rate"].is_null();
-            (ts, imp["u_min"].as_f64(), imp["u_max"].as_f64(), lim)
-        });
+        let t_horizon = p.simulation.t_end;
+        let stop = summary
+            .stop_reason
+            .as_ref()
+            .map(|r| (r.t.unwrap_or(f64::NAN), r.kind.replace('_', " ")));
+        let sampled = p
+            .implementation
+            .as_ref()
+            .map(|imp| (imp.sample_time, imp.u_min, imp.u_max, imp.limits_input()));
         let stiffness = match conditioning {
             None => None,
             Some(text) => {
@@ -238,17 +220,19 @@ impl RunData {
             }
         };
         let mut d = RunData {
-            name: summary["scenario"].as_str().unwrap_or("run").to_string(),
+            name: summary.scenario.clone(),
             label: String::new(),
             columns,
             values,
             n,
-            t0: num(&summary["T0"], "T0")?,
+            t0: summary
+                .t0
+                .ok_or_else(|| anyhow!("{what}/summary.json: T0 is missing or not a number"))?,
             t_end: t_horizon,
             stop,
             k_c,
             state_names: strings(
-                &plant["state_names"],
+                &plant.state_names,
                 (1..=n).map(|i| format!("x{i}")).collect(),
             )
             .into_iter()
@@ -262,12 +246,12 @@ impl RunData {
                 }
             })
             .collect(),
-            units: strings(&plant["units"], vec![String::new(); n]),
-            input_name: plant["input_name"].as_str().unwrap_or("u").to_string(),
-            input_unit: plant["input_unit"].as_str().unwrap_or("").to_string(),
+            units: strings(&plant.units, vec![String::new(); n]),
+            input_name: plant.input_name.clone(),
+            input_unit: plant.input_unit.clone(),
             sampled,
-            saturated_fraction: summary["saturated_fraction"].as_f64(),
-            max_abs_u: summary["max_abs_u"].as_f64(),
+            saturated_fraction: summary.saturated_fraction,
+            max_abs_u: summary.max_abs_u,
             stiffness,
         };
         d.label = d.name.clone();
@@ -304,8 +288,7 @@ impl RunData {
     pub fn load(dir: &Path) -> Result<RunData> {
         let read = |f: &str| crate::read(&dir.join(f));
         let csv = read("trajectory.csv")?;
-        let summary: Value = serde_json::from_str(&read("summary.json")?)
-            .with_context(|| format!("{}: not JSON", dir.join("summary.json").display()))?;
+        let summary = read_summary(dir)?;
         let cond = crate::read(&dir.join("conditioning.csv")).ok();
         RunData::new(&csv, &summary, cond.as_deref(), &dir.display().to_string())
     }
@@ -894,7 +877,7 @@ mod tests {
                 let scn = ftafc::scenario::load(text, "test.toml").unwrap();
                 let traj = scn.simulate().unwrap();
                 let csv = ftafc::output::csv(&traj);
-                let summary = ftafc::output::summary(&scn, &traj, 0.0, serde_json::Map::new());
+                let summary = ftafc::summary::Summary::of(&scn, &traj, 0.0);
                 RunData::new(&csv, &summary, None, "test").unwrap()
             })
             .collect()

@@ -17,6 +17,7 @@ pub mod paper;
 mod parse;
 mod rules;
 mod schema;
+pub mod summary;
 pub mod sweep;
 pub mod tune;
 

@@ -5,8 +5,8 @@
 
 use crate::analysis::actuation::{ActuationLimits, ActuationVerdict};
 use crate::controller::ControllerState;
-use crate::controller::design::Direction;
-use crate::scenario::{PlantSource, Scenario};
+use crate::scenario::Scenario;
+use crate::scenario::summary::{ActuationSummary, ImplementationSummary, Summary};
 use crate::sim::closed_loop::Trajectory;
 use serde_json::{Value, json};
 use std::fmt::Write as _;
@@ -102,72 +102,6 @@ pub fn csv(traj: &Trajectory) -> String {
     out
 }
 
-/// The `[implementation]` settings as JSON (`null` in continuous time).
-pub fn implementation(i: Option<&crate::sim::implementation::Implementation>) -> Value {
-    let Some(i) = i else { return Value::Null };
-    json!({
-        "sample_time": i.sample_time,
-        "u_min": i.u_min,
-        "u_max": i.u_max,
-        "u_rate": i.u_rate,
-        "noise_std": i.noise_std,
-        "noise_seed": i.noise_seed,
-        "delay": match i.delay {
-            crate::sim::implementation::Delay::None => json!(0),
-            crate::sim::implementation::Delay::OneSample => json!("one-sample"),
-        },
-        "quantization": i.quantization,
-    })
-}
-
-/// The parameters a run used, as JSON (for `summary.json`).
-pub fn parameters(s: &Scenario) -> Value {
-    let d = &s.design;
-    let p = d.performance();
-    let plant = match &s.plant_source {
-        PlantSource::Builtin(b) => json!({ "builtin": b }),
-        PlantSource::External => json!({ "function": true }),
-        PlantSource::Expressions { f, disturbance } => json!({
-            "f": f,
-            "disturbance": disturbance,
-            "constants": s.constants.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
-        }),
-    };
-    let mut plant = plant;
-    if let Value::Object(m) = &mut plant {
-        m.insert("state_names".into(), json!(s.labels.state_names));
-        m.insert("units".into(), json!(s.labels.units));
-        m.insert("input_name".into(), json!(s.labels.input_name));
-        m.insert("input_unit".into(), json!(s.labels.input_unit));
-    }
-    let fuzzy: Vec<Value> = (0..d.order())
-        .map(|k| json!({ "centers": d.fuzzy().centers(k), "width": d.fuzzy().width(k) }))
-        .collect();
-    json!({
-        "n": d.order(),
-        "plant": plant,
-        "initial_state": s.x0,
-        "reference": { "y": s.reference_source },
-        "constraints": { "k": d.k_c() },
-        "performance": { "lambda": p.lambda, "mu0": p.mu0, "mu_t0": p.mu_t0, "tau": p.tau },
-        "controller": {
-            "direction": d.direction().name(),
-            "k": d.k(), "a": d.a(), "beta": d.beta(), "sigma": d.sigma(),
-            "theta0": s.state0.theta(),
-            "zeta0": if d.direction() == Direction::Unknown { json!(s.state0.zeta) } else { Value::Null },
-            "fuzzy": fuzzy,
-        },
-        "simulation": {
-            "t_end": s.options.t_end, "output_step": s.options.output_step,
-            "rtol": s.options.rtol, "atol": s.options.atol,
-            "method": s.options.method.name(), "newton_tolerance": s.options.newton_tolerance,
-            "max_steps": s.options.max_steps,
-            "coordinates": s.options.coordinates.name(),
-        },
-        "implementation": implementation(s.options.implementation.as_ref()),
-    })
-}
-
 /// What `implementable.json` keeps of one sampled run.
 pub fn trial(t: &Trajectory) -> Value {
     let stop = t.stop.as_ref().map_or(
@@ -194,75 +128,6 @@ pub fn num(v: f64) -> Value {
     if v.is_finite() { json!(v) } else { Value::Null }
 }
 
-/// The `stop_reason` of `summary.json`: `kind`, `t`, `index` and `message` of the stop, or
-/// `null` for a run that completed.
-pub fn stop_reason(traj: &Trajectory) -> Value {
-    match &traj.stop {
-        None => Value::Null,
-        Some(r) => {
-            json!({ "kind": r.kind(), "t": num(r.t()), "index": r.index(), "message": r.to_string() })
-        }
-    }
-}
-
-/// `summary.json`.
-pub fn summary(
-    s: &Scenario,
-    traj: &Trajectory,
-    wall: f64,
-    extra: serde_json::Map<String, Value>,
-) -> Value {
-    let m = traj.metrics();
-    let stop = stop_reason(traj);
-    let mut v = json!({
-        "scenario": s.name,
-        "status": if traj.completed() { "completed" } else { "stopped" },
-        "stop_reason": stop,
-        "T0": num(m.t0),
-        "mu_t0": num(m.mu_t0),
-        "max_abs_z1_after_T0": m.max_abs_z1_after_t0.map_or(Value::Null, num),
-        // Null when the run ended before T0: the claim was never put to the test.
-        "settled": if m.max_abs_z1_after_t0.is_some() { json!(m.settled) } else { Value::Null },
-        "funnel_held": m.funnel_held,
-        "constraint_margin": m.constraint_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
-        "virtual_control_margin": m.virtual_control_margin.iter().map(|&v| num(v)).collect::<Vec<_>>(),
-        "max_abs_u": num(m.max_abs_u),
-        "max_abs_u_after_T0": m.max_abs_u_after_t0.map_or(Value::Null, num),
-        "u_error_estimate": traj.u_error.map_or(Value::Null, |e| json!({
-            "max": num(e.max),
-            "max_after_T0": e.max_after_t0.map_or(Value::Null, num),
-            "range_after_T0": e.range_after_t0.map_or(Value::Null, num),
-            "relative_after_T0": e.relative_after_t0().map_or(Value::Null, num),
-            "resolved": e.resolved(),
-        })),
-        "implementation": implementation(traj.options.implementation.as_ref()),
-        "saturated_fraction": traj.sampled.map_or(Value::Null, |st| num(st.saturated_fraction())),
-        "rate_limited_fraction": traj.sampled.map_or(Value::Null, |st| num(st.rate_limited_fraction())),
-        "controller_samples": traj.sampled.map_or(Value::Null, |st| json!(st.samples)),
-        "max_abs_u_cmd": num(m.max_abs_u_cmd),
-        "u_total_variation": m.u_total_variation.map_or(Value::Null, num),
-        "iae_after_T0": m.iae_after_t0.map_or(Value::Null, num),
-        "samples": traj.samples.len(),
-        "t_last": traj.samples.last().map_or(Value::Null, |x| num(x.t)),
-        "steps": traj.stats.steps,
-        "rhs_evaluations": traj.stats.rhs_evaluations,
-        "jacobian_evaluations": traj.stats.jacobian_evaluations,
-        "jvp_evaluations": traj.stats.jvp_evaluations,
-        "linear_solver_setups": traj.stats.linear_solver_setups,
-        "error_test_failures": traj.stats.error_test_failures,
-        "newton_failures": traj.stats.newton_failures,
-        "newton_iterations": traj.stats.newton_iterations,
-        "t_stop": traj.stop.as_ref().map_or(Value::Null, |r| num(r.t())),
-        "wall_time_s": wall,
-        "ftafc_version": env!("CARGO_PKG_VERSION"),
-        "parameters": parameters(s),
-    });
-    if let Value::Object(map) = &mut v {
-        map.extend(extra);
-    }
-    v
-}
-
 /// A name as it may be shown on a terminal or in a figure: control characters escaped.
 pub fn printable(s: &str) -> String {
     s.chars()
@@ -284,31 +149,6 @@ pub fn conditioning_points(
     crate::analysis::conditioning::along_trajectory(traj, &s.plant, &s.reference, 400)
 }
 
-/// What `summary.json` says of the conditioning along a run: the largest stiffness estimate and
-/// `|du/dx|`, over the run and after `T0`.
-pub fn conditioning_summary(
-    points: &[crate::analysis::conditioning::Point],
-    t0: f64,
-) -> serde_json::Map<String, Value> {
-    let worst = |after: bool| {
-        points
-            .iter()
-            .filter(|p| !after || p.t >= t0)
-            .fold((0.0f64, 0.0f64), |(a, b), p| {
-                (a.max(p.stiffness), b.max(p.max_du_dx))
-            })
-    };
-    let (stiff, gain) = worst(false);
-    let (stiff_after, gain_after) = worst(true);
-    let mut extra = serde_json::Map::new();
-    extra.insert("max_stiffness".into(), num(stiff));
-    extra.insert("max_abs_du_dx".into(), num(gain));
-    extra.insert("max_stiffness_after_T0".into(), num(stiff_after));
-    extra.insert("max_abs_du_dx_after_T0".into(), num(gain_after));
-    extra.insert("conditioning_points".into(), json!(points.len()));
-    extra
-}
-
 /// `conditioning.csv`: `t, max_abs_eig, max_abs_du_dx, rounding` at the conditioning points
 /// (the stiffness figure is drawn from it).
 pub fn conditioning_csv(points: &[crate::analysis::conditioning::Point]) -> String {
@@ -323,51 +163,33 @@ pub fn conditioning_csv(points: &[crate::analysis::conditioning::Point]) -> Stri
     out
 }
 
-/// The conditioning keys of `summary.json` for a run ([`conditioning_summary`] of
-/// [`conditioning_points`]).
-pub fn conditioning(s: &Scenario, traj: &Trajectory) -> serde_json::Map<String, Value> {
-    conditioning_summary(&conditioning_points(s, traj), s.design.performance().t0())
-}
-
-/// `summary.json` of `ftafc run`: [`summary`] with the [`conditioning`] keys and, for a
-/// sampled run, the [`actuation`] keys (`verdict` from [`Scenario::actuation`]).
+/// `summary.json` of `ftafc run`: [`Summary::of`] with the conditioning along the run and the
+/// actuation verdict (`verdict` from [`Scenario::actuation`], none in continuous time).
 pub fn run_summary(
     s: &Scenario,
     traj: &Trajectory,
     wall: f64,
     verdict: Option<&ActuationVerdict>,
-) -> Value {
-    let mut extra = conditioning(s, traj);
-    extra.extend(actuation(verdict, &ActuationLimits::default()));
-    summary(s, traj, wall, extra)
+) -> Summary {
+    Summary::of(s, traj, wall)
+        .with_conditioning(&conditioning_points(s, traj), s.design.performance().t0())
+        .with_actuation(verdict, &ActuationLimits::default())
 }
 
-/// The actuation keys of `summary.json`: `actuation` (the verdict's name, `null` in continuous
-/// time) and `actuation_detail` (the figures it rests on and the thresholds applied).
+/// The `[implementation]` settings as JSON (`null` in continuous time).
+pub fn implementation(i: Option<&crate::sim::implementation::Implementation>) -> Value {
+    json!(i.map(ImplementationSummary::of))
+}
+
+/// The actuation keys of `summary.json` as a JSON map ([`ActuationSummary`]).
 pub fn actuation(
     v: Option<&ActuationVerdict>,
     limits: &ActuationLimits,
 ) -> serde_json::Map<String, Value> {
-    let mut m = serde_json::Map::new();
-    m.insert(
-        "actuation".into(),
-        v.map_or(Value::Null, |v| json!(v.verdict.name())),
-    );
-    m.insert(
-        "actuation_detail".into(),
-        v.map_or(Value::Null, |v| {
-            json!({
-                "clipped_fraction": num(v.clipped_fraction),
-                "chattering_ratio": v.chattering_ratio.map_or(Value::Null, num),
-                "chattering_assessed": v.chattering_ratio.is_some(),
-                "reference_u_total_variation": v.reference_variation.map_or(Value::Null, num),
-                "max_saturation": limits.max_saturation,
-                "relay": limits.relay,
-                "max_chattering": limits.max_chattering,
-            })
-        }),
-    );
-    m
+    match json!(ActuationSummary::of(v, limits)) {
+        Value::Object(m) => m,
+        _ => unreachable!("a struct serialises as a map"),
+    }
 }
 
 /// Why [`evaluation`] gave no answer.
