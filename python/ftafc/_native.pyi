@@ -33,6 +33,8 @@ class Scenario:
     @property
     def input_name(self) -> str:
         """``[plant] input_name`` (default ``u``)."""
+    def columns_of(self, signal: str) -> List[str]:
+        """The table columns of one signal (``"x"``: ``x1..xn``, ``"alpha"``: ``alpha1..``)."""
     @property
     def sample_time(self) -> Optional[float]:
         """``implementation.sample_time``, or ``None`` in continuous time."""

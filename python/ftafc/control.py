@@ -72,7 +72,7 @@ def _output_names(scenario, outputs: Iterable[str], sampled: bool) -> List[str]:
         if o == "u":
             names.append(scenario.input_name)
         elif o == "alpha":
-            names.extend(f"alpha{i}" for i in range(1, scenario.order))
+            names.extend(scenario.columns_of("alpha"))
         else:
             names.append(o)
     if len(set(names)) != len(names):

@@ -517,6 +517,26 @@ impl ScenarioPy {
             .map(|i| i.sample_time)
     }
 
+    /// The table columns of one signal of this scenario's runs (`"x"` gives `["x1", ..,
+    /// "xn"]`, `"alpha"` gives `["alpha1", .., "alpha{n-1}"]`, `"u"` gives `["u"]`), named as
+    /// `trajectory.csv` and `SimulationResult.columns` name them.
+    fn columns_of(&self, signal: &str) -> PyResult<Vec<String>> {
+        use ftafc::output::Signal;
+        let s = Signal::ALL
+            .into_iter()
+            .find(|s| s.stem() == signal)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Signal::ALL.iter().map(|s| s.stem()).collect();
+                PyValueError::new_err(format!(
+                    "{signal:?}: not a signal (one of {})",
+                    names.join(", ")
+                ))
+            })?;
+        Ok(s.indices(self.scn.design.order())
+            .map(|i| s.column(i))
+            .collect())
+    }
+
     /// The input's name (`[plant] input_name`, default `u`).
     #[getter]
     fn input_name(&self) -> &str {
@@ -863,23 +883,26 @@ impl SimulationResult {
             let v: Vec<f64> = values.chunks(cols).map(|r| r[i]).collect();
             Ok(PyArray1::from_vec(py, v).unbind())
         };
-        let names = |p: &str, r: std::ops::RangeInclusive<usize>| -> Vec<String> {
-            r.map(|i| format!("{p}{i}")).collect()
-        };
-        let zeta = match columns.iter().any(|c| c == "zeta") {
-            true => Some(one("zeta")?),
+        use ftafc::output::Signal;
+        let names = |s: Signal| -> Vec<String> { s.indices(n).map(|i| s.column(i)).collect() };
+        // z1 is a column of its own (beside yd and mu), z2..zn come after the alphas.
+        let z: Vec<String> = std::iter::once(Signal::Z1.stem().to_string())
+            .chain(names(Signal::Z))
+            .collect();
+        let zeta = match columns.iter().any(|c| c == Signal::Zeta.stem()) {
+            true => Some(one(Signal::Zeta.stem())?),
             false => None,
         };
         Ok(SimulationResult {
-            t: one("t")?,
-            x: pick(&names("x", 1..=n))?,
-            u: one("u")?,
-            z: pick(&names("z", 1..=n))?,
-            alpha: pick(&names("alpha", 1..=n - 1))?,
-            theta: pick(&names("theta", 1..=n))?,
-            mu: one("mu")?,
-            yd: one("yd")?,
-            e: one("e")?,
+            t: one(Signal::T.stem())?,
+            x: pick(&names(Signal::X))?,
+            u: one(Signal::U.stem())?,
+            z: pick(&z)?,
+            alpha: pick(&names(Signal::Alpha))?,
+            theta: pick(&names(Signal::Theta))?,
+            mu: one(Signal::Mu.stem())?,
+            yd: one(Signal::Yd.stem())?,
+            e: one(Signal::E.stem())?,
             zeta,
             data: Array2::from_shape_vec((rows, cols), values)
                 .map_err(|e| PyValueError::new_err(e.to_string()))?

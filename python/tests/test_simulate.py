@@ -51,6 +51,20 @@ def test_result_equals_trajectory_csv(cli, tmp_path, name):
     assert r.status == summary["status"] == "completed" and r.stop_reason is None
 
 
+def test_columns_of_names_the_table_columns(example1):
+    r = example1.with_values({"simulation.t_end": 0.1}).simulate()
+    n = example1.order
+    assert example1.columns_of("x") == [f"x{i}" for i in range(1, n + 1)]
+    for signal, view in [("x", r.x), ("alpha", r.alpha), ("theta", r.theta)]:
+        names = example1.columns_of(signal)
+        assert view.shape[1] == len(names)
+        for j, c in enumerate(names):
+            assert np.array_equal(view[:, j], r[c])
+    assert example1.columns_of("u") == ["u"]
+    with pytest.raises(ValueError, match="not a signal"):
+        example1.columns_of("alphas")
+
+
 def test_unknown_column(example1):
     r = example1.with_values({"simulation.t_end": 0.1}).simulate()
     with pytest.raises(KeyError, match="not a column"):

@@ -233,7 +233,7 @@ pub(crate) fn print_run(
         .constraint_margin
         .iter()
         .enumerate()
-        .map(|(i, v)| format!("x{}: {v:.4}", i + 1))
+        .map(|(i, v)| format!("{}: {v:.4}", ftafc::output::Signal::X.column(i + 1)))
         .collect();
     say!(
         "  constraint margins k_ci - max|x_i|: {}",

@@ -14,6 +14,7 @@ pub use draw::{
 
 use anyhow::{Context, Result, anyhow, bail};
 use draw::{BOUND, Marker, STOP};
+use ftafc::output::Signal;
 use ftafc::summary::Summary;
 use std::path::Path;
 
@@ -233,13 +234,13 @@ impl RunData {
             k_c,
             state_names: strings(
                 &plant.state_names,
-                (1..=n).map(|i| format!("x{i}")).collect(),
+                (1..=n).map(|i| Signal::X.column(i)).collect(),
             )
             .into_iter()
             .enumerate()
             // The default names typeset: x₁, not x1.
             .map(|(i, s)| {
-                if s == format!("x{}", i + 1) {
+                if s == Signal::X.column(i + 1) {
                     indexed("x", i + 1)
                 } else {
                     s
@@ -467,9 +468,13 @@ fn input_series(r: &RunData) -> Vec<Series> {
         r.steps("u"),
         1,
     )];
-    if limits && r.has("u_cmd") {
+    if limits && r.has(Signal::UCmd.stem()) {
         let share = r.saturated_fraction.unwrap_or(0.0);
-        let mut c = series(format!("{u}_{{cmd}} (controller)"), r.steps("u_cmd"), 0);
+        let mut c = series(
+            format!("{u}_{{cmd}} (controller)"),
+            r.steps(Signal::UCmd.stem()),
+            0,
+        );
         c.style = Style::Dashed;
         // The applied input sets the axis; a command far beyond the actuator's limits is
         // clipped at it and reported off scale.
@@ -549,7 +554,7 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                     } else {
                         format!("{} = {x}", r.state_names[i])
                     };
-                    let mut s = vec![series(name, r.points(&format!("x{}", i + 1)), i)];
+                    let mut s = vec![series(name, r.points(&Signal::X.column(i + 1)), i)];
                     if i == 0 {
                         let mut yd = series("y_{d}", r.points("yd"), 3);
                         yd.style = Style::Dashed;
@@ -570,20 +575,20 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                 THETA_HAT,
                 (0..n)
                     .map(|i| {
-                        let c = format!("theta{}", i + 1);
+                        let c = Signal::Theta.column(i + 1);
                         series(indexed(THETA_HAT, i + 1), r.points(&c), i)
                     })
                     .collect(),
             )],
         ),
         Kind::NussbaumArgument => {
-            if !r.has("zeta") {
+            if !r.has(Signal::Zeta.stem()) {
                 return None;
             }
             (
                 "Nussbaum argument ζ and gain N(ζ)".into(),
                 vec![
-                    panel("ζ", vec![series("ζ", r.points("zeta"), 4)]),
+                    panel("ζ", vec![series("ζ", r.points(Signal::Zeta.stem()), 4)]),
                     panel(
                         "N(ζ)",
                         vec![series("N(ζ) = exp(ζ²) cos(πζ / 2)", r.points("N"), 5)],
@@ -600,7 +605,7 @@ fn panels(r: &RunData, kind: Kind) -> Option<(String, Vec<Panel>)> {
                     panel(
                         RunData::with_unit(&a, unit),
                         vec![
-                            series(a.clone(), r.points(&format!("alpha{}", i + 1)), i),
+                            series(a.clone(), r.points(&Signal::Alpha.column(i + 1)), i),
                             bound(constraint_label(i + 2, k), r.constant(k)),
                             bound("", r.constant(-k)),
                         ],

@@ -9,6 +9,7 @@
 mod checked;
 pub mod feasibility;
 pub mod implementable;
+pub mod layout;
 mod locate;
 pub mod metrics;
 mod numeric_checks;

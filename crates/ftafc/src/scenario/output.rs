@@ -11,75 +11,16 @@ use crate::sim::closed_loop::Trajectory;
 use serde_json::{Value, json};
 use std::fmt::Write as _;
 
-/// Which optional columns a run's CSV has: `u_cmd` where the actuator can clip the command,
-/// `xm1..xmn` where the measured state can differ from the true one (sampled runs).
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Columns {
-    pub u_cmd: bool,
-    pub measured: bool,
-}
+pub use crate::scenario::layout::{Layout, Signal};
 
-impl Columns {
-    pub fn of(traj: &Trajectory) -> Columns {
-        traj.options
-            .implementation
-            .as_ref()
-            .map_or(Columns::default(), |i| Columns {
-                u_cmd: i.limits_input() || i.delay != crate::sim::implementation::Delay::None,
-                measured: i.measures_inexactly(),
-            })
-    }
-}
-
-/// The CSV columns: `t, x1..xn, yd, z1, mu, e, alpha1..alpha{n-1}, z2..zn, u`, then `u_cmd`
-/// and `xm1..xmn` where [`Columns`] says so, `theta1..thetan`, then `zeta, N` for the Nussbaum
-/// controller.
-pub fn csv_header(n: usize, nussbaum: bool, c: Columns) -> Vec<String> {
-    let mut h = vec!["t".to_string()];
-    h.extend((1..=n).map(|i| format!("x{i}")));
-    h.extend(["yd", "z1", "mu", "e"].map(String::from));
-    h.extend((1..n).map(|i| format!("alpha{i}")));
-    h.extend((2..=n).map(|i| format!("z{i}")));
-    h.push("u".into());
-    if c.u_cmd {
-        h.push("u_cmd".into());
-    }
-    if c.measured {
-        h.extend((1..=n).map(|i| format!("xm{i}")));
-    }
-    h.extend((1..=n).map(|i| format!("theta{i}")));
-    if nussbaum {
-        h.push("zeta".into());
-        h.push("N".into());
-    }
-    h
-}
-
-/// The trajectory as a table: the [`csv_header`] columns and the values row by row (row-major,
-/// `header.len()` values per output row), exactly the numbers of `trajectory.csv`.
+/// The trajectory as a table: the [`Layout::header`] columns and the values row by row
+/// (row-major, `header.len()` values per output row), exactly the numbers of `trajectory.csv`.
 pub fn table(traj: &Trajectory) -> (Vec<String>, Vec<f64>) {
-    let n = traj.n;
-    let c = Columns::of(traj);
-    let header = csv_header(n, traj.nussbaum, c);
+    let layout = Layout::of(traj);
+    let header = layout.header();
     let mut v: Vec<f64> = Vec::with_capacity(header.len() * traj.samples.len());
     for s in &traj.samples {
-        v.push(s.t);
-        v.extend_from_slice(&s.x[..n]);
-        v.extend([s.yd, s.z[0], s.mu, s.e]);
-        v.extend_from_slice(&s.alpha[..n - 1]);
-        v.extend_from_slice(&s.z[1..n]);
-        v.push(s.u);
-        if c.u_cmd {
-            v.push(s.u_cmd);
-        }
-        if c.measured {
-            v.extend_from_slice(&s.xm[..n]);
-        }
-        v.extend_from_slice(&s.theta[..n]);
-        if traj.nussbaum {
-            v.push(s.zeta);
-            v.push(s.nussbaum);
-        }
+        layout.row(s, &mut v);
     }
     debug_assert_eq!(v.len(), header.len() * traj.samples.len());
     (header, v)
