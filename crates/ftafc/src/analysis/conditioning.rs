@@ -153,7 +153,7 @@ pub fn along_reference<P: Plant, R: Reference>(
 /// Both are set against the range of `u` a run needs there, the scale by which a run judges
 /// whether `u` is resolved. On the ideal manifold the controller's own `u` is 0 (every `z_i`
 /// is), so the scale is the feed-forward the plant needs to follow the reference exactly
-/// ([`feed_forward`]).
+/// (`feed_forward`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Precision {
     /// Largest `|du/dx_i|`.

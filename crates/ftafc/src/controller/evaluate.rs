@@ -1,8 +1,22 @@
-//! The evaluation entry points of [`Design`]: the controller at a point in plant or error
-//! coordinates, by the evaluation engine's tape or by nested dual numbers (the reference path),
-//! the virtual controls alone, and the derivatives the closed loop and the analyses need.
+//! The evaluation entry points of [`Design`], one per question:
+//!
+//! | question | entry point | docs/method.md |
+//! |---|---|---|
+//! | the controller at a point: `u`, `alpha_i`, `z_i`, `e`, `thetahat'`, `zeta'` | [`Design::evaluate`] | §4, §6 |
+//! | the same over any scalar (exact derivatives by dual numbers) | [`Design::evaluate_generic`] | §4, §6 |
+//! | the same from error coordinates `(x_1, z_2..z_n)`, with every `grad alpha_m` | [`Design::evaluate_error_generic`] | §5a |
+//! | the virtual controls alone, with every admissibility check | [`Design::virtual_controls`] | §5 |
+//! | one `alpha_m` as a function of its signals, and its gradient | [`Design::virtual_control`], [`Design::virtual_control_gradient`] | §8 |
+//! | whether the initial point is admissible | [`Design::check_initial`] | §7 |
+//!
+//! Each goes by the evaluation engine's tape where the design uses it ([`Design::tape`]) and
+//! by nested dual numbers (the reference path) otherwise; the simulation's own fast paths over
+//! `f64` and first-order duals are crate-internal.
 
 use super::*;
+
+/// The lowest order [`Evaluator::Auto`] evaluates by the engine.
+pub const ENGINE_FROM: usize = 3;
 
 impl Design {
     /// Evaluates the controller at time `t` (docs/method.md §4, §6) for plant state `x`
@@ -48,7 +62,7 @@ impl Design {
 
     /// [`Design::evaluate`] over `f64` or a first-order dual number, by the evaluation engine
     /// where the design uses it ([`Design::tape`]) and by nested dual numbers otherwise.
-    pub fn evaluate_in<T: Tangent>(
+    pub(crate) fn evaluate_in<T: Tangent>(
         &self,
         t: f64,
         x: &[T],
@@ -383,12 +397,7 @@ impl Design {
             Err(f) => Err(DesignError::InitialEvaluation(f)),
         }
     }
-}
 
-/// The lowest order [`Evaluator::Auto`] evaluates by the engine.
-pub const ENGINE_FROM: usize = 3;
-
-impl Design {
     pub(super) fn check_signals(&self, m: usize, v: &[f64]) -> Result<(), Fault> {
         if m == 0 || m >= self.n {
             return Err(Fault::Length {

@@ -126,7 +126,7 @@ impl Observer for Cancellable<'_> {
 }
 
 /// [`search`] with at most `jobs` sampled runs at once. The searches are replayed over the
-/// runs known so far ([`plan`]); the first period they need is run, and beside it, on the other
+/// runs known so far (`plan`); the first period they need is run, and beside it, on the other
 /// cores, the periods they would need next if each pending run failed. A run the replay no
 /// longer needs (a larger period held, or one that was assumed to fail held) is stopped and
 /// forgotten. So the periods run, their order in `runs`, and both answers are those of one run
