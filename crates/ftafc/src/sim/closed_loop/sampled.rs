@@ -24,7 +24,6 @@ use crate::sim::implementation::Implementation;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use std::cell::Cell;
 
 const MAXN: usize = MAX_ORDER;
 
@@ -294,6 +293,275 @@ where
     (t_bad, fault, ok)
 }
 
+/// A stop of the sampled loop: why, and the last admissible row it ends on.
+struct Stop(StopReason, Option<Sample>);
+
+/// What locating a breach checks: the true state alone ([`Rig::check_state`]), or also the
+/// virtual controls with the board's `thetahat` ([`Rig::check_controls`]).
+enum Checks {
+    State,
+    Controls([f64; MAXN]),
+}
+
+/// The sampled loop's state: the rig, the plant's integrator, the true state, the rows so far
+/// and the counters.
+struct Loop<'a, P: Plant, R: Reference> {
+    rig: Rig<'a, R>,
+    plant: &'a P,
+    dopri: Dopri,
+    d: Drive,
+    stats: SampledStats,
+    grid: OutputGrid,
+    /// The true plant state.
+    x: State,
+    /// The command the actuator holds.
+    u_held: f64,
+    /// The next output row to write.
+    next_row: usize,
+    /// The last admissible row (a stop ends on it).
+    last_ok: Option<Sample>,
+    /// The start of the last interval integrated: its sample time, state and registers.
+    last_interval: Option<(f64, State, Registers)>,
+    /// Times closer than this are one instant.
+    eps_t: f64,
+    /// `T0`.
+    t0: f64,
+    max_steps: usize,
+}
+
+impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
+    /// The plant's rates with the command `u` held.
+    fn rates(
+        &self,
+        u: f64,
+    ) -> impl FnMut(f64, &State, &mut State) -> Result<(), Fault> + use<'a, P, R> {
+        let (plant, n): (&'a P, usize) = (self.plant, self.rig.n);
+        move |t: f64, x: &State, dx: &mut State| plant_rates(plant, t, &x[..n], u, &mut dx[..n])
+    }
+
+    /// Whether output row `k` is due at `t` (within rounding).
+    fn row_due(&self, t: f64) -> bool {
+        self.next_row <= self.grid.last && self.grid.time(self.next_row) <= t + self.eps_t
+    }
+
+    /// Locates the first inadmissible time in `(ta, tb]` (by the checks `what` names),
+    /// integrating from `(ta, ya)` with the command `u` held over that interval, and the stop
+    /// there, ending on the last admissible row before it (as the registers `reg` show it),
+    /// else on the last row so far.
+    #[allow(clippy::too_many_arguments)]
+    fn located(
+        &mut self,
+        (ta, ya): (f64, &State),
+        tb: f64,
+        fault: Fault,
+        u: f64,
+        reg: &Registers,
+        what: Checks,
+    ) -> Stop {
+        let mut f = self.rates(u);
+        let rig = &self.rig;
+        let check = |tt: f64, yy: &State| match &what {
+            Checks::State => rig.check_state(tt, yy).map(|_| ()),
+            Checks::Controls(theta) => rig.check_controls(tt, yy, theta),
+        };
+        let (t, fault, ok) = locate(&mut self.dopri, &mut f, ta, ya, tb, fault, &check);
+        let last = ok
+            .and_then(|(tt, yy)| rig.row(tt, &yy, reg).ok())
+            .or(self.last_ok);
+        Stop(StopReason::from_fault(t, fault), last)
+    }
+
+    /// One sample at `tk`: the board measures, computes, limits and updates its adaptive state;
+    /// the true state is checked there and the rows due show the new command. Returns the
+    /// registers held until the next sample.
+    fn sample(
+        &mut self,
+        tk: f64,
+        board: &mut crate::board::Board<'_, R>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Registers, Stop> {
+        let (n, x) = (self.rig.n, self.x);
+        let inexact = self.rig.imp.measures_inexactly();
+        let xm = self.rig.measure(&x, rng);
+        let yd = self.rig.yd(tk);
+        let (theta, zeta) = (board.state().theta, board.state().zeta);
+        let out = match board.step_with(tk, &xm[..n], &yd[..n + 1]) {
+            Ok(out) => out,
+            Err(fault)
+                if inexact
+                    && !matches!(
+                        fault,
+                        Fault::NonFinite {
+                            what: "adaptive law"
+                        }
+                    )
+                    && self.rig.check_state(tk, &x).is_ok() =>
+            {
+                return Err(Stop(
+                    StopReason::MeasuredState { t: tk, fault },
+                    self.last_ok,
+                ));
+            }
+            Err(fault @ Fault::VirtualControl { .. }) if self.last_interval.is_some() => {
+                // The virtual controls are checked at the samples only: locate the breach in
+                // the interval that ended here, at the true state, with the command that was
+                // held over it.
+                let (ta, ya, rega) = self.last_interval.expect("checked");
+                let u = self.u_held;
+                let what = Checks::Controls(rega.theta);
+                return Err(self.located((ta, &ya), tk, fault, u, &rega, what));
+            }
+            Err(fault) => return Err(Stop(StopReason::from_fault(tk, fault), self.last_ok)),
+        };
+        let ev = out.evaluation;
+        self.stats.samples += 1;
+        self.stats.rate_limited += usize::from(out.rate_limited);
+        self.stats.saturated += usize::from(out.saturated);
+        self.u_held = out.u;
+        let reg = Registers {
+            theta,
+            zeta,
+            u_cmd: out.u_cmd,
+            applied: out.u,
+            xm,
+        };
+        // The true state at the sample: with the whole controller where an output row shows
+        // it, else its virtual controls only (the same checks, without the last step's
+        // derivatives).
+        let here = if inexact {
+            let r = if self.row_due(tk) {
+                self.rig.row_at(tk, &yd, &x, &reg)
+            } else {
+                self.rig.light_row(tk, &yd, &x, &reg, ev.nussbaum)
+            };
+            r.map_err(|fault| Stop(StopReason::from_fault(tk, fault), self.last_ok))?
+        } else {
+            self.rig.row_from(tk, yd[0], &x[..n], &ev, &reg)
+        };
+        self.d.extremes.observe(&here, n, self.t0);
+        self.last_ok = Some(here);
+        // Rows at this sample time (within rounding) show the new command.
+        while self.row_due(tk) {
+            let mut r = here;
+            r.t = self.grid.time(self.next_row);
+            self.d.samples.push(r);
+            self.next_row += 1;
+        }
+        Ok(reg)
+    }
+}
+impl<P: Plant, R: Reference> Loop<'_, P, R> {
+    /// The plant alone from the sample at `tk` to `t_next` with the registers `reg` held,
+    /// stopping at the output rows in between (and, with `final_rows`, writing the rows due at
+    /// `t_next`, the end of a horizon that is not a sample time).
+    fn interval(
+        &mut self,
+        tk: f64,
+        t_next: f64,
+        reg: &Registers,
+        final_rows: bool,
+    ) -> Result<(), Stop> {
+        let n = self.rig.n;
+        let u = self.u_held;
+        let mut t = tk;
+        loop {
+            // Where this segment starts (a sample or an output row).
+            let (t_seg, x_seg) = (t, self.x);
+            let row_here = self.next_row <= self.grid.last
+                && self.grid.time(self.next_row) < t_next - self.eps_t;
+            let target = if row_here {
+                self.grid.time(self.next_row)
+            } else {
+                t_next
+            };
+            let step_limit = self.max_steps.saturating_add(self.stats.samples);
+            let mut f = self.rates(u);
+            let (rig, extremes, t0) = (&self.rig, &mut self.d.extremes, self.t0);
+            let mut on_step = |ta: f64, ya: &State, tb: f64, yb: &State| -> Result<(), Halt> {
+                match rig.check_state(tb, yb) {
+                    Ok((z1, mu)) => {
+                        extremes.observe_point(tb, &yb[..n], z1, mu, t0);
+                        Ok(())
+                    }
+                    Err(fault) => Err(Halt::Breach {
+                        t0: ta,
+                        y0: *ya,
+                        t1: tb,
+                        fault,
+                    }),
+                }
+            };
+            let mut fh = |t: f64, x: &State, dx: &mut State| f(t, x, dx).map_err(Halt::Rhs);
+            let result = self
+                .dopri
+                .advance(&mut fh, t, &self.x, target, &mut on_step);
+            match result {
+                Ok(y) => self.x = y,
+                Err(StepError::Rhs(Halt::Breach {
+                    t0: ta,
+                    y0,
+                    t1,
+                    fault,
+                })) => return Err(self.located((ta, &y0), t1, fault, u, reg, Checks::State)),
+                Err(StepError::Rhs(Halt::Rhs(fault))) => {
+                    return Err(Stop(StopReason::from_fault(t, fault), self.last_ok));
+                }
+                Err(StepError::Underflow { h }) => {
+                    return Err(Stop(StopReason::StepSizeUnderflow { t, h }, self.last_ok));
+                }
+            }
+            if self.dopri.accepted > step_limit {
+                let r = StopReason::StepLimit {
+                    t: target,
+                    steps: self.dopri.accepted,
+                };
+                return Err(Stop(r, self.last_ok));
+            }
+            t = target;
+            if row_here || final_rows {
+                while self.row_due(t) {
+                    match self.rig.row(t, &self.x, reg) {
+                        Ok(mut s) => {
+                            self.d.extremes.observe(&s, n, self.t0);
+                            s.t = self.grid.time(self.next_row);
+                            self.last_ok = Some(s);
+                            self.d.samples.push(s);
+                        }
+                        Err(fault @ Fault::VirtualControl { .. }) => {
+                            // Located between the segment's start and this row.
+                            let what = Checks::Controls(reg.theta);
+                            return Err(self.located((t_seg, &x_seg), t, fault, u, reg, what));
+                        }
+                        Err(fault) => {
+                            return Err(Stop(StopReason::from_fault(t, fault), self.last_ok));
+                        }
+                    }
+                    self.next_row += 1;
+                }
+            }
+            if !row_here {
+                return Ok(());
+            }
+        }
+    }
+
+    /// The run's outcome, stopped by `stop` or complete.
+    fn end(self, stop: Option<Stop>) -> (Drive, SolverStats, SampledStats) {
+        let solver = SolverStats {
+            steps: self.dopri.accepted,
+            rhs_evaluations: self.dopri.evaluations,
+            error_test_failures: self.dopri.rejected,
+            ..SolverStats::default()
+        };
+        let (n, t0) = (self.rig.n, self.t0);
+        let d = match stop {
+            Some(Stop(r, last)) => self.d.end(Some(r), last, n, t0),
+            None => self.d.end(None, self.last_ok, n, t0),
+        };
+        (d, solver, self.stats)
+    }
+}
+
 /// Runs the sampled loop. `y0 = [x(0), thetahat(0), (zeta(0))]`.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run<P: Plant, R: Reference>(
@@ -307,14 +575,6 @@ pub(super) fn run<P: Plant, R: Reference>(
     observer: Option<&dyn Observer>,
 ) -> (Drive, SolverStats, SampledStats) {
     let n = design.order();
-    let t0 = design.performance().t0();
-    let b = Rig {
-        design,
-        reference,
-        n,
-        imp,
-        mu_base: design.performance().base(),
-    };
     let ts = imp.sample_time;
     let eps_t = 1e-9 * ts;
     let t_end = o.t_end;
@@ -324,40 +584,33 @@ pub(super) fn run<P: Plant, R: Reference>(
         if (t - t_end).abs() <= eps_t { t_end } else { t }
     };
     let end_is_sample = (sample_t(k_last) - t_end).abs() <= eps_t;
-    let g = OutputGrid::new(o);
-    let (grid, last_row) = (|k: usize| g.time(k), g.last);
-    let mut d = Drive::new(&g);
-    let mut stats = SampledStats::default();
-    let mut dopri = Dopri::new(n, o.rtol.min(PLANT_RTOL), o.atol.min(PLANT_ATOL));
-    let u_held = Cell::new(0.0);
-    let mut f = |t: f64, x: &State, dx: &mut State| -> Result<(), Fault> {
-        plant_rates(plant, t, &x[..n], u_held.get(), &mut dx[..n])
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(imp.noise_seed);
-    let inexact = imp.measures_inexactly();
-
+    let grid = OutputGrid::new(o);
     let mut x: State = [0.0; MAXN];
     x[..n].copy_from_slice(x0);
-    let mut board = crate::board::Board::new(design, reference, imp, *state0);
-    let mut last_ok: Option<Sample> = None;
-    // The start of the last interval integrated: its sample time, state and registers.
-    let mut last_interval: Option<(f64, State, Registers)> = None;
-    let mut next_row = 0usize;
-
-    let solver_stats = |dopri: &Dopri| SolverStats {
-        steps: dopri.accepted,
-        rhs_evaluations: dopri.evaluations,
-        error_test_failures: dopri.rejected,
-        ..SolverStats::default()
+    let mut lp = Loop {
+        rig: Rig {
+            design,
+            reference,
+            n,
+            imp,
+            mu_base: design.performance().base(),
+        },
+        plant,
+        dopri: Dopri::new(n, o.rtol.min(PLANT_RTOL), o.atol.min(PLANT_ATOL)),
+        d: Drive::new(&grid),
+        stats: SampledStats::default(),
+        grid,
+        x,
+        u_held: 0.0,
+        next_row: 0,
+        last_ok: None,
+        last_interval: None,
+        eps_t,
+        t0: design.performance().t0(),
+        max_steps: o.max_steps,
     };
-    macro_rules! halt {
-        ($r:expr, $last:expr) => {{
-            let r = $r;
-            let d = d.end(Some(r), $last, n, t0);
-            return (d, solver_stats(&dopri), stats);
-        }};
-    }
-
+    let mut rng = ChaCha8Rng::seed_from_u64(imp.noise_seed);
+    let mut board = crate::board::Board::new(design, reference, imp, *state0);
     for k in 0..=k_last {
         let tk = sample_t(k);
         if k % 256 == 0
@@ -367,174 +620,23 @@ pub(super) fn run<P: Plant, R: Reference>(
                 ob.should_stop()
             }
         {
-            halt!(
-                StopReason::Interrupted {
-                    t: last_ok.map_or(0.0, |s| s.t)
-                },
-                last_ok
-            );
+            let t = lp.last_ok.map_or(0.0, |s| s.t);
+            let last = lp.last_ok;
+            return lp.end(Some(Stop(StopReason::Interrupted { t }, last)));
         }
-        // The board: measure, compute, limit, update its adaptive state.
-        let xm = b.measure(&x, &mut rng);
-        let yd = b.yd(tk);
-        let (theta, zeta) = (board.state().theta, board.state().zeta);
-        let out = match board.step_with(tk, &xm[..n], &yd[..n + 1]) {
-            Ok(out) => out,
-            Err(fault)
-                if inexact
-                    && !matches!(
-                        fault,
-                        Fault::NonFinite {
-                            what: "adaptive law"
-                        }
-                    )
-                    && b.check_state(tk, &x).is_ok() =>
-            {
-                halt!(StopReason::MeasuredState { t: tk, fault }, last_ok)
-            }
-            Err(fault @ Fault::VirtualControl { .. }) if last_interval.is_some() => {
-                // The virtual controls are checked at the samples only: locate the breach in
-                // the interval that ended here, at the true state, with the command that was
-                // held over it.
-                let (ta, ya, rega) = last_interval.expect("checked");
-                let check = |tt: f64, yy: &State| b.check_controls(tt, yy, &rega.theta);
-                let (tb, fault, ok) = locate(&mut dopri, &mut f, ta, &ya, tk, fault, &check);
-                let last = ok
-                    .and_then(|(tt, yy)| b.row(tt, &yy, &rega).ok())
-                    .or(last_ok);
-                halt!(StopReason::from_fault(tb, fault), last)
-            }
-            Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
+        let reg = match lp.sample(tk, &mut board, &mut rng) {
+            Ok(reg) => reg,
+            Err(stop) => return lp.end(Some(stop)),
         };
-        let ev = out.evaluation;
-        stats.samples += 1;
-        stats.rate_limited += usize::from(out.rate_limited);
-        stats.saturated += usize::from(out.saturated);
-        let applied = out.u;
-        u_held.set(applied);
-        let reg = Registers {
-            theta,
-            zeta,
-            u_cmd: out.u_cmd,
-            applied,
-            xm,
-        };
-        // The true state at the sample: with the whole controller where an output row shows
-        // it, else its virtual controls only (the same checks, without the last step's
-        // derivatives).
-        let here = if inexact {
-            let at_row = next_row <= last_row && grid(next_row) <= tk + eps_t;
-            let r = if at_row {
-                b.row_at(tk, &yd, &x, &reg)
-            } else {
-                b.light_row(tk, &yd, &x, &reg, ev.nussbaum)
-            };
-            match r {
-                Ok(s) => s,
-                Err(fault) => halt!(StopReason::from_fault(tk, fault), last_ok),
-            }
-        } else {
-            b.row_from(tk, yd[0], &x[..n], &ev, &reg)
-        };
-        d.extremes.observe(&here, n, t0);
-        last_ok = Some(here);
-        // Rows at this sample time (within rounding) show the new command.
-        while next_row <= last_row && grid(next_row) <= tk + eps_t {
-            let mut r = here;
-            r.t = grid(next_row);
-            d.samples.push(r);
-            next_row += 1;
-        }
         if k == k_last && end_is_sample {
             break;
         }
         let t_next = if k == k_last { t_end } else { sample_t(k + 1) };
-        last_interval = Some((tk, x, reg));
-        // The plant alone until the next sample, stopping at the output rows in between.
-        let mut t = tk;
-        loop {
-            // Where this segment starts (a sample or an output row).
-            let (t_seg, x_seg) = (t, x);
-            let row_here = next_row <= last_row && grid(next_row) < t_next - eps_t;
-            let target = if row_here { grid(next_row) } else { t_next };
-            let step_limit = o.max_steps.saturating_add(stats.samples);
-            let mut on_step = |ta: f64, ya: &State, tb: f64, yb: &State| -> Result<(), Halt> {
-                match b.check_state(tb, yb) {
-                    Ok((z1, mu)) => {
-                        d.extremes.observe_point(tb, &yb[..n], z1, mu, t0);
-                        Ok(())
-                    }
-                    Err(fault) => Err(Halt::Breach {
-                        t0: ta,
-                        y0: *ya,
-                        t1: tb,
-                        fault,
-                    }),
-                }
-            };
-            let mut fh = |t: f64, x: &State, dx: &mut State| f(t, x, dx).map_err(Halt::Rhs);
-            let result = dopri.advance(&mut fh, t, &x, target, &mut on_step);
-            match result {
-                Ok(y) => x = y,
-                Err(StepError::Rhs(Halt::Breach {
-                    t0: ta,
-                    y0,
-                    t1,
-                    fault,
-                })) => {
-                    let check = |tt: f64, yy: &State| b.check_state(tt, yy).map(|_| ());
-                    let (tb, fault, ok) = locate(&mut dopri, &mut f, ta, &y0, t1, fault, &check);
-                    let last = ok
-                        .and_then(|(tt, yy)| b.row(tt, &yy, &reg).ok())
-                        .or(last_ok);
-                    halt!(StopReason::from_fault(tb, fault), last)
-                }
-                Err(StepError::Rhs(Halt::Rhs(fault))) => {
-                    halt!(StopReason::from_fault(t, fault), last_ok)
-                }
-                Err(StepError::Underflow { h }) => {
-                    halt!(StopReason::StepSizeUnderflow { t, h }, last_ok)
-                }
-            }
-            if dopri.accepted > step_limit {
-                halt!(
-                    StopReason::StepLimit {
-                        t: target,
-                        steps: dopri.accepted
-                    },
-                    last_ok
-                );
-            }
-            t = target;
-            let final_rows = !row_here && k == k_last && !end_is_sample;
-            if row_here || final_rows {
-                while next_row <= last_row && grid(next_row) <= t + eps_t {
-                    match b.row(t, &x, &reg) {
-                        Ok(mut s) => {
-                            d.extremes.observe(&s, n, t0);
-                            s.t = grid(next_row);
-                            last_ok = Some(s);
-                            d.samples.push(s);
-                        }
-                        Err(fault @ Fault::VirtualControl { .. }) => {
-                            // Located between the segment's start and this row.
-                            let check = |tt: f64, yy: &State| b.check_controls(tt, yy, &reg.theta);
-                            let (tb, fault, ok) =
-                                locate(&mut dopri, &mut f, t_seg, &x_seg, t, fault, &check);
-                            let last = ok
-                                .and_then(|(tt, yy)| b.row(tt, &yy, &reg).ok())
-                                .or(last_ok);
-                            halt!(StopReason::from_fault(tb, fault), last)
-                        }
-                        Err(fault) => halt!(StopReason::from_fault(t, fault), last_ok),
-                    }
-                    next_row += 1;
-                }
-            }
-            if !row_here {
-                break;
-            }
+        lp.last_interval = Some((tk, lp.x, reg));
+        let final_rows = k == k_last && !end_is_sample;
+        if let Err(stop) = lp.interval(tk, t_next, &reg, final_rows) {
+            return lp.end(Some(stop));
         }
     }
-    (d.end(None, last_ok, n, t0), solver_stats(&dopri), stats)
+    lp.end(None)
 }
