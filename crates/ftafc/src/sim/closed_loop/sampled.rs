@@ -379,7 +379,7 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
         tk: f64,
         board: &mut crate::board::Board<'_, R>,
         rng: &mut ChaCha8Rng,
-    ) -> Result<Registers, Stop> {
+    ) -> Result<Registers, Box<Stop>> {
         let (n, x) = (self.rig.n, self.x);
         let inexact = self.rig.imp.measures_inexactly();
         let xm = self.rig.measure(&x, rng);
@@ -397,10 +397,10 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
                     )
                     && self.rig.check_state(tk, &x).is_ok() =>
             {
-                return Err(Stop(
+                return Err(Box::new(Stop(
                     StopReason::MeasuredState { t: tk, fault },
                     self.last_ok,
-                ));
+                )));
             }
             Err(fault @ Fault::VirtualControl { .. }) if self.last_interval.is_some() => {
                 // The virtual controls are checked at the samples only: locate the breach in
@@ -409,9 +409,14 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
                 let (ta, ya, rega) = self.last_interval.expect("checked");
                 let u = self.u_held;
                 let what = Checks::Controls(rega.theta);
-                return Err(self.located((ta, &ya), tk, fault, u, &rega, what));
+                return Err(Box::new(self.located((ta, &ya), tk, fault, u, &rega, what)));
             }
-            Err(fault) => return Err(Stop(StopReason::from_fault(tk, fault), self.last_ok)),
+            Err(fault) => {
+                return Err(Box::new(Stop(
+                    StopReason::from_fault(tk, fault),
+                    self.last_ok,
+                )));
+            }
         };
         let ev = out.evaluation;
         self.stats.samples += 1;
@@ -434,7 +439,7 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
             } else {
                 self.rig.light_row(tk, &yd, &x, &reg, ev.nussbaum)
             };
-            r.map_err(|fault| Stop(StopReason::from_fault(tk, fault), self.last_ok))?
+            r.map_err(|fault| Box::new(Stop(StopReason::from_fault(tk, fault), self.last_ok)))?
         } else {
             self.rig.row_from(tk, yd[0], &x[..n], &ev, &reg)
         };
@@ -460,7 +465,7 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
         t_next: f64,
         reg: &Registers,
         final_rows: bool,
-    ) -> Result<(), Stop> {
+    ) -> Result<(), Box<Stop>> {
         let n = self.rig.n;
         let u = self.u_held;
         let mut t = tk;
@@ -502,12 +507,27 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
                     y0,
                     t1,
                     fault,
-                })) => return Err(self.located((ta, &y0), t1, fault, u, reg, Checks::State)),
+                })) => {
+                    return Err(Box::new(self.located(
+                        (ta, &y0),
+                        t1,
+                        fault,
+                        u,
+                        reg,
+                        Checks::State,
+                    )));
+                }
                 Err(StepError::Rhs(Halt::Rhs(fault))) => {
-                    return Err(Stop(StopReason::from_fault(t, fault), self.last_ok));
+                    return Err(Box::new(Stop(
+                        StopReason::from_fault(t, fault),
+                        self.last_ok,
+                    )));
                 }
                 Err(StepError::Underflow { h }) => {
-                    return Err(Stop(StopReason::StepSizeUnderflow { t, h }, self.last_ok));
+                    return Err(Box::new(Stop(
+                        StopReason::StepSizeUnderflow { t, h },
+                        self.last_ok,
+                    )));
                 }
             }
             if self.dopri.accepted > step_limit {
@@ -515,7 +535,7 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
                     t: target,
                     steps: self.dopri.accepted,
                 };
-                return Err(Stop(r, self.last_ok));
+                return Err(Box::new(Stop(r, self.last_ok)));
             }
             t = target;
             if row_here || final_rows {
@@ -530,10 +550,20 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
                         Err(fault @ Fault::VirtualControl { .. }) => {
                             // Located between the segment's start and this row.
                             let what = Checks::Controls(reg.theta);
-                            return Err(self.located((t_seg, &x_seg), t, fault, u, reg, what));
+                            return Err(Box::new(self.located(
+                                (t_seg, &x_seg),
+                                t,
+                                fault,
+                                u,
+                                reg,
+                                what,
+                            )));
                         }
                         Err(fault) => {
-                            return Err(Stop(StopReason::from_fault(t, fault), self.last_ok));
+                            return Err(Box::new(Stop(
+                                StopReason::from_fault(t, fault),
+                                self.last_ok,
+                            )));
                         }
                     }
                     self.next_row += 1;
@@ -626,7 +656,7 @@ pub(super) fn run<P: Plant, R: Reference>(
         }
         let reg = match lp.sample(tk, &mut board, &mut rng) {
             Ok(reg) => reg,
-            Err(stop) => return lp.end(Some(stop)),
+            Err(stop) => return lp.end(Some(*stop)),
         };
         if k == k_last && end_is_sample {
             break;
@@ -635,7 +665,7 @@ pub(super) fn run<P: Plant, R: Reference>(
         lp.last_interval = Some((tk, lp.x, reg));
         let final_rows = k == k_last && !end_is_sample;
         if let Err(stop) = lp.interval(tk, t_next, &reg, final_rows) {
-            return lp.end(Some(stop));
+            return lp.end(Some(*stop));
         }
     }
     lp.end(None)
