@@ -6,7 +6,7 @@
 use crate::analysis::actuation::{ActuationLimits, ActuationVerdict};
 use crate::controller::ControllerState;
 use crate::scenario::Scenario;
-use crate::scenario::summary::{ActuationSummary, ImplementationSummary, Summary};
+use crate::scenario::summary::{ActuationSummary, Summary};
 use crate::sim::closed_loop::Trajectory;
 use serde_json::{Value, json};
 use std::fmt::Write as _;
@@ -119,7 +119,7 @@ pub fn run_summary(
 
 /// The `[implementation]` settings as JSON (`null` in continuous time).
 pub fn implementation(i: Option<&crate::sim::implementation::Implementation>) -> Value {
-    json!(i.map(ImplementationSummary::of))
+    json!(i)
 }
 
 /// The actuation keys of `summary.json` as a JSON map ([`ActuationSummary`]).

@@ -15,8 +15,8 @@ use crate::controller::design::Direction;
 use crate::scenario::metrics::RunMetrics;
 use crate::scenario::{PlantSource, Scenario};
 use crate::sim::closed_loop::Trajectory;
-use crate::sim::implementation::{Delay, Implementation};
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use crate::sim::implementation::Implementation;
+use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
 
 /// A finite number, else `None` (written as `null`).
@@ -81,73 +81,6 @@ pub struct UErrorSummary {
     pub relative_after_t0: Option<f64>,
     /// Whether `u` is resolved (`null`: the run ended before `T0`).
     pub resolved: Option<bool>,
-}
-
-/// The board's delay: `0` or `"one-sample"`, as in scenario files.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct DelayKey(pub Delay);
-
-impl Serialize for DelayKey {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self.0 {
-            Delay::None => s.serialize_u64(0),
-            Delay::OneSample => s.serialize_str("one-sample"),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for DelayKey {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        match serde_json::Value::deserialize(d)? {
-            serde_json::Value::String(s) if s == "one-sample" => Ok(DelayKey(Delay::OneSample)),
-            v if v.as_f64() == Some(0.0) => Ok(DelayKey(Delay::None)),
-            v => Err(serde::de::Error::custom(format!(
-                "delay: expected 0 or \"one-sample\", got {v}"
-            ))),
-        }
-    }
-}
-
-/// The `[implementation]` settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ImplementationSummary {
-    /// `Ts`.
-    pub sample_time: f64,
-    /// Saturation, low.
-    pub u_min: Option<f64>,
-    /// Saturation, high.
-    pub u_max: Option<f64>,
-    /// Slew limit.
-    pub u_rate: Option<f64>,
-    /// Standard deviation of the measurement noise, per state.
-    pub noise_std: Option<Vec<f64>>,
-    /// Seed of the noise.
-    pub noise_seed: u64,
-    /// Delay of the command.
-    pub delay: DelayKey,
-    /// Quantization step, per state.
-    pub quantization: Option<Vec<f64>>,
-}
-
-impl ImplementationSummary {
-    /// The settings of `i`.
-    pub fn of(i: &Implementation) -> Self {
-        ImplementationSummary {
-            sample_time: i.sample_time,
-            u_min: i.u_min,
-            u_max: i.u_max,
-            u_rate: i.u_rate,
-            noise_std: i.noise_std.clone(),
-            noise_seed: i.noise_seed,
-            delay: DelayKey(i.delay),
-            quantization: i.quantization.clone(),
-        }
-    }
-
-    /// Whether the actuator can clip the command (saturation or slew limit).
-    pub fn limits_input(&self) -> bool {
-        self.u_min.is_some() || self.u_max.is_some() || self.u_rate.is_some()
-    }
 }
 
 /// The plant: its source and its labels.
@@ -276,7 +209,7 @@ pub struct Parameters {
     /// The simulation options.
     pub simulation: SimulationSummary,
     /// The board (`null` in continuous time).
-    pub implementation: Option<ImplementationSummary>,
+    pub implementation: Option<Implementation>,
 }
 
 impl Parameters {
@@ -347,7 +280,7 @@ impl Parameters {
                 max_steps: o.max_steps,
                 coordinates: o.coordinates.name().to_string(),
             },
-            implementation: o.implementation.as_ref().map(ImplementationSummary::of),
+            implementation: o.implementation.clone(),
         }
     }
 }
@@ -481,7 +414,7 @@ pub struct Summary {
     /// The estimated error of `u` (Radau IIA).
     pub u_error_estimate: Option<UErrorSummary>,
     /// The board (`null` in continuous time).
-    pub implementation: Option<ImplementationSummary>,
+    pub implementation: Option<Implementation>,
     /// Share of samples clipped by saturation (sampled runs).
     pub saturated_fraction: Option<f64>,
     /// Share of samples clipped by the slew limit (sampled runs).
@@ -565,11 +498,7 @@ impl Summary {
                 relative_after_t0: e.relative_after_t0().and_then(finite),
                 resolved: e.resolved(),
             }),
-            implementation: traj
-                .options
-                .implementation
-                .as_ref()
-                .map(ImplementationSummary::of),
+            implementation: traj.options.implementation.clone(),
             saturated_fraction: row.saturated_fraction.and_then(finite),
             rate_limited_fraction: row.rate_limited_fraction.and_then(finite),
             controller_samples: row.controller_samples,
@@ -766,12 +695,13 @@ mod tests {
 
     #[test]
     fn a_delay_reads_as_written_and_other_values_are_refused() {
+        use crate::sim::implementation::Delay;
         for (text, d) in [("0", Delay::None), ("\"one-sample\"", Delay::OneSample)] {
-            let k: DelayKey = serde_json::from_str(text).unwrap();
-            assert_eq!(k, DelayKey(d));
+            let k: Delay = serde_json::from_str(text).unwrap();
+            assert_eq!(k, d);
             assert_eq!(serde_json::to_string(&k).unwrap(), text);
         }
-        assert!(serde_json::from_str::<DelayKey>("1").is_err());
-        assert!(serde_json::from_str::<DelayKey>("\"two\"").is_err());
+        assert!(serde_json::from_str::<Delay>("1").is_err());
+        assert!(serde_json::from_str::<Delay>("\"two\"").is_err());
     }
 }

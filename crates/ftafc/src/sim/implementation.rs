@@ -3,6 +3,7 @@
 //! loop itself is in [`crate::sim::closed_loop`].
 
 use crate::value::Num;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 /// When the control value computed at `t_k` reaches the actuator.
@@ -13,6 +14,28 @@ pub enum Delay {
     None,
     /// At `t_{k+1}`: the value is computed during one sample period (`d = Ts`).
     OneSample,
+}
+
+/// Written (in `summary.json`) as in scenario files: `0` or `"one-sample"`.
+impl Serialize for Delay {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Delay::None => s.serialize_u64(0),
+            Delay::OneSample => s.serialize_str("one-sample"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Delay {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match serde_json::Value::deserialize(d)? {
+            serde_json::Value::String(s) if s == "one-sample" => Ok(Delay::OneSample),
+            v if v.as_f64() == Some(0.0) => Ok(Delay::None),
+            v => Err(serde::de::Error::custom(format!(
+                "delay: expected 0 or \"one-sample\", got {v}"
+            ))),
+        }
+    }
 }
 
 impl Delay {
@@ -35,8 +58,10 @@ impl Delay {
 /// u(t) = v_k on [t_k + d, t_{k+1} + d)            zero-order hold, d in {0, Ts}; u = 0 before d
 /// ```
 ///
-/// The controller is not told about the actuator's limits.
-#[derive(Clone, Debug, PartialEq)]
+/// The controller is not told about the actuator's limits. `summary.json` writes the settings
+/// by these field names; reading them back does not validate them ([`Implementation::validate`]
+/// does).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Implementation {
     /// Sample period `Ts` (s).
     pub sample_time: f64,
