@@ -101,14 +101,22 @@ pub struct PlantSummary {
     /// `constants = {...}`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub constants: Option<BTreeMap<String, f64>>,
-    /// One name per state.
+    /// One name per state (older summaries have none: `x1..xn` then).
+    #[serde(default)]
     pub state_names: Vec<String>,
     /// One unit per state.
+    #[serde(default)]
     pub units: Vec<String>,
     /// The input's name.
+    #[serde(default = "default_input_name")]
     pub input_name: String,
     /// The input's unit.
+    #[serde(default)]
     pub input_unit: String,
+}
+
+fn default_input_name() -> String {
+    "u".into()
 }
 
 /// `reference.y`.
@@ -180,12 +188,16 @@ pub struct SimulationSummary {
     /// Absolute tolerance.
     pub atol: f64,
     /// Integration method.
+    #[serde(default)]
     pub method: String,
     /// Newton tolerance.
+    #[serde(default)]
     pub newton_tolerance: f64,
     /// Step limit.
+    #[serde(default)]
     pub max_steps: usize,
     /// `plant` or `error` coordinates.
+    #[serde(default)]
     pub coordinates: String,
 }
 
@@ -435,18 +447,25 @@ pub struct Summary {
     /// Accepted integration steps.
     pub steps: usize,
     /// Right-hand-side evaluations.
+    #[serde(default)]
     pub rhs_evaluations: usize,
     /// Jacobian evaluations.
+    #[serde(default)]
     pub jacobian_evaluations: usize,
     /// Jacobian-vector products.
+    #[serde(default)]
     pub jvp_evaluations: usize,
     /// LU factorisations.
+    #[serde(default)]
     pub linear_solver_setups: usize,
     /// Rejected steps.
+    #[serde(default)]
     pub error_test_failures: usize,
     /// Newton failures.
+    #[serde(default)]
     pub newton_failures: usize,
     /// Newton iterations.
+    #[serde(default)]
     pub newton_iterations: usize,
     /// Wall time of the simulation (s).
     pub wall_time_s: f64,
@@ -691,6 +710,38 @@ mod tests {
         );
         assert_eq!(sum.steps, m.steps);
         assert_eq!(sum.iae_after_t0, m.iae_after_t0);
+    }
+
+    /// A summary of an older ftafc, without the keys added since (labels, counters, the
+    /// board's metrics), still reads, with the defaults the figures use.
+    #[test]
+    fn an_older_summary_without_the_newer_keys_reads() {
+        let (s, t) = run(crate::scenario::paper::EXAMPLE_2);
+        let mut v = Summary::of(&s, &t, 0.0).to_value();
+        let m = v.as_object_mut().unwrap();
+        for k in [
+            "jvp_evaluations",
+            "newton_failures",
+            "iae_after_T0",
+            "controller_samples",
+            "u_total_variation",
+            "max_abs_u_cmd",
+        ] {
+            assert!(m.remove(k).is_some(), "{k}");
+        }
+        let plant = m["parameters"]["plant"].as_object_mut().unwrap();
+        for k in ["state_names", "units", "input_name", "input_unit"] {
+            assert!(plant.remove(k).is_some(), "{k}");
+        }
+        let back = Summary::from_json(&v.to_string()).unwrap();
+        assert_eq!(back.parameters.plant.input_name, "u");
+        assert!(back.parameters.plant.state_names.is_empty());
+        assert_eq!((back.jvp_evaluations, back.iae_after_t0), (0, None));
+        // The basic keys stay required: a file without them is not a summary.
+        let mut v = Summary::of(&s, &t, 0.0).to_value();
+        v.as_object_mut().unwrap().remove("funnel_held");
+        let e = Summary::from_json(&v.to_string()).unwrap_err().to_string();
+        assert!(e.contains("funnel_held"), "{e}");
     }
 
     #[test]
