@@ -327,6 +327,8 @@ struct Loop<'a, P: Plant, R: Reference> {
     /// `T0`.
     t0: f64,
     max_steps: usize,
+    /// Whether the measured state can differ from the true one (noise, quantization).
+    inexact: bool,
 }
 
 impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
@@ -381,7 +383,7 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
         rng: &mut ChaCha8Rng,
     ) -> Result<Registers, Box<Stop>> {
         let (n, x) = (self.rig.n, self.x);
-        let inexact = self.rig.imp.measures_inexactly();
+        let inexact = self.inexact;
         let xm = self.rig.measure(&x, rng);
         let yd = self.rig.yd(tk);
         let (theta, zeta) = (board.state().theta, board.state().zeta);
@@ -638,6 +640,7 @@ pub(super) fn run<P: Plant, R: Reference>(
         eps_t,
         t0: design.performance().t0(),
         max_steps: o.max_steps,
+        inexact: imp.measures_inexactly(),
     };
     let mut rng = ChaCha8Rng::seed_from_u64(imp.noise_seed);
     let mut board = crate::board::Board::new(design, reference, imp, *state0);
