@@ -341,6 +341,8 @@ impl Design {
         check_vec("K", k, self.n, true)?;
         let mut d = self.clone();
         d.k = k.to_vec();
+        // The tape holds the gains as constants: the copy records its own.
+        d.engine = Default::default();
         Ok(d)
     }
 
@@ -349,6 +351,8 @@ impl Design {
         check_performance(&p, self.n)?;
         let mut d = self.clone();
         d.performance = p;
+        // The tape takes mu^(0..n) as inputs and holds none of the performance function's
+        // constants, so the copy shares it (a test holds the copy equal to a fresh design).
         Ok(d)
     }
 }
@@ -553,6 +557,64 @@ mod tests {
             .build()
             .unwrap();
         assert!((v.fuzzy().width(1) - 2.5).abs() < 1e-15);
+    }
+
+    /// A copy with other gains or another performance function computes with its own
+    /// constants, also when the original's tape was recorded before the copy was made: the
+    /// copy's evaluation equals a design built with those constants from the start.
+    #[test]
+    fn copies_with_other_constants_do_not_reuse_the_originals_tape() {
+        use crate::controller::ControllerState;
+        let st = ControllerState::new(&[0.2, 0.2], 0.0).unwrap();
+        let (x, yd) = ([2.4, 0.3], [2.0, 0.0, -2.0]);
+        for ev in [Evaluator::Engine, Evaluator::Auto, Evaluator::Nested] {
+            let d = base().build().unwrap().with_evaluator(ev);
+            d.evaluate(0.1, &x, &yd, &st).unwrap();
+            let fresh = base()
+                .gains(&[3.0, 1.5])
+                .build()
+                .unwrap()
+                .with_evaluator(ev);
+            let copy = d.with_gains(&[3.0, 1.5]).unwrap();
+            let (a, b) = (
+                copy.evaluate(0.1, &x, &yd, &st).unwrap(),
+                fresh.evaluate(0.1, &x, &yd, &st).unwrap(),
+            );
+            assert_eq!(a.u, b.u, "{ev:?}: with_gains");
+            let p = PerformanceFunction {
+                lambda: 0.2,
+                mu0: 1.5,
+                mu_t0: 0.3,
+                tau: 2.0,
+            };
+            let fresh = base()
+                .performance(0.2, 1.5, 0.3, 2.0)
+                .build()
+                .unwrap()
+                .with_evaluator(ev);
+            let copy = d.with_performance(p).unwrap();
+            let (a, b) = (
+                copy.evaluate(0.1, &x, &yd, &st).unwrap(),
+                fresh.evaluate(0.1, &x, &yd, &st).unwrap(),
+            );
+            assert_eq!(a.u, b.u, "{ev:?}: with_performance");
+            // The Jacobian's path (first-order duals by the tape at every order with Auto).
+            let dual = |d: &Design| {
+                let xs = [num_dual::Dual64::new(2.4, 1.0), num_dual::Dual64::from(0.3)];
+                let th = [num_dual::Dual64::from(0.2); 2];
+                d.evaluate_in(0.1, &xs, &yd, &th, num_dual::Dual64::from(0.0))
+                    .unwrap()
+                    .u
+            };
+            let copy = d.with_gains(&[3.0, 1.5]).unwrap();
+            let fresh = base()
+                .gains(&[3.0, 1.5])
+                .build()
+                .unwrap()
+                .with_evaluator(ev);
+            dual(&d);
+            assert_eq!(dual(&copy), dual(&fresh), "{ev:?}: with_gains, tangents");
+        }
     }
 
     #[test]
