@@ -220,6 +220,9 @@ pub mod rule {
 pub struct Design {
     pub(crate) n: usize,
     pub(crate) performance: PerformanceFunction,
+    /// `mu0^lambda` of `performance` ([`PerformanceFunction::base`]), computed once: every
+    /// evaluation forms `mu^(0..n)(t)` from it.
+    pub(crate) mu_base: f64,
     pub(crate) k_c: Vec<f64>,
     pub(crate) k: Vec<f64>,
     pub(crate) a: Vec<f64>,
@@ -351,6 +354,7 @@ impl Design {
         check_performance(&p, self.n)?;
         let mut d = self.clone();
         d.performance = p;
+        d.mu_base = p.base();
         // The tape takes mu^(0..n) as inputs and holds none of the performance function's
         // constants, so the copy shares it (a test holds the copy equal to a fresh design).
         Ok(d)
@@ -485,6 +489,7 @@ impl DesignBuilder {
         };
         Ok(Design {
             n,
+            mu_base: performance.base(),
             performance,
             k_c,
             k,

@@ -244,7 +244,8 @@ impl Design {
             mu: [0.0; MAXN + 1],
         };
         c.yd[..n + 1].copy_from_slice(yd);
-        self.performance.derivatives(t, &mut c.mu[..n + 1]);
+        self.performance
+            .derivatives_from(self.mu_base, t, &mut c.mu[..n + 1]);
         Ok(c)
     }
 

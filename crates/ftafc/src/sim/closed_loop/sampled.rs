@@ -93,8 +93,6 @@ struct Rig<'a, R: Reference> {
     reference: &'a R,
     n: usize,
     imp: &'a Implementation,
-    /// `mu0^lambda` of the design's performance function, computed once.
-    mu_base: f64,
 }
 
 impl<R: Reference> Rig<'_, R> {
@@ -124,7 +122,7 @@ impl<R: Reference> Rig<'_, R> {
         let mut yd = [0.0];
         self.reference.derivatives(t, &mut yd);
         let z1 = x[0] - yd[0];
-        let mu = self.design.performance().value_from(self.mu_base, t);
+        let mu = self.design.performance().value_from(self.design.mu_base, t);
         if !(z1.abs() < mu) {
             return Err(Fault::FunnelExit { z1, mu });
         }
@@ -206,7 +204,7 @@ impl<R: Reference> Rig<'_, R> {
             t,
             x: [0.0; MAXN],
             yd: yd[0],
-            mu: self.design.performance().value_from(self.mu_base, t),
+            mu: self.design.performance().value_from(self.design.mu_base, t),
             e,
             alpha,
             z: [0.0; MAXN],
@@ -625,7 +623,6 @@ pub(super) fn run<P: Plant, R: Reference>(
             reference,
             n,
             imp,
-            mu_base: design.performance().base(),
         },
         plant,
         dopri: Dopri::new(n, o.rtol.min(PLANT_RTOL), o.atol.min(PLANT_ATOL)),
