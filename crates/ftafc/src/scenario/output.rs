@@ -1,6 +1,7 @@
 //! A run's outputs as text and JSON values, the one definition that the command line (which
 //! writes them to files) and the Python package (which hands them to NumPy and dicts) share:
-//! the columns and text of `trajectory.csv`, `summary.json`, `implementable.json`'s trials and
+//! the text of `trajectory.csv` (its columns laid out by [`Layout`]), `summary.json` of `ftafc
+//! run` ([`run_summary`], a [`Summary`]), `conditioning.csv`, `implementable.json`'s trials and
 //! the answer of `ftafc eval`. Building a value is not I/O: nothing here reads or writes a file.
 
 use crate::analysis::actuation::{ActuationLimits, ActuationVerdict};
