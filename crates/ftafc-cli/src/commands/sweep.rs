@@ -236,74 +236,15 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         .num_threads(jobs.max(1))
         .build()
         .context("cannot start the worker threads")?;
-    let finished = AtomicUsize::new(0);
-    let failed = AtomicUsize::new(0);
     let start = std::time::Instant::now();
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let bar = tty.then(|| {
-        let b = indicatif::ProgressBar::new(pending.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {msg}, ETA {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
-    let step = (pending.len() / 10).max(1);
     let keep = a.keep_trajectories.then_some(a.out.as_path());
-    let write_err: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    crate::watched(|| {
-        pool.install(|| {
-            pending.par_iter().for_each(|&i| {
-                if interrupt.load(Ordering::Relaxed) {
-                    return;
-                }
-                let (row, status, kept) =
-                    run_one(&sweep, &base_text, &base_file, n, i, keep, &interrupt);
-                if let Some(e) = kept {
-                    // A run whose trajectory could not be kept is not finished: --resume redoes it.
-                    write_err.lock().expect("lock").get_or_insert(e);
-                    return;
-                }
-                if interrupt.load(Ordering::Relaxed) {
-                    return; // an interrupted run is not a finished one
-                }
-                if status != RunStatus::Completed {
-                    failed.fetch_add(1, Ordering::Relaxed);
-                }
-                let line = format!("{i},{row}\n");
-                if let Ok(mut f) = jf.lock()
-                    && let Err(e) = f.write_all(line.as_bytes())
-                {
-                    *write_err.lock().expect("lock") = Some(
-                        anyhow::Error::new(e)
-                            .context(format!("cannot append to {}", journal.display())),
-                    );
-                }
-                let c = finished.fetch_add(1, Ordering::Relaxed) + 1;
-                let fails = failed.load(Ordering::Relaxed);
-                match &bar {
-                    Some(b) => {
-                        b.set_message(format!("{fails} not completed"));
-                        b.inc(1);
-                    }
-                    None if c.is_multiple_of(step) || c == pending.len() => {
-                        eprintln!(
-                            "  {c}/{} runs, {fails} not completed, {:.1} s",
-                            pending.len(),
-                            start.elapsed().as_secs_f64()
-                        );
-                    }
-                    None => {}
-                }
-            })
-        })
-    });
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    if let Some(e) = write_err.lock().expect("lock").take() {
-        return Err(e);
-    }
+    let base = Base {
+        sweep: &sweep,
+        text: &base_text,
+        file: &base_file,
+        n,
+    };
+    run_pending(&base, &pool, &pending, keep, (&jf, &journal), &interrupt)?;
     drop(jf);
     let (_, rows) = read_journal(&journal)?;
     let missing = mine.iter().filter(|i| !rows.contains_key(i)).count();
@@ -366,6 +307,96 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         a.out.join("runs.csv").display()
     );
     Ok(0)
+}
+
+/// The base scenario of a sweep: the sweep, the base file's text and name, the plant order.
+struct Base<'a> {
+    sweep: &'a Sweep,
+    text: &'a str,
+    file: &'a str,
+    n: usize,
+}
+
+/// Runs the `pending` indices on `pool`, appending each finished run's row to the journal
+/// (`jf`, at `journal`) and showing the progress (a bar on a terminal, else a line every tenth).
+/// A run interrupted, or whose trajectory could not be kept, is not journalled: `--resume`
+/// redoes it. The first error of writing the journal or a kept run is returned.
+fn run_pending(
+    base: &Base<'_>,
+    pool: &rayon::ThreadPool,
+    pending: &[usize],
+    keep: Option<&Path>,
+    (jf, journal): (&Mutex<std::fs::File>, &Path),
+    interrupt: &Arc<std::sync::atomic::AtomicBool>,
+) -> Result<()> {
+    let finished = AtomicUsize::new(0);
+    let failed = AtomicUsize::new(0);
+    let start = std::time::Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = tty.then(|| {
+        let b = indicatif::ProgressBar::new(pending.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {msg}, ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let step = (pending.len() / 10).max(1);
+    let write_err: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    crate::watched(|| {
+        pool.install(|| {
+            pending.par_iter().for_each(|&i| {
+                if interrupt.load(Ordering::Relaxed) {
+                    return;
+                }
+                let (row, status, kept) =
+                    run_one(base.sweep, base.text, base.file, base.n, i, keep, interrupt);
+                if let Some(e) = kept {
+                    // A run whose trajectory could not be kept is not finished: --resume redoes it.
+                    write_err.lock().expect("lock").get_or_insert(e);
+                    return;
+                }
+                if interrupt.load(Ordering::Relaxed) {
+                    return; // an interrupted run is not a finished one
+                }
+                if status != RunStatus::Completed {
+                    failed.fetch_add(1, Ordering::Relaxed);
+                }
+                let line = format!("{i},{row}\n");
+                if let Ok(mut f) = jf.lock()
+                    && let Err(e) = f.write_all(line.as_bytes())
+                {
+                    *write_err.lock().expect("lock") = Some(
+                        anyhow::Error::new(e)
+                            .context(format!("cannot append to {}", journal.display())),
+                    );
+                }
+                let c = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                let fails = failed.load(Ordering::Relaxed);
+                match &bar {
+                    Some(b) => {
+                        b.set_message(format!("{fails} not completed"));
+                        b.inc(1);
+                    }
+                    None if c.is_multiple_of(step) || c == pending.len() => {
+                        eprintln!(
+                            "  {c}/{} runs, {fails} not completed, {:.1} s",
+                            pending.len(),
+                            start.elapsed().as_secs_f64()
+                        );
+                    }
+                    None => {}
+                }
+            })
+        })
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    match write_err.lock().expect("lock").take() {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// `ftafc sweep merge DIR... --out DIR`: the shards' rows in index order, one `runs.csv`.
