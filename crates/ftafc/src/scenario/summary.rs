@@ -318,16 +318,9 @@ pub struct ConditioningSummary {
 impl ConditioningSummary {
     /// The worst of `points`, over the run and after `t0`.
     pub fn of(points: &[Point], t0: f64) -> Self {
-        let worst = |after: bool| {
-            points
-                .iter()
-                .filter(|p| !after || p.t >= t0)
-                .fold((0.0f64, 0.0f64), |(a, b), p| {
-                    (a.max(p.stiffness), b.max(p.max_du_dx))
-                })
-        };
-        let (stiff, gain) = worst(false);
-        let (stiff_after, gain_after) = worst(true);
+        let after: Vec<Point> = points.iter().filter(|p| p.t >= t0).copied().collect();
+        let (stiff, gain, _) = crate::analysis::conditioning::worst(points);
+        let (stiff_after, gain_after, _) = crate::analysis::conditioning::worst(&after);
         ConditioningSummary {
             max_stiffness: finite(stiff),
             max_stiffness_after_t0: finite(stiff_after),
