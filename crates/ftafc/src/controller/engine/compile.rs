@@ -35,6 +35,105 @@ pub(crate) struct Instr {
     pub(crate) b: u32,
 }
 
+/// An instruction of a pass's order: its slot, its operands' slots and its parameter.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Placed {
+    pub(crate) dst: u32,
+    pub(crate) a: u32,
+    pub(crate) b: u32,
+    pub(crate) k: u8,
+}
+
+/// A stretch of a [`Schedule`]: `len` instructions of one op, all carrying tangents (`active`)
+/// or none.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Run {
+    pub(crate) op: Op,
+    pub(crate) active: bool,
+    pub(crate) len: u32,
+}
+
+/// The instructions of a tape reordered for a pass, as runs of one op.
+///
+/// A pass in the recorded order decodes and dispatches every instruction, and the next
+/// instruction usually reads the result of the one before: at order 4 that took about 6.6 ns
+/// per instruction (an indirect jump the processor cannot predict over 1762 instructions, then
+/// a dependent load). Here the instructions are sorted by dependency level (1 + the highest
+/// level of their operands; constants and inputs are level 0), inside a level by op (and, for
+/// the pass with tangents, by whether the slot carries them), the op order reversed from one
+/// level to the next so that a level's last run can continue into the next level's first. Each
+/// run is then one loop over independent instructions. Every instruction computes what it
+/// computed in the recorded order from the same operands, so values and tangents are the same
+/// to the bit.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Schedule {
+    pub(crate) order: Vec<Placed>,
+    /// The runs, in the order of `order`.
+    pub(crate) runs: Vec<Run>,
+}
+
+impl Schedule {
+    /// The schedule of `code` (its first instruction writing slot `first`); with `active`
+    /// (which slots carry tangents), runs do not mix slots that do and slots that do not.
+    fn of(first: u32, code: &[Instr], active: Option<&[bool]>) -> Schedule {
+        const OPS: [Op; 11] = [
+            Op::Add,
+            Op::Sub,
+            Op::Mul,
+            Op::Div,
+            Op::Neg,
+            Op::Exp,
+            Op::Tan,
+            Op::AtanhOver,
+            Op::Fuzzy,
+            Op::X,
+            Op::Dz,
+        ];
+        let kinds = 2 * OPS.len();
+        let mut level = vec![0u32; first as usize + code.len()];
+        let mut keyed = Vec::with_capacity(code.len());
+        for (i, ins) in code.iter().enumerate() {
+            let me = first as usize + i;
+            let l = 1 + level[ins.a as usize].max(level[ins.b as usize]);
+            level[me] = l;
+            let on = active.is_some_and(|a| a[me]);
+            let kind = 2 * OPS.iter().position(|&o| o == ins.op).unwrap_or(0) + usize::from(on);
+            let kind = if l.is_multiple_of(2) {
+                kinds - 1 - kind
+            } else {
+                kind
+            };
+            // (level, kind, index) packed into one key: at most 2e6 instructions (MAX_NODES)
+            // fit in 32 bits, the 22 kinds in 8.
+            keyed.push((u64::from(l) << 40) | ((kind as u64) << 32) | i as u64);
+        }
+        keyed.sort_unstable();
+        let mut order = Vec::with_capacity(code.len());
+        let mut runs: Vec<Run> = Vec::new();
+        for &key in &keyed {
+            let i = (key & 0xffff_ffff) as usize;
+            let ins = code[i];
+            let dst = first + i as u32;
+            order.push(Placed {
+                dst,
+                a: ins.a,
+                b: ins.b,
+                k: ins.k,
+            });
+            let on = active.is_some_and(|a| a[dst as usize]);
+            match runs.last_mut() {
+                Some(r) if r.op == ins.op && r.active == on => r.len += 1,
+                _ => runs.push(Run {
+                    op: ins.op,
+                    active: on,
+                    len: 1,
+                }),
+            }
+        }
+        Schedule { order, runs }
+    }
+}
+
 /// The slots of the recursion's outputs.
 #[derive(Clone, Debug)]
 pub(crate) struct Outputs {
@@ -61,8 +160,12 @@ pub struct Tape {
     pub(crate) inputs: Vec<(u32, Input)>,
     pub(crate) first: u32,
     pub(crate) code: Vec<Instr>,
-    /// Whether a slot depends on the state (`x`, `z`, `thetahat`): only those carry tangents.
-    pub(crate) active: Vec<bool>,
+    /// The order of the instructions in a pass of values: by dependency level, then by op
+    /// ([`Schedule`]).
+    pub(crate) values: Schedule,
+    /// The order in a pass with tangents: by level, op and whether the slot carries them
+    /// (depends on the state `x`, `z`, `thetahat`; only those do).
+    pub(crate) tangents: Schedule,
     pub(crate) guards: Vec<(Guard, u32, u32)>,
     pub(crate) out: Outputs,
     pub(crate) fuzzy: FuzzyBasis,
@@ -286,6 +389,8 @@ impl Tape {
             fuzzy_terms[d] = fuzzy_terms[d].max(j + 1);
         }
         Tape {
+            values: Schedule::of(first, &code, None),
+            tangents: Schedule::of(first, &code, Some(&active)),
             fuzzy_terms,
             id: TAPE_ID.fetch_add(1, Ordering::Relaxed),
             n,
@@ -294,7 +399,6 @@ impl Tape {
             inputs,
             first,
             code,
-            active,
             guards: g
                 .guards
                 .iter()
@@ -320,6 +424,11 @@ impl Tape {
     /// Number of instructions.
     pub fn instructions(&self) -> usize {
         self.code.len()
+    }
+
+    /// Number of runs of one op in the order of a pass of values (the tape's `Schedule`).
+    pub fn runs(&self) -> usize {
+        self.values.runs.len()
     }
 
     /// Number of graph nodes recorded, before the unused ones were dropped.

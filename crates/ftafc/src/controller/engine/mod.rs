@@ -15,7 +15,9 @@
 //!
 //! Evaluation is one pass over the instructions in `f64`, plus, for a Jacobian, one
 //! forward-mode pass of `K` tangent directions (instructions that do not depend on the state
-//! skip it). The three value-dependent decisions of the recursion are ops of their own: the
+//! skip it). A pass goes by dependency level in runs of one op (`Schedule`), each run one
+//! loop over independent instructions, rather than instruction by instruction in the recorded
+//! order. The three value-dependent decisions of the recursion are ops of their own: the
 //! series branch of `atanh(w)/w` ([`crate::law::barrier::atanh_over_derivative`], any derivative
 //! order), the fuzzy factor `r_k` and its derivatives (whose nearest centre is a value's
 //! choice; one op per derivative, all computed by one call of

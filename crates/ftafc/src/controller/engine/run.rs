@@ -1,7 +1,7 @@
-//! The interpreter: one pass over the tape's instructions in `f64`, with `K` forward tangent
-//! directions carried beside the values where the scalar has them ([`Tangent`]), the
-//! admissibility checks replayed after the pass, and (in tests) the rounding bound of every
-//! output.
+//! The interpreter: one pass over the tape's instructions in `f64`, in the runs of one op of
+//! the tape's [`Schedule`], with `K` forward tangent directions carried beside the values where
+//! the scalar has them ([`Tangent`]), the admissibility checks replayed after the pass, and (in
+//! tests) the rounding bound of every output.
 
 use super::*;
 
@@ -260,8 +260,10 @@ impl Tape {
     }
 
     /// One pass over the instructions: the value of every slot into `v` and, for `K > 0`, the
-    /// `K` tangent directions of every active slot into the rows of `t`, forward mode (the
-    /// values and tangents of one instruction together, so each instruction is decoded once).
+    /// `K` tangent directions of every active slot into the rows of `t`, forward mode. The
+    /// instructions go run by run of the tape's [`Schedule`] for the pass (`values` or
+    /// `tangents`): one loop per run of one op, the value and tangents of an instruction
+    /// together.
     pub(super) fn pass<T: Tangent, const K: usize>(
         &self,
         leaves: Leaves<'_, T>,
@@ -302,77 +304,137 @@ impl Tape {
                 leaf.tangent(&mut rows[s]);
             }
         }
-        let first = self.first as usize;
-        assert_eq!(v.len(), first + self.code.len());
-        let mut seed = [0.0; K];
+        assert_eq!(v.len(), self.first as usize + self.code.len());
         let mut memo = FuzzyMemo::new(K > 0);
-        for (k, ins) in self.code.iter().enumerate() {
-            let me = first + k;
-            let (a, b) = (v[ins.a as usize], v[ins.b as usize]);
-            if K == 0 || !self.active[me] {
-                v[me] = self.value(ins, a, b, leaves, &mut memo);
+        if K == 0 {
+            let mut at = 0;
+            for r in &self.values.runs {
+                let run = &self.values.order[at..at + r.len as usize];
+                at += r.len as usize;
+                self.values_of(r.op, run, leaves, v, &mut memo);
+            }
+            return;
+        }
+        let mut seed = [0.0; K];
+        let mut at = 0;
+        for r in &self.tangents.runs {
+            let run = &self.tangents.order[at..at + r.len as usize];
+            at += r.len as usize;
+            if !r.active {
+                self.values_of(r.op, run, leaves, v, &mut memo);
                 continue;
             }
-            // Value and tangent in one dispatch.
-            let (lo, hi) = rows.split_at_mut(me);
-            let dst = &mut hi[0];
-            let (da, db) = (&lo[ins.a as usize], &lo[ins.b as usize]);
-            v[me] = match ins.op {
-                Op::Add => {
+            // Value and tangents of each instruction of a run of one op.
+            macro_rules! each {
+                (|$a:ident, $b:ident, $da:ident, $db:ident, $dst:ident, $p:ident| $body:expr) => {
+                    for $p in run {
+                        let ($a, $b) = (v[$p.a as usize], v[$p.b as usize]);
+                        let (lo, hi) = rows.split_at_mut($p.dst as usize);
+                        let $dst = &mut hi[0];
+                        let ($da, $db) = (&lo[$p.a as usize], &lo[$p.b as usize]);
+                        v[$p.dst as usize] = $body;
+                    }
+                };
+            }
+            match r.op {
+                Op::Add => each!(|a, b, da, db, dst, _p| {
                     for c in 0..K {
                         dst[c] = da[c] + db[c];
                     }
                     a + b
-                }
-                Op::Sub => {
+                }),
+                Op::Sub => each!(|a, b, da, db, dst, _p| {
                     for c in 0..K {
                         dst[c] = da[c] - db[c];
                     }
                     a - b
-                }
-                Op::Mul => {
+                }),
+                Op::Mul => each!(|a, b, da, db, dst, _p| {
                     for c in 0..K {
                         dst[c] = da[c] * b + a * db[c];
                     }
                     a * b
-                }
-                Op::Div => {
+                }),
+                Op::Div => each!(|a, b, da, db, dst, _p| {
                     let val = a / b;
                     let inv = 1.0 / b;
                     for c in 0..K {
                         dst[c] = (da[c] - val * db[c]) * inv;
                     }
                     val
-                }
-                Op::X => match leaves {
+                }),
+                Op::X => each!(|a, _b, da, _db, dst, p| match leaves {
                     Leaves::State(x) => {
-                        x[ins.k as usize - 1].tangent(dst);
-                        x[ins.k as usize - 1].re()
+                        x[p.k as usize - 1].tangent(dst);
+                        x[p.k as usize - 1].re()
                     }
                     Leaves::Error(_, z) => {
-                        z[ins.k as usize - 1].tangent(&mut seed);
+                        z[p.k as usize - 1].tangent(&mut seed);
                         for c in 0..K {
                             dst[c] = da[c] + seed[c];
                         }
-                        a + z[ins.k as usize - 1].re()
+                        a + z[p.k as usize - 1].re()
                     }
-                },
-                Op::Fuzzy => {
-                    let f = memo.term(self, ins.k, 1, a);
+                }),
+                Op::Fuzzy => each!(|a, _b, da, _db, dst, p| {
+                    let f = memo.term(self, p.k, 1, a);
                     for c in 0..K {
                         dst[c] = f * da[c];
                     }
-                    memo.term(self, ins.k, 0, a)
-                }
-                op => {
-                    let val = self.value(ins, a, b, leaves, &mut memo);
-                    let f = unary_derivative(op, ins.k, a, val);
+                    memo.term(self, p.k, 0, a)
+                }),
+                op => each!(|a, b, da, _db, dst, p| {
+                    let ins = Instr {
+                        op,
+                        k: p.k,
+                        a: p.a,
+                        b: p.b,
+                    };
+                    let val = self.value(&ins, a, b, leaves, &mut memo);
+                    let f = unary_derivative(op, p.k, a, val);
                     for c in 0..K {
                         dst[c] = f * da[c];
                     }
                     val
+                }),
+            }
+        }
+    }
+
+    /// The values of the instructions `run`, all of op `op`, into `v`.
+    #[inline(always)]
+    fn values_of<T: Tangent>(
+        &self,
+        op: Op,
+        run: &[Placed],
+        leaves: Leaves<'_, T>,
+        v: &mut [f64],
+        memo: &mut FuzzyMemo,
+    ) {
+        macro_rules! binary {
+            ($f:expr) => {
+                for p in run {
+                    v[p.dst as usize] = $f(v[p.a as usize], v[p.b as usize]);
                 }
             };
+        }
+        match op {
+            Op::Add => binary!(|a: f64, b: f64| a + b),
+            Op::Sub => binary!(|a: f64, b: f64| a - b),
+            Op::Mul => binary!(|a: f64, b: f64| a * b),
+            Op::Div => binary!(|a: f64, b: f64| a / b),
+            op => {
+                for p in run {
+                    let ins = Instr {
+                        op,
+                        k: p.k,
+                        a: p.a,
+                        b: p.b,
+                    };
+                    let (a, b) = (v[p.a as usize], v[p.b as usize]);
+                    v[p.dst as usize] = self.value(&ins, a, b, leaves, memo);
+                }
+            }
         }
     }
 

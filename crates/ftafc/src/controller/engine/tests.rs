@@ -33,6 +33,75 @@ fn atanh_over_derivatives_match_dual_numbers() {
     }
 }
 
+/// Each schedule holds every instruction once, after every instruction it reads, in runs of
+/// one op (and, for the pass with tangents, of slots that all carry tangents or none), and with
+/// fewer runs than instructions from order 3 on.
+#[test]
+fn schedules_are_dependency_orders_in_runs_of_one_op() {
+    for n in 2..=5 {
+        let (d, _) = points(n, 1, 1);
+        let tape = Tape::record(&d).unwrap();
+        let first = tape.first as usize;
+        for (name, sched) in [("values", &tape.values), ("tangents", &tape.tangents)] {
+            let mut done = vec![false; tape.slots];
+            done[..first].fill(true);
+            let mut at = 0;
+            for run in &sched.runs {
+                for p in &sched.order[at..at + run.len as usize] {
+                    let ins = tape.code[p.dst as usize - first];
+                    assert_eq!((ins.op, ins.a, ins.b, ins.k), (run.op, p.a, p.b, p.k));
+                    assert!(
+                        done[p.a as usize] && done[p.b as usize],
+                        "n = {n}, {name}: slot {} reads a slot not yet computed",
+                        p.dst
+                    );
+                    assert!(
+                        !done[p.dst as usize],
+                        "n = {n}, {name}: slot {} twice",
+                        p.dst
+                    );
+                    done[p.dst as usize] = true;
+                }
+                at += run.len as usize;
+            }
+            assert_eq!(at, tape.code.len(), "n = {n}, {name}");
+            assert!(
+                done.iter().all(|&d| d),
+                "n = {n}, {name}: an instruction is missing"
+            );
+            if n >= 3 {
+                assert!(
+                    4 * sched.runs.len() < 3 * tape.code.len(),
+                    "n = {n}, {name}: {} runs of {} instructions",
+                    sched.runs.len(),
+                    tape.code.len()
+                );
+            }
+        }
+        // The tangent schedule's runs are homogeneous in whether their slots carry tangents:
+        // a slot is active when an operand is (or it is an active input or an `x_k`).
+        let mut active = vec![false; tape.slots];
+        for &(s, inp) in &tape.inputs {
+            active[s as usize] = matches!(inp, Input::X1 | Input::Th(_));
+        }
+        for (k, ins) in tape.code.iter().enumerate() {
+            active[first + k] = ins.op == Op::X
+                || (ins.op != Op::Dz && (active[ins.a as usize] || active[ins.b as usize]));
+        }
+        let mut at = 0;
+        for run in &tape.tangents.runs {
+            for p in &tape.tangents.order[at..at + run.len as usize] {
+                assert_eq!(
+                    active[p.dst as usize], run.active,
+                    "n = {n}: slot {}",
+                    p.dst
+                );
+            }
+            at += run.len as usize;
+        }
+    }
+}
+
 use crate::controller::ControllerState;
 use crate::controller::design::Design;
 use crate::controller::design::Evaluator;
