@@ -157,8 +157,9 @@ fn record(c: &mut Criterion) {
         let (d, ..) = point(n);
         let tape = ftafc::engine::Tape::record(&d).unwrap();
         eprintln!(
-            "engine_record/n={n}: {} tape instructions ({} nodes recorded)",
+            "engine_record/n={n}: {} tape instructions in {} runs of one op ({} nodes recorded)",
             tape.instructions(),
+            tape.runs(),
             tape.recorded()
         );
         g.bench_function(format!("n={n}"), |b| {
