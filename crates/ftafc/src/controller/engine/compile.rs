@@ -21,7 +21,8 @@ pub(crate) enum Op {
     Fuzzy,
     /// `x_k` from `alpha_{k-1}` (slot `a`) and the leaves.
     X,
-    /// The rounding error of `alpha_{k-1} + z_k` (slot `a` holds `alpha_{k-1}`).
+    /// The rounding error of `alpha_{k-1} + z_k` (slot `a` holds `alpha_{k-1}`). The last op:
+    /// [`Schedule`] numbers the ops up to it.
     Dz,
 }
 
@@ -76,20 +77,9 @@ impl Schedule {
     /// The schedule of `code` (its first instruction writing slot `first`); with `active`
     /// (which slots carry tangents), runs do not mix slots that do and slots that do not.
     fn of(first: u32, code: &[Instr], active: Option<&[bool]>) -> Schedule {
-        const OPS: [Op; 11] = [
-            Op::Add,
-            Op::Sub,
-            Op::Mul,
-            Op::Div,
-            Op::Neg,
-            Op::Exp,
-            Op::Tan,
-            Op::AtanhOver,
-            Op::Fuzzy,
-            Op::X,
-            Op::Dz,
-        ];
-        let kinds = 2 * OPS.len();
+        // Two kinds per op (its slots carry tangents or not), numbered by the op's place in
+        // the enum.
+        let kinds = 2 * (Op::Dz as usize + 1);
         let mut level = vec![0u32; first as usize + code.len()];
         let mut keyed = Vec::with_capacity(code.len());
         for (i, ins) in code.iter().enumerate() {
@@ -97,7 +87,7 @@ impl Schedule {
             let l = 1 + level[ins.a as usize].max(level[ins.b as usize]);
             level[me] = l;
             let on = active.is_some_and(|a| a[me]);
-            let kind = 2 * OPS.iter().position(|&o| o == ins.op).unwrap_or(0) + usize::from(on);
+            let kind = 2 * ins.op as usize + usize::from(on);
             let kind = if l.is_multiple_of(2) {
                 kinds - 1 - kind
             } else {
