@@ -127,6 +127,9 @@ impl Tape {
                 vals.resize(self.slots, 0.0);
                 tans.clear();
                 tans.resize(self.slots * k, 0.0);
+                // The constants' slots: no instruction or input writes them, so they hold for
+                // every later pass of this tape on this scratch.
+                self.write_consts(vals);
             }
             // The number of directions as a constant of the pass, so its loops unroll.
             macro_rules! directions {
@@ -256,10 +259,19 @@ impl Tape {
         th: &[T],
         v: &mut [f64],
     ) {
+        self.write_consts(v);
         self.pass::<T, 0>(leaves, yd, mu, th, v, &mut []);
     }
 
-    /// One pass over the instructions: the value of every slot into `v` and, for `K > 0`, the
+    /// The constants into their slots of `v`.
+    fn write_consts(&self, v: &mut [f64]) {
+        for &(s, c) in &self.consts {
+            v[s as usize] = c;
+        }
+    }
+
+    /// One pass over the instructions, with the constants already in their slots of `v`: the
+    /// value of every other slot into `v` and, for `K > 0`, the
     /// `K` tangent directions of every active slot into the rows of `t`, forward mode. The
     /// instructions go run by run of the tape's [`Schedule`] for the pass (`values` or
     /// `tangents`): one loop per run of one op, the value and tangents of an instruction
@@ -279,9 +291,6 @@ impl Tape {
             t.as_chunks_mut::<K>().0
         };
         assert!(v.len() == self.slots && (K == 0 || rows.len() == self.slots));
-        for &(s, c) in &self.consts {
-            v[s as usize] = c;
-        }
         for &(s, inp) in &self.inputs {
             let s = s as usize;
             let leaf = match inp {
