@@ -36,13 +36,11 @@ pub(crate) struct Instr {
     pub(crate) b: u32,
 }
 
-/// An instruction of a pass's order: its slot, its operands' slots and its parameter.
+/// An instruction of a pass's order, with the slot it writes.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Placed {
     pub(crate) dst: u32,
-    pub(crate) a: u32,
-    pub(crate) b: u32,
-    pub(crate) k: u8,
+    pub(crate) ins: Instr,
 }
 
 /// A stretch of a [`Schedule`]: `len` instructions of one op, all carrying tangents (`active`)
@@ -104,12 +102,7 @@ impl Schedule {
             let i = (key & 0xffff_ffff) as usize;
             let ins = code[i];
             let dst = first + i as u32;
-            order.push(Placed {
-                dst,
-                a: ins.a,
-                b: ins.b,
-                k: ins.k,
-            });
+            order.push(Placed { dst, ins });
             let on = active.is_some_and(|a| a[dst as usize]);
             match runs.last_mut() {
                 Some(r) if r.op == ins.op && r.active == on => r.len += 1,
@@ -121,6 +114,16 @@ impl Schedule {
             }
         }
         Schedule { order, runs }
+    }
+
+    /// Each run with its instructions, in order.
+    pub(crate) fn iter(&self) -> impl Iterator<Item = (Run, &[Placed])> {
+        let mut at = 0;
+        self.runs.iter().map(move |&r| {
+            let run = &self.order[at..at + r.len as usize];
+            at += r.len as usize;
+            (r, run)
+        })
     }
 }
 

@@ -316,19 +316,13 @@ impl Tape {
         assert_eq!(v.len(), self.first as usize + self.code.len());
         let mut memo = FuzzyMemo::new(K > 0);
         if K == 0 {
-            let mut at = 0;
-            for r in &self.values.runs {
-                let run = &self.values.order[at..at + r.len as usize];
-                at += r.len as usize;
+            for (r, run) in self.values.iter() {
                 self.values_of(r.op, run, leaves, v, &mut memo);
             }
             return;
         }
         let mut seed = [0.0; K];
-        let mut at = 0;
-        for r in &self.tangents.runs {
-            let run = &self.tangents.order[at..at + r.len as usize];
-            at += r.len as usize;
+        for (r, run) in self.tangents.iter() {
             if !r.active {
                 self.values_of(r.op, run, leaves, v, &mut memo);
                 continue;
@@ -336,12 +330,13 @@ impl Tape {
             // Value and tangents of each instruction of a run of one op.
             macro_rules! each {
                 (|$a:ident, $b:ident, $da:ident, $db:ident, $dst:ident, $p:ident| $body:expr) => {
-                    for $p in run {
+                    for placed in run {
+                        let (me, $p) = (placed.dst as usize, &placed.ins);
                         let ($a, $b) = (v[$p.a as usize], v[$p.b as usize]);
-                        let (lo, hi) = rows.split_at_mut($p.dst as usize);
+                        let (lo, hi) = rows.split_at_mut(me);
                         let $dst = &mut hi[0];
                         let ($da, $db) = (&lo[$p.a as usize], &lo[$p.b as usize]);
-                        v[$p.dst as usize] = $body;
+                        v[me] = $body;
                     }
                 };
             }
@@ -393,13 +388,7 @@ impl Tape {
                     memo.term(self, p.k, 0, a)
                 }),
                 op => each!(|a, b, da, _db, dst, p| {
-                    let ins = Instr {
-                        op,
-                        k: p.k,
-                        a: p.a,
-                        b: p.b,
-                    };
-                    let val = self.value(&ins, a, b, leaves, &mut memo);
+                    let val = self.value(p, a, b, leaves, &mut memo);
                     let f = unary_derivative(op, p.k, a, val);
                     for c in 0..K {
                         dst[c] = f * da[c];
@@ -423,7 +412,7 @@ impl Tape {
         macro_rules! binary {
             ($f:expr) => {
                 for p in run {
-                    v[p.dst as usize] = $f(v[p.a as usize], v[p.b as usize]);
+                    v[p.dst as usize] = $f(v[p.ins.a as usize], v[p.ins.b as usize]);
                 }
             };
         }
@@ -432,16 +421,10 @@ impl Tape {
             Op::Sub => binary!(|a: f64, b: f64| a - b),
             Op::Mul => binary!(|a: f64, b: f64| a * b),
             Op::Div => binary!(|a: f64, b: f64| a / b),
-            op => {
+            _ => {
                 for p in run {
-                    let ins = Instr {
-                        op,
-                        k: p.k,
-                        a: p.a,
-                        b: p.b,
-                    };
-                    let (a, b) = (v[p.a as usize], v[p.b as usize]);
-                    v[p.dst as usize] = self.value(&ins, a, b, leaves, memo);
+                    let (a, b) = (v[p.ins.a as usize], v[p.ins.b as usize]);
+                    v[p.dst as usize] = self.value(&p.ins, a, b, leaves, memo);
                 }
             }
         }

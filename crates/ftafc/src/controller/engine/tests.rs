@@ -45,13 +45,14 @@ fn schedules_are_dependency_orders_in_runs_of_one_op() {
         for (name, sched) in [("values", &tape.values), ("tangents", &tape.tangents)] {
             let mut done = vec![false; tape.slots];
             done[..first].fill(true);
-            let mut at = 0;
-            for run in &sched.runs {
-                for p in &sched.order[at..at + run.len as usize] {
-                    let ins = tape.code[p.dst as usize - first];
-                    assert_eq!((ins.op, ins.a, ins.b, ins.k), (run.op, p.a, p.b, p.k));
+            let mut count = 0;
+            for (run, placed) in sched.iter() {
+                for p in placed {
+                    let (ins, q) = (tape.code[p.dst as usize - first], p.ins);
+                    assert_eq!((ins.op, ins.a, ins.b, ins.k), (q.op, q.a, q.b, q.k));
+                    assert_eq!(q.op, run.op, "n = {n}, {name}: slot {}", p.dst);
                     assert!(
-                        done[p.a as usize] && done[p.b as usize],
+                        done[q.a as usize] && done[q.b as usize],
                         "n = {n}, {name}: slot {} reads a slot not yet computed",
                         p.dst
                     );
@@ -62,9 +63,9 @@ fn schedules_are_dependency_orders_in_runs_of_one_op() {
                     );
                     done[p.dst as usize] = true;
                 }
-                at += run.len as usize;
+                count += placed.len();
             }
-            assert_eq!(at, tape.code.len(), "n = {n}, {name}");
+            assert_eq!(count, tape.code.len(), "n = {n}, {name}");
             assert!(
                 done.iter().all(|&d| d),
                 "n = {n}, {name}: an instruction is missing"
@@ -88,16 +89,14 @@ fn schedules_are_dependency_orders_in_runs_of_one_op() {
             active[first + k] = ins.op == Op::X
                 || (ins.op != Op::Dz && (active[ins.a as usize] || active[ins.b as usize]));
         }
-        let mut at = 0;
-        for run in &tape.tangents.runs {
-            for p in &tape.tangents.order[at..at + run.len as usize] {
+        for (run, placed) in tape.tangents.iter() {
+            for p in placed {
                 assert_eq!(
                     active[p.dst as usize], run.active,
                     "n = {n}: slot {}",
                     p.dst
                 );
             }
-            at += run.len as usize;
         }
     }
 }
