@@ -115,8 +115,93 @@ enum Node {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Expr {
     root: Node,
+    /// The tree in postfix order, evaluated on a small stack ([`Expr::eval`]) when its
+    /// height is at most [`STACK`]; otherwise the tree is walked.
+    code: Vec<Ins>,
+    /// The most operands [`Expr::code`] holds at once.
+    height: usize,
     used: Vec<bool>,
     source: String,
+}
+
+/// One instruction of an expression in postfix order: push a value, or replace the top one or
+/// two values by the result of an operation on them (the left operand below the right one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Ins {
+    Const(f64),
+    Var(usize),
+    Neg,
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Powi(i32),
+    Powf(f64),
+    Pow,
+    Call1(Func1),
+    Call2(Func2),
+}
+
+/// The stack of the postfix evaluation: expressions whose operands pile up higher are walked
+/// as trees.
+const STACK: usize = 16;
+
+/// Appends `n` in postfix order to `code`; returns the stack height it needs.
+fn postfix(n: &Node, code: &mut Vec<Ins>) -> usize {
+    match n {
+        Node::Const(c) => {
+            code.push(Ins::Const(*c));
+            1
+        }
+        Node::Var(s) => {
+            code.push(Ins::Var(*s));
+            1
+        }
+        Node::Neg(a) => {
+            let h = postfix(a, code);
+            code.push(Ins::Neg);
+            h
+        }
+        Node::Sum(a, rest) | Node::Product(a, rest) => {
+            let sum = matches!(n, Node::Sum(..));
+            let mut h = postfix(a, code);
+            for (inverse, b) in rest {
+                h = h.max(1 + postfix(b, code));
+                code.push(match (sum, inverse) {
+                    (true, false) => Ins::Add,
+                    (true, true) => Ins::Sub,
+                    (false, false) => Ins::Mul,
+                    (false, true) => Ins::Div,
+                });
+            }
+            h
+        }
+        Node::Powi(a, p) => {
+            let h = postfix(a, code);
+            code.push(Ins::Powi(*p));
+            h
+        }
+        Node::Powf(a, p) => {
+            let h = postfix(a, code);
+            code.push(Ins::Powf(*p));
+            h
+        }
+        Node::Pow(a, b) => {
+            let h = postfix(a, code).max(1 + postfix(b, code));
+            code.push(Ins::Pow);
+            h
+        }
+        Node::Call1(f, a) => {
+            let h = postfix(a, code);
+            code.push(Ins::Call1(*f));
+            h
+        }
+        Node::Call2(f, a, b) => {
+            let h = postfix(a, code).max(1 + postfix(b, code));
+            code.push(Ins::Call2(*f));
+            h
+        }
+    }
 }
 
 /// What a name in an expression may refer to.
@@ -435,6 +520,94 @@ fn acosh<D: Scalar>(x: D) -> D {
     x.ln() + D::from(std::f64::consts::LN_2)
 }
 
+/// `f(x)` as the expression language defines it.
+fn call1<D: Scalar>(f: Func1, x: D) -> D {
+    match f {
+        Func1::Sin => x.sin(),
+        Func1::Cos => x.cos(),
+        Func1::Tan => x.tan(),
+        Func1::Asin => x.asin(),
+        Func1::Acos => x.acos(),
+        Func1::Atan => x.atan(),
+        Func1::Sinh => x.sinh(),
+        Func1::Cosh => x.cosh(),
+        Func1::Tanh => tanh(x),
+        Func1::Asinh => asinh(x),
+        Func1::Acosh => acosh(x),
+        Func1::Atanh => x.atanh(),
+        Func1::Exp => x.exp(),
+        Func1::Ln => x.ln(),
+        Func1::Log10 => x.log10(),
+        Func1::Sqrt => x.sqrt(),
+        Func1::Abs => {
+            if x.re() < 0.0 {
+                -x
+            } else {
+                x
+            }
+        }
+    }
+}
+
+/// `f(x, y)` as the expression language defines it.
+fn call2<D: Scalar>(f: Func2, x: D, y: D) -> D {
+    match f {
+        Func2::Atan2 => x.atan2(y),
+        Func2::Min => {
+            if y.re() < x.re() {
+                y
+            } else {
+                x
+            }
+        }
+        Func2::Max => {
+            if y.re() > x.re() {
+                y
+            } else {
+                x
+            }
+        }
+    }
+}
+
+/// Evaluates postfix `code` whose stack height is at most `STACK`: every node computes what
+/// [`eval_node`] computes, from the same operands in the same order, so the values are the
+/// same to the bit.
+fn eval_postfix<D: Scalar>(code: &[Ins], v: &[D]) -> D {
+    let mut st = [D::from(0.0); STACK];
+    let mut sp = 0;
+    for ins in code {
+        match *ins {
+            Ins::Const(c) => {
+                st[sp] = D::from(c);
+                sp += 1;
+            }
+            Ins::Var(s) => {
+                st[sp] = v[s];
+                sp += 1;
+            }
+            Ins::Neg => st[sp - 1] = -st[sp - 1],
+            Ins::Powi(p) => st[sp - 1] = st[sp - 1].powi(p),
+            Ins::Powf(p) => st[sp - 1] = st[sp - 1].powf(p),
+            Ins::Call1(f) => st[sp - 1] = call1(f, st[sp - 1]),
+            op => {
+                sp -= 1;
+                let (a, b) = (st[sp - 1], st[sp]);
+                st[sp - 1] = match op {
+                    Ins::Add => a + b,
+                    Ins::Sub => a - b,
+                    Ins::Mul => a * b,
+                    Ins::Div => a / b,
+                    Ins::Pow => a.powd(b),
+                    Ins::Call2(f) => call2(f, a, b),
+                    _ => unreachable!("unary and leaf instructions are matched above"),
+                };
+            }
+        }
+    }
+    st[0]
+}
+
 fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
     match n {
         Node::Const(c) => D::from(*c),
@@ -451,54 +624,11 @@ fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
         Node::Powi(a, p) => eval_node(a, v).powi(*p),
         Node::Powf(a, p) => eval_node(a, v).powf(*p),
         Node::Pow(a, b) => eval_node(a, v).powd(eval_node(b, v)),
-        Node::Call1(f, a) => {
-            let x = eval_node(a, v);
-            match f {
-                Func1::Sin => x.sin(),
-                Func1::Cos => x.cos(),
-                Func1::Tan => x.tan(),
-                Func1::Asin => x.asin(),
-                Func1::Acos => x.acos(),
-                Func1::Atan => x.atan(),
-                Func1::Sinh => x.sinh(),
-                Func1::Cosh => x.cosh(),
-                Func1::Tanh => tanh(x),
-                Func1::Asinh => asinh(x),
-                Func1::Acosh => acosh(x),
-                Func1::Atanh => x.atanh(),
-                Func1::Exp => x.exp(),
-                Func1::Ln => x.ln(),
-                Func1::Log10 => x.log10(),
-                Func1::Sqrt => x.sqrt(),
-                Func1::Abs => {
-                    if x.re() < 0.0 {
-                        -x
-                    } else {
-                        x
-                    }
-                }
-            }
-        }
+        Node::Call1(f, a) => call1(*f, eval_node(a, v)),
         Node::Call2(f, a, b) => {
             let x = eval_node(a, v);
             let y = eval_node(b, v);
-            match f {
-                Func2::Atan2 => x.atan2(y),
-                Func2::Min => {
-                    if y.re() < x.re() {
-                        y
-                    } else {
-                        x
-                    }
-                }
-                Func2::Max => {
-                    if y.re() > x.re() {
-                        y
-                    } else {
-                        x
-                    }
-                }
-            }
+            call2(*f, x, y)
         }
     }
 }
@@ -524,8 +654,12 @@ impl Expr {
                 "expected an operator or the end of the expression, found {found}"
             ));
         }
+        let mut code = Vec::new();
+        let height = postfix(&root, &mut code);
         Ok(Expr {
             root,
+            code,
+            height,
             used: p.used,
             source: src.to_string(),
         })
@@ -533,6 +667,16 @@ impl Expr {
 
     /// Evaluates over any scalar; `vars` are the slot values.
     pub fn eval<D: Scalar>(&self, vars: &[D]) -> D {
+        if self.height <= STACK {
+            eval_postfix(&self.code, vars)
+        } else {
+            eval_node(&self.root, vars)
+        }
+    }
+
+    /// [`Expr::eval`] by walking the tree (what the postfix evaluation must equal).
+    #[cfg(test)]
+    fn eval_tree<D: Scalar>(&self, vars: &[D]) -> D {
         eval_node(&self.root, vars)
     }
 

@@ -323,3 +323,68 @@ fn reference_derivatives_to_order_five() {
     let want4 = 0.4 * t.sin() + 0.2 * 0.0625 * (0.5 * t).cos();
     assert!((out[4] - want4).abs() < 1e-14);
 }
+
+#[test]
+fn postfix_evaluation_equals_the_tree_to_the_bit() {
+    let names = vars(&["t", "x", "y", "u"]);
+    let c = vec![("m".to_string(), 0.7)];
+    let sym = Symbols {
+        variables: &names,
+        constants: &c,
+    };
+    let sources = [
+        "0.1*x*y - 0.2*x + (1 + x^2)*u",
+        "-(x - 2*y)/(3 + u^2) + m*sin(t)*cos(10*t)",
+        "atan2(y, x) + min(x, y)*max(u, -1) - abs(x - y)",
+        "exp(-(x - 1)^2/0.3) + ln(1 + x^2) + log10(2 + y^2) + sqrt(4 + u^2)",
+        "tan(0.3*x) + asin(0.1*y) + acos(0.2*u) + atan(x*y)",
+        "sinh(0.1*x) + cosh(0.2*y) + tanh(30*u) + asinh(x) + acosh(2 + y^2) + atanh(0.3*u)",
+        "x^2.5 + 2^x + x^y + (1 + y^2)^-1.5 - -x",
+        "((((x + 1)*(y - 2))/((u + 3)*(x - 4))) + ((t*x - y*u)/(1 + t^2)))*(x + (y + (u + (t + (x + 1)))))",
+        "x - y - u - t + x*y/u/(1 + t) - (x - (y - (u - (t - x))))",
+    ];
+    let point: [f64; 4] = [0.4, 0.9, -0.6, 1.3];
+    for src in sources {
+        let e = Expr::parse(src, &sym).unwrap();
+        assert!(e.height <= STACK, "{src}: height {}", e.height);
+        let (a, b) = (e.eval(&point), e.eval_tree(&point));
+        assert_eq!(a.to_bits(), b.to_bits(), "{src}: {a} against {b}");
+        // First-order duals along x, and jets in t (the reference derivatives).
+        let d: Vec<Dual64> = point
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| Dual64::new(v, if k == 1 { 1.0 } else { 0.0 }))
+            .collect();
+        let (a, b) = (e.eval(&d), e.eval_tree(&d));
+        assert_eq!(
+            (a.re.to_bits(), a.eps.to_bits()),
+            (b.re.to_bits(), b.eps.to_bits()),
+            "{src}"
+        );
+        type J = num_dual::Dual<Dual64>;
+        let j: Vec<J> = point
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                if k == 0 {
+                    J::new(Dual64::new(v, 1.0), Dual64::from(1.0))
+                } else {
+                    J::from(v)
+                }
+            })
+            .collect();
+        let (a, b) = (e.eval(&j), e.eval_tree(&j));
+        let bits = |z: J| [z.re.re, z.re.eps, z.eps.re, z.eps.eps].map(f64::to_bits);
+        assert_eq!(bits(a), bits(b), "{src}");
+    }
+    // Operands piled higher than the stack: the tree is walked.
+    let tall = format!("x{}", "^(1 + 0.01*x".repeat(STACK + 4)) + &")".repeat(STACK + 4);
+    let e = Expr::parse(&tall, &sym).unwrap();
+    assert!(e.height > STACK, "height {}", e.height);
+    assert_eq!(e.eval(&point).to_bits(), e.eval_tree(&point).to_bits());
+    // A right-nested chain as high as the stack allows still runs in postfix.
+    let edge = (0..STACK - 1).map(|_| "(x + ").collect::<String>() + "y" + &")".repeat(STACK - 1);
+    let e = Expr::parse(&edge, &sym).unwrap();
+    assert_eq!(e.height, STACK);
+    assert_eq!(e.eval(&point).to_bits(), e.eval_tree(&point).to_bits());
+}
