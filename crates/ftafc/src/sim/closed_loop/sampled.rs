@@ -13,7 +13,9 @@
 //!   [`StopReason::MeasuredState`].
 
 use super::Observer;
-use super::{Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates};
+use super::{
+    Drive, OutputGrid, Sample, SimulationOptions, SolverStats, StopReason, plant_rates_with,
+};
 use crate::controller::design::Design;
 use crate::controller::{ControllerState, Evaluation, Fault};
 use crate::model::plant::Plant;
@@ -24,6 +26,7 @@ use crate::sim::implementation::Implementation;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use std::cell::Cell;
 
 const MAXN: usize = MAX_ORDER;
 
@@ -301,11 +304,16 @@ enum Checks {
     Controls([f64; MAXN]),
 }
 
+/// The plant's disturbance `d(t)` at the instant whose bits it holds.
+type Disturbance = (Option<u64>, State);
+
 /// The sampled loop's state: the rig, the plant's integrator, the true state, the rows so far
 /// and the counters.
 struct Loop<'a, P: Plant, R: Reference> {
     rig: Rig<'a, R>,
     plant: &'a P,
+    /// The disturbance of the last instant the plant was evaluated at.
+    disturbance: &'a Cell<Disturbance>,
     dopri: Dopri,
     d: Drive,
     stats: SampledStats,
@@ -330,13 +338,24 @@ struct Loop<'a, P: Plant, R: Reference> {
 }
 
 impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
-    /// The plant's rates with the command `u` held.
+    /// The plant's rates with the command `u` held. The disturbance `d(t)` of the last instant
+    /// is kept: the last two stages of a Dormand–Prince step share their time, and the next
+    /// step of one period starts there.
     fn rates(
         &self,
         u: f64,
     ) -> impl FnMut(f64, &State, &mut State) -> Result<(), Fault> + use<'a, P, R> {
         let (plant, n): (&'a P, usize) = (self.plant, self.rig.n);
-        move |t: f64, x: &State, dx: &mut State| plant_rates(plant, t, &x[..n], u, &mut dx[..n])
+        let memo: &'a Cell<Disturbance> = self.disturbance;
+        move |t: f64, x: &State, dx: &mut State| {
+            let mut d = memo.get();
+            if d.0 != Some(t.to_bits()) {
+                plant.disturbance(t, &mut d.1[..n]);
+                d.0 = Some(t.to_bits());
+                memo.set(d);
+            }
+            plant_rates_with(plant, t, &x[..n], u, &d.1, &mut dx[..n])
+        }
     }
 
     /// Whether output row `k` is due at `t` (within rounding).
@@ -617,7 +636,9 @@ pub(super) fn run<P: Plant, R: Reference>(
     let grid = OutputGrid::new(o);
     let mut x: State = [0.0; MAXN];
     x[..n].copy_from_slice(x0);
+    let disturbance = Cell::new((None, [0.0; MAXN]));
     let mut lp = Loop {
+        disturbance: &disturbance,
         rig: Rig {
             design,
             reference,
