@@ -115,8 +115,8 @@ enum Node {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Expr {
     root: Node,
-    /// The tree in postfix order, evaluated on a small stack ([`Expr::eval`]) when its
-    /// height is at most [`STACK`]; otherwise the tree is walked.
+    /// The tree in postfix order, what [`Expr::eval`] runs (the tree itself is what the C
+    /// export prints).
     code: Vec<Ins>,
     /// The most operands [`Expr::code`] holds at once.
     height: usize,
@@ -142,8 +142,8 @@ enum Ins {
     Call2(Func2),
 }
 
-/// The stack of the postfix evaluation: expressions whose operands pile up higher are walked
-/// as trees.
+/// The stack of the postfix evaluation kept on the call stack: expressions whose operands pile
+/// up higher get one on the heap.
 const STACK: usize = 16;
 
 /// Appends `n` in postfix order to `code`; returns the stack height it needs.
@@ -570,11 +570,11 @@ fn call2<D: Scalar>(f: Func2, x: D, y: D) -> D {
     }
 }
 
-/// Evaluates postfix `code` whose stack height is at most `STACK`: every node computes what
-/// [`eval_node`] computes, from the same operands in the same order, so the values are the
-/// same to the bit.
-fn eval_postfix<D: Scalar>(code: &[Ins], v: &[D]) -> D {
-    let mut st = [D::from(0.0); STACK];
+/// Evaluates postfix `code` on the stack `st` (at least as many values as the code's height):
+/// each node computes what the tree's node computes (`eval_node`, the tests' reference), from
+/// the same operands in the same order, so the values are the same to the bit.
+#[inline(always)]
+fn eval_postfix<D: Scalar>(code: &[Ins], v: &[D], st: &mut [D]) -> D {
     let mut sp = 0;
     for ins in code {
         match *ins {
@@ -608,6 +608,9 @@ fn eval_postfix<D: Scalar>(code: &[Ins], v: &[D]) -> D {
     st[0]
 }
 
+/// The expression's value by walking its tree: the definition the postfix evaluation is
+/// tested against.
+#[cfg(test)]
 fn eval_node<D: Scalar>(n: &Node, v: &[D]) -> D {
     match n {
         Node::Const(c) => D::from(*c),
@@ -668,13 +671,13 @@ impl Expr {
     /// Evaluates over any scalar; `vars` are the slot values.
     pub fn eval<D: Scalar>(&self, vars: &[D]) -> D {
         if self.height <= STACK {
-            eval_postfix(&self.code, vars)
+            eval_postfix(&self.code, vars, &mut [D::from(0.0); STACK])
         } else {
-            eval_node(&self.root, vars)
+            eval_postfix(&self.code, vars, &mut vec![D::from(0.0); self.height])
         }
     }
 
-    /// [`Expr::eval`] by walking the tree (what the postfix evaluation must equal).
+    /// The value by walking the tree (what [`Expr::eval`] must equal).
     #[cfg(test)]
     fn eval_tree<D: Scalar>(&self, vars: &[D]) -> D {
         eval_node(&self.root, vars)

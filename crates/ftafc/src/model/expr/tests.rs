@@ -377,7 +377,7 @@ fn postfix_evaluation_equals_the_tree_to_the_bit() {
         let bits = |z: J| [z.re.re, z.re.eps, z.eps.re, z.eps.eps].map(f64::to_bits);
         assert_eq!(bits(a), bits(b), "{src}");
     }
-    // Operands piled higher than the stack: the tree is walked.
+    // Operands piled higher than the stack on the call stack: a stack on the heap.
     let tall = format!("x{}", "^(1 + 0.01*x".repeat(STACK + 4)) + &")".repeat(STACK + 4);
     let e = Expr::parse(&tall, &sym).unwrap();
     assert!(e.height > STACK, "height {}", e.height);
