@@ -35,7 +35,7 @@ fn atanh_over_derivatives_match_dual_numbers() {
 
 /// Each schedule holds every instruction once, after every instruction it reads, in runs of
 /// one op (and, for the pass with tangents, of slots that all carry tangents or none), and with
-/// fewer runs than instructions from order 3 on.
+/// at most three runs for every four instructions from order 3 on.
 #[test]
 fn schedules_are_dependency_orders_in_runs_of_one_op() {
     for n in 2..=5 {
