@@ -2,7 +2,6 @@
 //! the largest at which it holds with actuation `ok` (not saturated, not a relay, not
 //! chattering); the search is the library's `scenario::implementable`.
 
-use crate::commands::run::sample_period_estimate;
 use crate::{EXIT_STOPPED, default_out, files, interrupt_flag, read, watched};
 use anyhow::Result;
 use ftafc::actuation::ActuationLimits;
@@ -48,7 +47,7 @@ pub fn implementable(
     let out = default_out(file, out);
     let _lock = files::prepare_out(&out, Some(file), &["implementable.json"])?;
     let flag = interrupt_flag();
-    let estimate = sample_period_estimate(&scn);
+    let estimate = scn.sample_period_estimate();
     say!(
         "{}: largest sample period in [{lo:e}, {hi:e}] s, by sampled runs over {} s",
         scn.name,

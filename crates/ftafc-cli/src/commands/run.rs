@@ -36,7 +36,7 @@ pub fn run(
     let out = default_out(file, out);
     let _lock = files::prepare_out(&out, Some(file), RUN_OUTPUTS)?;
     let beyond = scn.options.implementation.as_ref().and_then(|imp| {
-        let bound = sample_period_estimate(scn)?;
+        let bound = scn.sample_period_estimate()?;
         (imp.sample_time > bound).then_some((imp.sample_time, bound))
     });
     if let Some((ts, bound)) = beyond {
@@ -125,20 +125,6 @@ fn progress_bar() -> indicatif::ProgressBar {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar
-}
-
-/// The estimate `2 / max|eig(J)|` along the ideal manifold (`None` where it cannot be formed).
-pub(crate) fn sample_period_estimate(scn: &Scenario) -> Option<f64> {
-    let pts = ftafc::conditioning::along_reference(
-        &scn.design,
-        &scn.plant,
-        &scn.reference,
-        &scn.state0,
-        scn.options.t_end,
-    )
-    .ok()?;
-    let (stiff, _, _) = ftafc::conditioning::worst(&pts);
-    Some(ftafc::conditioning::sample_period_bound(stiff))
 }
 
 /// Runs a checked scenario and writes its outputs into `out`: `trajectory.csv`,

@@ -273,6 +273,21 @@ impl Scenario {
         crate::analysis::actuation::assess(run, reference, limits)
     }
 
+    /// The first bound `2 / max|eig(J)|` of the sample period, along the ideal manifold of
+    /// the scenario's run (docs/method.md §5b; `None` where it cannot be formed).
+    pub fn sample_period_estimate(&self) -> Option<f64> {
+        use crate::analysis::conditioning::{along_reference, sample_period_bound, worst};
+        let pts = along_reference(
+            &self.design,
+            &self.plant,
+            &self.reference,
+            &self.state0,
+            self.options.t_end,
+        )
+        .ok()?;
+        Some(sample_period_bound(worst(&pts).0))
+    }
+
     /// Runs the scenario's closed loop with its own simulation settings.
     pub fn simulate(
         &self,
