@@ -2,17 +2,13 @@
 //! the solver statistics and how far the two trajectories are apart.
 //!
 //! `cargo run --release -p ftafc --example engine_runs -- examples/third-order.toml`
-//! (`EVAL=engine|nested|auto` runs one evaluator; `RHS=<file>` times one error-coordinate
-//! right-hand side and one Jacobian at the initial point instead.)
+//! (`EVAL=engine|nested|auto` runs one evaluator). The cost of one right-hand side and one
+//! Jacobian is the benchmark's (`cargo bench -p ftafc --bench controller -- closed_loop_jacobian`).
 
 use ftafc::Evaluator;
 use std::time::Instant;
 
 fn main() {
-    if let Ok(f) = std::env::var("RHS") {
-        rhs_cost(&f);
-        return;
-    }
     let files: Vec<String> = std::env::args().skip(1).collect();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
@@ -65,28 +61,4 @@ fn main() {
             );
         }
     }
-}
-
-#[allow(dead_code)]
-pub fn rhs_cost(f: &str) {
-    let text = std::fs::read_to_string(f).unwrap();
-    let s = ftafc::scenario::load(&text, f).unwrap();
-    let lp = ftafc::ErrorLoop::new(&s.design, &s.plant, &s.reference);
-    let mut y = s.x0.clone();
-    y.extend_from_slice(s.state0.theta());
-    if lp.dim() > y.len() {
-        y.push(s.state0.zeta);
-    }
-    let w = lp.from_state(0.0, &y).unwrap();
-    let mut dw = vec![0.0; lp.dim()];
-    let t0 = Instant::now();
-    for k in 0..100000 {
-        lp.right_hand_side(k as f64 * 1e-12, &w, &mut dw).unwrap();
-    }
-    println!("{f}: rhs {:?}", t0.elapsed() / 100000);
-    let t0 = Instant::now();
-    for k in 0..10000 {
-        std::hint::black_box(lp.jacobian(k as f64 * 1e-12, &w).unwrap());
-    }
-    println!("{f}: jacobian {:?}", t0.elapsed() / 10000);
 }

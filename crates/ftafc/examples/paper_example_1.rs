@@ -3,10 +3,14 @@
 //! `cargo run --release -p ftafc --example paper_example_1 [radau5|bdf|tr-bdf2|esdirk34]`
 //! (diffsol's `bdf`, `tr-bdf2`, `esdirk34` with `--features diffsol`; the default is Radau IIA,
 //! the method `ftafc run` uses).
+//!
+//! It runs the built-in scenario (`ftafc::scenario::paper::example_1`, the file
+//! `examples/paper-example-1.toml`) through [`ftafc::Scenario::simulate_with`], whose closed
+//! loop the library has already compiled. A program with a plant type of its own builds it with
+//! `ftafc::Simulation::new(&design, &plant, &reference, ...)` instead (the crate's doc), which
+//! compiles the closed loop again for that type.
 
-use ftafc::plant::PaperExample1;
-use ftafc::reference::Sinusoid;
-use ftafc::{ControllerState, Method, Simulation, SimulationOptions};
+use ftafc::{Method, SimulationOptions};
 
 fn main() {
     env_logger::init();
@@ -20,28 +24,20 @@ fn main() {
             }
         })
         .unwrap_or(Method::Radau5);
-    let design = ftafc::scenario::paper::example_1().design;
-    let state = ControllerState::new(&[0.2, 0.2], 0.0).expect("valid state");
+    let scn = ftafc::scenario::paper::example_1();
+    let design = &scn.design;
     let newton_tolerance = std::env::args()
         .nth(2)
         .and_then(|s| s.parse().ok())
-        .unwrap_or(SimulationOptions::default().newton_tolerance);
+        .unwrap_or(scn.options.newton_tolerance);
+    // The scenario file's own settings (horizon, output step, tolerances), as `ftafc run`.
     let options = SimulationOptions {
         method,
         newton_tolerance,
-        ..SimulationOptions::default()
+        ..scn.options.clone()
     };
     let start = std::time::Instant::now();
-    let traj = Simulation::new(
-        &design,
-        &PaperExample1,
-        &Sinusoid::cos(2.0, 1.0),
-        &[2.5, 0.1],
-        state,
-        options,
-    )
-    .run()
-    .expect("run starts");
+    let traj = scn.simulate_with(options).expect("run starts");
     let wall = start.elapsed().as_secs_f64();
     let t0 = design.performance().t0();
     let max_z1_after = traj
