@@ -47,7 +47,7 @@ const GOLDEN: [u64; 8] = [
     0xa03c_891a_dbfd_d0ba,
     0x5d6a_3bb4_3aa8_3b8c,
     0x6ed7_04b5_7069_9de0,
-    0x4077_f01c_f3d4_ab11,
+    0x48be_fa05_7ea3_eb23,
     0xd682_9b36_c569_2fdc,
 ];
 

@@ -6,8 +6,10 @@
 //! What is checked where:
 //! - the true state, at every accepted integration step: `|x_i| < k_ci` and `|z1| < mu(t)`; a
 //!   breach is located by bisection (single steps from the start of the step);
-//! - the whole controller at the true state (with the board's `thetahat_k`, `zeta_k`), at every
-//!   sample and output row: that also checks `|alpha_{i-1}| < k_ci`;
+//! - the virtual controls at the true state (with the board's `thetahat_k`), at every sample and
+//!   output row: `|alpha_{i-1}| < k_ci`, with `|x_i| < k_ci` and `|z1| < mu` (the rows show them,
+//!   with the board's command, measurement and adaptive state; the controller's last step at
+//!   the true state, whose `u` no actuator applies, is not evaluated);
 //! - the controller at the measured state, at every sample: when noise or quantization put it
 //!   outside the admissible set, the board cannot compute `u` and the run stops with
 //!   [`StopReason::MeasuredState`].
@@ -74,6 +76,8 @@ struct Registers {
     u_cmd: f64,
     applied: f64,
     xm: State,
+    /// `N(zeta_k)` of the board's evaluation.
+    nussbaum: f64,
 }
 
 /// Why the integration between samples stopped early.
@@ -132,23 +136,6 @@ impl<R: Reference> Rig<'_, R> {
         Ok((z1, mu))
     }
 
-    /// The controller at `(t, x)` with the adaptive state `(theta, zeta)`; `yd = y_d^(0..n)(t)`.
-    fn evaluate(
-        &self,
-        t: f64,
-        yd: &[f64],
-        x: &[f64],
-        theta: &[f64],
-        zeta: f64,
-    ) -> Result<Evaluation<f64>, Fault> {
-        self.design.evaluate(
-            t,
-            x,
-            &yd[..self.n + 1],
-            &ControllerState::from_raw(theta, zeta),
-        )
-    }
-
     /// The output row at `(t, x)` from the controller `ev` there: `u` as applied, the board's
     /// command, measurement and adaptive state.
     fn row_from(
@@ -169,14 +156,6 @@ impl<R: Reference> Rig<'_, R> {
         s
     }
 
-    /// The output row at `(t, x)`: the controller at the true state with the board's adaptive
-    /// state (which also checks `|alpha_{i-1}| < k_ci` there).
-    fn row_at(&self, t: f64, yd: &[f64], x: &State, reg: &Registers) -> Result<Sample, Fault> {
-        let n = self.n;
-        let ev = self.evaluate(t, yd, &x[..n], &reg.theta[..n], reg.zeta)?;
-        Ok(self.row_from(t, yd[0], &x[..n], &ev, reg))
-    }
-
     /// [`Rig::check_state`] and the virtual controls `|alpha_{i-1}| < k_ci` at the true state
     /// with the board's `thetahat` (what locates a breach of them between two evaluations).
     fn check_controls(&self, t: f64, x: &State, theta: &[f64; MAXN]) -> Result<(), Fault> {
@@ -188,17 +167,10 @@ impl<R: Reference> Rig<'_, R> {
             .map(|_| ())
     }
 
-    /// The sample at `(t, x)` between output rows: the virtual controls at the true state
-    /// (which checks `|alpha_{i-1}| < k_ci` there, as [`Rig::row_at`] does) without the
-    /// derivatives of the last step; `nussbaum` is `N(zeta)` of the board's evaluation.
-    fn light_row(
-        &self,
-        t: f64,
-        yd: &[f64],
-        x: &State,
-        reg: &Registers,
-        nussbaum: f64,
-    ) -> Result<Sample, Fault> {
+    /// The row at `(t, x)` (a sample or an output row): the virtual controls at the true state
+    /// with the board's `thetahat` (which checks `|alpha_{i-1}| < k_ci` there), the board's
+    /// command, measurement and adaptive state, and `N(zeta)` of its evaluation.
+    fn light_row(&self, t: f64, yd: &[f64], x: &State, reg: &Registers) -> Result<Sample, Fault> {
         let n = self.n;
         let (e, alpha) = self
             .design
@@ -216,7 +188,7 @@ impl<R: Reference> Rig<'_, R> {
             xm: [0.0; MAXN],
             theta: [0.0; MAXN],
             zeta: reg.zeta,
-            nussbaum,
+            nussbaum: reg.nussbaum,
         };
         s.x[..n].copy_from_slice(&x[..n]);
         s.z[0] = x[0] - yd[0];
@@ -229,7 +201,7 @@ impl<R: Reference> Rig<'_, R> {
     }
 
     fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
-        self.row_at(t, &self.yd(t), x, reg)
+        self.light_row(t, &self.yd(t), x, reg)
     }
 
     /// The measured state `q(x + noise)`.
@@ -448,17 +420,14 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
             u_cmd: out.u_cmd,
             applied: out.u,
             xm,
+            nussbaum: ev.nussbaum,
         };
-        // The true state at the sample: with the whole controller where an output row shows
-        // it, else its virtual controls only (the same checks, without the last step's
-        // derivatives).
+        // The true state at the sample: its virtual controls (the board's evaluation where the
+        // board measured it exactly).
         let here = if inexact {
-            let r = if self.row_due(tk) {
-                self.rig.row_at(tk, &yd, &x, &reg)
-            } else {
-                self.rig.light_row(tk, &yd, &x, &reg, ev.nussbaum)
-            };
-            r.map_err(|fault| Box::new(Stop(StopReason::from_fault(tk, fault), self.last_ok)))?
+            self.rig
+                .light_row(tk, &yd, &x, &reg)
+                .map_err(|fault| Box::new(Stop(StopReason::from_fault(tk, fault), self.last_ok)))?
         } else {
             self.rig.row_from(tk, yd[0], &x[..n], &ev, &reg)
         };
