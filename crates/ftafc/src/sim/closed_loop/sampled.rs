@@ -170,7 +170,7 @@ impl<R: Reference> Rig<'_, R> {
     /// The row at `(t, x)` (a sample or an output row): the virtual controls at the true state
     /// with the board's `thetahat` (which checks `|alpha_{i-1}| < k_ci` there), the board's
     /// command, measurement and adaptive state, and `N(zeta)` of its evaluation.
-    fn light_row(&self, t: f64, yd: &[f64], x: &State, reg: &Registers) -> Result<Sample, Fault> {
+    fn row_at(&self, t: f64, yd: &[f64], x: &State, reg: &Registers) -> Result<Sample, Fault> {
         let n = self.n;
         let (e, alpha) = self
             .design
@@ -200,8 +200,9 @@ impl<R: Reference> Rig<'_, R> {
         Ok(s)
     }
 
+    /// [`Rig::row_at`] with `y_d^(0..n)(t)` formed here.
     fn row(&self, t: f64, x: &State, reg: &Registers) -> Result<Sample, Fault> {
-        self.light_row(t, &self.yd(t), x, reg)
+        self.row_at(t, &self.yd(t), x, reg)
     }
 
     /// The measured state `q(x + noise)`.
@@ -426,7 +427,7 @@ impl<'a, P: Plant, R: Reference> Loop<'a, P, R> {
         // board measured it exactly).
         let here = if inexact {
             self.rig
-                .light_row(tk, &yd, &x, &reg)
+                .row_at(tk, &yd, &x, &reg)
                 .map_err(|fault| Box::new(Stop(StopReason::from_fault(tk, fault), self.last_ok)))?
         } else {
             self.rig.row_from(tk, yd[0], &x[..n], &ev, &reg)
