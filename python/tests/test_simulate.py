@@ -164,8 +164,12 @@ def test_ctrl_c_stops_a_long_run(tmp_path):
     from conftest import EXAMPLES
 
     script = tmp_path / "long.py"
+    # Python's own Ctrl-C handler, whatever the launcher left: a test run started in the
+    # background of a shell without job control inherits SIGINT ignored, and Python then
+    # installs no handler at all (the run would go on to its end, and prove nothing).
     script.write_text(
-        "import ftafc, sys\n"
+        "import ftafc, signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         f"s = ftafc.load({str(EXAMPLES / 'paper-example-1.toml')!r})\n"
         "s = s.with_values({'simulation.t_end': 1e6, 'simulation.output_step': 1.0})\n"
         "print('started', flush=True)\n"
@@ -177,14 +181,14 @@ def test_ctrl_c_stops_a_long_run(tmp_path):
     assert p.stdout.readline().strip() == "started"
     import time
 
-    time.sleep(0.3)  # inside the run (a million seconds of simulated time take minutes)
+    time.sleep(0.3)  # inside the run (a million seconds of simulated time take about half a minute)
     p.send_signal(signal.SIGINT)
     try:
         out, err = p.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         p.kill()
         raise AssertionError("simulate() ignored Ctrl-C")
-    assert "KeyboardInterrupt" in err and "finished" not in out
+    assert "KeyboardInterrupt" in err and "finished" not in out, (p.returncode, out, err)
 
 
 def test_summary_is_a_fresh_dict_each_time(example1):
