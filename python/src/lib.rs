@@ -579,8 +579,7 @@ impl ScenarioPy {
                 theta.len()
             )));
         }
-        let mut yd = [0.0; ftafc::MAX_ORDER + 1];
-        self.scn.reference.derivatives(t, &mut yd[..n + 1]);
+        let yd = self.scn.reference.jets(t, n);
         let state = ftafc::ControllerState::from_raw(&theta, zeta);
         Ok(
             match self.scn.design.evaluate(t, &x, &yd[..n + 1], &state) {

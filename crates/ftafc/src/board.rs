@@ -129,8 +129,7 @@ impl<'a, R: Reference> Board<'a, R> {
     /// board's reference.
     pub fn step(&mut self, t: f64, xm: &[f64]) -> Result<BoardStep, Fault> {
         let n = self.design.order();
-        let mut yd = [0.0; MAXN + 1];
-        self.reference.derivatives(t, &mut yd[..n + 1]);
+        let yd = self.reference.jets(t, n);
         self.step_with(t, xm, &yd[..n + 1])
     }
 

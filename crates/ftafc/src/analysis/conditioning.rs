@@ -272,9 +272,7 @@ fn following<P: Plant, R: Reference>(
     use crate::scalar::MAX_ORDER;
     let n = plant.order();
     if k == 1 {
-        let mut yd = [0.0; MAX_ORDER + 1];
-        reference.derivatives(t, &mut yd[..=n]);
-        return Some(vec![yd[0]]);
+        return Some(vec![reference.jets(t, n)[0]]);
     }
     let mut x = following(plant, reference, t, k - 1)?;
     let h = FEED_FORWARD_STEP;

@@ -5,6 +5,14 @@
 pub trait Reference {
     /// Writes `y_d^(j)(t)` for `j = 0..out.len()` into `out`.
     fn derivatives(&self, t: f64, out: &mut [f64]);
+
+    /// `y_d^(0..n)(t)` in the first `n + 1` entries (the rest zero): what the controller of
+    /// order `n` takes.
+    fn jets(&self, t: f64, n: usize) -> [f64; crate::scalar::MAX_ORDER + 1] {
+        let mut yd = [0.0; crate::scalar::MAX_ORDER + 1];
+        self.derivatives(t, &mut yd[..n + 1]);
+        yd
+    }
 }
 
 /// `y_d = amplitude * cos(omega t + phase)`, derivatives in closed form. The paper's

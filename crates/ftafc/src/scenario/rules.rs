@@ -209,8 +209,7 @@ pub(super) fn rules_and_design(p: &Parsed) -> (Vec<CheckLine>, Option<Design>) {
             }
         },
     );
-    let mut yd = [0.0; crate::scalar::MAX_ORDER + 1];
-    p.reference.derivatives(0.0, &mut yd[..n + 1]);
+    let yd = p.reference.jets(0.0, n);
     let mu_at0 = p.mu_t0.value + p.mu0.value;
     let z1 = p.initial_state[0].value - yd[0];
     out.push(match rule::initial_funnel(z1, p.mu0.value, p.mu_t0.value) {

@@ -73,9 +73,7 @@ impl<'a, P: Plant, R: Reference> ErrorLoop<'a, P, R> {
     }
 
     fn yd(&self, t: f64) -> [f64; MAXN + 1] {
-        let mut yd = [0.0; MAXN + 1];
-        self.reference.derivatives(t, &mut yd[..self.n + 1]);
-        yd
+        self.reference.jets(t, self.n)
     }
 
     /// `f` of the instant `t` (the reference, performance function and disturbance there),

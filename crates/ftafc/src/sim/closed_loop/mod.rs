@@ -200,8 +200,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
                 .and_then(|()| imp.validate_quantization(self.design.k_c()))
                 .map_err(SimulationError::Implementation)?;
         }
-        let mut yd = [0.0; MAXN + 1];
-        self.reference.derivatives(0.0, &mut yd[..n + 1]);
+        let yd = self.reference.jets(0.0, n);
         self.design
             .check_initial(&self.x0, &yd[..n + 1], &self.state0)?;
         Ok(())
@@ -250,8 +249,7 @@ impl<'a, P: Plant, R: Reference> Simulation<'a, P, R> {
             // plant's rates failed at once): the initial point, admissible by the checks above,
             // is still the first row, and the extremes and margins start from it. On a board
             // nothing was commanded or applied there.
-            let mut yd = [0.0; MAXN + 1];
-            self.reference.derivatives(0.0, &mut yd[..n + 1]);
+            let yd = self.reference.jets(0.0, n);
             if let Ok(ev) = self
                 .design
                 .evaluate(0.0, &self.x0, &yd[..n + 1], &self.state0)

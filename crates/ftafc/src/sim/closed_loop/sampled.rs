@@ -104,9 +104,7 @@ struct Rig<'a, R: Reference> {
 
 impl<R: Reference> Rig<'_, R> {
     fn yd(&self, t: f64) -> [f64; MAXN + 1] {
-        let mut yd = [0.0; MAXN + 1];
-        self.reference.derivatives(t, &mut yd[..self.n + 1]);
-        yd
+        self.reference.jets(t, self.n)
     }
 
     /// The constraints on the true state alone: `|x_i| < k_ci`, then `|z1| < mu(t)`.

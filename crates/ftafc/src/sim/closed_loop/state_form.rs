@@ -74,9 +74,7 @@ impl<'a, P: Plant, R: Reference> ClosedLoop<'a, P, R> {
     }
 
     fn yd(&self, t: f64) -> [f64; MAXN + 1] {
-        let mut yd = [0.0; MAXN + 1];
-        self.reference.derivatives(t, &mut yd[..self.n + 1]);
-        yd
+        self.reference.jets(t, self.n)
     }
 
     fn eval<D: Tangent>(&self, t: f64, y: &[D]) -> Result<Evaluation<D>, Fault> {
