@@ -1,14 +1,16 @@
 //! Conditioning of a design: how stiff the closed loop is and how large the controller's gains
 //! `du/dx_i` get as the funnel closes (docs/method.md §5). After `T0` the fastest closed-loop mode grows
-//! roughly like `mu^-4` (n = 2), `mu^-12` (n = 3), `mu^-28` (n = 4); past some point neither a
-//! double-precision integrator nor a sampled controller can follow it.
+//! roughly like `mu^-4` (n = 2), `mu^-12` (n = 3), `mu^-28` (n = 4); past some point a sampled
+//! controller cannot follow it, and further on double precision cannot compute `u` finely
+//! enough.
 //!
 //! Thresholds (documented in `docs/errors.md`):
 //! - [`SAMPLED_LIMIT`]: a controller sampled at 1 kHz (zero-order hold) cannot follow a mode
 //!   faster than `2 / Ts = 2000 /s` (the stability bound of the explicit discretisation).
-//! - [`F64_LIMIT`]: an f64 implicit integrator at `rtol = 1e-6` with steps of the output grid
-//!   (5 ms) solves Newton systems of condition `|lambda| h`; beyond `rtol / (eps h) ~ 1e12 /s`
-//!   rounding alone exceeds the tolerance.
+//! - Stiffness alone does not limit a continuous run: Radau IIA is L-stable, and in error
+//!   coordinates the bundled fourth-order example runs with modes of 1.1e19 /s and `u`
+//!   resolved to 8e-3 of its range. What limits it is how finely `u` can be computed
+//!   ([`Precision`]).
 //! - Representability: when `eps |x_i| |du/dx_i| > 1` (the relative spacing of f64 at the
 //!   state times the gain) a change of the state by one unit in the last place moves `u` by more
 //!   than one unit: the design is meaningless in double precision.
@@ -25,8 +27,6 @@ use num_dual::Dual64;
 
 /// Fastest mode a controller sampled at 1 kHz can follow (1/s).
 pub const SAMPLED_LIMIT: f64 = 2000.0;
-/// Fastest mode an f64 integrator follows at the default tolerances (1/s).
-pub const F64_LIMIT: f64 = 1e12;
 
 /// The conditioning at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -179,6 +179,17 @@ impl Precision {
     /// The error-coordinate loop's floor on `u` as a share of its range.
     pub fn simulation_share(&self) -> f64 {
         self.error_floor / self.u_range
+    }
+
+    /// What limits the run's own `u`, as a share of its range: one ulp of `x` in `f64` where
+    /// the run computes `u` from `x` (`from_x`: a sampled run, `coordinates = "state"`), else
+    /// the error-coordinate floor.
+    pub fn run_share(&self, from_x: bool) -> f64 {
+        if from_x {
+            self.ulp_f64 / self.u_range
+        } else {
+            self.simulation_share()
+        }
     }
 
     /// What a share `v` of `u`'s range (a floor or the effect of one ulp) means for resolving
@@ -426,17 +437,19 @@ pub fn worst(points: &[Point]) -> (f64, f64, f64) {
         })
 }
 
-/// The smallest `mu_t0` (by bisection in `log mu_t0`, to 1 %) for which the stiffness along the
-/// reference stays below `limit` and the gains stay representable: larger than the design's
-/// own when that fails, smaller (how far the funnel could still close) when it passes; `None`
-/// if even `mu_t0 = 1e3 * mu0` does not.
+/// The smallest `mu_t0` (by bisection in `log mu_t0`, to 1 %) at which the run can resolve `u`
+/// with room to spare: the `conditioning` verdict of [`Precision::resolves`] on
+/// [`Precision::run_share`] is a pass (`from_x`: the run computes `u` from `x`, as a sampled run
+/// or `coordinates = "state"` does; else in error coordinates). Larger than the design's own
+/// when that fails, smaller (how far the funnel could still close) when it passes; `None` if
+/// even `mu_t0 = 1e3 * mu0` does not.
 pub fn suggest_mu_t0<P: Plant, R: Reference>(
     design: &Design,
     plant: &P,
     reference: &R,
     state0: &ControllerState,
     t_end: f64,
-    limit: f64,
+    from_x: bool,
 ) -> Option<f64> {
     let ok = |mu_t0: f64| -> bool {
         let mut p = *design.performance();
@@ -444,13 +457,8 @@ pub fn suggest_mu_t0<P: Plant, R: Reference>(
         let Ok(d) = design.with_performance(p) else {
             return false;
         };
-        match along_reference(&d, plant, reference, state0, t_end) {
-            Ok(pts) => {
-                let (s, _, r) = worst(&pts);
-                s < limit && r < 1.0
-            }
-            Err(_) => false,
-        }
+        precision(&d, plant, reference, state0, t_end, usize::MAX)
+            .is_some_and(|pr| Precision::resolves(pr.run_share(from_x)) == Some(true))
     };
     let current = design.performance().mu_t0;
     // Bracket the threshold: [lo, hi] with `ok(hi)` and not `ok(lo)`.

@@ -5,6 +5,15 @@
 use super::rules::*;
 use super::*;
 
+/// Whether the run computes `u` from `x` (a sampled run, `coordinates = "state"`) rather than
+/// in error coordinates: what limits how finely it resolves `u` ([`Precision::run_share`]).
+///
+/// [`Precision::run_share`]: crate::analysis::conditioning::Precision::run_share
+fn computes_u_from_x(s: &Scenario) -> bool {
+    s.options.implementation.is_some()
+        || s.options.coordinates == crate::sim::closed_loop::Coordinates::State
+}
+
 /// The two verdicts on the precision of `u` (docs/method.md §5a, §5b), from [`Precision`]:
 /// - `conditioning`: whether the run can resolve `u` after `T0` (to 1 % of its range, the run's
 ///   own test). In error coordinates (the default) that is the floor the loop's `z_i` cannot go
@@ -25,7 +34,6 @@ pub fn precision_lines(
     fix: &str,
 ) -> Vec<CheckLine> {
     use crate::analysis::conditioning::Precision;
-    use crate::sim::closed_loop::Coordinates;
     let line = |status, rule, key: &str, message: String| CheckLine {
         status,
         rule,
@@ -49,27 +57,22 @@ pub fn precision_lines(
     let sampled = s.options.implementation.as_ref();
     let mut out = Vec::new();
     // What the run itself computes u from, and how finely.
-    let from_x = sampled.is_some() || s.options.coordinates == Coordinates::State;
-    let (what, value) = if from_x {
+    let from_x = computes_u_from_x(s);
+    let what = if from_x {
         let how = if sampled.is_some() {
             "the sampled run computes u from the measured x"
         } else {
             "simulation.coordinates = \"state\" computes u from x"
         };
-        (
-            format!("{how}: {}", board(pr.ulp_f64, "f64")),
-            share(pr.ulp_f64),
-        )
+        format!("{how}: {}", board(pr.ulp_f64, "f64"))
     } else {
-        (
-            format!(
-                "in error coordinates the rounding floor of the z_i moves u by {:.1e} ({:.1e} of {range})",
-                pr.error_floor,
-                pr.simulation_share()
-            ),
-            pr.simulation_share(),
+        format!(
+            "in error coordinates the rounding floor of the z_i moves u by {:.1e} ({:.1e} of {range})",
+            pr.error_floor,
+            pr.simulation_share()
         )
     };
+    let value = pr.run_share(from_x);
     let tenth = 0.1 * Precision::RESOLVED;
     out.push(match Precision::resolves(value) {
         Some(true) => line(Status::Pass, "conditioning", "performance.mu_t0", format!("{what}: the run can resolve u")),
@@ -304,7 +307,7 @@ pub fn conditioning_checks(
     s: &Scenario,
 ) -> (Vec<CheckLine>, Vec<crate::analysis::conditioning::Point>) {
     use crate::analysis::conditioning::{
-        F64_LIMIT, SAMPLED_LIMIT, along_reference, growth_exponent, suggest_mu_t0, worst,
+        Precision, SAMPLED_LIMIT, along_reference, growth_exponent, suggest_mu_t0, worst,
     };
     use Status::*;
     let line = |status, rule, message: String| CheckLine {
@@ -344,39 +347,16 @@ pub fn conditioning_checks(
     let summary = format!(
         "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|x|*|du/dx| = {rounding:.2e}; stiffness ~ mu^{exp} after T0"
     );
-    let suggestion = || {
-        suggest_mu_t0(
-            &s.design,
-            &s.plant,
-            &s.reference,
-            &s.state0,
-            s.options.t_end,
-            F64_LIMIT,
-        )
-        .map_or("no mu_t0 up to 1e3*mu0 brings it back".to_string(), |m| {
-            format!(
-                "smallest mu_t0 under the limit (bisection): {}",
-                fmt_short(m)
-            )
-        })
-    };
-    let suggestion = suggestion();
-    // The stiffness along the manifold: information, with the suggested mu_t0.
-    out.push(if stiff > F64_LIMIT {
-        line(
-            Warn,
-            "stiffness",
-            format!(
-                "{summary}: above {F64_LIMIT:e} /s an f64 integrator cannot follow; {suggestion}"
-            ),
-        )
-    } else {
-        line(
-            Pass,
-            "stiffness",
-            format!("{summary}: below the f64 integrator limit {F64_LIMIT:e} /s; {suggestion}"),
-        )
-    });
+    // The stiffness along the manifold: information. Radau IIA is L-stable, so how fast the
+    // modes are does not stop a continuous run; how finely u can be computed does (the
+    // `conditioning` line), and on a board the period (`sample_period`).
+    out.push(line(
+        Pass,
+        "stiffness",
+        format!(
+            "{summary}: the L-stable integrator follows modes this fast; whether the run resolves u is the `conditioning` line, what a board's period allows the `sample_period` line"
+        ),
+    ));
     // Whether the run resolves u, and whether a board could compute it (the same verdicts as
     // `run`'s gate, at every point of the walk).
     match crate::analysis::conditioning::precision(
@@ -388,7 +368,27 @@ pub fn conditioning_checks(
         usize::MAX,
     ) {
         Some(pr) => {
-            let fix = format!("; {suggestion}");
+            let from_x = computes_u_from_x(s);
+            // The smallest mu_t0 the run resolves u at, where this one may not (a bisection of
+            // the same verdict).
+            let fix = if Precision::resolves(pr.run_share(from_x)) == Some(true) {
+                String::new()
+            } else {
+                suggest_mu_t0(
+                    &s.design,
+                    &s.plant,
+                    &s.reference,
+                    &s.state0,
+                    s.options.t_end,
+                    from_x,
+                )
+                .map_or("; no mu_t0 up to 1e3*mu0 resolves it".to_string(), |m| {
+                    format!(
+                        "; smallest mu_t0 at which it does (bisection): {}",
+                        fmt_short(m)
+                    )
+                })
+            };
             out.extend(precision_lines(s, &pr, &fix));
         }
         None => out.push(line(

@@ -82,18 +82,50 @@ fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
         &s.reference,
         &s.state0,
         s.options.t_end,
-        conditioning::F64_LIMIT,
+        false,
     )
     .unwrap();
     assert!(m > 0.05 && m < 1.0, "suggested {m}");
-    assert!(c.message.contains("smallest mu_t0"), "{}", c.message);
-    // The suggested design runs to completion (past T0) inside its constraints.
-    let fixed = text
-        .replace("mu_t0 = 0.05", &format!("mu_t0 = {m}"))
-        .replace("t_end = 20.0", "t_end = 6.0");
+    let shown = format!("{m:.6}");
+    let shown = shown.trim_end_matches('0').trim_end_matches('.');
+    assert!(
+        c.message.contains(&format!(
+            "smallest mu_t0 at which it does (bisection): {shown}"
+        )),
+        "{}",
+        c.message
+    );
+    // The suggested design passes the same verdict, runs to completion (past T0) inside its
+    // constraints and resolves u; one percent below it, the verdict no longer passes.
+    let fixed = text.replace("mu_t0 = 0.05", &format!("mu_t0 = {m}"));
     let s2 = load_text(&fixed);
+    let (lines2, _) = scenario::conditioning_checks(&s2);
+    let c2 = lines2.iter().find(|l| l.rule == "conditioning").unwrap();
+    assert_eq!(c2.status, Status::Pass, "{}", c2.message);
     let t = run(&s2);
     assert_tracks("suggested mu_t0", &s2, &t);
+    assert_eq!(t.u_error.and_then(|e| e.resolved()), Some(true));
+    let below = text.replace("mu_t0 = 0.05", &format!("mu_t0 = {}", m / 1.02));
+    let (lines3, _) = scenario::conditioning_checks(&load_text(&below));
+    let c3 = lines3.iter().find(|l| l.rule == "conditioning").unwrap();
+    assert_ne!(c3.status, Status::Pass, "{}", c3.message);
+}
+
+/// The stiffness line is information: modes far beyond 1e12 /s are followed (Radau IIA is
+/// L-stable), and the bundled fourth-order design, at 7e18 /s on its ideal manifold, runs with
+/// `u` resolved. `check` used to warn there that "an f64 integrator cannot follow".
+#[test]
+fn stiffness_alone_does_not_stop_a_run() {
+    let s = load_text(&example("fourth-order.toml"));
+    let (lines, pts) = scenario::conditioning_checks(&s);
+    let (stiff, _, _) = conditioning::worst(&pts);
+    assert!(stiff > 1e18, "{stiff:e}");
+    let l = lines.iter().find(|l| l.rule == "stiffness").unwrap();
+    assert_eq!(l.status, Status::Pass, "{}", l.message);
+    assert!(l.message.contains("`conditioning` line"), "{}", l.message);
+    let t = run(&s);
+    assert!(t.completed());
+    assert_eq!(t.u_error.and_then(|e| e.resolved()), Some(true));
 }
 
 /// `check`'s verdict on `u` (`conditioning`) agrees with what the run does: a continuous design
