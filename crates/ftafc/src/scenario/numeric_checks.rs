@@ -18,8 +18,9 @@ fn computes_u_from_x(s: &Scenario) -> bool {
 /// - `conditioning`: whether the run can resolve `u` after `T0` (to 1 % of its range, the run's
 ///   own test). In error coordinates (the default) that is the floor the loop's `z_i` cannot go
 ///   below; in plant coordinates, and in a sampled run, whose board computes `u` from the
-///   measured `x`, it is what one ulp of `x` does to `u`. A fail here is a run whose `u` would
-///   not be resolved, so `run` refuses it unless forced.
+///   measured `x`, it is what one ulp of `x` does to `u`. A fail here is a continuous run whose
+///   `u` would not be resolved, so `run` refuses it unless forced. A sampled run is only warned
+///   about: it computes `u` in f64 as the board does, so the rounding it shows is the board's.
 /// - `board_precision`: whether a board that computes `u` from measured `x` can, in `f64` and
 ///   in `f32`, and what measurement noise of the file's `noise_std` does to `u`. For a
 ///   continuous design it is information (a warning at most): the simulation does not compute
@@ -76,6 +77,11 @@ pub fn precision_lines(
     let tenth = 0.1 * Precision::RESOLVED;
     out.push(match Precision::resolves(value) {
         Some(true) => line(Status::Pass, "conditioning", "performance.mu_t0", format!("{what}: the run can resolve u")),
+        // A sampled run computes u from the measured x in f64 exactly as the board does: the
+        // rounding is the board's own, which the run shows, not an error of the simulation.
+        _ if sampled.is_some() => line(Status::Warn, "conditioning", "performance.mu_t0", format!(
+            "{what}: above {tenth} of the range, an f64 board's u carries rounding of that size, and the sampled run, which computes u as the board does, shows it{fix}"
+        )),
         None => line(Status::Warn, "conditioning", "performance.mu_t0", format!(
             "{what}: between {tenth} and {} of the range, close to the limit; the run's own estimate of u's error says whether it is resolved{fix}",
             Precision::RESOLVED
@@ -384,7 +390,7 @@ pub fn conditioning_checks(
                 )
                 .map_or("; no mu_t0 up to 1e3*mu0 resolves it".to_string(), |m| {
                     format!(
-                        "; smallest mu_t0 at which it does (bisection): {}",
+                        "; smallest mu_t0 at which u is resolved (bisection): {}",
                         fmt_short(m)
                     )
                 })

@@ -377,7 +377,10 @@ pub fn check_parsed(text: &str, parsed: Parsed) -> Vec<CheckLine> {
 
 /// How fast the Nussbaum argument leaves `zeta0`: at the initial rate `zeta'(0)`, the time to
 /// the overflow of `exp(zeta^2)`; a warning when that is under 1 % of `T0` (the gain then swings
-/// through `exp(zeta^2)` within the first milliseconds and the run stops).
+/// through `exp(zeta^2)` within the first instants, and the run may stop there before `N(zeta)`
+/// takes the plant's sign: the bundled unknown-direction example from `x(0) = (2.5, 0.1)` does,
+/// by a step size underflow at 4e-5 s, while a third-order design with this warning finds the
+/// sign at `zeta = 3.17` and completes).
 pub(super) fn nussbaum_start(
     p: &Parsed,
     z: &Located<f64>,
@@ -401,7 +404,7 @@ pub(super) fn nussbaum_start(
             "nussbaum_start",
             Some(z),
             "controller.zeta0",
-            format!("{msg} (under 1 % of T0 = {t0:.3} s): the first evaluation drives the Nussbaum gain to blow up; reduce the initial error or the gains, or choose zeta0 where N(zeta0) has the right sign for the plant"),
+            format!("{msg} (under 1 % of T0 = {t0:.3} s): the Nussbaum gain swings through exp(zeta^2) within the first instants, and the run may stop there (|zeta| at that limit, or the solver's step underflowing) before N(zeta) takes the sign the plant needs; a smaller initial error or smaller gains, or a zeta0 where N(zeta0) has the right sign for the plant, start it calmly"),
         )
     } else {
         p.line(

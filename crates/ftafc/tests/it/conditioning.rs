@@ -90,7 +90,7 @@ fn third_order_with_small_funnel_is_flagged_and_the_suggestion_runs() {
     let shown = shown.trim_end_matches('0').trim_end_matches('.');
     assert!(
         c.message.contains(&format!(
-            "smallest mu_t0 at which it does (bisection): {shown}"
+            "smallest mu_t0 at which u is resolved (bisection): {shown}"
         )),
         "{}",
         c.message
@@ -190,4 +190,32 @@ fn the_conditioning_verdict_agrees_with_the_run() {
     eprintln!("{}", table.join("\n"));
     // Both verdicts were put to the test.
     assert!(seen[0] >= 8 && seen[2] >= 1, "{seen:?}");
+}
+
+/// Where one ulp of `x` moves `u` by more than 1 % of its range, a continuous run in plant
+/// coordinates is refused (its `u` is the simulation's rounding), but a sampled run is only
+/// warned about: it computes `u` from the measured `x` in f64 as the board does, so the
+/// rounding it shows is the board's own.
+#[test]
+fn a_board_that_cannot_resolve_u_is_simulated_not_refused() {
+    let narrow = example("third-order.toml").replace("mu_t0 = 0.3", "mu_t0 = 0.1");
+    let verdict = |text: &str| {
+        let s = load_text(text);
+        let (lines, _) = scenario::conditioning_checks(&s);
+        let c = lines.iter().find(|l| l.rule == "conditioning").unwrap();
+        let checked = scenario::Checked::load(text, "t.toml").unwrap();
+        (c.status, c.message.clone(), checked.runnable(false).is_ok())
+    };
+    let state = narrow.replace("[simulation]", "[simulation]\ncoordinates = \"state\"");
+    let (status, message, runnable) = verdict(&state);
+    assert_eq!(status, Status::Fail, "{message}");
+    assert!(!runnable);
+    let board = format!("{narrow}\n[implementation]\nsample_time = 1e-4\n");
+    let (status, message, runnable) = verdict(&board);
+    assert_eq!(status, Status::Warn, "{message}");
+    assert!(
+        message.contains("an f64 board's u carries rounding"),
+        "{message}"
+    );
+    assert!(runnable);
 }
