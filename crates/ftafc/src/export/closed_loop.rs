@@ -115,7 +115,7 @@ pub fn closed_loop(s: &Scenario, o: &Options) -> Result<CFiles, ExportError> {
             if qi > 0.0 {
                 let _ = writeln!(
                     measure,
-                    "    xm[{i}] = {q} * round(xm[{i}] / {q});",
+                    "    xm[{i}] = {q} * round(xm[{i}] / {q}) + 0.0;",
                     q = l(qi)
                 );
             }

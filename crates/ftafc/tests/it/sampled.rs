@@ -144,6 +144,25 @@ fn quantization_rounds_the_measurement() {
     }
 }
 
+/// A reading that rounds to zero is 0, never -0 (which the rows would print as `-0`).
+#[test]
+fn a_quantized_zero_is_not_negative() {
+    let mut imp = Implementation::new(1e-3);
+    imp.quantization = Some(vec![0.0, 0.5]);
+    let r = row_per_sample(&mild(6.0), imp);
+    let zeros: Vec<f64> = r
+        .samples
+        .iter()
+        .filter(|p| p.xm[1] == 0.0)
+        .map(|p| p.x[1])
+        .collect();
+    // Readings of both signs round to zero here.
+    assert!(zeros.iter().any(|&x| x < 0.0) && zeros.iter().any(|&x| x > 0.0));
+    for p in &r.samples {
+        assert!(!(p.xm[1] == 0.0 && p.xm[1].is_sign_negative()), "{p:?}");
+    }
+}
+
 #[test]
 fn delay_shifts_u_by_exactly_one_sample() {
     let mut imp = Implementation::new(1e-3);

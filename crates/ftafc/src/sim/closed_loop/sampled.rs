@@ -217,7 +217,9 @@ impl<R: Reference> Rig<'_, R> {
         if let Some(q) = &self.imp.quantization {
             for i in 0..self.n {
                 if q[i] > 0.0 {
-                    xm[i] = q[i] * (xm[i] / q[i]).round();
+                    // `+ 0.0`: a small negative reading rounds to 0, not -0 (which a converter
+                    // does not produce, and the rows would print).
+                    xm[i] = q[i] * (xm[i] / q[i]).round() + 0.0;
                 }
             }
         }
