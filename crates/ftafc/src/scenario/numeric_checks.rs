@@ -360,7 +360,7 @@ pub fn conditioning_checks(
         Pass,
         "stiffness",
         format!(
-            "{summary}: the L-stable integrator follows modes this fast; whether the run resolves u is the `conditioning` line, what a board's period allows the `sample_period` line"
+            "{summary}: the implicit integrator (Radau IIA by default, L-stable) follows modes this fast; whether the run resolves u is the `conditioning` line, what a board's period allows the `sample_period` line"
         ),
     ));
     // Whether the run resolves u, and whether a board could compute it (the same verdicts as
