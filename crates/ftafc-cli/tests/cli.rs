@@ -3896,3 +3896,24 @@ fn a_run_without_samples_has_no_actuation_verdict() {
     assert!(s["actuation"].is_null(), "{s}");
     assert!(!out.contains("actuation:"), "{out}");
 }
+
+/// Example 1 at 1 kHz without actuator limits leaves the constraints inside its first sample
+/// (the held u(0) = -3158 drives x2 to -8 in 0.35 ms): the console's actuation line says that
+/// its verdict covers that one sample, not the design.
+#[test]
+fn a_stopped_runs_actuation_covers_only_its_samples() {
+    let dir = tmp("first-sample");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml")).unwrap()
+        + "\n[implementation]\nsample_time = 1e-3\n";
+    std::fs::write(dir.join("ex1-1k.toml"), text).unwrap();
+    let o = run_cli(dir.join("ex1-1k.toml"), dir.join("o"));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(out.contains("state constraint breached: |x2|"), "{out}");
+    assert!(
+        out.contains("actuation (over the 1 sample before the stop only): ok:"),
+        "{out}"
+    );
+    let s = summary(&dir.join("o"));
+    assert_eq!(s["controller_samples"], 1, "{s}");
+}

@@ -244,7 +244,7 @@ pub(crate) fn print_run(
                 );
             }
             if let Some(v) = verdict {
-                print_actuation(v, &m);
+                print_actuation(v, &m, traj.stop.as_ref().map(|_| st.samples));
             }
         }
         _ => say!(
@@ -279,8 +279,10 @@ pub(crate) fn print_run(
     say!("  wrote {}", out.display());
 }
 
-/// The actuation line of a sampled run, and a WARNING where the verdict is not `ok`.
-pub(crate) fn print_actuation(v: &ActuationVerdict, m: &ftafc::Metrics) {
+/// The actuation line of a sampled run, and a WARNING where the verdict is not `ok`. For a run
+/// that stopped (`stopped`: its number of controller samples), the line says that the verdict
+/// covers only the samples before the stop: an `ok` over one sample is no verdict on the design.
+pub(crate) fn print_actuation(v: &ActuationVerdict, m: &ftafc::Metrics, stopped: Option<usize>) {
     let tv = m
         .u_total_variation
         .map_or("n/a (the run ended before T0)".into(), |v| {
@@ -294,8 +296,14 @@ pub(crate) fn print_actuation(v: &ActuationVerdict, m: &ftafc::Metrics) {
         }
         (None, Some(_)) => "chattering not assessed (this run ended before T0)".into(),
     };
+    let scope = stopped.map_or(String::new(), |k| {
+        format!(
+            " (over the {k} sample{} before the stop only)",
+            if k == 1 { "" } else { "s" }
+        )
+    });
     say!(
-        "  actuation: {}: command clipped in {:.2} % of samples; total variation of u after T0 {tv}, {ratio}",
+        "  actuation{scope}: {}: command clipped in {:.2} % of samples; total variation of u after T0 {tv}, {ratio}",
         v.verdict.name(),
         100.0 * v.clipped_fraction
     );

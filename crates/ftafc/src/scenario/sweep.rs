@@ -483,6 +483,21 @@ pub(crate) fn split_key(key: &str) -> Result<(Vec<&str>, Option<usize>), String>
 /// The number at the dotted `key` of the scenario `text` (`None`: no such key, or not a
 /// number).
 pub fn read_number(text: &str, key: &str) -> Option<f64> {
+    read_value(text, key, |v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+}
+
+/// The integer at the dotted `key` of the scenario `text` (`None` if it is absent or not an
+/// integer): a count such as `controller.fuzzy.centers_per_state`, which `tune` cannot vary.
+pub(crate) fn read_integer(text: &str, key: &str) -> Option<i64> {
+    read_value(text, key, toml_edit::Value::as_integer)
+}
+
+/// `read` of the TOML value at the dotted `key` of `text`.
+fn read_value<T>(
+    text: &str,
+    key: &str,
+    read: impl Fn(&toml_edit::Value) -> Option<T>,
+) -> Option<T> {
     let doc: toml_edit::DocumentMut = text.parse().ok()?;
     let (parts, index) = split_key(key).ok()?;
     let mut item = doc.as_item();
@@ -493,7 +508,7 @@ pub fn read_number(text: &str, key: &str) -> Option<f64> {
         None => item.as_value()?,
         Some(i) => item.as_array()?.get(i - 1)?,
     };
-    v.as_float().or(v.as_integer().map(|i| i as f64))
+    read(v)
 }
 
 /// Why `key` names a constant the scenario `text` does not have (`plant.constants.mm` where

@@ -511,7 +511,20 @@ impl Tune {
                 ));
             }
             for v in [p.min, p.max] {
-                try_values(&name, &[(p.key.clone(), Value::Num(v))])?;
+                try_values(&name, &[(p.key.clone(), Value::Num(v))]).map_err(|e| {
+                    // A count the scenario takes as an integer: say that the search is over
+                    // continuous values, not only that the base refuses a fraction.
+                    match sweep::read_integer(base_text, &p.key) {
+                        Some(i) => self.err(
+                            &name,
+                            format!(
+                                "'{}' is an integer in the base scenario ({i}), and tune varies continuous values only: fix it in the base, or vary it over a grid with `ftafc sweep`",
+                                p.key
+                            ),
+                        ),
+                        None => e,
+                    }
+                })?;
             }
         }
         for (i, c) in self.cases.iter().enumerate() {

@@ -135,3 +135,22 @@ fn bad_tune_files_are_located_errors() {
     let e = error(&swap("min = 0.5, max = 8.0", "min = 8.0, max = 0.5"));
     assert_eq!(e.line, 6, "{e}");
 }
+
+/// A count (the number of fuzzy centres) cannot be searched by CMA-ES: the error says so and
+/// where, not only that the base refuses a fraction.
+#[test]
+fn an_integer_key_is_refused_as_not_continuous() {
+    let text = GOOD.replace(
+        "\"controller.k[1]\" = { min = 0.5, max = 8.0 }",
+        "\"controller.fuzzy.centers_per_state\" = { min = 3, max = 9 }",
+    );
+    let e = parse(&text).unwrap().validate(BASE, "b.toml").unwrap_err();
+    assert_eq!(e.key, "vary.controller.fuzzy.centers_per_state", "{e}");
+    assert!(
+        e.message.contains("is an integer in the base scenario (5)")
+            && e.message.contains("continuous values only")
+            && e.message.contains("ftafc sweep"),
+        "{e}"
+    );
+    assert_eq!(e.line, 6, "{e}");
+}
