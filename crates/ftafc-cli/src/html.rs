@@ -48,7 +48,10 @@ pub fn claims(s: &Summary) -> Vec<Claim> {
             holds: Some(s.funnel_held),
         },
         Claim {
-            claim: format!("|z1| <= mu_t0 after T0 (T0 = {:.3} s)", f(s.t0)),
+            claim: format!(
+                "|z1| <= mu_t0 after T0 (T0 = {} s)",
+                ftafc::value::fixed(f(s.t0), 3)
+            ),
             measured: match s.max_abs_z1_after_t0 {
                 Some(v) => format!(
                     "{} (max {v:.2e} vs {})",

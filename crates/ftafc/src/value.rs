@@ -22,6 +22,16 @@ impl std::fmt::Display for Num {
     }
 }
 
+/// `v` with `decimals` decimals (`3.333`), in exponent form with as many where fixed decimals
+/// would run to tens of digits (`3.333e300`, from a `lambda` of 1e-300).
+pub fn fixed(v: f64, decimals: usize) -> String {
+    if v.is_finite() && v.abs() >= 1e9 {
+        format!("{v:.decimals$e}")
+    } else {
+        format!("{v:.decimals$}")
+    }
+}
+
 /// A value that must be a positive finite number and is not.
 #[derive(Clone, Copy, Debug, PartialEq, Error)]
 #[error("must be a positive finite number, got {}", Num(*.0))]

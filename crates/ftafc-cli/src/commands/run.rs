@@ -206,10 +206,10 @@ pub(crate) fn print_run(
         Some(r) => say!("{}: STOPPED: {r}", scn.name),
     }
     say!(
-        "  funnel held: {}, settled within mu_t0 = {} after T0 = {:.3} s: {}",
+        "  funnel held: {}, settled within mu_t0 = {} after T0 = {} s: {}",
         yes(m.funnel_held),
         m.mu_t0,
-        m.t0,
+        ftafc::value::fixed(m.t0, 3),
         m.max_abs_z1_after_t0
             .map_or("not reached (the run ended before T0)".into(), |v| {
                 format!("{} (max |z1| = {v:.3e})", yes(m.settled))

@@ -62,7 +62,15 @@ impl Parsed {
 
     /// The first failed check as an error.
     pub(super) fn error_of(&self, c: &CheckLine) -> ScenarioError {
-        let (line, column) = c.location.unwrap_or((1, 1));
+        // A line without a place of its own is placed at its key, as `check` prints it.
+        let (line, column) = c
+            .location
+            .or_else(|| {
+                let mut l = c.clone();
+                place(&self.text, &mut l);
+                l.location
+            })
+            .unwrap_or((1, 1));
         ScenarioError {
             file: self.file.clone(),
             key: c.key.clone(),
@@ -265,20 +273,34 @@ pub(super) fn rules_and_design(p: &Parsed) -> (Vec<CheckLine>, Option<Design>) {
                     }
                 }
                 Err(e) => {
+                    use crate::controller::design::DesignError;
                     let mut message = e.to_string();
-                    let at = match &e {
-                        crate::controller::design::DesignError::InitialVirtualControl {
-                            index,
-                            next,
-                            ..
-                        } => {
+                    let (at, key) = match &e {
+                        DesignError::InitialVirtualControl { index, next, .. } => {
                             message.push_str(&on_the_reference(d, &x0, &yd[..n + 1], &st, *index));
-                            Some(&p.k_c[next - 1])
+                            (Some(&p.k_c[next - 1]), "controller")
+                        }
+                        // A reference that is not finite at t = 0 (sqrt(t), ln(t)): name the
+                        // reference and the derivative, not the initial state.
+                        DesignError::InitialEvaluation(crate::controller::Fault::NonFinite {
+                            what: "reference",
+                        }) => {
+                            let bad: Vec<String> = yd[..n + 1]
+                                .iter()
+                                .enumerate()
+                                .filter(|(_, v)| !v.is_finite())
+                                .map(|(j, v)| format!("y_d^({j})(0) = {v}"))
+                                .collect();
+                            message = format!(
+                                "{message}: {} (the controller of order {n} takes y_d and its first {n} derivatives, finite and continuous)",
+                                bad.join(", ")
+                            );
+                            (None, "reference.y")
                         }
                         // The controller fails at the initial point: name that point.
-                        _ => p.initial_state.first(),
+                        _ => (p.initial_state.first(), "controller"),
                     };
-                    out.push(p.line(Fail, "virtual_controls", at, "controller", message));
+                    out.push(p.line(Fail, "virtual_controls", at, key, message));
                 }
             }
         }
@@ -404,7 +426,7 @@ pub(super) fn nussbaum_start(
             "nussbaum_start",
             Some(z),
             "controller.zeta0",
-            format!("{msg} (under 1 % of T0 = {t0:.3} s): the Nussbaum gain swings through exp(zeta^2) within the first instants, and the run may stop there (|zeta| at that limit, or the solver's step underflowing) before N(zeta) takes the sign the plant needs; a smaller initial error or smaller gains, or a zeta0 where N(zeta0) has the right sign for the plant, start it calmly"),
+            format!("{msg} (under 1 % of T0 = {} s): the Nussbaum gain swings through exp(zeta^2) within the first instants, and the run may stop there (|zeta| at that limit, or the solver's step underflowing) before N(zeta) takes the sign the plant needs; a smaller initial error or smaller gains, or a zeta0 where N(zeta0) has the right sign for the plant, start it calmly", crate::value::fixed(t0, 3)),
         )
     } else {
         p.line(

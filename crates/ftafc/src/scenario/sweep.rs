@@ -483,7 +483,9 @@ pub(crate) fn split_key(key: &str) -> Result<(Vec<&str>, Option<usize>), String>
 /// The number at the dotted `key` of the scenario `text` (`None`: no such key, or not a
 /// number).
 pub fn read_number(text: &str, key: &str) -> Option<f64> {
-    read_value(text, key, |v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+    read_value(text, key, |v| {
+        v.as_float().or(v.as_integer().map(|i| i as f64))
+    })
 }
 
 /// The integer at the dotted `key` of the scenario `text` (`None` if it is absent or not an

@@ -208,6 +208,14 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "0.4*sin",
         ),
         (
+            // sqrt(t) has no finite derivative at t = 0: the reference is named, not the
+            // initial state (the controller's first evaluation is where it shows).
+            "reference not differentiable at t = 0",
+            e("0.4*sin(t) + 0.2*cos(0.5*t)", "0.2 + sqrt(t)"),
+            "reference.y",
+            "0.2 + sqrt",
+        ),
+        (
             "reference uses a state",
             e("0.4*sin(t) + 0.2*cos(0.5*t)", "0.4*sin(x1)"),
             "reference.y",

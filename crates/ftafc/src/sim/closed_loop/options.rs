@@ -177,9 +177,9 @@ impl SimulationOptions {
             return Err(OptionError {
                 field: "output_step",
                 message: format!(
-                    "gives {rows:.3e} rows (t_end = {} s, output_step = {} s), about {:.1} GB in memory at {BYTES_PER_ROW} bytes a row; at most {MAX_ROWS:e} rows are written (make output_step larger)",
-                    self.t_end,
-                    self.output_step,
+                    "gives {rows:.3e} rows (t_end = {} s, output_step = {} s), about {:.3e} GB in memory at {BYTES_PER_ROW} bytes a row; at most {MAX_ROWS:e} rows are written (make output_step larger)",
+                    crate::value::Num(self.t_end),
+                    crate::value::Num(self.output_step),
                     rows * BYTES_PER_ROW / 1e9,
                 ),
             });
