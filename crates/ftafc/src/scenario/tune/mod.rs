@@ -238,6 +238,9 @@ impl Tune {
             text: text.to_string(),
             spans: Vec::new(),
         };
+        if let Some(v) = &raw.max_runs {
+            t.spans.push(("max_runs".into(), v.span()));
+        }
         let Some(vary) = &raw.vary else {
             return Err(at(
                 "vary",
@@ -396,6 +399,25 @@ impl Tune {
     /// Number of cases each candidate runs on (at least 1: the base itself).
     pub fn case_count(&self) -> usize {
         (self.cases.len() + self.random_cases).max(1)
+    }
+
+    /// Candidates in the first generation of CMA-ES: its default population `4 + floor(3 ln d)`
+    /// for `d` varied keys (later restarts double it).
+    pub fn first_population(&self) -> usize {
+        4 + (3.0 * (self.vary.len() as f64).ln()).floor() as usize
+    }
+
+    /// Why `max_runs` cannot pay for one generation on every case, if it cannot.
+    pub(crate) fn budget_error(&self) -> Option<String> {
+        let (per, lambda0) = (self.case_count(), self.first_population());
+        let budget = self.max_runs / per;
+        (budget < lambda0).then(|| {
+            format!(
+                "max_runs = {} allows {budget} candidates on {per} case(s): fewer than one generation of CMA-ES ({lambda0} candidates, {} runs)",
+                self.max_runs,
+                lambda0 * per
+            )
+        })
     }
 
     /// The overrides of case `j` (explicit cases first, then the drawn ones).
@@ -580,6 +602,9 @@ impl Tune {
             {
                 return Err(self.err(&name, format!("unknown status '{s}' (completed, stopped)")));
             }
+        }
+        if let Some(m) = self.budget_error() {
+            return Err(self.err("max_runs", m));
         }
         for (m, _) in &self.objective.terms {
             let name = if self.spans.iter().any(|(k, _)| k == "minimize.metric") {

@@ -397,13 +397,9 @@ impl Problem<'_> {
         let cases = self.cases();
         let per = cases.len();
         let budget = t.max_runs / per;
-        let lambda0 = 4 + (3.0 * (d as f64).ln()).floor() as usize;
-        if budget < lambda0 {
-            return Err(format!(
-                "max_runs = {} allows {budget} candidates on {per} case(s): fewer than one generation of CMA-ES ({lambda0} candidates, {} runs)",
-                t.max_runs,
-                lambda0 * per
-            ));
+        let lambda0 = t.first_population();
+        if let Some(m) = t.budget_error() {
+            return Err(m);
         }
         let memo: HashMap<Vec<u64>, &Candidate> = journal
             .iter()

@@ -154,3 +154,21 @@ fn an_integer_key_is_refused_as_not_continuous() {
     );
     assert_eq!(e.line, 6, "{e}");
 }
+
+/// A budget that cannot pay for one generation on every case is refused with the tune file's
+/// other errors, at `max_runs`, before anything is written (it was found once the search had
+/// started, after the output folder and its journal were made).
+#[test]
+fn a_budget_below_one_generation_is_a_located_error() {
+    // 2 varied keys: a first population of 4 + floor(3 ln 2) = 6, on 3 cases 18 runs.
+    let text = GOOD.replace("max_runs = 40", "max_runs = 17");
+    let e = parse(&text).unwrap().validate(BASE, "b.toml").unwrap_err();
+    assert_eq!((e.key.as_str(), e.line), ("max_runs", 3), "{e}");
+    assert!(
+        e.message.contains("allows 5 candidates on 3 case(s)")
+            && e.message.contains("(6 candidates, 18 runs)"),
+        "{e}"
+    );
+    let ok = GOOD.replace("max_runs = 40", "max_runs = 18");
+    parse(&ok).unwrap().validate(BASE, "b.toml").unwrap();
+}
