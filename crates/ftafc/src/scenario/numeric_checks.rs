@@ -437,5 +437,73 @@ pub fn conditioning_checks(
         )),
         None => out.push(line(Pass, "sample_period", format!("{estimate}: a 1 kHz sampled controller can follow"))),
     }
+    out.extend(first_period(s));
     (out, pts)
+}
+
+/// The `first_period` line of a sampled design: its run over the first period in which the
+/// board's first command acts (`[0, Ts]`, `[0, 2 Ts]` with a one-sample delay), simulated as
+/// `run` simulates it (the same seeded noise, the same actuator). The estimate of the
+/// `sample_period` line says what may happen; this says what does, where it is decided
+/// first: a command computed from a large initial error, held for a whole period, can drive
+/// the plant out of its constraints before the board samples again.
+fn first_period(s: &Scenario) -> Option<CheckLine> {
+    use crate::sim::implementation::Delay;
+    let imp = s.options.implementation.as_ref()?;
+    let ts = imp.sample_time;
+    let periods = if imp.delay == Delay::OneSample {
+        2.0
+    } else {
+        1.0
+    };
+    let mut o = s.options.clone();
+    o.t_end = (periods * ts).min(s.options.t_end);
+    o.output_step = o.t_end;
+    let what = if imp.delay == Delay::OneSample {
+        "the board's first command, applied one period late,"
+    } else {
+        "the board's first command"
+    };
+    let line = |status, message: String| CheckLine {
+        status,
+        rule: "first_period",
+        key: "implementation.sample_time".into(),
+        location: None,
+        message,
+    };
+    let t = match s.simulate_with(o.clone()) {
+        Ok(t) => t,
+        Err(e) => {
+            return Some(line(
+                Status::Warn,
+                format!("the first period cannot be simulated: {e}"),
+            ));
+        }
+    };
+    let first = t.samples.first();
+    // The row at t = 0 shows the command and, without a delay, the value the actuator holds.
+    let command = first.map_or(String::new(), |r| {
+        let applied = if imp.delay == Delay::None && r.u != r.u_cmd {
+            format!(" (the actuator holds {:.4e})", r.u)
+        } else {
+            String::new()
+        };
+        format!(" u_0 = {:.4e}{applied}", r.u_cmd)
+    });
+    Some(match &t.stop {
+        None => line(
+            Status::Pass,
+            format!(
+                "{what}{command} held over the first {} s keeps the funnel and every constraint",
+                crate::value::Num(o.t_end)
+            ),
+        ),
+        Some(r) => line(
+            Status::Warn,
+            format!(
+                "{what}{command} held for the sample period Ts = {} s stops the run within it: {r}; a shorter period, actuator limits (implementation.u_min/u_max) or a smaller initial error keep the first command from carrying the plant that far",
+                crate::value::Num(ts)
+            ),
+        ),
+    })
 }

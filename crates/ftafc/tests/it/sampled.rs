@@ -283,3 +283,39 @@ fn implementable_on_several_cores_answers_as_one_run_at_a_time() {
         }
     }
 }
+
+/// `check`'s `first_period` line runs the first period as `run` does: Example 1 at 1 kHz
+/// without actuator limits leaves the constraints within it (u_0 = -3158 drives x2 to -8 in
+/// 0.35 ms), which the line says with the run's own stop; with |u| <= 20 the first period
+/// holds; with a one-sample delay u = 0 over the first period and u_0 acts over the second.
+#[test]
+fn the_first_period_line_is_the_runs_first_period() {
+    let line = |extra: &str| {
+        let text = format!("{EXAMPLE_1}\n[implementation]\nsample_time = 1e-3\n{extra}");
+        let lines = scenario::check(&text, "e.toml").unwrap();
+        let l = lines
+            .into_iter()
+            .find(|l| l.rule == "first_period")
+            .expect("a first_period line");
+        let run = scenario::load(&text, "e.toml").unwrap().simulate().unwrap();
+        (l, run)
+    };
+    let (l, run) = line("");
+    assert_eq!(l.status, scenario::Status::Warn, "{l:?}");
+    let stop = run.stop.expect("the run stops");
+    assert!(stop.t() < 1e-3, "{stop}");
+    assert!(l.message.contains(&stop.to_string()), "{l:?}\n{stop}");
+    assert!(l.message.contains("u_0 = -3.1581e3"), "{l:?}");
+    let (l, _) = line("u_min = -20.0\nu_max = 20.0\n");
+    assert_eq!(l.status, scenario::Status::Pass, "{l:?}");
+    assert!(
+        l.message.contains("(the actuator holds -2.0000e1)"),
+        "{l:?}"
+    );
+    // Delayed: the same command acts over [Ts, 2 Ts] and the plant leaves the constraints there.
+    let (l, run) = line("delay = \"one-sample\"\n");
+    assert_eq!(l.status, scenario::Status::Warn, "{l:?}");
+    assert!(l.message.contains("applied one period late"), "{l:?}");
+    let t = run.stop.expect("the delayed run stops").t();
+    assert!((1e-3..2e-3).contains(&t), "{t}");
+}
