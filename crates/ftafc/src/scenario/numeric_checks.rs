@@ -349,7 +349,16 @@ pub fn conditioning_checks(
         &s.state0,
         s.options.t_end,
     )
-    .map_or("n/a".to_string(), |e| format!("{e:.2}"));
+    .map_or("n/a".to_string(), |e| {
+        // A local slope: it steepens as the funnel closes (the fourth-order example: 28 from
+        // mu_t0 = 1 to 0.5, 52 from 0.125 to 0.0625), so say where it was taken.
+        let m = s.design.performance().mu_t0;
+        format!(
+            "{e:.2} (fitted over mu_t0 = {} down to {})",
+            fmt_short(m),
+            crate::value::Num(m / 32.0)
+        )
+    });
     let summary = format!(
         "on the ideal manifold: max |eig(J)| = {stiff:.3e} /s, max |du/dx| = {gain:.3e}, eps*|x|*|du/dx| = {rounding:.2e}; stiffness ~ mu^{exp} after T0"
     );

@@ -123,6 +123,14 @@ fn stiffness_alone_does_not_stop_a_run() {
     let l = lines.iter().find(|l| l.rule == "stiffness").unwrap();
     assert_eq!(l.status, Status::Pass, "{}", l.message);
     assert!(l.message.contains("`conditioning` line"), "{}", l.message);
+    // Its growth exponent is a local slope (steeper than the -28 near mu = 1 here): the line
+    // says over which mu_t0 it was fitted.
+    assert!(
+        l.message
+            .contains("(fitted over mu_t0 = 0.5 down to 0.015625)"),
+        "{}",
+        l.message
+    );
     let t = run(&s);
     assert!(t.completed());
     assert_eq!(t.u_error.and_then(|e| e.resolved()), Some(true));
