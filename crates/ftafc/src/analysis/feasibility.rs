@@ -343,14 +343,36 @@ impl<'a> Problem<'a> {
             let cand = match res {
                 Ok((_, x, _)) | Err((_, x, _)) => x,
             };
-            // Keep the candidate only if it satisfies the working set.
-            if cons
-                .iter()
-                .all(|c| c(&cand, &mut ()) >= -1e-9 * kc.iter().fold(0.0f64, |a, b| a.max(*b)))
-            {
+            // Keep the candidate only if it satisfies the working set. COBYLA can end a little
+            // outside it (its linear models meet a cliff where a lower virtual control leaves
+            // its constraint and alpha is undefined): then the gains go as far towards the
+            // candidate as the working set allows (bisection on the segment from the current
+            // gains, which satisfy it), instead of not moving at all.
+            let tol = -1e-9 * kc.iter().fold(0.0f64, |a, b| a.max(*b));
+            let fits = |kk: &[f64]| cons.iter().all(|c| c(kk, &mut ()) >= tol);
+            // A partial step is no optimum of the working set: the next round goes on from it.
+            let mut partial = false;
+            if fits(&cand) {
                 k = cand;
+            } else if fits(&k) {
+                let along = |t: f64| -> Vec<f64> {
+                    k.iter().zip(&cand).map(|(a, b)| a + t * (b - a)).collect()
+                };
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..40 {
+                    let mid = 0.5 * (lo + hi);
+                    if fits(&along(mid)) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                if lo > 0.0 {
+                    k = along(lo);
+                    partial = true;
+                }
             }
-            if !violated && round > 0 {
+            if !violated && !partial && round > 0 {
                 // Verify with a dense sample under another shift.
                 let Some(d) = self.with_gains(&k) else { break };
                 let ok = (1..n).all(|m| {

@@ -143,8 +143,12 @@ fn step_size_underflow_when_the_loop_outruns_the_integrator() {
     let s = scenario::load(&text, "u.toml").unwrap();
     let t = run(&s);
     match t.stop.clone().unwrap() {
-        StopReason::StepSizeUnderflow { t: ts, h } => {
+        StopReason::StepSizeUnderflow { t: ts, h, u } => {
             assert!(ts > 0.0 && ts < 1e-3 && h < 1e-13);
+            // The message names u where the steps collapsed.
+            let u = u.expect("u at the last accepted point");
+            let m = t.stop.as_ref().unwrap().to_string();
+            assert!(m.contains(&format!("where u = {u:.4e}")), "{m}");
         }
         other => panic!("{other:?}"),
     }

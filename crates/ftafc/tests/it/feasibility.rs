@@ -113,3 +113,61 @@ fn n3_gains_hold_on_a_fresh_sample_and_in_the_loop() {
             && m.virtual_control_margin.iter().all(|&c| c > 0.0)
     );
 }
+
+/// A fourth-order flexible-joint arm (pure-feedback: non-affine in x3 and x4). COBYLA's
+/// candidate for the first working set lies outside it (its linear models meet the cliff where
+/// a lower virtual control leaves its constraint and alpha is undefined): the search used to keep
+/// the lower bounds of every gain, verified, and report them as the largest feasible gains.
+/// It now goes as far towards the candidate as the working set allows, and on from there.
+#[test]
+fn n4_gains_leave_their_lower_bounds_when_the_constraints_allow() {
+    let text = r#"name = "flex-joint"
+[plant]
+f = ["x2",
+     "-a1*sin(x1) - b1*(x1 - x3) - 0.1*x2 + 0.05*tanh(x3)",
+     "x4 + 0.1*sin(x4)",
+     "b2*(x1 - x3) - 0.2*x4 + (2 + 0.5*cos(x1))*u"]
+disturbance = ["0", "0.05*sin(2*t)", "0", "0.1*cos(t)"]
+constants = { a1 = 2.0, b1 = 1.5, b2 = 3.0 }
+initial_state = [0.0, 0.0, 0.0, 0.0]
+[reference]
+y = "0.5*sin(0.5*t)"
+[constraints]
+k = [1.5, 10.0, 100.0, 20000.0]
+[performance]
+lambda = 0.2
+mu0 = 1.0
+mu_t0 = 1.0
+tau = 1.0
+[controller]
+direction = "positive"
+k = [1.0, 1.0, 1.0, 1.0]
+a = [1.0, 1.0, 1.0, 1.0]
+beta = [1.0, 1.0, 1.0, 1.0]
+sigma = [1.0, 1.0, 1.0, 1.0]
+theta0 = [0.0, 0.0, 0.0, 0.0]
+[simulation]
+t_end = 10.0
+"#;
+    let s = scenario::load(text, "fj.toml").unwrap();
+    let om = omega_of(&s);
+    let mut st = settings(4);
+    st.k_bounds = vec![[0.01, 100.0]; 3];
+    st.margin = 0.05;
+    let rep = Problem::new(&s.design, &om).solve(&st);
+    assert!(rep.verified && !rep.infeasible, "{rep:?}");
+    assert!(
+        rep.gains.iter().all(|&k| k > 1.0),
+        "still at the lower bounds: {:?}",
+        rep.gains
+    );
+    // The gains hold on a fresh sample of Omega.
+    let mut g = s.design.k().to_vec();
+    g[..3].copy_from_slice(&rep.gains);
+    let d = s.design.with_gains(&g).unwrap();
+    let p = Problem::new(&d, &om);
+    for m in 1..4 {
+        let (sup, _) = p.sup(&d, m, 8192, 987654321);
+        assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
+    }
+}

@@ -262,7 +262,8 @@ pub(super) fn underflow<F: Form>(
     y: &[f64],
 ) -> StopReason {
     let fault = sys.last_fault.borrow_mut().take();
-    if let (Some(FaultAt { t: tf, fault: f }), Ok(s)) = (fault, form.sample(t, y)) {
+    let here = form.sample(t, y).ok();
+    if let (Some(FaultAt { t: tf, fault: f }), Some(s)) = (fault, &here) {
         let near = |v: f64, bound: f64| bound - v.abs() <= 1e-6 * bound;
         let at_boundary = match &f {
             Fault::StateConstraint { index, bound, .. } => near(s.x[index - 1], *bound),
@@ -277,14 +278,18 @@ pub(super) fn underflow<F: Form>(
     }
     // Steps collapse where the plant stops responding to u (e.g. a saturating tanh(u)):
     // say so rather than blame the integrator.
-    if let Ok(s) = form.sample(t, y) {
+    if let Some(s) = &here {
         let n = form.order();
         let g = form.input_gain(t, &s.x[..n], s.u);
         if g.abs() < LOST_AUTHORITY {
             return StopReason::ControlAuthorityLost { t, gain: g, u: s.u };
         }
     }
-    StopReason::StepSizeUnderflow { t, h }
+    StopReason::StepSizeUnderflow {
+        t,
+        h,
+        u: here.map(|s| s.u),
+    }
 }
 
 /// Locates the first time in `(t_ok, t_bad]` where the loop faults, by bisection on the

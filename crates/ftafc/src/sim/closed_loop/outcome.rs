@@ -17,11 +17,14 @@ pub enum StopReason {
     /// step size that underflows is [`StopReason::StepSizeUnderflow`].
     #[error("t = {t}: solver failure: {message}")]
     SolverFailure { t: f64, message: String },
-    /// The step size fell below what f64 time can resolve.
+    /// The step size fell below what f64 time can resolve; `u` is the control input at the
+    /// last accepted point where it could be evaluated (a first clue: a `u` of 1e18 says the
+    /// design, not the integrator, is at fault).
     #[error(
-        "t = {t}: step size underflow (h = {h:e}): the loop changes faster than the integrator can resolve"
+        "t = {t}: step size underflow (h = {h:e}){}: the loop changes faster than the integrator can resolve",
+        at_u(*.u)
     )]
-    StepSizeUnderflow { t: f64, h: f64 },
+    StepSizeUnderflow { t: f64, h: f64, u: Option<f64> },
     /// The step size collapsed where the plant's input gain `g_n = df_n/du` vanishes.
     #[error(
         "t = {t}: control authority is lost: g_n = df_n/du = {gain:e} at u = {u:e} (the plant no longer responds to u; the steps collapsed)"
@@ -162,4 +165,9 @@ impl UErrorEstimate {
     pub fn resolved(&self) -> Option<bool> {
         self.relative_after_t0().map(|r| r <= 0.01)
     }
+}
+
+/// ` where u = ...` of a step size underflow, when `u` is known.
+fn at_u(u: Option<f64>) -> String {
+    u.map_or(String::new(), |u| format!(" where u = {u:.4e}"))
 }

@@ -514,7 +514,7 @@ impl<P: Plant, R: Reference> Loop<'_, P, R> {
                 }
                 Err(StepError::Underflow { h }) => {
                     return Err(Box::new(Stop(
-                        StopReason::StepSizeUnderflow { t, h },
+                        StopReason::StepSizeUnderflow { t, h, u: Some(u) },
                         self.last_ok,
                     )));
                 }
