@@ -354,23 +354,11 @@ impl<'a> Problem<'a> {
             let mut partial = false;
             if fits(&cand) {
                 k = cand;
-            } else if fits(&k) {
-                let along = |t: f64| -> Vec<f64> {
-                    k.iter().zip(&cand).map(|(a, b)| a + t * (b - a)).collect()
-                };
-                let (mut lo, mut hi) = (0.0, 1.0);
-                for _ in 0..40 {
-                    let mid = 0.5 * (lo + hi);
-                    if fits(&along(mid)) {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                if lo > 0.0 {
-                    k = along(lo);
-                    partial = true;
-                }
+            } else if fits(&k)
+                && let Some(kk) = toward(&k, &cand, 40, &fits)
+            {
+                k = kk;
+                partial = true;
             }
             if !violated && !partial && round > 0 {
                 // Verify with a dense sample under another shift.
@@ -414,6 +402,30 @@ impl<'a> Problem<'a> {
             infeasible,
         }
     }
+}
+
+/// The point farthest along the segment from `from` (which `fits`) towards `to` that `fits`,
+/// by `halvings` bisections of the segment; `None` where no step off `from` was found to fit.
+/// What the feasibility searches do with an optimiser's answer that does not fit: go as far
+/// towards it as the constraints allow.
+fn toward(
+    from: &[f64],
+    to: &[f64],
+    halvings: usize,
+    fits: &dyn Fn(&[f64]) -> bool,
+) -> Option<Vec<f64>> {
+    let along =
+        |t: f64| -> Vec<f64> { from.iter().zip(to).map(|(a, b)| a + t * (b - a)).collect() };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..halvings {
+        let mid = 0.5 * (lo + hi);
+        if fits(&along(mid)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (lo > 0.0).then(|| along(lo))
 }
 
 /// The vertices of the unit cube in the `e` and `y_d` directions (others at the centre), at
@@ -590,15 +602,19 @@ pub fn simulate<P: Plant, R: Reference>(
     let mut best = match res {
         Ok((_, x, _)) | Err((_, x, _)) => x,
     };
-    // COBYLA may end slightly infeasible; fall back to the best feasible candidate it tried.
-    if eval(&best).iter().any(|&c| c <= 0.0) {
-        let c = cache.borrow();
-        if let Some((k, _)) = c
+    // COBYLA may end infeasible (its linear models meet the cliff where a run stops): fall back
+    // to the best feasible candidate it tried, then go from there towards its answer as far as
+    // the runs hold (12 halvings of the segment).
+    let fits = |kk: &[f64]| eval(kk).iter().all(|&c| c > 0.0);
+    if !fits(&best) {
+        let feasible = cache
+            .borrow()
             .iter()
             .filter(|(_, v)| v.iter().all(|&x| x > 0.0))
             .max_by(|a, b| a.0.iter().sum::<f64>().total_cmp(&b.0.iter().sum::<f64>()))
-        {
-            best = k.clone();
+            .map(|(k, _)| k.clone());
+        if let Some(k) = feasible {
+            best = toward(&k, &best, 12, &fits).unwrap_or(k);
         }
     }
     let (sm, am, all) = margins(&best).unwrap_or((vec![-1.0; n], vec![-1.0; nk], false));

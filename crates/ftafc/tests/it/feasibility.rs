@@ -114,14 +114,8 @@ fn n3_gains_hold_on_a_fresh_sample_and_in_the_loop() {
     );
 }
 
-/// A fourth-order flexible-joint arm (pure-feedback: non-affine in x3 and x4). COBYLA's
-/// candidate for the first working set lies outside it (its linear models meet the cliff where
-/// a lower virtual control leaves its constraint and alpha is undefined): the search used to keep
-/// the lower bounds of every gain, verified, and report them as the largest feasible gains.
-/// It now goes as far towards the candidate as the working set allows, and on from there.
-#[test]
-fn n4_gains_leave_their_lower_bounds_when_the_constraints_allow() {
-    let text = r#"name = "flex-joint"
+/// A fourth-order flexible-joint arm (pure-feedback: non-affine in x3 and x4).
+const FLEX_JOINT: &str = r#"name = "flex-joint"
 [plant]
 f = ["x2",
      "-a1*sin(x1) - b1*(x1 - x3) - 0.1*x2 + 0.05*tanh(x3)",
@@ -146,10 +140,21 @@ a = [1.0, 1.0, 1.0, 1.0]
 beta = [1.0, 1.0, 1.0, 1.0]
 sigma = [1.0, 1.0, 1.0, 1.0]
 theta0 = [0.0, 0.0, 0.0, 0.0]
+[feasibility]
+k_bounds = [[0.01, 100.0], [0.01, 100.0], [0.01, 100.0]]
 [simulation]
 t_end = 10.0
 "#;
-    let s = scenario::load(text, "fj.toml").unwrap();
+
+/// On [`FLEX_JOINT`], COBYLA's candidate for the first working set lies outside it (its linear
+/// models meet the cliff where a lower virtual control leaves its constraint and alpha is
+/// undefined): the set mode used to keep the lower bounds of every gain, verified, and report
+/// them as the largest feasible gains; the simulate mode kept the file's gains (every run of
+/// COBYLA's steps of 10 stopped). Both now go as far towards COBYLA's answer as the working set
+/// (the runs) allow, and the set mode goes on from there.
+#[test]
+fn n4_gains_leave_their_start_when_the_constraints_allow() {
+    let s = scenario::load(FLEX_JOINT, "fj.toml").unwrap();
     let om = omega_of(&s);
     let mut st = settings(4);
     st.k_bounds = vec![[0.01, 100.0]; 3];
@@ -170,4 +175,17 @@ t_end = 10.0
         let (sup, _) = p.sup(&d, m, 8192, 987654321);
         assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
     }
+    // By runs: above the file's gains, every run of them completed with the margins.
+    let f = ftafc::scenario::feasibility::find(&s, ftafc::scenario::feasibility::Mode::Simulate)
+        .unwrap();
+    let sim = f.simulated.expect("a simulate report");
+    assert!(sim.all_completed, "{sim:?}");
+    assert!(sim.gains.iter().sum::<f64>() > 3.5, "{:?}", sim.gains);
+    assert!(
+        sim.state_margins
+            .iter()
+            .chain(&sim.alpha_margins)
+            .all(|&m| m > 0.0),
+        "{sim:?}"
+    );
 }
