@@ -480,7 +480,8 @@ fn first_period(s: &Scenario) -> Option<CheckLine> {
         location: None,
         message,
     };
-    let t = match s.simulate_with(o.clone()) {
+    let horizon = o.t_end;
+    let t = match s.simulate_with(o) {
         Ok(t) => t,
         Err(e) => {
             return Some(line(
@@ -504,7 +505,7 @@ fn first_period(s: &Scenario) -> Option<CheckLine> {
             Status::Pass,
             format!(
                 "{what}{command} held over the first {} s keeps the funnel and every constraint",
-                crate::value::Num(o.t_end)
+                crate::value::Num(horizon)
             ),
         ),
         Some(r) => line(

@@ -30,6 +30,20 @@ fn sup_at(d: &Design, om: &Omega, k1: f64, s: &Settings) -> f64 {
         .0
 }
 
+/// The design with gains `K_1..K_{n-1}`, after checking that every `sup |alpha_m|` over a
+/// fresh sample of `om` (another seed than the search's) stays below `k_c(m+1)`.
+fn holds_on_a_fresh_sample(design: &Design, om: &Omega, gains: &[f64]) -> Design {
+    let mut g = design.k().to_vec();
+    g[..gains.len()].copy_from_slice(gains);
+    let d = design.with_gains(&g).unwrap();
+    let p = Problem::new(&d, om);
+    for m in 1..d.order() {
+        let (sup, _) = p.sup(&d, m, 8192, 987654321);
+        assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
+    }
+    d
+}
+
 #[test]
 fn n2_set_mode_equals_bisection_on_k1() {
     // Boxes on e small enough that the terms without K1 stay below k_c2 at T0.
@@ -88,14 +102,7 @@ fn n3_gains_hold_on_a_fresh_sample_and_in_the_loop() {
     st.k_bounds = vec![[0.1, 20.0]; 2];
     let rep = Problem::new(&s.design, &om).solve(&st);
     assert!(rep.verified, "{rep:?}");
-    let mut g = s.design.k().to_vec();
-    g[..2].copy_from_slice(&rep.gains);
-    let d = s.design.with_gains(&g).unwrap();
-    let p = Problem::new(&d, &om);
-    for m in 1..3 {
-        let (sup, _) = p.sup(&d, m, 8192, 987654321);
-        assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
-    }
+    let d = holds_on_a_fresh_sample(&s.design, &om, &rep.gains);
     eprintln!(
         "n=3 gains {:?}: {:?}",
         rep.gains,
@@ -166,15 +173,7 @@ fn n4_gains_leave_their_start_when_the_constraints_allow() {
         "still at the lower bounds: {:?}",
         rep.gains
     );
-    // The gains hold on a fresh sample of Omega.
-    let mut g = s.design.k().to_vec();
-    g[..3].copy_from_slice(&rep.gains);
-    let d = s.design.with_gains(&g).unwrap();
-    let p = Problem::new(&d, &om);
-    for m in 1..4 {
-        let (sup, _) = p.sup(&d, m, 8192, 987654321);
-        assert!(sup < d.k_c()[m], "alpha{m}: {sup} >= {}", d.k_c()[m]);
-    }
+    holds_on_a_fresh_sample(&s.design, &om, &rep.gains);
     // By runs: above the file's gains, every run of them completed with the margins.
     let f = ftafc::scenario::feasibility::find(&s, ftafc::scenario::feasibility::Mode::Simulate)
         .unwrap();
