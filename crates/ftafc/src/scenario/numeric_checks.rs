@@ -468,10 +468,17 @@ fn first_period(s: &Scenario) -> Option<CheckLine> {
     let mut o = s.options.clone();
     o.t_end = (periods * ts).min(s.options.t_end);
     o.output_step = o.t_end;
-    let what = if imp.delay == Delay::OneSample {
-        "the board's first command, applied one period late,"
+    // Where the first command acts: over the first period, or (one sample late) the second.
+    let over = if imp.delay == Delay::OneSample {
+        format!(
+            "applied one period late, over [Ts, 2 Ts] with Ts = {} s (u = 0 before)",
+            crate::value::Num(ts)
+        )
     } else {
-        "the board's first command"
+        format!(
+            "held over the first period [0, Ts], Ts = {} s",
+            crate::value::Num(ts)
+        )
     };
     let line = |status, message: String| CheckLine {
         status,
@@ -504,15 +511,14 @@ fn first_period(s: &Scenario) -> Option<CheckLine> {
         None => line(
             Status::Pass,
             format!(
-                "{what}{command} held over the first {} s keeps the funnel and every constraint",
+                "the board's first command{command}, {over}, keeps the funnel and every constraint to t = {}",
                 crate::value::Num(horizon)
             ),
         ),
         Some(r) => line(
             Status::Warn,
             format!(
-                "{what}{command} held for the sample period Ts = {} s stops the run within it: {r}; a shorter period, actuator limits (implementation.u_min/u_max) or a smaller initial error keep the first command from carrying the plant that far",
-                crate::value::Num(ts)
+                "the board's first command{command}, {over}, stops the run there: {r}; a shorter period, actuator limits (implementation.u_min/u_max) or a smaller initial error keep the first command from carrying the plant that far"
             ),
         ),
     })

@@ -315,7 +315,11 @@ fn the_first_period_line_is_the_runs_first_period() {
     // Delayed: the same command acts over [Ts, 2 Ts] and the plant leaves the constraints there.
     let (l, run) = line("delay = \"one-sample\"\n");
     assert_eq!(l.status, scenario::Status::Warn, "{l:?}");
-    assert!(l.message.contains("applied one period late"), "{l:?}");
+    assert!(
+        l.message
+            .contains("applied one period late, over [Ts, 2 Ts]"),
+        "{l:?}"
+    );
     let t = run.stop.expect("the delayed run stops").t();
     assert!((1e-3..2e-3).contains(&t), "{t}");
 }
