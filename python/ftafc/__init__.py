@@ -254,8 +254,19 @@ def tune(
     return TuneResult(json.loads(doc), csv_text, tuned)
 
 
+def _scenario(scenario: "Scenario | str | os.PathLike[str]") -> Scenario:
+    """``scenario`` itself, or the scenario file it names loaded by :func:`load`."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, os.PathLike)):
+        return load(os.fspath(scenario))
+    raise TypeError(
+        f"expected a Scenario or the path of a scenario file, got {type(scenario).__name__}"
+    )
+
+
 def implementable(
-    scenario: Scenario,
+    scenario: "Scenario | str | os.PathLike[str]",
     *,
     min: float = 1e-7,
     max: float = 0.1,
@@ -267,15 +278,21 @@ def implementable(
     also hold with actuation ``ok`` (the command clipped in at most ``max_saturation`` of the
     samples, ``u`` varying at most ``max_chattering`` times as much as in continuous time).
     Returns ``implementable.json`` as a dict (``largest_sample_time``,
-    ``largest_sample_time_actuation_ok``, every run tried in ``runs``)."""
+    ``largest_sample_time_actuation_ok``, every run tried in ``runs``). ``scenario`` may also
+    be the path of a scenario file."""
     return json.loads(
-        _native.implementable(scenario, min, max, max_saturation, max_chattering)
+        _native.implementable(
+            _scenario(scenario), min, max, max_saturation, max_chattering
+        )
     )
 
 
-def feasibility(scenario: Scenario, *, mode: str = "set") -> Dict[str, Any]:
+def feasibility(
+    scenario: "Scenario | str | os.PathLike[str]", *, mode: str = "set"
+) -> Dict[str, Any]:
     """``ftafc feasibility`` on ``scenario``: the largest feasible gains ``K_1..K_{n-1}``
     (docs/method.md section 8) on the scenario's ``[feasibility]`` set (``mode="set"``) or by
     closed-loop runs (``mode="simulate"``). Returns ``feasibility.json`` as a dict
-    (``infeasible`` in set mode, ``feasible`` in simulate mode, say whether gains were found)."""
-    return json.loads(_native.feasibility(scenario, mode))
+    (``infeasible`` in set mode, ``feasible`` in simulate mode, say whether gains were found).
+    ``scenario`` may also be the path of a scenario file."""
+    return json.loads(_native.feasibility(_scenario(scenario), mode))

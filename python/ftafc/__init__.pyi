@@ -56,7 +56,7 @@ def tune(
     when one is given)."""
 
 def implementable(
-    scenario: Scenario,
+    scenario: Union[Scenario, str, "PathLike[str]"],
     *,
     min: float = 1e-7,
     max: float = 0.1,
@@ -65,5 +65,7 @@ def implementable(
 ) -> Dict[str, Any]:
     """``ftafc implementable`` on ``scenario``: ``implementable.json`` as a dict."""
 
-def feasibility(scenario: Scenario, *, mode: str = "set") -> Dict[str, Any]:
+def feasibility(
+    scenario: Union[Scenario, str, "PathLike[str]"], *, mode: str = "set"
+) -> Dict[str, Any]:
     """``ftafc feasibility`` on ``scenario``: ``feasibility.json`` as a dict."""

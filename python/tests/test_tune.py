@@ -114,3 +114,19 @@ def test_feasibility_gives_the_command_lines_gains(cli, tmp_path):
     assert other["constraints"] == doc["constraints"]
     with pytest.raises(ValueError):
         ftafc.feasibility(scn, mode="guess")
+
+
+def test_feasibility_and_implementable_take_a_path():
+    # As tune() does: the path of a scenario file is loaded; anything else is a TypeError that
+    # says what is expected.
+    path = EXAMPLES / "paper-example-1.toml"
+    a, b = ftafc.feasibility(path), ftafc.feasibility(ftafc.load(path))
+    a.pop("wall_time_s"), b.pop("wall_time_s")
+    assert a == b
+    assert ftafc.feasibility(str(path))["gains"] == a["gains"]
+    short = ftafc.implementable(path, min=0.01, max=0.1)
+    assert short["largest_sample_time"] is None and short["bounds"] == [0.01, 0.1]
+    with pytest.raises(TypeError, match="a Scenario or the path of a scenario file, got int"):
+        ftafc.feasibility(3)
+    with pytest.raises(ftafc.ScenarioError):
+        ftafc.feasibility(path.with_name("missing.toml"))
