@@ -77,7 +77,8 @@ class Scenario:
     ) -> Dict[str, Any]:
         """The controller at one point, as ``ftafc eval`` prints it: ``u``, ``alpha``, ``z``,
         ``e``, ``mu``, ``mu_derivatives``, ``yd_derivatives``, ``theta_dot``, ``zeta_dot``.
-        ``theta`` and ``zeta`` default to ``controller.theta0`` and ``zeta0``. Raises
+        ``theta`` and ``zeta`` default to ``controller.theta0`` and ``zeta0`` (``zeta`` only for
+        ``direction = "unknown"``; for a known direction it is a ``ValueError``). Raises
         ``ValueError`` for a wrong length and ``SimulationError`` where the controller is not
         defined (outside the funnel or the constraints)."""
 

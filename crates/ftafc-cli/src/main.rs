@@ -129,7 +129,7 @@ enum Command {
         /// Adaptive parameters thetahat1,... (default: the scenario's theta0).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         theta: Option<Vec<f64>>,
-        /// Nussbaum argument zeta (default: the scenario's zeta0).
+        /// Nussbaum argument zeta (default: the scenario's zeta0); only for `direction = "unknown"`.
         #[arg(long, allow_hyphen_values = true)]
         zeta: Option<f64>,
     },

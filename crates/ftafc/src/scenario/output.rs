@@ -185,6 +185,16 @@ pub fn evaluation(
     if let Some(v) = x.iter().find(|v| !v.is_finite()) {
         return bad("x", format!("must be finite numbers, got {v}"));
     }
+    let direction = s.design.direction();
+    if zeta.is_some() && direction != crate::controller::design::Direction::Unknown {
+        return bad(
+            "zeta",
+            format!(
+                "the design's control direction is known (controller.direction = \"{}\"): zeta, the Nussbaum gain's argument, is not a state of its controller",
+                direction.name()
+            ),
+        );
+    }
     let zeta = zeta.unwrap_or(s.state0.zeta);
     // Validated like controller.theta0 and zeta0 (docs/method.md §7: thetahat >= 0, finite).
     let st = ControllerState::new(theta, zeta).map_err(|e| {
@@ -203,16 +213,19 @@ pub fn evaluation(
         .design
         .evaluate(t, x, &yd, &st)
         .map_err(|fault| EvaluationError::Fault { t, fault })?;
+    // `+ 0.0`: a value that is exactly zero prints as 0, not -0 (`u = -K z` at `z = 0`).
+    let p = |v: f64| v + 0.0;
+    let ps = |v: &[f64]| v.iter().map(|&v| v + 0.0).collect::<Vec<f64>>();
     Ok(json!({
-        "t": t,
-        "u": o.u,
-        "alpha": o.alpha(),
-        "z": o.z(),
-        "e": o.e,
-        "mu": o.mu()[0],
-        "mu_derivatives": o.mu(),
-        "yd_derivatives": yd,
-        "theta_dot": o.theta_dot(),
-        "zeta_dot": o.zeta_dot,
+        "t": p(t),
+        "u": p(o.u),
+        "alpha": ps(o.alpha()),
+        "z": ps(o.z()),
+        "e": p(o.e),
+        "mu": p(o.mu()[0]),
+        "mu_derivatives": ps(o.mu()),
+        "yd_derivatives": ps(&yd),
+        "theta_dot": ps(o.theta_dot()),
+        "zeta_dot": p(o.zeta_dot),
     }))
 }

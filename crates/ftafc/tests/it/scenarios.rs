@@ -240,3 +240,53 @@ fn diffsol_methods_agree_with_radau_on_example_1() {
         assert!(worst < 1e-4, "{method:?}: {worst:e}");
     }
 }
+
+/// `ftafc eval` (and Python's `evaluate`): a value that is exactly zero is 0, not -0 (`u` and
+/// `alpha_1` of a double integrator on its reference at rest were `-0.0`), and `zeta` is refused
+/// for a design whose control direction is known, where it is no state of the controller.
+#[test]
+fn eval_prints_no_negative_zero_and_refuses_a_zeta_it_would_ignore() {
+    let text = r#"name = "double-integrator"
+[plant]
+f = ["x2", "u"]
+initial_state = [0.0, 0.0]
+[reference]
+y = "0*t"
+[constraints]
+k = [1.0, 10.0]
+[performance]
+lambda = 0.3
+mu0 = 1.0
+mu_t0 = 0.1
+tau = 1.0
+[controller]
+direction = "positive"
+k = [1.0, 1.0]
+a = [1.0, 1.0]
+beta = [1.0, 1.0]
+sigma = [1.0, 1.0]
+theta0 = [0.0, 0.0]
+[simulation]
+t_end = 1.0
+"#;
+    let s = scenario::load(text, "di.toml").unwrap();
+    let v = ftafc::output::evaluation(&s, 0.0, &[0.0, 0.0], None, None).unwrap();
+    let printed = serde_json::to_string(&v).unwrap();
+    assert!(!printed.contains("-0.0"), "{printed}");
+    assert_eq!(v["u"], 0.0);
+    match ftafc::output::evaluation(&s, 0.0, &[0.0, 0.0], None, Some(1.0)) {
+        Err(ftafc::output::EvaluationError::Input { argument, problem }) => {
+            assert_eq!(argument, "zeta");
+            assert!(problem.contains("direction is known"), "{problem}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // With an unknown direction zeta is the controller's state, and taken.
+    let nussbaum = text
+        .replace("\"positive\"", "\"unknown\"")
+        .replace("theta0 = [0.0, 0.0]", "theta0 = [0.0, 0.0]\nzeta0 = 0.5");
+    let s = scenario::load(&nussbaum, "di.toml").unwrap();
+    let a = ftafc::output::evaluation(&s, 0.0, &[0.1, 0.0], None, Some(1.0)).unwrap();
+    let b = ftafc::output::evaluation(&s, 0.0, &[0.1, 0.0], None, None).unwrap();
+    assert_ne!(a["u"], b["u"], "{a} {b}");
+}
