@@ -27,7 +27,8 @@ pub fn table(traj: &Trajectory) -> (Vec<String>, Vec<f64>) {
     (header, v)
 }
 
-/// The trajectory as CSV text, every number in its shortest round-trip form (full precision).
+/// The trajectory as CSV text, every number in its shortest round-trip form (full precision);
+/// an exact zero is `0.0`, never `-0.0` (`alpha_i` and `u` on the reference at rest).
 pub fn csv(traj: &Trajectory) -> String {
     let (header, values) = table(traj);
     let mut out = header.join(",");
@@ -37,7 +38,7 @@ pub fn csv(traj: &Trajectory) -> String {
             if i > 0 {
                 out.push(',');
             }
-            let _ = write!(out, "{v:?}");
+            let _ = write!(out, "{:?}", v + 0.0);
         }
         out.push('\n');
     }
@@ -65,9 +66,14 @@ pub fn trial(t: &Trajectory) -> Value {
     })
 }
 
-/// JSON numbers must be finite; anything else becomes null.
+/// JSON numbers must be finite; anything else becomes null. An exact zero is `0.0`, never
+/// `-0.0`.
 pub fn num(v: f64) -> Value {
-    if v.is_finite() { json!(v) } else { Value::Null }
+    if v.is_finite() {
+        json!(v + 0.0)
+    } else {
+        Value::Null
+    }
 }
 
 /// A name as it may be shown on a terminal or in a figure: control characters escaped.

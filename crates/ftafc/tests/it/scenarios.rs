@@ -241,8 +241,9 @@ fn diffsol_methods_agree_with_radau_on_example_1() {
     }
 }
 
-/// `ftafc eval` (and Python's `evaluate`): a value that is exactly zero is 0, not -0 (`u` and
-/// `alpha_1` of a double integrator on its reference at rest were `-0.0`), and `zeta` is refused
+/// `ftafc eval` (and Python's `evaluate`) and `trajectory.csv`: a value that is exactly zero is
+/// 0, not -0 (`u` and `alpha_1` of a double integrator on its reference at rest were `-0.0`),
+/// and `zeta` is refused
 /// for a design whose control direction is known, where it is no state of the controller.
 #[test]
 fn eval_prints_no_negative_zero_and_refuses_a_zeta_it_would_ignore() {
@@ -274,6 +275,15 @@ t_end = 1.0
     let printed = serde_json::to_string(&v).unwrap();
     assert!(!printed.contains("-0.0"), "{printed}");
     assert_eq!(v["u"], 0.0);
+    // The run at rest: its u and alpha1 are -0 in f64 at every row; trajectory.csv writes 0.0.
+    let t = s.simulate().unwrap();
+    assert!(
+        t.samples
+            .iter()
+            .any(|r| r.u == 0.0 && r.u.is_sign_negative())
+    );
+    let csv = ftafc::output::csv(&t);
+    assert!(!csv.contains("-0.0"), "{}", &csv[..400.min(csv.len())]);
     match ftafc::output::evaluation(&s, 0.0, &[0.0, 0.0], None, Some(1.0)) {
         Err(ftafc::output::EvaluationError::Input { argument, problem }) => {
             assert_eq!(argument, "zeta");
