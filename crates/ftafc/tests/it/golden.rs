@@ -46,7 +46,8 @@ const GOLDEN: [u64; 8] = [
     0xd982_16df_9642_6cfd,
     0xa03c_891a_dbfd_d0ba,
     0x5d6a_3bb4_3aa8_3b8c,
-    0x6ed7_04b5_7069_9de0,
+    // third-order: its first row writes alpha1, alpha2 and u as 0.0, no longer -0.0.
+    0xe764_6302_e465_b9bf,
     0x48be_fa05_7ea3_eb23,
     0xd682_9b36_c569_2fdc,
 ];
