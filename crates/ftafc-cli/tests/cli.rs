@@ -2338,6 +2338,30 @@ fn tune_is_the_same_on_any_number_of_threads_and_its_design_runs_as_tuned() {
     let doc: Value = serde_json::from_slice(&read("j1", "tune.json")).unwrap();
     assert_eq!(doc["runs"], 12);
     assert_eq!(doc["verification"]["all_held"], true);
+    // The actuation verdicts of the verification runs: counted from the runs' own metrics,
+    // and said on the console (a warning unless every run's verdict is `ok`).
+    let v = &doc["verification"];
+    let runs: Vec<&Value> = doc["best"]["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(v["holdout_cases"].as_array().unwrap())
+        .collect();
+    let total = v["cases"].as_u64().unwrap() + v["holdout"].as_u64().unwrap();
+    assert_eq!(runs.len() as u64, total);
+    for verdict in ["ok", "saturated", "relay", "chattering"] {
+        let n = runs
+            .iter()
+            .filter(|r| r["metrics"]["actuation"] == verdict)
+            .count();
+        assert_eq!(v["actuation"][verdict], n, "{verdict}: {v}");
+    }
+    let line = if v["actuation"]["ok"] == total {
+        format!("actuation of the best design: ok on all {total} verification runs")
+    } else {
+        format!("WARNING: actuation of the best design over its {total} verification runs")
+    };
+    assert!(stdout.contains(&line), "{stdout}");
     let tuned = String::from_utf8(read("j1", "tuned.toml")).unwrap();
     assert!(tuned.starts_with("# Tuned by `ftafc tune"), "{tuned}");
     // The base's comments are kept.

@@ -367,6 +367,9 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
                     ""
                 }
             );
+            if let Some(line) = actuation_line(tune, r) {
+                say!("{line}");
+            }
             say!("  wrote {}", a.out.join("tuned.toml").display());
         }
         (Some(b), None) => say!(
@@ -386,4 +389,46 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
         return Ok(EXIT_STOPPED);
     }
     Ok(if r.all_held() { 0 } else { EXIT_STOPPED })
+}
+
+/// The console's line on the actuation of the best design's verification runs: a tune whose
+/// `[require]` does not bound the actuation can hold its funnel with a relay or a chattering
+/// command, and the verdict says so beside "held".
+fn actuation_line(tune: &Tune, r: &Report) -> Option<String> {
+    let t = r.best_actuation()?;
+    let total: usize = t.counts.iter().sum();
+    let names = ["ok", "saturated", "relay", "chattering"];
+    let mut parts: Vec<String> = names
+        .iter()
+        .zip(t.counts)
+        .filter(|(_, c)| *c > 0)
+        .map(|(v, c)| format!("{v} on {c}"))
+        .collect();
+    if t.counts[0] == total {
+        return Some(format!(
+            "  actuation of the best design: ok on all {total} verification runs (clipped in at most {:.2} % of the samples)",
+            100.0 * t.max_saturated
+        ));
+    }
+    if t.counts[1] + t.counts[2] > 0 {
+        parts.push(format!(
+            "clipped in up to {:.2} % of the samples",
+            100.0 * t.max_saturated
+        ));
+    }
+    if t.counts[3] > 0 {
+        parts.push(format!(
+            "u varies up to {:.1}x as much per second after T0 as in continuous time",
+            t.max_chattering
+        ));
+    }
+    let hint = if tune.require.iter().any(|q| q.metric == "actuation") {
+        ""
+    } else {
+        "; [require] does not bound it (actuation = \"ok\" does)"
+    };
+    Some(format!(
+        "  WARNING: actuation of the best design over its {total} verification runs: {}{hint}",
+        parts.join(", ")
+    ))
 }

@@ -25,6 +25,17 @@ pub struct Settings {
     pub largest: bool,
 }
 
+/// The actuation verdicts of a tuned design's verification runs ([`Report::best_actuation`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActuationTally {
+    /// Runs whose verdict was `ok`, `saturated`, `relay`, `chattering`.
+    pub counts: [usize; 4],
+    /// The largest share of samples the actuator clipped.
+    pub max_saturated: f64,
+    /// The largest total variation of `u` after `T0` over the continuous design's.
+    pub max_chattering: f64,
+}
+
 /// A finished (or interrupted) tune.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Report {
@@ -66,6 +77,37 @@ impl Report {
     /// A feasible best design that also held on every holdout case.
     pub fn all_held(&self) -> bool {
         self.feasible_best().is_some() && self.holdout_held() == self.holdout_runs.len()
+    }
+    /// The actuation verdicts of the best design's runs (its cases, then the holdout cases):
+    /// how many runs had each verdict (in the order `ok`, `saturated`, `relay`,
+    /// `chattering`), the largest saturated share and the largest chattering ratio. `None`
+    /// for a continuous-time design (no verdict) or when no feasible design was found.
+    pub fn best_actuation(&self) -> Option<ActuationTally> {
+        let b = self.feasible_best()?;
+        let names = metrics::names(self.n);
+        let at = |k: &str| names.iter().position(|m| m == k);
+        let (va, vs, vc) = (
+            at("actuation")?,
+            at("saturated_fraction")?,
+            at("chattering_ratio")?,
+        );
+        let mut t = ActuationTally::default();
+        for r in b.cases.iter().chain(&self.holdout_runs) {
+            let Some(v) = r.fields.get(va).filter(|v| !v.is_empty()) else {
+                continue;
+            };
+            let num = |i: usize| r.fields.get(i).and_then(|f| f.parse::<f64>().ok());
+            match v.trim_matches('"') {
+                "ok" => t.counts[0] += 1,
+                "saturated" => t.counts[1] += 1,
+                "relay" => t.counts[2] += 1,
+                "chattering" => t.counts[3] += 1,
+                _ => continue,
+            }
+            t.max_saturated = t.max_saturated.max(num(vs).unwrap_or(0.0));
+            t.max_chattering = t.max_chattering.max(num(vc).unwrap_or(0.0));
+        }
+        (t.counts.iter().sum::<usize>() > 0).then_some(t)
     }
     /// The frontier's answer: its best value and the nearest failing one beyond.
     pub fn frontier_answer(&self) -> (Option<f64>, Option<f64>) {
@@ -273,6 +315,14 @@ pub fn document(tune: &Tune, r: &Report, wall: f64) -> Json {
             "holdout": holdout_total,
             "holdout_cases": holdout_json,
             "all_held": feasible_best.is_some() && holdout_held == holdout_total,
+            "actuation": r.best_actuation().map(|t| json!({
+                "ok": t.counts[0],
+                "saturated": t.counts[1],
+                "relay": t.counts[2],
+                "chattering": t.counts[3],
+                "max_saturated_fraction": t.max_saturated,
+                "max_chattering_ratio": t.max_chattering,
+            })),
         },
         "history": &o.history,
         "frontier": front.map(|p| json!({
