@@ -786,7 +786,26 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "\"0.1*x1 + x2 + 0*sqrt(x1-2.5)\"",
     );
     let out = dir.join("nan");
-    let o = run_cli(&nan, &out);
+    // `check` (and so `run`) refuses it, at the row of f, before the run would stop at t = 0.
+    let c = bin().arg("check").arg(&nan).output().unwrap();
+    let said = String::from_utf8_lossy(&c.stdout);
+    assert_eq!(c.status.code(), Some(2), "{said}");
+    assert!(
+        said.contains("nan.toml:5:6: plant.f[1]")
+            && said
+                .contains("plant.f[1]: the derivatives of f1 are not finite at x(0) = (2.5, 0.1)"),
+        "{said}"
+    );
+    let refused = run_cli(&nan, &out);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(!out.exists());
+    let o = bin()
+        .arg("run")
+        .arg(&nan)
+        .args(["--force", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert_eq!(
         o.status.code(),
         Some(3),
@@ -803,7 +822,13 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "\"0.1*x1 + x2 + 0.01*abs(x1-2.5)^0.5\"",
     );
     let out = dir.join("abs");
-    let o = run_cli(&abs, &out);
+    let o = bin()
+        .arg("run")
+        .arg(&abs)
+        .args(["--force", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(3));
     assert!(out.join("figures/stiffness.svg").exists());
     assert_svg_finite(&out.join("figures/stiffness.svg"));

@@ -207,7 +207,11 @@ pub(crate) fn print_run(
     }
     say!(
         "  funnel held: {}, settled within mu_t0 = {} after T0 = {} s: {}",
-        yes(m.funnel_held),
+        match (&traj.stop, m.funnel_held) {
+            // A stopped run held its funnel only as far as it went.
+            (Some(r), true) => format!("yes, until the stop at t = {}", ftafc::value::Num(r.t())),
+            _ => yes(m.funnel_held).to_string(),
+        },
         m.mu_t0,
         ftafc::value::fixed(m.t0, 3),
         m.max_abs_z1_after_t0

@@ -52,8 +52,23 @@ pub fn place(text: &str, l: &mut CheckLine) {
         } else {
             l.key.as_str()
         };
-        l.location = locate_key(text, key);
+        l.location = locate_key(text, key).or_else(|| locate_entry(text, key));
     }
+}
+
+/// The 1-based line and column of the entry `key` of a list (`"plant.f[2]"`) in `text`: where
+/// its value starts.
+pub fn locate_entry(text: &str, key: &str) -> Option<(usize, usize)> {
+    let (path, Some(i)) = crate::scenario::sweep::split_key(key).ok()? else {
+        return None;
+    };
+    let doc = toml_edit::Document::parse(text).ok()?;
+    let mut item = doc.as_item();
+    for p in &path {
+        item = item.as_table_like()?.get(p)?;
+    }
+    let span = item.as_array()?.get(i - 1)?.span()?;
+    Some(line_col(text, span.start))
 }
 
 /// The 1-based line and column of `key` (`"feasibility.k_bounds"`: a table and a key in it) in

@@ -304,6 +304,20 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
         "reference.y",
         format!("sup |y_d^(j)| over [0, t_end]: {}", list.join(", ")),
     ));
+    // The plant where the run starts, with the controller's first input (a design that the
+    // rules admit; otherwise their failure is the message).
+    if let Ok(d) = p.design() {
+        let x0: Vec<f64> = p.initial_state.iter().map(|l| l.value).collect();
+        let theta: Vec<f64> = p.theta0.iter().map(|l| l.value).collect();
+        let st = crate::controller::ControllerState::from_raw(
+            &theta,
+            p.zeta0.as_ref().map_or(0.0, |z| z.value),
+        );
+        let yd = p.reference.jets(0.0, n);
+        if let Ok(o) = d.check_initial(&x0, &yd[..n + 1], &st) {
+            out.push(super::rules::plant_at_start(p, &x0, o.u));
+        }
+    }
     out
 }
 

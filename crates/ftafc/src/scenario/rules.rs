@@ -438,3 +438,102 @@ pub(super) fn nussbaum_start(
         )
     }
 }
+
+/// The plant's rates at the start: `f(0, x(0), u) + d(0)` with the input the run applies first
+/// (the controller's `u(0)`; on a board clipped by the actuator, or 0 with a one-sample
+/// delay), and, for a continuous-time run, their derivatives in `x` and `u`, which the
+/// implicit integrator needs. A plant that is not finite there (`1/(x1 - 0.2)` from
+/// `x1(0) = 0.2`, `sqrt(x2)` from `x2(0) = 0`) stops any run at `t = 0`: the check says so
+/// before the run, at the row of `f` that fails.
+pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u0: f64) -> CheckLine {
+    use crate::model::plant::Plant;
+    use crate::sim::implementation::Delay;
+    use num_dual::Dual64;
+    const MAXN: usize = crate::scalar::MAX_ORDER;
+    let n = p.n;
+    let imp = p.options.implementation.as_ref();
+    let u = match imp {
+        None => u0,
+        Some(i) if i.delay == Delay::OneSample => 0.0,
+        Some(i) => i.saturate(u0),
+    };
+    let row_key = |i: usize| match &p.plant_source {
+        PlantSource::Expressions { .. } => format!("plant.f[{}]", i + 1),
+        _ => "plant".to_string(),
+    };
+    let point = format!(
+        "x(0) = ({}), u = {}",
+        x0.iter()
+            .map(|v| crate::value::Num(*v).to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        crate::value::Num(u)
+    );
+    let mut dx = [0.0; MAXN];
+    p.plant.dynamics(0.0, x0, u, &mut dx[..n]);
+    if let Some(i) = dx[..n].iter().position(|v| !v.is_finite()) {
+        return p.line(
+            Status::Fail,
+            "plant_at_start",
+            None,
+            &row_key(i),
+            format!(
+                "x{}' = f{}(0, x(0), u) + d{}(0) = {} at {point}: the plant's rates are not finite where the run starts, so it would stop at t = 0",
+                i + 1,
+                i + 1,
+                i + 1,
+                dx[i]
+            ),
+        );
+    }
+    if imp.is_none() {
+        // Column j of the Jacobian: x_j (j < n) or u (j = n) seeded.
+        for j in 0..=n {
+            let mut xs = [Dual64::from(0.0); MAXN];
+            for (k, v) in x0.iter().enumerate() {
+                xs[k] = Dual64::new(*v, if k == j { 1.0 } else { 0.0 });
+            }
+            let ud = Dual64::new(u, if j == n { 1.0 } else { 0.0 });
+            let mut dd = [Dual64::from(0.0); MAXN];
+            p.plant.dynamics(0.0, &xs[..n], ud, &mut dd[..n]);
+            if let Some(i) = dd[..n].iter().position(|v| !v.eps.is_finite()) {
+                let by = if j == n {
+                    "u".to_string()
+                } else {
+                    format!("x{}", j + 1)
+                };
+                return p.line(
+                    Status::Fail,
+                    "plant_at_start",
+                    None,
+                    &row_key(i),
+                    format!(
+                        "the derivatives of f{} are not finite at {point} (d f{}/d {by} evaluates to {}): the implicit integrator of a continuous-time run needs the plant's derivatives where it starts, so the run would stop at t = 0 (a sampled run, [implementation], integrates the plant without them)",
+                        i + 1,
+                        i + 1,
+                        dd[i].eps
+                    ),
+                );
+            }
+        }
+    }
+    p.line(
+        Status::Pass,
+        "plant_at_start",
+        None,
+        "plant",
+        format!(
+            "f(0, x(0), u) + d(0) = ({}) at {point}{}",
+            dx[..n]
+                .iter()
+                .map(|v| format!("{v:.6e}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            if imp.is_none() {
+                ", finite with its derivatives"
+            } else {
+                ", finite"
+            }
+        ),
+    )
+}

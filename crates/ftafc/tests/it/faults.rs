@@ -260,3 +260,74 @@ fn a_sampled_virtual_control_breach_is_located_between_samples() {
         "located at {ts}, a sample time"
     );
 }
+
+/// A plant that is not finite where the run starts fails `check`'s `plant_at_start` at its row
+/// of `f`, and the gate refuses the run (which, forced, stops at t = 0): by its value
+/// (`1/(x1 - 2.5)` from `x1(0) = 2.5`), or in continuous time by its derivative
+/// (`sqrt(x2 - 0.1)` from `x2(0) = 0.1`). A board integrates the plant without derivatives, so
+/// the second passes there; with a one-sample delay the first input is 0, not `u(0)`.
+#[test]
+fn a_plant_not_finite_at_the_start_fails_its_check_and_the_gate() {
+    let text = crate::common::example_text("paper-example-1-expr.toml");
+    let with = |from: &str, to: &str, extra: &str| {
+        let t = text.replacen(from, to, 1);
+        assert_ne!(t, text, "{from}");
+        format!("{t}{extra}")
+    };
+    let line = |t: &str| {
+        let lines = scenario::check(t, "p.toml").unwrap();
+        lines
+            .into_iter()
+            .find(|l| l.rule == "plant_at_start")
+            .expect("a plant_at_start line")
+    };
+    let board = "\n[implementation]\nsample_time = 1e-3\n";
+    let value = with("\"0.1*x1 + x2\"", "\"0.1*x1 + x2 + 1/(x1 - 2.5)\"", "");
+    let l = line(&value);
+    assert_eq!(l.status, scenario::Status::Fail, "{l:?}");
+    assert_eq!(l.key, "plant.f[1]");
+    assert!(
+        l.message.starts_with("x1' = f1(0, x(0), u) + d1(0) = inf"),
+        "{l:?}"
+    );
+    let c = scenario::Checked::load(&value, "p.toml").unwrap();
+    assert!(c.runnable(false).is_err());
+    let forced = c.runnable(true).unwrap().simulate().unwrap();
+    assert!(
+        matches!(
+            forced.stop,
+            Some(StopReason::Fault { t, fault: Fault::NonFinite { .. } }) if t == 0.0
+        ),
+        "{:?}",
+        forced.stop
+    );
+
+    let slope = with("\"0.1*x1 + x2\"", "\"0.1*x1 + x2 + sqrt(x2 - 0.1)\"", "");
+    let l = line(&slope);
+    assert_eq!(l.status, scenario::Status::Fail, "{l:?}");
+    assert!(
+        l.message
+            .starts_with("the derivatives of f1 are not finite"),
+        "{l:?}"
+    );
+    let l = line(&format!("{slope}{board}"));
+    assert_eq!(l.status, scenario::Status::Pass, "{l:?}");
+    assert!(l.message.ends_with(", finite"), "{l:?}");
+
+    // In the second row, through u: finite only where u = 0 (sqrt(-u^2)), as over the
+    // first period of a one-sample delay.
+    let input = with(
+        "\"0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u\"",
+        "\"0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u + sqrt(-u^2)\"",
+        "",
+    );
+    let l = line(&format!("{input}{board}"));
+    assert_eq!(
+        (l.status, l.key.as_str()),
+        (scenario::Status::Fail, "plant.f[2]"),
+        "{l:?}"
+    );
+    let l = line(&format!("{input}{board}delay = \"one-sample\"\n"));
+    assert_eq!(l.status, scenario::Status::Pass, "{l:?}");
+    assert!(l.message.contains("u = 0, finite"), "{l:?}");
+}
