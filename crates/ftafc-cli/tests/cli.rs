@@ -548,6 +548,29 @@ fn implementable_finds_the_period_and_check_states_the_estimate() {
         "{stdout}"
     );
     assert!(v["largest_sample_time_actuation_ok"].is_null(), "{v}");
+    // With noise, the descent for it stops where the chattering ratio stops falling, and the
+    // answer says how far it looked (not "none in [1e-7, 0.1]").
+    let stopped = &v["actuation_search_stopped"];
+    let at = stopped["between"][0].as_f64().unwrap();
+    let ratios = &stopped["chattering_ratios"];
+    assert!(
+        ratios[0].as_f64().unwrap() >= ratios[1].as_f64().unwrap(),
+        "{stopped}"
+    );
+    for (i, ts) in stopped["between"].as_array().unwrap().iter().enumerate() {
+        let r = runs.iter().find(|r| r["sample_time"] == *ts).unwrap();
+        assert_eq!(r["actuation_detail"]["chattering_ratio"], ratios[i], "{r}");
+    }
+    assert!(
+        runs.iter()
+            .all(|r| r["sample_time"].as_f64().unwrap() >= at)
+    );
+    assert!(
+        stdout.contains(&format!(
+            "variation <= 3x continuous): none found in [{at:.4e}, 1e-1] s (smaller periods not run"
+        )) && stdout.contains("smaller periods were not run)"),
+        "{stdout}"
+    );
     assert!(v["reference_u_total_variation"].as_f64().unwrap() > 0.0);
     let mut times: Vec<f64> = runs
         .iter()

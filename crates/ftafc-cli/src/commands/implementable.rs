@@ -82,20 +82,28 @@ pub fn implementable(
     if interrupted {
         say!("  interrupted: no answer");
     } else {
-        let line = |what: &str, l: &Value, f: &Value| match l.as_f64() {
-            Some(ts) => say!(
+        let stopped_at = doc["actuation_search_stopped"]["between"][0].as_f64();
+        let line = |what: &str, l: &Value, f: &Value, down_to: Option<f64>| match (
+            l.as_f64(),
+            down_to,
+        ) {
+            (Some(ts), _) => say!(
                 "  {what}: {ts:.4e} s ({:.4e} Hz){}",
                 1.0 / ts,
                 f.as_f64().map_or(" (the upper bound)".into(), |f| format!(
                     "; fails at {f:.4e} s"
                 ))
             ),
-            None => say!("  {what}: none in [{lo:e}, {hi:e}] s"),
+            (None, Some(d)) => say!(
+                "  {what}: none found in [{d:.4e}, {hi:e}] s (smaller periods not run, see below)"
+            ),
+            (None, None) => say!("  {what}: none in [{lo:e}, {hi:e}] s"),
         };
         line(
             "largest sample period, funnel and constraints held",
             &doc["largest_sample_time"],
             &doc["smallest_failing_sample_time"],
+            None,
         );
         line(
             &format!(
@@ -105,13 +113,21 @@ pub fn implementable(
             ),
             &doc["largest_sample_time_actuation_ok"],
             &doc["smallest_failing_sample_time_actuation_ok"],
+            stopped_at,
         );
     }
-    if let Some(w) = doc["actuation_search_stopped"]["between"].as_array() {
+    let stopped = &doc["actuation_search_stopped"];
+    if let (Some(w), Some(r)) = (
+        stopped["between"].as_array(),
+        stopped["chattering_ratios"].as_array(),
+    ) {
+        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
         say!(
-            "  (the search for actuation ok stopped at {:.4e} s: the runs chatter more as the period shrinks, from {:.4e} s down, so no smaller period can be ok)",
-            w[0].as_f64().unwrap_or(f64::NAN),
-            w[1].as_f64().unwrap_or(f64::NAN)
+            "  (the search for actuation ok stopped at {:.4e} s: the chattering ratio was {:.1} there against {:.1} at {:.4e} s, not falling as the period shrinks; with measurement noise or quantization each sample adds about |du/dx| sigma of variation, so its share grows like 1/Ts; smaller periods were not run)",
+            f(&w[0]),
+            f(&r[0]),
+            f(&r[1]),
+            f(&w[1])
         );
     }
     if let Some(e) = estimate {

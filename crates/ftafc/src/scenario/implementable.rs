@@ -160,7 +160,8 @@ pub fn search_on(
     };
     let mut known: BTreeMap<u64, Tried> = BTreeMap::new();
     let mut reported = 0;
-    let mut plan_now = plan(lo, hi, ratio, &known);
+    let noisy = base.measures_inexactly();
+    let mut plan_now = plan(lo, hi, ratio, noisy, &known);
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::channel::<(u64, Tried)>();
         let mut running: BTreeMap<u64, std::sync::Arc<Cancellable<'_>>> = BTreeMap::new();
@@ -215,7 +216,7 @@ pub fn search_on(
                 run.cancelled.store(true, Ordering::Relaxed);
             }
             known.insert(bits, t);
-            plan_now = plan(lo, hi, ratio, &known);
+            plan_now = plan(lo, hi, ratio, noisy, &known);
         }
     });
     let Plan {
@@ -257,9 +258,10 @@ pub fn search_on(
         "smallest_failing_sample_time": failing,
         "largest_sample_time_actuation_ok": largest_ok,
         "smallest_failing_sample_time_actuation_ok": failing_ok,
-        "actuation_search_stopped": worsening.map(|(a, b)| json!({
-            "why": "the runs chatter more as the period shrinks: no smaller period can be ok",
-            "between": [b, a],
+        "actuation_search_stopped": worsening.map(|w| json!({
+            "why": "the chattering ratio did not fall from the larger period to the smaller one; with measurement noise or quantization each sample adds about |du/dx| sigma of variation, so the noise's share grows like 1/Ts: smaller periods were not run",
+            "between": [w.at, w.above],
+            "chattering_ratios": [w.ratio_at, w.ratio_above],
         })),
         "actuation_limits": {
             "max_saturation": limits.max_saturation,
@@ -318,6 +320,16 @@ fn tried(
     }
 }
 
+/// Where the descent for actuation `ok` stopped: from the period `above` to the period `at`
+/// (a decade smaller) the chattering ratio did not fall.
+#[derive(Clone, Copy, Debug)]
+struct Worsening {
+    above: f64,
+    at: f64,
+    ratio_above: f64,
+    ratio_at: f64,
+}
+
 /// The two searches replayed over the runs known so far.
 struct Plan {
     /// The search for the funnel and the constraints.
@@ -325,8 +337,8 @@ struct Plan {
     /// The search for actuation `ok` below its answer (none if nothing holds).
     actuated: Option<Search<()>>,
     /// Where the descent for actuation `ok` stopped because the runs chatter more as the
-    /// period shrinks: `(the last failing period above, the period where it worsened)`.
-    worsening: Option<(f64, f64)>,
+    /// period shrinks.
+    worsening: Option<Worsening>,
     /// Every period the searches consulted, in their order.
     order: Vec<f64>,
     /// The periods not known yet, in the order the searches would need them if each of them
@@ -336,7 +348,8 @@ struct Plan {
 
 /// Replays both searches over `known`, taking every period not known yet as failing (and
 /// listing it in [`Plan::needed`]). With nothing needed, the plan is the searches' answer.
-fn plan(lo: f64, hi: f64, ratio: f64, known: &BTreeMap<u64, Tried>) -> Plan {
+/// `noisy`: the board measures inexactly (noise, quantization).
+fn plan(lo: f64, hi: f64, ratio: f64, noisy: bool, known: &BTreeMap<u64, Tried>) -> Plan {
     let mut order: Vec<f64> = Vec::new();
     let mut needed: Vec<f64> = Vec::new();
     // (holds, ok, chattering ratio) of a period.
@@ -361,10 +374,12 @@ fn plan(lo: f64, hi: f64, ratio: f64, known: &BTreeMap<u64, Tried>) -> Plan {
     };
     let held: Search<()> = largest_sample_time(lo, hi, ratio, |ts| trial(ts, run(ts).0));
     // Actuation `ok` implies holding: search below the first answer only, down by decades to
-    // the first period that is ok, then bisection. Where the runs chatter more as the period
-    // shrinks (measurement noise: each sample adds |du/dx| sigma of variation, so the variation
-    // per second grows like 1/Ts), no smaller period can be ok and the descent stops there.
-    let mut worsening: Option<(f64, f64)> = None;
+    // the first period that is ok, then bisection. On a board that measures inexactly, where
+    // the runs chatter more as the period shrinks, the descent stops there: each sample adds
+    // about |du/dx| sigma of variation, so the noise's share of the variation per second grows
+    // like 1/Ts. (That is the reason for stopping, not a proof that no smaller period is ok:
+    // the answer says so. Without noise or quantization the descent goes on to `lo`.)
+    let mut worsening: Option<Worsening> = None;
     let actuated: Option<Search<()>> = held.largest.map(|top| {
         let (_, first_ok, first_chattering) = run(top);
         if first_ok {
@@ -389,10 +404,15 @@ fn plan(lo: f64, hi: f64, ratio: f64, known: &BTreeMap<u64, Tried>) -> Plan {
                 good = Some(ts);
                 break;
             }
-            if let (Some(a), Some(b)) = (prev, chattering)
+            if let (true, Some(a), Some(b)) = (noisy, prev, chattering)
                 && b >= a
             {
-                worsening = Some((fail, ts));
+                worsening = Some(Worsening {
+                    above: fail,
+                    at: ts,
+                    ratio_above: a,
+                    ratio_at: b,
+                });
                 fail = ts;
                 break;
             }
@@ -426,5 +446,54 @@ fn plan(lo: f64, hi: f64, ratio: f64, known: &BTreeMap<u64, Tried>) -> Plan {
         worsening,
         order,
         needed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The searches run to their end over a design that holds at every period, is never `ok`
+    /// and chatters like `1e-3 / Ts` (as measurement noise makes it): the periods consulted and
+    /// where the descent for `ok` stopped.
+    fn replay(noisy: bool) -> Plan {
+        let (lo, hi) = (1e-7, 1e-1);
+        let mut known: BTreeMap<u64, Tried> = BTreeMap::new();
+        loop {
+            let p = plan(lo, hi, 1.05, noisy, &known);
+            if p.needed.is_empty() {
+                return p;
+            }
+            for ts in p.needed {
+                let t = Tried {
+                    holds: true,
+                    ok: false,
+                    chattering: Some(1e-3 / ts),
+                    what: String::new(),
+                    json: Value::Null,
+                };
+                known.insert(ts.to_bits(), t);
+            }
+        }
+    }
+
+    #[test]
+    fn the_descent_for_actuation_ok_stops_on_worsening_only_on_a_noisy_board() {
+        let noisy = replay(true);
+        let w = noisy.worsening.expect("the descent stopped");
+        assert!((w.above / w.at - 10.0).abs() < 1e-9, "{w:?}");
+        assert!(w.ratio_at >= w.ratio_above, "{w:?}");
+        assert!(
+            noisy.order.iter().all(|&ts| ts >= w.at),
+            "{:?}",
+            noisy.order
+        );
+        assert!(noisy.actuated.as_ref().unwrap().largest.is_none());
+        // Without noise or quantization nothing says the ratio keeps growing: every decade
+        // down to the bound is run.
+        let exact = replay(false);
+        assert!(exact.worsening.is_none());
+        assert!(exact.order.contains(&1e-7), "{:?}", exact.order);
+        assert!(exact.actuated.as_ref().unwrap().largest.is_none());
     }
 }
