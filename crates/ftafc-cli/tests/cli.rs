@@ -3989,3 +3989,73 @@ fn a_stopped_runs_actuation_covers_only_its_samples() {
     let s = summary(&dir.join("o"));
     assert_eq!(s["controller_samples"], 1, "{s}");
 }
+
+/// A sweep of a board says how its sampled runs actuated beside how many completed (on the
+/// console and in `sweep.json`), counted from `runs.csv`'s `actuation` column; `sweep merge`
+/// counts the merged rows again.
+#[test]
+fn a_board_sweep_counts_the_actuation_verdicts() {
+    let dir = tmp("act-sweep");
+    let base = std::fs::read_to_string(root().join("examples/board-1khz.toml"))
+        .unwrap()
+        .replacen("t_end = 20.0", "t_end = 2.0", 1);
+    assert!(base.contains("t_end = 2.0"));
+    std::fs::write(dir.join("base.toml"), base).unwrap();
+    let sweep = dir.join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        "base = \"base.toml\"\n[grid]\n\"implementation.sample_time\" = [1e-3, 1e-4]\n\"implementation.u_max\" = [20.0, 1e4]\n\"implementation.u_min\" = [-20.0, -1e4]\n",
+    )
+    .unwrap();
+    let o = sweep_cli(&sweep, &dir.join("o"), &[]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}");
+    let csv = std::fs::read_to_string(dir.join("o/runs.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|c| *c == "actuation").unwrap();
+    let mut counted: std::collections::BTreeMap<String, u64> = Default::default();
+    for l in lines {
+        let v = l.split(',').nth(col).unwrap();
+        assert!(!v.is_empty(), "{l}");
+        *counted.entry(v.to_string()).or_default() += 1;
+    }
+    assert_eq!(counted.values().sum::<u64>(), 8);
+    let doc = json_file(&dir.join("o/sweep.json"));
+    assert_eq!(doc["actuation_counts"], serde_json::json!(counted), "{doc}");
+    let said = counted
+        .iter()
+        .map(|(k, v)| format!("{v} {k}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    assert!(
+        out.contains(&format!("; actuation: {said}; wrote")),
+        "{out}"
+    );
+    for (s, k) in [("s1", "1/2"), ("s2", "2/2")] {
+        let o = sweep_cli(&sweep, &dir.join(s), &["--shard", k]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let shard = json_file(&dir.join("s1/sweep.json"));
+    assert_ne!(shard["actuation_counts"], doc["actuation_counts"]);
+    let m = bin()
+        .args(["sweep", "merge"])
+        .arg(dir.join("s1"))
+        .arg(dir.join("s2"))
+        .arg("--out")
+        .arg(dir.join("m"))
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let merged = json_file(&dir.join("m/sweep.json"));
+    assert_eq!(merged["actuation_counts"], doc["actuation_counts"]);
+    // A continuous-time base has no verdict to count.
+    let plain = sweep_files(&dir, "[grid]\n\"controller.k[1]\" = [6.4]\n");
+    let o = sweep_cli(&plain, &dir.join("p"), &[]);
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("actuation"));
+    assert_eq!(
+        json_file(&dir.join("p/sweep.json"))["actuation_counts"],
+        serde_json::json!({})
+    );
+}

@@ -262,10 +262,23 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let mut csv = header.join(",") + "\n";
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     let status_col = keys.len();
+    // The actuation verdicts of the sampled runs (a board's runs can all complete with the
+    // actuator pinned or the command chattering: the counts say so beside "completed").
+    let actuation_col = ftafc::scenario::metrics::names(n)
+        .iter()
+        .position(|m| m == "actuation")
+        .map(|p| status_col + p);
+    let mut actuation: BTreeMap<String, usize> = BTreeMap::new();
     for i in &mine {
         let row = &rows[i];
         let status = field(row, status_col);
         *counts.entry(status).or_default() += 1;
+        if let Some(c) = actuation_col {
+            let v = field(row, c);
+            if !v.is_empty() {
+                *actuation.entry(v).or_default() += 1;
+            }
+        }
         csv.push_str(&format!("{i},{row}\n"));
     }
     files::write_atomic(&a.out.join("runs.csv"), csv.as_bytes())?;
@@ -287,6 +300,7 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
         "seed": sweep.seed,
         "space": space,
         "counts": counts,
+        "actuation_counts": actuation,
         "jobs": jobs,
         "wall_time_s": start.elapsed().as_secs_f64(),
         "ftafc_version": env!("CARGO_PKG_VERSION"),
@@ -294,16 +308,23 @@ pub fn run(a: Args, interrupt: Arc<std::sync::atomic::AtomicBool>) -> Result<u8>
     let text = serde_json::to_string_pretty(&doc)? + "\n";
     files::write_atomic(&a.out.join("sweep.json"), text.as_bytes())?;
     crate::figures::sweep::write_figures(&a.out, &csv, &a.metric)?;
+    let list = |m: &BTreeMap<String, usize>| {
+        m.iter()
+            .map(|(k, v)| format!("{v} {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     say!(
-        "{} runs in {:.2} s ({:.1} runs/s on {jobs} jobs): {}; wrote {}",
+        "{} runs in {:.2} s ({:.1} runs/s on {jobs} jobs): {}{}; wrote {}",
         mine.len(),
         start.elapsed().as_secs_f64(),
         pending.len() as f64 / start.elapsed().as_secs_f64().max(1e-9),
-        counts
-            .iter()
-            .map(|(k, v)| format!("{v} {k}"))
-            .collect::<Vec<_>>()
-            .join(", "),
+        list(&counts),
+        if actuation.is_empty() {
+            String::new()
+        } else {
+            format!("; actuation: {}", list(&actuation))
+        },
         a.out.join("runs.csv").display()
     );
     Ok(0)
@@ -515,18 +536,29 @@ pub fn merge(dirs: &[PathBuf], out: &Path, metric: &str) -> Result<u8> {
     let status_col = crate::csv::fields(&header)
         .iter()
         .position(|c| c == "status");
+    let actuation_col = crate::csv::fields(&header)
+        .iter()
+        .position(|c| c == "actuation");
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    let mut actuation: BTreeMap<String, usize> = BTreeMap::new();
     for r in rows.values() {
         csv.push_str(r);
         csv.push('\n');
         if let Some(c) = status_col {
             *counts.entry(field(r, c)).or_default() += 1;
         }
+        if let Some(c) = actuation_col {
+            let v = field(r, c);
+            if !v.is_empty() {
+                *actuation.entry(v).or_default() += 1;
+            }
+        }
     }
     let mut doc = doc0.clone();
     doc["shard"] = json!([1, 1]);
     doc["runs_in_shard"] = json!(total);
     doc["counts"] = json!(counts);
+    doc["actuation_counts"] = json!(actuation);
     doc["jobs"] = serde_json::Value::Null;
     doc["wall_time_s"] = json!(wall);
     doc["merged_from"] = json!(
