@@ -4059,3 +4059,39 @@ fn a_board_sweep_counts_the_actuation_verdicts() {
         serde_json::json!({})
     );
 }
+
+/// A tune whose `[require]` no candidate can meet says where the closest candidate fell short:
+/// the requirement, the value its run had and the bound, on the console and in `tune.json`.
+#[test]
+fn an_infeasible_tune_says_what_its_closest_candidate_missed() {
+    let dir = tmp("tune-unmet");
+    let body = BOARD_TUNE.replacen(
+        "saturated_fraction = { max = 0.05 }",
+        "\"constraint_margin_x1\" = { min = 100.0 }",
+        1,
+    );
+    assert_ne!(body, BOARD_TUNE);
+    let f = tune_file(&dir, "board-1khz.toml", &body);
+    let o = tune_cli(&f, &dir.join("o"), &["--holdout", "1"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{stdout}");
+    assert!(!dir.join("o/tuned.toml").exists());
+    let doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("o/tune.json")).unwrap()).unwrap();
+    let case = &doc["best"]["cases"][0];
+    let margin = case["metrics"]["constraint_margin_x1"].as_f64().unwrap();
+    assert!(margin < 100.0);
+    let unmet: Vec<&str> = case["unmet"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let said = format!("constraint_margin_x1 = {margin:?} (wanted >= 100)");
+    assert!(unmet.contains(&said.as_str()), "{unmet:?}");
+    assert!(
+        stdout.contains("NO candidate met [require] on every case; the closest is candidate")
+            && stdout.contains(&format!("on case 1 it missed {}", unmet.join(", "))),
+        "{stdout}"
+    );
+}

@@ -372,11 +372,29 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
             }
             say!("  wrote {}", a.out.join("tuned.toml").display());
         }
-        (Some(b), None) => say!(
-            "  NO candidate met [require] on every case; the closest (candidate {}, cost {:.4e}) is in tune.json; no tuned.toml",
-            b.id,
-            b.cost
-        ),
+        (Some(b), None) => {
+            // Where the closest candidate fell short: its case furthest from [require].
+            let worst = b
+                .cases
+                .iter()
+                .max_by(|x, y| x.shortfall.total_cmp(&y.shortfall));
+            let missed = worst.map_or(String::new(), |c| match (&c.refused, c.unmet.is_empty()) {
+                (Some(why), _) => {
+                    format!("; on case {} the scenario refused it: {why}", c.case + 1)
+                }
+                (None, false) => {
+                    format!("; on case {} it missed {}", c.case + 1, c.unmet.join(", "))
+                }
+                (None, true) => String::new(),
+            });
+            say!(
+                "  NO candidate met [require] on every case; the closest is candidate {} (cost {:.6e}: {:e} plus its mean shortfall {:.4}){missed}; its runs are in tune.json and tune.csv; no tuned.toml",
+                b.id,
+                b.cost,
+                ftafc::tune::search::INFEASIBLE,
+                b.cost - ftafc::tune::search::INFEASIBLE
+            )
+        }
         (None, None) => say!("  no candidate was evaluated"),
     }
     say!("  wrote {}", a.out.display());

@@ -268,6 +268,7 @@ pub fn document(tune: &Tune, r: &Report, wall: f64) -> Json {
                         "overrides": Json::Object(c.iter().map(|(k, v)| (k.clone(), value_json(v))).collect()),
                         "feasible": r.feasible,
                         "refused": r.refused,
+                        "unmet": r.unmet,
                         "metrics": metrics_json(n, &r.fields),
                     })
                 })
@@ -305,6 +306,7 @@ pub fn document(tune: &Tune, r: &Report, wall: f64) -> Json {
                 "feasible": r.feasible,
                 "objective": r.objective,
                 "refused": r.refused,
+                "unmet": r.unmet,
                 "metrics": metrics_json(n, &r.fields),
             })).collect::<Vec<_>>(),
         })),

@@ -55,6 +55,9 @@ pub struct CaseRun {
     pub objective: Option<f64>,
     /// How far from feasible (0 when feasible).
     pub shortfall: f64,
+    /// The requirements this run did not meet, each as `metric = value (wanted)`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub unmet: Vec<String>,
 }
 
 /// One candidate: a point of the search and its runs on every case.
@@ -244,6 +247,7 @@ impl Problem<'_> {
             feasible: false,
             objective: None,
             shortfall: 100.0 + 99.0,
+            unmet: Vec::new(),
         };
         let text = match self.text(values, case) {
             Ok(t) => t,
@@ -276,8 +280,16 @@ impl Problem<'_> {
         if !m.completed {
             shortfall += 100.0 * (1.0 - (m.t_reached / m.t_end).clamp(0.0, 1.0));
         }
+        let mut unmet = Vec::new();
         for r in &self.tune.require {
             let got = m.get(&r.metric);
+            let before = violations;
+            let shown = got
+                .as_ref()
+                .map_or("none".to_string(), |v| match v.to_field() {
+                    f if f.is_empty() => "none".to_string(),
+                    f => f.trim_matches('"').to_string(),
+                });
             violations += match (&r.bound, got) {
                 (Bound::Flag(b), Some(v)) if v.number() == Some(if *b { 1.0 } else { 0.0 }) => 0.0,
                 (Bound::Range(lo, hi), Some(v)) => match v.number() {
@@ -310,6 +322,19 @@ impl Problem<'_> {
                 }
                 _ => 1.0,
             };
+            if violations > before {
+                let wanted = match &r.bound {
+                    Bound::Flag(b) => format!("wanted {b}"),
+                    Bound::Name(n) => format!("wanted {n}"),
+                    Bound::Range(lo, hi) => match (lo, hi) {
+                        (Some(lo), Some(hi)) => format!("wanted in [{lo}, {hi}]"),
+                        (Some(lo), None) => format!("wanted >= {lo}"),
+                        (None, Some(hi)) => format!("wanted <= {hi}"),
+                        (None, None) => "wanted a number".to_string(),
+                    },
+                };
+                unmet.push(format!("{} = {shown} ({wanted})", r.metric));
+            }
         }
         shortfall += violations.min(99.0);
         let objective = self.objective(values, &m);
@@ -323,6 +348,7 @@ impl Problem<'_> {
             feasible: shortfall == 0.0,
             objective,
             shortfall,
+            unmet,
         }
     }
 
