@@ -2517,6 +2517,18 @@ metric = "max_abs_u"
     assert_eq!(v["all_held"], false);
     assert!(v["holdout_held"].as_u64().unwrap() < 40);
     assert_eq!(v["cases_held"], 2);
+    // The console names the first fresh case that failed, and why.
+    let cases = v["holdout_cases"].as_array().unwrap();
+    let k = cases.iter().position(|c| c["feasible"] == false).unwrap();
+    let why = match cases[k]["refused"].as_str() {
+        Some(w) => format!("holdout case {} was refused: {w}", k + 1),
+        None => format!(
+            "holdout case {} missed {}",
+            k + 1,
+            cases[k]["unmet"][0].as_str().unwrap()
+        ),
+    };
+    assert!(stdout.contains(&why), "{why}\n{stdout}");
 }
 
 #[test]

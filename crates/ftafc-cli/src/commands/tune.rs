@@ -362,9 +362,21 @@ fn write_outputs(a: &Args, tune: &Tune, base_text: &str, r: &Report, wall: f64) 
                 "  verification: {} of {per} case(s) held; holdout: {held} of {total} held{}",
                 b.cases.iter().filter(|c| c.feasible).count(),
                 if held < total {
-                    ": the design does NOT hold on every fresh case (tune.json, verification)"
+                    let first = r.holdout_runs.iter().position(|c| !c.feasible);
+                    let why = first.map_or(String::new(), |k| {
+                        let c = &r.holdout_runs[k];
+                        match &c.refused {
+                            Some(w) => format!("; holdout case {} was refused: {w}", k + 1),
+                            None => {
+                                format!("; holdout case {} missed {}", k + 1, c.unmet.join(", "))
+                            }
+                        }
+                    });
+                    format!(
+                        ": the design does NOT hold on every fresh case (tune.json, verification){why}"
+                    )
                 } else {
-                    ""
+                    String::new()
                 }
             );
             if let Some(line) = actuation_line(tune, r) {
