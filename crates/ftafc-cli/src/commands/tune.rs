@@ -437,13 +437,13 @@ fn actuation_line(tune: &Tune, r: &Report) -> Option<String> {
     if t.counts[0] == total {
         return Some(format!(
             "  actuation of the best design: ok on all {total} verification runs (clipped in at most {:.2} % of the samples)",
-            100.0 * t.max_saturated
+            100.0 * t.max_clipped
         ));
     }
     if t.counts[1] + t.counts[2] > 0 {
         parts.push(format!(
             "clipped in up to {:.2} % of the samples",
-            100.0 * t.max_saturated
+            100.0 * t.max_clipped
         ));
     }
     if t.counts[3] > 0 {

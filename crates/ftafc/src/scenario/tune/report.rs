@@ -28,10 +28,11 @@ pub struct Settings {
 /// The actuation verdicts of a tuned design's verification runs ([`Report::best_actuation`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ActuationTally {
-    /// Runs whose verdict was `ok`, `saturated`, `relay`, `chattering`.
+    /// Runs whose verdict was `ok`, `saturated`, `relay`, `chattering` (in the order of
+    /// [`Actuation`](crate::analysis::actuation::Actuation)).
     pub counts: [usize; 4],
-    /// The largest share of samples the actuator clipped.
-    pub max_saturated: f64,
+    /// The largest share of samples the actuator clipped (by saturation or the slew limit).
+    pub max_clipped: f64,
     /// The largest total variation of `u` after `T0` over the continuous design's.
     pub max_chattering: f64,
 }
@@ -79,33 +80,38 @@ impl Report {
         self.feasible_best().is_some() && self.holdout_held() == self.holdout_runs.len()
     }
     /// The actuation verdicts of the best design's runs (its cases, then the holdout cases):
-    /// how many runs had each verdict (in the order `ok`, `saturated`, `relay`,
-    /// `chattering`), the largest saturated share and the largest chattering ratio. `None`
-    /// for a continuous-time design (no verdict) or when no feasible design was found.
+    /// how many runs had each verdict, the largest clipped share and the largest chattering
+    /// ratio. `None` for a continuous-time design (no verdict) or when no feasible design was
+    /// found.
     pub fn best_actuation(&self) -> Option<ActuationTally> {
+        use crate::analysis::actuation::Actuation;
         let b = self.feasible_best()?;
         let names = metrics::names(self.n);
         let at = |k: &str| names.iter().position(|m| m == k);
-        let (va, vs, vc) = (
+        let (va, vs, vr, vc) = (
             at("actuation")?,
             at("saturated_fraction")?,
+            at("rate_limited_fraction")?,
             at("chattering_ratio")?,
         );
         let mut t = ActuationTally::default();
         for r in b.cases.iter().chain(&self.holdout_runs) {
-            let Some(v) = r.fields.get(va).filter(|v| !v.is_empty()) else {
+            let Some(v) = r
+                .fields
+                .get(va)
+                .and_then(|v| Actuation::from_name(v.trim_matches('"')))
+            else {
                 continue;
             };
-            let num = |i: usize| r.fields.get(i).and_then(|f| f.parse::<f64>().ok());
-            match v.trim_matches('"') {
-                "ok" => t.counts[0] += 1,
-                "saturated" => t.counts[1] += 1,
-                "relay" => t.counts[2] += 1,
-                "chattering" => t.counts[3] += 1,
-                _ => continue,
-            }
-            t.max_saturated = t.max_saturated.max(num(vs).unwrap_or(0.0));
-            t.max_chattering = t.max_chattering.max(num(vc).unwrap_or(0.0));
+            t.counts[v as usize] += 1;
+            let num = |i: usize| {
+                r.fields
+                    .get(i)
+                    .and_then(|f| f.parse::<f64>().ok())
+                    .unwrap_or(0.0)
+            };
+            t.max_clipped = t.max_clipped.max(num(vs)).max(num(vr));
+            t.max_chattering = t.max_chattering.max(num(vc));
         }
         (t.counts.iter().sum::<usize>() > 0).then_some(t)
     }
@@ -322,7 +328,7 @@ pub fn document(tune: &Tune, r: &Report, wall: f64) -> Json {
                 "saturated": t.counts[1],
                 "relay": t.counts[2],
                 "chattering": t.counts[3],
-                "max_saturated_fraction": t.max_saturated,
+                "max_clipped_fraction": t.max_clipped,
                 "max_chattering_ratio": t.max_chattering,
             })),
         },
