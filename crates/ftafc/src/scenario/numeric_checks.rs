@@ -314,8 +314,20 @@ pub fn assumption_checks(p: &Parsed) -> Vec<CheckLine> {
             p.zeta0.as_ref().map_or(0.0, |z| z.value),
         );
         let yd = p.reference.jets(0.0, n);
-        if let Ok(o) = d.check_initial(&x0, &yd[..n + 1], &st) {
-            out.push(super::rules::plant_at_start(p, &x0, o.u));
+        // The input over the first period: the controller's u(0), or on a board what its
+        // actuator passes at the first sample (slew limit, saturation, a one-sample delay's 0),
+        // by the board's own code, at the unmeasured x(0).
+        let first = d.check_initial(&x0, &yd[..n + 1], &st).ok().and_then(|o| {
+            match &p.options.implementation {
+                None => Some(o.u),
+                Some(imp) => crate::board::Board::new(&d, &p.reference, imp, st)
+                    .step_with(0.0, &x0, &yd[..n + 1])
+                    .ok()
+                    .map(|b| b.u),
+            }
+        });
+        if let Some(u) = first {
+            out.push(super::rules::plant_at_start(p, &x0, u));
         }
     }
     out

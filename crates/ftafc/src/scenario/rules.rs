@@ -439,24 +439,18 @@ pub(super) fn nussbaum_start(
     }
 }
 
-/// The plant's rates at the start: `f(0, x(0), u) + d(0)` with the input the run applies first
-/// (the controller's `u(0)`; on a board clipped by the actuator, or 0 with a one-sample
-/// delay), and, for a continuous-time run, their derivatives in `x` and `u`, which the
-/// implicit integrator needs. A plant that is not finite there (`1/(x1 - 0.2)` from
-/// `x1(0) = 0.2`, `sqrt(x2)` from `x2(0) = 0`) stops any run at `t = 0`: the check says so
-/// before the run, at the row of `f` that fails.
-pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u0: f64) -> CheckLine {
+/// The plant's rates at the start: `f(0, x(0), u) + d(0)` with the input `u` the run applies
+/// first (the controller's `u(0)`; on a board what its actuator passes at the first sample),
+/// and, for a continuous-time run, their derivatives in `x` and `u`, which the implicit
+/// integrator needs. A plant that is not finite there (`1/(x1 - 0.2)` from `x1(0) = 0.2`,
+/// `sqrt(x2)` from `x2(0) = 0`) stops any run at `t = 0`: the check says so before the run,
+/// at the row of `f` that fails.
+pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
     use crate::model::plant::Plant;
-    use crate::sim::implementation::Delay;
     use num_dual::Dual64;
     const MAXN: usize = crate::scalar::MAX_ORDER;
     let n = p.n;
     let imp = p.options.implementation.as_ref();
-    let u = match imp {
-        None => u0,
-        Some(i) if i.delay == Delay::OneSample => 0.0,
-        Some(i) => i.saturate(u0),
-    };
     let row_key = |i: usize| match &p.plant_source {
         PlantSource::Expressions { .. } => format!("plant.f[{}]", i + 1),
         _ => "plant".to_string(),

@@ -330,4 +330,17 @@ fn a_plant_not_finite_at_the_start_fails_its_check_and_the_gate() {
     let l = line(&format!("{input}{board}delay = \"one-sample\"\n"));
     assert_eq!(l.status, scenario::Status::Pass, "{l:?}");
     assert!(l.message.contains("u = 0, finite"), "{l:?}");
+    // Finite for |u| <= 1 only: u(0) = -3158 fails, the board's first input through a slew
+    // limit of 100 /s (|v_0| <= 0.1 at Ts = 1 ms) or a saturation at -0.5 passes.
+    let unit = with(
+        "\"0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u\"",
+        "\"0.1*x1*x2 - 0.2*x1 + (1 + x1^2)*u + 0*sqrt(1 - u^2)\"",
+        "",
+    );
+    assert_eq!(line(&unit).status, scenario::Status::Fail);
+    let l = line(&format!("{unit}{board}u_rate = 100.0\n"));
+    assert_eq!(l.status, scenario::Status::Pass, "{l:?}");
+    assert!(l.message.contains("u = -0.1"), "{l:?}");
+    let l = line(&format!("{unit}{board}u_min = -0.5\n"));
+    assert!(l.message.contains("u = -0.5, finite"), "{l:?}");
 }
