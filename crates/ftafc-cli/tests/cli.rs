@@ -3797,8 +3797,15 @@ fn a_comma_in_a_swept_value_moves_no_column() {
     assert!(out.contains("): 2 completed; wrote"), "{out}");
     let doc = json_file(&dir.join("o/sweep.json"));
     assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+    let doc = shard_and_merge(&sweep, &dir);
+    assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+}
+
+/// `sweep` in two shards (`DIR/s1`, `DIR/s2`), then `sweep merge` into `DIR/m`: the merged
+/// `sweep.json`.
+fn shard_and_merge(sweep: &Path, dir: &Path) -> Value {
     for (s, k) in [("s1", "1/2"), ("s2", "2/2")] {
-        let o = sweep_cli(&sweep, &dir.join(s), &["--shard", k]);
+        let o = sweep_cli(sweep, &dir.join(s), &["--shard", k]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let m = bin()
@@ -3810,8 +3817,7 @@ fn a_comma_in_a_swept_value_moves_no_column() {
         .output()
         .unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
-    let doc = json_file(&dir.join("m/sweep.json"));
-    assert_eq!(doc["counts"], serde_json::json!({"completed": 2}), "{doc}");
+    json_file(&dir.join("m/sweep.json"))
 }
 
 /// The legend swatch drawn beside the legend text that starts with `label`: the polylines in
@@ -4044,22 +4050,9 @@ fn a_board_sweep_counts_the_actuation_verdicts() {
         out.contains(&format!("; actuation: {said}; wrote")),
         "{out}"
     );
-    for (s, k) in [("s1", "1/2"), ("s2", "2/2")] {
-        let o = sweep_cli(&sweep, &dir.join(s), &["--shard", k]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    }
+    let merged = shard_and_merge(&sweep, &dir);
     let shard = json_file(&dir.join("s1/sweep.json"));
     assert_ne!(shard["actuation_counts"], doc["actuation_counts"]);
-    let m = bin()
-        .args(["sweep", "merge"])
-        .arg(dir.join("s1"))
-        .arg(dir.join("s2"))
-        .arg("--out")
-        .arg(dir.join("m"))
-        .output()
-        .unwrap();
-    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
-    let merged = json_file(&dir.join("m/sweep.json"));
     assert_eq!(merged["actuation_counts"], doc["actuation_counts"]);
     // A continuous-time base has no verdict to count.
     let plain = sweep_files(&dir, "[grid]\n\"controller.k[1]\" = [6.4]\n");

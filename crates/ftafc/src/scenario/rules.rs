@@ -463,14 +463,14 @@ pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
             .join(", "),
         crate::value::Num(u)
     );
+    let fail = |i: usize, message: String| {
+        p.line(Status::Fail, "plant_at_start", None, &row_key(i), message)
+    };
     let mut dx = [0.0; MAXN];
     p.plant.dynamics(0.0, x0, u, &mut dx[..n]);
     if let Some(i) = dx[..n].iter().position(|v| !v.is_finite()) {
-        return p.line(
-            Status::Fail,
-            "plant_at_start",
-            None,
-            &row_key(i),
+        return fail(
+            i,
             format!(
                 "x{}' = f{}(0, x(0), u) + d{}(0) = {} at {point}: the plant's rates are not finite where the run starts, so it would stop at t = 0",
                 i + 1,
@@ -496,11 +496,8 @@ pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
                 } else {
                     format!("x{}", j + 1)
                 };
-                return p.line(
-                    Status::Fail,
-                    "plant_at_start",
-                    None,
-                    &row_key(i),
+                return fail(
+                    i,
                     format!(
                         "the derivatives of f{} are not finite at {point} (d f{}/d {by} evaluates to {}): the implicit integrator of a continuous-time run needs the plant's derivatives where it starts, so the run would stop at t = 0 (a sampled run, [implementation], integrates the plant without them)",
                         i + 1,
