@@ -12,7 +12,8 @@ pub struct Num(pub f64);
 
 impl std::fmt::Display for Num {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let v = self.0;
+        // An exact zero prints as 0, never -0 (the controller's u(0) at rest on the reference).
+        let v = if self.0 == 0.0 { 0.0 } else { self.0 };
         let a = v.abs();
         if v.is_finite() && (a >= 1e16 || (a != 0.0 && a < 1e-5)) {
             write!(f, "{v:e}")
@@ -77,6 +78,7 @@ mod tests {
             (20.0, "20"),
             (1e-7, "1e-7"),
             (0.0, "0"),
+            (-0.0, "0"),
         ] {
             assert_eq!(Num(v).to_string(), s);
         }

@@ -451,8 +451,8 @@ pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
     const MAXN: usize = crate::scalar::MAX_ORDER;
     let n = p.n;
     let imp = p.options.implementation.as_ref();
-    let row_key = |i: usize| match &p.plant_source {
-        PlantSource::Expressions { .. } => format!("plant.f[{}]", i + 1),
+    let row_key = |i: usize, list: &str| match &p.plant_source {
+        PlantSource::Expressions { .. } => format!("plant.{list}[{}]", i + 1),
         _ => "plant".to_string(),
     };
     let point = format!(
@@ -463,14 +463,25 @@ pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
             .join(", "),
         crate::value::Num(u)
     );
-    let fail = |i: usize, message: String| {
-        p.line(Status::Fail, "plant_at_start", None, &row_key(i), message)
-    };
+    let fail =
+        |key: String, message: String| p.line(Status::Fail, "plant_at_start", None, &key, message);
+    let mut d = [0.0; MAXN];
+    p.plant.disturbance(0.0, &mut d[..n]);
+    if let Some(i) = d[..n].iter().position(|v| !v.is_finite()) {
+        return fail(
+            row_key(i, "disturbance"),
+            format!(
+                "d{}(0) = {}: the disturbance is not finite where the run starts, so the run would stop at t = 0",
+                i + 1,
+                d[i]
+            ),
+        );
+    }
     let mut dx = [0.0; MAXN];
     p.plant.dynamics(0.0, x0, u, &mut dx[..n]);
     if let Some(i) = dx[..n].iter().position(|v| !v.is_finite()) {
         return fail(
-            i,
+            row_key(i, "f"),
             format!(
                 "x{}' = f{}(0, x(0), u) + d{}(0) = {} at {point}: the plant's rates are not finite where the run starts, so it would stop at t = 0",
                 i + 1,
@@ -497,7 +508,7 @@ pub(super) fn plant_at_start(p: &Parsed, x0: &[f64], u: f64) -> CheckLine {
                     format!("x{}", j + 1)
                 };
                 return fail(
-                    i,
+                    row_key(i, "f"),
                     format!(
                         "the derivatives of f{} are not finite at {point} (d f{}/d {by} evaluates to {}): the implicit integrator of a continuous-time run needs the plant's derivatives where it starts, so the run would stop at t = 0 (a sampled run, [implementation], integrates the plant without them)",
                         i + 1,

@@ -302,6 +302,16 @@ fn a_plant_not_finite_at_the_start_fails_its_check_and_the_gate() {
         forced.stop
     );
 
+    // A disturbance that is not finite at t = 0 is placed at its own entry.
+    let dist = with("\"0.5*cos(10*t)\"", "\"0.5*cos(10*t)/t\"", "");
+    let l = line(&dist);
+    assert_eq!(
+        (l.status, l.key.as_str()),
+        (scenario::Status::Fail, "plant.disturbance[2]"),
+        "{l:?}"
+    );
+    assert!(l.message.starts_with("d2(0) = inf"), "{l:?}");
+
     let slope = with("\"0.1*x1 + x2\"", "\"0.1*x1 + x2 + sqrt(x2 - 0.1)\"", "");
     let l = line(&slope);
     assert_eq!(l.status, scenario::Status::Fail, "{l:?}");
