@@ -276,6 +276,16 @@ fn stopped_run_keeps_partial_outputs_and_exits_3() {
     assert_eq!(s["stop_reason"]["index"], 1);
     let t_stop = s["stop_reason"]["t"].as_f64().unwrap();
     assert!(t_stop > 0.0 && t_stop < 5.0);
+    // The funnel held only as far as the run went, and the console says so.
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(s["funnel_held"], true, "{s}");
+    assert!(
+        stdout.contains(&format!(
+            "funnel held: yes, until the stop at t = {}, settled",
+            ftafc::value::Num(t_stop)
+        )),
+        "{stdout}"
+    );
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     assert!(rows.len() > 2 && rows.len() < 1001, "{} rows", rows.len());
