@@ -832,13 +832,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
     let refused = run_cli(&nan, &out);
     assert_eq!(refused.status.code(), Some(2));
     assert!(!out.exists());
-    let o = bin()
-        .arg("run")
-        .arg(&nan)
-        .args(["--force", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_forced(&nan, &out);
     assert_eq!(
         o.status.code(),
         Some(3),
@@ -855,13 +849,7 @@ fn deep_expressions_and_non_finite_derivatives_end_cleanly() {
         "\"0.1*x1 + x2 + 0.01*abs(x1-2.5)^0.5\"",
     );
     let out = dir.join("abs");
-    let o = bin()
-        .arg("run")
-        .arg(&abs)
-        .args(["--force", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = run_forced(&abs, &out);
     assert_eq!(o.status.code(), Some(3));
     assert!(out.join("figures/stiffness.svg").exists());
     assert_svg_finite(&out.join("figures/stiffness.svg"));
@@ -2341,6 +2329,17 @@ fn pdf_figures_and_the_figures_table() {
 }
 
 /// A tune file in `dir` (its base is the repository's `examples/<base>`).
+/// `ftafc run FILE --force --out OUT`: past a failed check.
+fn run_forced(file: &Path, out: &Path) -> std::process::Output {
+    bin()
+        .arg("run")
+        .arg(file)
+        .args(["--force", "--out"])
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 fn tune_file(dir: &Path, base: &str, body: &str) -> PathBuf {
     let f = dir.join("tune.toml");
     let base = root().join("examples").join(base);

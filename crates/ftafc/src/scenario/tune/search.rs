@@ -284,13 +284,7 @@ impl Problem<'_> {
         for r in &self.tune.require {
             let got = m.get(&r.metric);
             let before = violations;
-            let shown = got
-                .as_ref()
-                .map_or("none".to_string(), |v| match v.to_field() {
-                    f if f.is_empty() => "none".to_string(),
-                    f => f.trim_matches('"').to_string(),
-                });
-            violations += match (&r.bound, got) {
+            violations += match (&r.bound, got.as_ref()) {
                 (Bound::Flag(b), Some(v)) if v.number() == Some(if *b { 1.0 } else { 0.0 }) => 0.0,
                 (Bound::Range(lo, hi), Some(v)) => match v.number() {
                     None => 1.0,
@@ -323,6 +317,13 @@ impl Problem<'_> {
                 _ => 1.0,
             };
             if violations > before {
+                // Formatted only for a requirement the run missed.
+                let shown = got
+                    .as_ref()
+                    .map_or("none".to_string(), |v| match v.to_field() {
+                        f if f.is_empty() => "none".to_string(),
+                        f => f.trim_matches('"').to_string(),
+                    });
                 let wanted = match &r.bound {
                     Bound::Flag(b) => format!("wanted {b}"),
                     Bound::Name(n) => format!("wanted {n}"),
