@@ -1,6 +1,7 @@
 //! The control law against values computed by a separate symbolic implementation of the
 //! method (docs/method.md §9): the Nussbaum controller of the paper's Example 2 at two points
-//! with `zeta'`, and the bundled third-order example. Every evaluation path (nested dual
+//! with `zeta'`, and the bundled third-order example; and two board runs (§5b) against the
+//! rows of a separate implementation of the sampled loop (`tests/data/independent/`). Every evaluation path (nested dual
 //! numbers and the tape) must reproduce them to 1e-9 relative, so a term wrong in both paths
 //! fails here. The negative direction is derived from the positive one by the sign rule of
 //! docs/method.md §4 (`u = +B_n` where the positive law has `u = -B_n`, all else equal).
@@ -134,5 +135,57 @@ fn negative_direction_by_the_sign_rule() {
     for ev in EVALUATORS {
         let o = evaluate(&s, p, ev);
         assert_matches(&o, p, -1.0, &format!("negative third-order by {ev:?}"));
+    }
+}
+
+/// The rows of a sampled run computed by the separate implementation
+/// `tests/data/independent/sampled_n2.py` (docs/method.md §2-4 and §5b from the text, sympy for
+/// the partials, 40-digit arithmetic for the law, DOP853 at `rtol = 1e-12` between samples):
+/// `t, x1, x2, u_cmd, u, thetahat_1, thetahat_2, zeta` at every output row.
+fn independent_rows(name: &str) -> Vec<[f64; 8]> {
+    let text = std::fs::read_to_string(crate::common::crate_path(&format!(
+        "tests/data/independent/{name}.csv"
+    )))
+    .unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
+            v.try_into().unwrap()
+        })
+        .collect()
+}
+
+/// A board run (docs/method.md §5b: the controller at every sample, thetahat and zeta by forward
+/// Euler, the command limited by the slew rate then saturated, held one period late, measured
+/// through a quantizer) against the separate implementation, row by row, to 1e-10 of
+/// `max(1, |value|)` (they agree to about 3e-13). A delay missing, a slew limit 0.1 % off or
+/// `zeta'` 1e-6 off each fail it (tried). The order of the two limits is not tested: with
+/// `v_(k-1)` inside `[u_min, u_max]` both orders clip to the same value.
+#[test]
+fn sampled_runs_against_an_independent_implementation() {
+    for name in ["board-pure-feedback", "board-nussbaum"] {
+        let s = crate::common::load(&format!("tests/data/independent/{name}.toml"));
+        let t = s.simulate().unwrap();
+        assert!(t.completed(), "{name}: {:?}", t.stop);
+        let want = independent_rows(name);
+        assert_eq!(t.samples.len(), want.len(), "{name}: rows");
+        let columns = ["t", "x1", "x2", "u_cmd", "u", "theta1", "theta2", "zeta"];
+        for (s, w) in t.samples.iter().zip(&want) {
+            let got = [
+                s.t, s.x[0], s.x[1], s.u_cmd, s.u, s.theta[0], s.theta[1], s.zeta,
+            ];
+            for c in 0..8 {
+                let err = (got[c] - w[c]).abs() / w[c].abs().max(1.0);
+                assert!(
+                    err < 1e-10,
+                    "{name} at t = {}: {} = {:.16e}, independent {:.16e} ({err:.1e})",
+                    w[0],
+                    columns[c],
+                    got[c],
+                    w[c]
+                );
+            }
+        }
     }
 }
