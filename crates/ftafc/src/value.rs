@@ -23,6 +23,25 @@ impl std::fmt::Display for Num {
     }
 }
 
+/// A TOML value as a message shows it ("got ..."): numbers as [`Num`] shows them (`1e300`, not
+/// 301 digits), and anything longer than 60 characters cut there with `...` (a string or an
+/// array of a million elements is not echoed whole).
+pub struct Given<'a>(pub &'a toml::Value);
+
+impl std::fmt::Display for Given<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        const MAX: usize = 60;
+        let s = match self.0 {
+            toml::Value::Float(x) => Num(*x).to_string(),
+            other => other.to_string(),
+        };
+        match s.char_indices().nth(MAX) {
+            Some((i, _)) => write!(f, "{}...", &s[..i]),
+            None => f.write_str(&s),
+        }
+    }
+}
+
 /// `v` with `decimals` decimals (`3.333`), in exponent form with as many where fixed decimals
 /// would run to tens of digits (`3.333e300`, from a `lambda` of 1e-300).
 pub fn fixed(v: f64, decimals: usize) -> String {
@@ -55,6 +74,15 @@ pub fn is_positive(v: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_given_value_is_short() {
+        assert_eq!(Given(&toml::Value::Float(1e300)).to_string(), "1e300");
+        assert_eq!(Given(&toml::Value::Float(2.5)).to_string(), "2.5");
+        assert_eq!(Given(&toml::Value::Integer(-3)).to_string(), "-3");
+        let long = Given(&toml::Value::String("é".repeat(100))).to_string();
+        assert_eq!(long, format!("\"{}...", "é".repeat(59)));
+    }
 
     #[test]
     fn positive_finite_only() {

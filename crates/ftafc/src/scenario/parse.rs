@@ -2,6 +2,7 @@
 //! expressions, each error at its key, line and column.
 
 use super::*;
+use crate::value::Given;
 
 struct Ctx<'a> {
     file: &'a str,
@@ -722,7 +723,7 @@ fn implementation(
                 return Err(cx.err(
                     "implementation.delay",
                     &v.span(),
-                    format!("must be 0 or \"one-sample\", got {other}"),
+                    format!("must be 0 or \"one-sample\", got {}", Given(other)),
                 ));
             }
         },

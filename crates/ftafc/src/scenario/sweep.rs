@@ -12,6 +12,7 @@
 //! file.
 
 use crate::scenario::{ScenarioError, line_col};
+use crate::value::Given;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -175,7 +176,7 @@ impl Sweep {
                                 &v.span(),
                                 format!(
                                     "a grid value must be a number or a string, got {}",
-                                    v.get_ref()
+                                    Given(v.get_ref())
                                 ),
                             ));
                         }
@@ -195,13 +196,19 @@ impl Sweep {
                     "samples" => match v.get_ref() {
                         toml::Value::Integer(n) if *n >= 1 => samples = Some(*n as usize),
                         other => {
-                            return Err(s.err(key, format!("must be an integer >= 1, got {other}")));
+                            return Err(s.err(
+                                key,
+                                format!("must be an integer >= 1, got {}", Given(other)),
+                            ));
                         }
                     },
                     "seed" => match v.get_ref() {
                         toml::Value::Integer(n) if *n >= 0 => s.seed = *n as u64,
                         other => {
-                            return Err(s.err(key, format!("must be an integer >= 0, got {other}")));
+                            return Err(s.err(
+                                key,
+                                format!("must be an integer >= 0, got {}", Given(other)),
+                            ));
                         }
                     },
                     _ => {

@@ -42,6 +42,7 @@ use crate::scenario::metrics;
 use crate::scenario::sweep::{
     self, Dist, Value, apply, error_at, error_at_key, has_key, in_file_order, split_key, value_of,
 };
+use crate::value::Given;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -210,7 +211,7 @@ impl Tune {
             other => Err(at(
                 key,
                 &v.span(),
-                format!("must be an integer in [{lo}, {hi}], got {other}"),
+                format!("must be an integer in [{lo}, {hi}], got {}", Given(other)),
             )),
         };
         let seed = match &raw.seed {
@@ -273,7 +274,7 @@ impl Tune {
                         &v.span(),
                         format!(
                             "a case value must be a number or a string, got {}",
-                            v.get_ref()
+                            Given(v.get_ref())
                         ),
                     )
                 })?;
@@ -371,7 +372,7 @@ impl Tune {
                         _ => {
                             return Err(bad(format!(
                                 "must be \"max\" or \"mean\", got {}",
-                                v.get_ref()
+                                Given(v.get_ref())
                             )));
                         }
                     }
@@ -722,7 +723,8 @@ fn requirement(v: &toml::Value) -> Result<Bound, String> {
             Ok(Bound::Range(lo, hi))
         }
         other => Err(format!(
-            "must be true/false, a name in quotes or {{ min = .., max = .. }}, got {other}"
+            "must be true/false, a name in quotes or {{ min = .., max = .. }}, got {}",
+            Given(other)
         )),
     }
 }

@@ -119,6 +119,12 @@ fn bad_tune_files_are_located_errors() {
             "refuses",
         ),
         (swap("max_runs = 40", "max_runs = 0"), "max_runs", "integer"),
+        // The value as written in short, not 301 digits.
+        (
+            swap("max_runs = 40", "max_runs = 1e300"),
+            "max_runs",
+            "got 1e300",
+        ),
         (
             swap("seed = 3", "seed = 3\nbudget = 4"),
             "",
