@@ -24,20 +24,36 @@ impl std::fmt::Display for Num {
 }
 
 /// A TOML value as a message shows it ("got ..."): numbers as [`Num`] shows them (`1e300`, not
-/// 301 digits), and anything longer than 60 characters cut there with `...` (a string or an
+/// 301 digits), and anything longer than 60 characters cut there ([`Cut`]: a string or an
 /// array of a million elements is not echoed whole).
 pub struct Given<'a>(pub &'a toml::Value);
 
 impl std::fmt::Display for Given<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        const MAX: usize = 60;
         let s = match self.0 {
             toml::Value::Float(x) => Num(*x).to_string(),
             other => other.to_string(),
         };
-        match s.char_indices().nth(MAX) {
-            Some((i, _)) => write!(f, "{}...", &s[..i]),
-            None => f.write_str(&s),
+        Cut(&s, 60).fmt(f)
+    }
+}
+
+/// Text from the user's input as a message shows it: whole up to `.1` characters, else cut
+/// there with `...` and the count of the characters left out (a 100 000-character key or
+/// variable name is not echoed whole).
+pub struct Cut<'a>(pub &'a str, pub usize);
+
+impl std::fmt::Display for Cut<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let Cut(s, max) = *self;
+        match s.char_indices().nth(max) {
+            Some((i, _)) => write!(
+                f,
+                "{}... ({} more characters)",
+                &s[..i],
+                s[i..].chars().count()
+            ),
+            None => f.write_str(s),
         }
     }
 }
@@ -81,7 +97,12 @@ mod tests {
         assert_eq!(Given(&toml::Value::Float(2.5)).to_string(), "2.5");
         assert_eq!(Given(&toml::Value::Integer(-3)).to_string(), "-3");
         let long = Given(&toml::Value::String("é".repeat(100))).to_string();
-        assert_eq!(long, format!("\"{}...", "é".repeat(59)));
+        assert_eq!(
+            long,
+            format!("\"{}... (42 more characters)", "é".repeat(59))
+        );
+        assert_eq!(Cut("abc", 3).to_string(), "abc");
+        assert_eq!(Cut("abcd", 3).to_string(), "abc... (1 more characters)");
     }
 
     #[test]

@@ -54,9 +54,20 @@ use toml::Spanned;
 /// before it is read.
 pub const MAX_FILE_BYTES: u64 = 64 << 20;
 
+/// The longest key (characters) a [`ScenarioError`] shows whole.
+const MAX_SHOWN_KEY: usize = 200;
+/// The longest message (characters) a [`ScenarioError`] shows whole: the longest the program
+/// writes (a list of the metrics) is about 600; beyond, it is the user's text echoed.
+const MAX_SHOWN_MESSAGE: usize = 2000;
+
 /// A scenario error at a place in a file.
 #[derive(Clone, Debug, Error, PartialEq)]
-#[error("{file}:{line}:{column}: {key}{}: {message}", expr_column.map_or(String::new(), |c| format!(", column {c}")))]
+#[error(
+    "{file}:{line}:{column}: {}{}: {}",
+    crate::value::Cut(key, MAX_SHOWN_KEY),
+    expr_column.map_or(String::new(), |c| format!(", column {c}")),
+    crate::value::Cut(message, MAX_SHOWN_MESSAGE)
+)]
 pub struct ScenarioError {
     /// File name as given.
     pub file: String,

@@ -490,6 +490,37 @@ fn an_unknown_variable_in_an_early_row_lists_what_that_row_may_use() {
     );
 }
 
+/// A 100 000-character unknown key or variable name is shown cut, not echoed whole (twice: as
+/// the key and in the message), with the place still whole.
+#[test]
+fn a_huge_name_is_shown_cut() {
+    let name = "z".repeat(100_000);
+    let cases = [
+        BASE.replacen(
+            "[simulation]",
+            &format!(
+                "[simulation]
+{name} = 1"
+            ),
+            1,
+        ),
+        EXPR.replacen("y = \"", &format!("y = \"{name} + "), 1),
+    ];
+    for text in cases {
+        let e = scenario::load(&text, "bad.toml").unwrap_err();
+        let shown = e.to_string();
+        assert!(e.message.len() + e.key.len() > 100_000, "{shown}");
+        assert!(shown.len() < 3000, "{} bytes", shown.len());
+        assert!(
+            shown.starts_with(&format!("bad.toml:{}:{}: ", e.line, e.column))
+                && shown.contains("... (")
+                && shown.contains(" more characters)"),
+            "{}",
+            &shown[..300]
+        );
+    }
+}
+
 /// A simulation option breaks the same rule, in the same words, whether the scenario file sets
 /// it (located at its key) or a library caller passes it to the simulation.
 #[test]
