@@ -3351,6 +3351,55 @@ fn compare_puts_each_runs_numbers_in_its_column() {
     );
 }
 
+/// A run folder whose summary.json names its scenario at 70 000 characters (the scenario file
+/// refuses such a name; the folder was edited): `compare` printed its table with the label as
+/// a column width and panicked ("Formatting argument out of range"). It now shows the label
+/// cut on the console, keeps it whole in compare.csv, and `plot` says the name cut.
+#[test]
+fn compare_and_plot_show_a_huge_run_name_cut() {
+    let dir = tmp("compare-huge-name");
+    let f = dir.join("ex1.toml");
+    let text = std::fs::read_to_string(root().join("examples/paper-example-1.toml"))
+        .unwrap()
+        .replacen("t_end = 20.0", "t_end = 1.0", 1);
+    std::fs::write(&f, text).unwrap();
+    let run = dir.join("run");
+    assert!(run_cli(&f, &run).status.success());
+    let name = "n".repeat(70_000);
+    let sj = run.join("summary.json");
+    let s = std::fs::read_to_string(&sj).unwrap();
+    std::fs::write(
+        &sj,
+        s.replacen(
+            "\"scenario\": \"paper-example-1\"",
+            &format!("\"scenario\": \"{name}\""),
+            1,
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .arg("compare")
+        .arg(&run)
+        .arg(&run)
+        .arg("--out")
+        .arg(dir.join("cmp"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.len() < 20_000, "{} bytes", out.len());
+    assert!(
+        out.contains("... (699") && out.contains(" more characters)"),
+        "{}",
+        &out[..400]
+    );
+    let csv = std::fs::read_to_string(dir.join("cmp/compare.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains(&name));
+    let o = bin().arg("plot").arg(&run).output().unwrap();
+    assert!(o.status.success());
+    assert!(o.stdout.len() < 1000, "{} bytes", o.stdout.len());
+}
+
 /// Folders planted as symlinks inside `--out` (`figures -> elsewhere`, `runs -> elsewhere`,
 /// `runs/0 -> elsewhere`) are refused before anything is computed; the folder they point to is
 /// untouched.

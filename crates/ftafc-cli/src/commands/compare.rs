@@ -108,13 +108,19 @@ pub fn compare(
     csv.push('\n');
     let rows = metric_rows(n);
     let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(10) + 2;
-    let colw = runs
+    // The console shows each label cut to 60 characters (a run folder's summary.json may name
+    // its scenario at any length; compare.csv keeps the label whole).
+    let shown: Vec<String> = runs
         .iter()
-        .map(|r| r.label.len().max(14))
+        .map(|r| ftafc::value::Cut(&r.label, 60).to_string())
+        .collect();
+    let colw = shown
+        .iter()
+        .map(|l| l.chars().count().max(14))
         .collect::<Vec<_>>();
     let mut table = format!("{:<width$}", "metric");
-    for (r, w) in runs.iter().zip(&colw) {
-        table.push_str(&format!("{:<w$}  ", r.label));
+    for (l, w) in shown.iter().zip(&colw) {
+        table.push_str(&format!("{l:<w$}  "));
     }
     say!("{}", table.trim_end());
     for (name, metric) in rows {

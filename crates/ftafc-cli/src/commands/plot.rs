@@ -55,7 +55,7 @@ pub fn plot(dir: &Path, out: Option<&Path>, figs: &figures::FigureArgs) -> Resul
     figures::write_all(&figs, &out, formats, stems(&dir.join("figures")))?;
     say!(
         "{}: {} figures redrawn into {}",
-        data.name,
+        ftafc::value::Cut(&data.name, 200),
         figs.len(),
         out.display()
     );

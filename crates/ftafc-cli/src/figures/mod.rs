@@ -165,10 +165,13 @@ fn parse_csv(text: &str, what: &str) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
             );
         }
         for (c, v) in cols.iter_mut().zip(f) {
-            c.push(
-                v.parse::<f64>()
-                    .with_context(|| format!("{what}:{}: not a number: {v}", i + 2))?,
-            );
+            c.push(v.parse::<f64>().with_context(|| {
+                format!(
+                    "{what}:{}: not a number: {}",
+                    i + 2,
+                    ftafc::value::Cut(&v, 60)
+                )
+            })?);
         }
     }
     Ok((header, cols))

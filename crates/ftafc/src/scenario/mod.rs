@@ -54,6 +54,9 @@ use toml::Spanned;
 /// before it is read.
 pub const MAX_FILE_BYTES: u64 = 64 << 20;
 
+/// The longest scenario `name` (characters) a file may give.
+pub const MAX_NAME: usize = 200;
+
 /// The longest key (characters) a [`ScenarioError`] shows whole.
 const MAX_SHOWN_KEY: usize = 200;
 /// The longest message (characters) a [`ScenarioError`] shows whole: the longest the program

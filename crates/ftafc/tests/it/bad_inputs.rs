@@ -17,7 +17,20 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             1,
         )
     };
+    let long_name = format!("name = \"{}\"", "n".repeat(201));
     vec![
+        (
+            "a name of 201 characters (it titles every figure and console line)",
+            r("name = \"paper-example-1\"", &long_name),
+            "name",
+            "name = ",
+        ),
+        (
+            "a name of two lines",
+            r("name = \"paper-example-1\"", "name = \"paper\\nexample\""),
+            "name",
+            "name = ",
+        ),
         (
             "malformed TOML",
             r("lambda = 0.3", "lambda = 0.3.1"),
