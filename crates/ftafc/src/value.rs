@@ -38,8 +38,8 @@ impl std::fmt::Display for Given<'_> {
     }
 }
 
-/// Text from the user's input as a message shows it: whole up to `.1` characters, else cut
-/// there with `...` and the count of the characters left out (a 100 000-character key or
+/// Text from the user's input as a message shows it: `Cut(text, max)` is the text whole up to
+/// `max` characters, else its first `max` with `...` and the count of the characters left out (a 100 000-character key or
 /// variable name is not echoed whole).
 pub struct Cut<'a>(pub &'a str, pub usize);
 
