@@ -196,16 +196,17 @@ fn parse_in(cx: Ctx<'_>) -> Result<Parsed, ScenarioError> {
         }
         cx.err(key, &span, msg)
     })?;
-    // The name titles every figure, the report and the console's lines: one line of at most
-    // MAX_NAME characters (a 70 000-character name made `compare`'s table unprintable).
+    // The name titles every figure, the report and the console's lines: at most MAX_NAME
+    // characters (a 70 000-character name made `compare`'s table unprintable). Control
+    // characters are escaped where it is shown.
     if let Some(s) = &raw.name {
         let v = s.get_ref();
-        if v.chars().count() > MAX_NAME || v.chars().any(char::is_control) {
+        if v.chars().count() > MAX_NAME {
             return Err(cx.err(
                 "name",
                 &s.span(),
                 format!(
-                    "must be one line of at most {MAX_NAME} characters, got {}",
+                    "must be at most {MAX_NAME} characters, got {}",
                     Given(&toml::Value::String(v.clone()))
                 ),
             ));

@@ -26,12 +26,6 @@ fn cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "name = ",
         ),
         (
-            "a name of two lines",
-            r("name = \"paper-example-1\"", "name = \"paper\\nexample\""),
-            "name",
-            "name = ",
-        ),
-        (
             "malformed TOML",
             r("lambda = 0.3", "lambda = 0.3.1"),
             "performance.lambda",
