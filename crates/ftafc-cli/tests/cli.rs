@@ -2483,6 +2483,24 @@ fn tune_is_the_same_on_any_number_of_threads_and_its_design_runs_as_tuned() {
         String::from_utf8_lossy(&p.stderr)
     );
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+    // An edited journal (a candidate's values emptied: the verification indexed past their
+    // end and panicked) is refused at its line before anything runs or is written.
+    let edited = dir.join("edited");
+    std::fs::create_dir_all(&edited).unwrap();
+    let journal = String::from_utf8(read("j1", "journal.jsonl")).unwrap();
+    let mut lines: Vec<String> = journal.lines().map(String::from).collect();
+    let mut c: Value = serde_json::from_str(&lines[3]).unwrap();
+    c["values"] = serde_json::json!([]);
+    lines[3] = c.to_string();
+    std::fs::write(edited.join("journal.jsonl"), lines.join("\n") + "\n").unwrap();
+    let e = tune_cli(&f, &edited, &["--holdout", "2", "--resume"]);
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert_eq!(e.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("journal.jsonl:4: not a candidate of this tune (2 point coordinates and 0 values, for 2 varied keys)"),
+        "{err}"
+    );
+    assert!(!edited.join("tuned.toml").exists());
 }
 
 #[test]

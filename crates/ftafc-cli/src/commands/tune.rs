@@ -193,6 +193,15 @@ pub fn run(a: Args, interrupt: Arc<AtomicBool>) -> Result<u8> {
     let journal = a.out.join("journal.jsonl");
     let id = journal_id(&text, &base_text, a.frontier.as_deref());
     let (old_id, done) = read_journal(&journal)?;
+    for (i, c) in done.iter().enumerate() {
+        if let Some(why) = ftafc::tune::search::journal_fault(&tune, c, frontier) {
+            bail!(
+                "{}:{}: not a candidate of this tune ({why}): the journal was edited; choose another --out",
+                journal.display(),
+                i + 2
+            );
+        }
+    }
     if old_id.is_some() {
         if !a.resume {
             bail!(

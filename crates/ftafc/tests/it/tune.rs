@@ -7,7 +7,7 @@ use ftafc::actuation::{Actuation, ActuationLimits};
 use ftafc::sim::closed_loop::Observer;
 use ftafc::sweep::{Value, apply};
 use ftafc::tune::Tune;
-use ftafc::tune::search::{Candidate, Problem, TuneObserver, Unobserved, frontier};
+use ftafc::tune::search::{Candidate, Problem, TuneObserver, Unobserved, frontier, journal_fault};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -179,11 +179,53 @@ fn an_interrupted_search_keeps_its_best_and_resumes_to_the_same_result() {
     let journal = cut.log.into_inner().unwrap();
     assert!(journal.len() >= 10 && part.candidates.len() == journal.len());
     assert!(part.best.is_some());
+    // Every journal line passes the check `--resume` makes; an edited one does not.
+    for c in &journal {
+        assert_eq!(journal_fault(&tune, c, None), None, "{c:?}");
+    }
+    type Edit = fn(&mut Candidate);
+    let edits: [(&str, Edit); 4] = [
+        ("values", |c| c.values.clear()),
+        ("value", |c| c.values[1] *= 1.5),
+        ("cases", |c| c.cases.clear()),
+        ("cost", |c| c.cost = f64::NAN),
+    ];
+    for (what, edit) in edits {
+        let mut c = journal[3].clone();
+        edit(&mut c);
+        assert!(journal_fault(&tune, &c, None).is_some(), "{what}");
+    }
     // Resumed from the journal: the same candidates, the same best, nothing run twice.
     let resumed = p.search(2, &journal, &never, &Unobserved).unwrap();
     assert_eq!(resumed.replayed_runs, journal.len() * tune.case_count());
     assert_eq!(resumed.candidates, full.candidates);
     assert_eq!(resumed.best, full.best);
+}
+
+/// The candidates of a frontier over the second of two keys, as the journal records them (the
+/// frontier's unit coordinate first in the point), pass the check `--resume` makes; read as an
+/// ordinary search's candidates they do not.
+#[test]
+fn a_frontiers_journal_passes_the_resume_check() {
+    let (base, tune) = board_tune(TUNE);
+    let p = Problem::new(&tune, &base, "board-1khz.toml");
+    let cut = Count {
+        seen: AtomicUsize::new(0),
+        limit: 12,
+        stop: AtomicBool::new(false),
+        log: Mutex::new(Vec::new()),
+    };
+    frontier(&p, 1, false, 2, &[], &cut, &cut).unwrap();
+    let journal = cut.log.into_inner().unwrap();
+    assert!(journal.len() >= 12, "{}", journal.len());
+    for c in &journal {
+        assert_eq!(journal_fault(&tune, c, Some(1)), None, "{c:?}");
+    }
+    assert!(
+        journal
+            .iter()
+            .any(|c| journal_fault(&tune, c, None).is_some())
+    );
 }
 
 #[test]

@@ -191,6 +191,53 @@ impl<'a> Problem<'a> {
     }
 }
 
+/// Why `c`, read from a journal, cannot be a candidate of `tune`'s search, if it cannot
+/// (`frontier`: the index in `[vary]` of the key `--frontier` brackets). A journal is this
+/// program's own record: a candidate whose shape does not fit the tune, or whose values do not
+/// follow from its point, was edited, and replaying it would hand the optimiser and the
+/// verification values the search never ran (a candidate with no values made the verification
+/// index past its end).
+pub fn journal_fault(tune: &Tune, c: &Candidate, frontier: Option<usize>) -> Option<String> {
+    let d = tune.vary.len();
+    if c.point.len() != d || c.values.len() != d {
+        return Some(format!(
+            "{} point coordinates and {} values, for {d} varied keys",
+            c.point.len(),
+            c.values.len()
+        ));
+    }
+    if c.point.iter().chain(&c.values).any(|v| !v.is_finite())
+        || !c.cost.is_finite()
+        || c.objective.is_some_and(|o| !o.is_finite())
+    {
+        return Some("a number that is not finite".into());
+    }
+    // The search maps its point by folding into the cube; the frontier's key sits first in
+    // the point, as a unit coordinate of its own.
+    let mut rest = c.point.iter().skip(usize::from(frontier.is_some()));
+    let expected = tune.vary.iter().enumerate().map(|(k, p)| {
+        if Some(k) == frontier {
+            p.value(c.point[0])
+        } else {
+            rest.next().map_or(f64::NAN, |&y| p.value(fold(y)))
+        }
+    });
+    if expected
+        .zip(&c.values)
+        .any(|(e, v)| e.to_bits() != v.to_bits())
+    {
+        return Some("its values are not those of its point".into());
+    }
+    let cases = tune.case_count();
+    if c.cases.len() != cases || c.cases.iter().enumerate().any(|(j, r)| r.case != j) {
+        return Some(format!("{} case runs, for {cases} cases", c.cases.len()));
+    }
+    if c.feasible != c.cases.iter().all(|r| r.feasible) {
+        return Some("'feasible' does not follow from its case runs".into());
+    }
+    None
+}
+
 /// Folds a point of `R` into `[0, 1]` by reflection at 0 and 1.
 pub fn fold(y: f64) -> f64 {
     let r = y.rem_euclid(2.0);
