@@ -194,6 +194,12 @@ fn an_interrupted_search_keeps_its_best_and_resumes_to_the_same_result() {
         let mut c = journal[3].clone();
         edit(&mut c);
         assert!(journal_fault(&tune, &c, None).is_some(), "{what}");
+        // The search itself refuses it too (a library caller's journal), before any run.
+        let e = p.search(1, &[c], &never, &Unobserved).unwrap_err();
+        assert!(
+            e.starts_with("journal candidate 1: not a candidate"),
+            "{what}: {e}"
+        );
     }
     // Resumed from the journal: the same candidates, the same best, nothing run twice.
     let resumed = p.search(2, &journal, &never, &Unobserved).unwrap();
@@ -226,6 +232,13 @@ fn a_frontiers_journal_passes_the_resume_check() {
             .iter()
             .any(|c| journal_fault(&tune, c, None).is_some())
     );
+    // An edited line is refused by the frontier before it takes the line apart (it removed
+    // the frontier's value from the candidate's values, past their end).
+    let mut edited = journal[2].clone();
+    edited.values.clear();
+    let never = AtomicBool::new(false);
+    let e = frontier(&p, 1, false, 1, &[edited], &never, &Unobserved).unwrap_err();
+    assert!(e.starts_with("journal candidate 1: not a candidate"), "{e}");
 }
 
 #[test]

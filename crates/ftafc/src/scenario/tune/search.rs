@@ -238,6 +238,25 @@ pub fn journal_fault(tune: &Tune, c: &Candidate, frontier: Option<usize>) -> Opt
     None
 }
 
+/// The first candidate of `journal` that [`journal_fault`] refuses, as the search's error.
+fn refuse_edited(
+    tune: &Tune,
+    journal: &[Candidate],
+    frontier: Option<usize>,
+) -> Result<(), String> {
+    match journal
+        .iter()
+        .enumerate()
+        .find_map(|(j, c)| journal_fault(tune, c, frontier).map(|why| (j, why)))
+    {
+        Some((j, why)) => Err(format!(
+            "journal candidate {}: not a candidate of this tune ({why})",
+            j + 1
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Folds a point of `R` into `[0, 1]` by reflection at 0 and 1.
 pub fn fold(y: f64) -> f64 {
     let r = y.rem_euclid(2.0);
@@ -475,6 +494,7 @@ impl Problem<'_> {
         if let Some(m) = t.budget_error() {
             return Err(m);
         }
+        refuse_edited(t, journal, None)?;
         let memo: HashMap<Vec<u64>, &Candidate> = journal
             .iter()
             .map(|c| (c.point.iter().map(|v| v.to_bits()).collect(), c))
@@ -731,6 +751,7 @@ pub fn frontier(
     stop: &dyn Observer,
     watch: &dyn TuneObserver,
 ) -> Result<(Outcome, Vec<FrontierPoint>), String> {
+    refuse_edited(p.tune, journal, Some(i))?;
     let key = &p.tune.vary[i];
     let mut rest = p.tune.clone();
     rest.vary.remove(i);
