@@ -20,7 +20,7 @@
 //! record is sorted by generation and point. A resumed search replays the same optimiser on
 //! the recorded costs of its journal, which gives the same candidates again.
 
-use super::{Bound, OverCases, Scale, Tune};
+use super::{Bound, OverCases, Param, Scale, Tune};
 use crate::analysis::actuation::ActuationLimits;
 use crate::scenario::metrics::RunMetrics;
 use crate::scenario::sweep::{Value, apply};
@@ -212,17 +212,19 @@ pub fn journal_fault(tune: &Tune, c: &Candidate, frontier: Option<usize>) -> Opt
     {
         return Some("a number that is not finite".into());
     }
-    // The search maps its point by folding into the cube; the frontier's key sits first in
-    // the point, as a unit coordinate of its own.
-    let mut rest = c.point.iter().skip(usize::from(frontier.is_some()));
-    let expected = tune.vary.iter().enumerate().map(|(k, p)| {
-        if Some(k) == frontier {
-            p.value(c.point[0])
-        } else {
-            rest.next().map_or(f64::NAN, |&y| p.value(fold(y)))
+    // The values as the search forms them from its point; a frontier's candidate has its
+    // key's unit coordinate first in the point and its value inserted, as `frontier` does.
+    let expected = match frontier {
+        None => point_values(&tune.vary, &c.point),
+        Some(i) => {
+            let others = tune.vary.iter().enumerate().filter(|&(k, _)| k != i);
+            let mut v = point_values(others.map(|(_, p)| p), &c.point[1..]);
+            v.insert(i, tune.vary[i].value(c.point[0]));
+            v
         }
-    });
+    };
     if expected
+        .iter()
         .zip(&c.values)
         .any(|(e, v)| e.to_bits() != v.to_bits())
     {
@@ -257,6 +259,14 @@ fn refuse_edited(
     }
 }
 
+/// The values of the keys `vary` at the optimiser's point `y`, folded into the cube.
+fn point_values<'a>(vary: impl IntoIterator<Item = &'a Param>, y: &[f64]) -> Vec<f64> {
+    vary.into_iter()
+        .zip(y)
+        .map(|(p, &v)| p.value(fold(v)))
+        .collect()
+}
+
 /// Folds a point of `R` into `[0, 1]` by reflection at 0 and 1.
 pub fn fold(y: f64) -> f64 {
     let r = y.rem_euclid(2.0);
@@ -275,12 +285,7 @@ fn excess(by: f64, bound: f64) -> f64 {
 impl Problem<'_> {
     /// The values of the varied keys at the optimiser's point `y`.
     pub fn values_at(&self, y: &[f64]) -> Vec<f64> {
-        self.tune
-            .vary
-            .iter()
-            .zip(y)
-            .map(|(p, &v)| p.value(fold(v)))
-            .collect()
+        point_values(&self.tune.vary, y)
     }
 
     /// The scenario text of a candidate on one case.
